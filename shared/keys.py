@@ -1,0 +1,173 @@
+"""The one registry of Zenoh key expressions and of bus timeouts.
+
+Every key is ``sw/<robot_id>/<service>/<topic>``. No other module spells a key string:
+build them from :class:`Keys`. Timeouts (seconds) for every verb live in :data:`TIMEOUTS`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+ROOT = "sw"
+
+SERVICES = ("robot", "perception", "skills", "agent", "recorder", "viewer", "cli")
+
+
+@dataclass(frozen=True)
+class Keys:
+    """Key expressions for one robot id."""
+
+    robot_id: str = "arm0"
+
+    def key(self, service: str, topic: str) -> str:
+        return f"{ROOT}/{self.robot_id}/{service}/{topic}"
+
+    # -- everything ---------------------------------------------------------------------
+    @property
+    def all(self) -> str:
+        """Everything published for this robot (what the recorder subscribes to)."""
+        return f"{ROOT}/{self.robot_id}/**"
+
+    # -- liveliness and status ----------------------------------------------------------
+    def alive(self, service: str) -> str:
+        return f"{ROOT}/{self.robot_id}/alive/{service}"
+
+    @property
+    def alive_all(self) -> str:
+        return f"{ROOT}/{self.robot_id}/alive/*"
+
+    def status(self, service: str) -> str:
+        """1 Hz counters of received / invalid / dropped messages of one process."""
+        return self.key(service, "status")
+
+    # -- events (the event log) ---------------------------------------------------------
+    def event(self, event_type: str) -> str:
+        return f"{ROOT}/{self.robot_id}/events/{event_type}"
+
+    @property
+    def events_all(self) -> str:
+        return f"{ROOT}/{self.robot_id}/events/*"
+
+    # -- robot ----------------------------------------------------------------------------
+    @property
+    def robot_state(self) -> str:
+        return self.key("robot", "state")
+
+    @property
+    def robot_progress(self) -> str:
+        return self.key("robot", "progress")
+
+    @property
+    def robot_mode(self) -> str:
+        return self.key("robot", "mode")
+
+    @property
+    def robot_gripper(self) -> str:
+        return self.key("robot", "gripper")
+
+    @property
+    def robot_execute(self) -> str:
+        return self.key("robot", "execute")
+
+    @property
+    def robot_stop(self) -> str:
+        return self.key("robot", "stop")
+
+    @property
+    def robot_estop(self) -> str:
+        return self.key("robot", "estop")
+
+    @property
+    def robot_teach(self) -> str:
+        return self.key("robot", "teach")
+
+    @property
+    def robot_home(self) -> str:
+        return self.key("robot", "home")
+
+    @property
+    def robot_scene(self) -> str:
+        """Queryable: the simulator's ground-truth object poses (simulation only)."""
+        return self.key("robot", "sim_scene")
+
+    # -- perception -----------------------------------------------------------------------
+    @property
+    def perception_scene(self) -> str:
+        return self.key("perception", "scene")
+
+    @property
+    def perception_image(self) -> str:
+        return self.key("perception", "image")
+
+    @property
+    def perception_capture(self) -> str:
+        return self.key("perception", "capture")
+
+    # -- skills ---------------------------------------------------------------------------
+    @property
+    def skills_list(self) -> str:
+        return self.key("skills", "list")
+
+    @property
+    def skills_predict(self) -> str:
+        return self.key("skills", "predict")
+
+    @property
+    def skills_train(self) -> str:
+        return self.key("skills", "train")
+
+    @property
+    def skills_combine(self) -> str:
+        return self.key("skills", "combine")
+
+    @property
+    def skills_delete(self) -> str:
+        return self.key("skills", "delete")
+
+    @property
+    def skills_check_compat(self) -> str:
+        return self.key("skills", "check_compat")
+
+    # -- agent ----------------------------------------------------------------------------
+    @property
+    def agent_say(self) -> str:
+        return self.key("agent", "say")
+
+    @property
+    def agent_messages(self) -> str:
+        return self.key("agent", "messages")
+
+    # -- recorder -------------------------------------------------------------------------
+    @property
+    def recorder_episodes(self) -> str:
+        return self.key("recorder", "episodes")
+
+    @property
+    def recorder_read(self) -> str:
+        return self.key("recorder", "read")
+
+
+#: Seconds a caller waits for each verb before giving up with a clear error.
+TIMEOUTS: dict[str, float] = {
+    "default": 5.0,
+    "robot.mode": 2.0,
+    "robot.gripper": 5.0,
+    "robot.execute": 5.0,  # acceptance (checks + start); progress and result arrive as events
+    "robot.stop": 1.0,
+    "robot.estop": 1.0,
+    "robot.teach": 10.0,
+    "robot.home": 30.0,
+    "perception.capture": 10.0,
+    "skills.list": 5.0,
+    "skills.predict": 10.0,
+    "skills.train": 120.0,
+    "skills.combine": 60.0,
+    "skills.delete": 5.0,
+    "agent.say": 120.0,
+    "recorder.episodes": 5.0,
+    "recorder.read": 30.0,
+}
+
+
+def timeout(verb: str) -> float:
+    return TIMEOUTS.get(verb, TIMEOUTS["default"])

@@ -1,0 +1,572 @@
+"""Every message and event on the skillweave bus, in one module.
+
+Each model subclasses :class:`Message`, carries a type name (``TYPE``) and a schema version
+(``VERSION``), and registers itself in :data:`MESSAGE_TYPES` so the codec can decode any
+envelope by its type. On the wire a message travels inside an :class:`Envelope`
+(type, version, id, created time, source) as msgpack (see :mod:`shared.codec`).
+
+numpy arrays are typed with :func:`Array` (dtype, shape with ``None`` wildcards, finite
+check) so a NaN pose or a wrongly shaped joint vector is rejected at the boundary.
+Floats reject NaN/inf unless a field says otherwise.
+
+Adding a message: subclass :class:`Message` (or :class:`Event` for the event log), set
+``TYPE`` and ``VERSION``; bump ``VERSION`` when a field changes meaning, and list old
+versions the decoder still accepts in ``ACCEPTS``.
+"""
+
+from __future__ import annotations
+
+import time
+import uuid
+from collections.abc import Callable
+from typing import Annotated, Any, ClassVar, Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, PlainValidator, WithJsonSchema
+
+# ---------------------------------------------------------------------------------------
+# numpy arrays as pydantic fields
+# ---------------------------------------------------------------------------------------
+
+#: Upper bound on elements of one array field (a 640x480x3 image is 921,600).
+MAX_ARRAY_ELEMENTS = 8_000_000
+
+
+def _array_validator(dtype: str, shape: tuple[int | None, ...] | None, finite: bool) -> Callable[[Any], Any]:
+    np_dtype = np.dtype(dtype)
+
+    def validate(value: Any) -> np.ndarray:
+        if isinstance(value, np.ndarray):
+            if value.dtype != np_dtype:
+                if value.dtype.kind not in "biuf" or (np_dtype.kind in "iu" and value.dtype.kind == "f"):
+                    raise ValueError(f"array of dtype {value.dtype} where {np_dtype} is expected")
+                value = value.astype(np_dtype)
+            arr = value
+        else:
+            if isinstance(value, (str, bytes, dict)):
+                raise ValueError(f"expected an array of {np_dtype}, got {type(value).__name__}")
+            try:
+                arr = np.asarray(value, dtype=np_dtype)
+            except (TypeError, ValueError) as exc:
+                raise ValueError(f"expected an array of {np_dtype}: {exc}") from None
+        if arr.size > MAX_ARRAY_ELEMENTS:
+            raise ValueError(f"array of {arr.size} elements exceeds the limit {MAX_ARRAY_ELEMENTS}")
+        if shape is not None:
+            if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape, strict=False)):
+                want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
+                raise ValueError(f"array of shape {arr.shape} where {want} is expected")
+        if finite and np_dtype.kind == "f" and not np.all(np.isfinite(arr)):
+            raise ValueError("array contains NaN or infinite values")
+        return arr
+
+    return validate
+
+
+def Array(dtype: str = "float64", shape: tuple[int | None, ...] | None = None, finite: bool = True) -> Any:
+    """A numpy-array field type: ``q: Array("float64", (7,))``.
+
+    Lists are accepted and converted; JSON serialisation gives nested lists; msgpack keeps
+    the raw bytes (the codec handles ``np.ndarray``).
+    """
+    return Annotated[
+        np.ndarray,
+        PlainValidator(_array_validator(dtype, shape, finite)),
+        PlainSerializer(lambda a: a.tolist(), when_used="json"),
+        WithJsonSchema({"type": "array", "description": f"ndarray dtype={dtype} shape={shape}"}),
+    ]
+
+
+PoseArray = Array("float64", (7,))  # [x, y, z, qx, qy, qz, qw]
+
+# ---------------------------------------------------------------------------------------
+# Base classes and the registry
+# ---------------------------------------------------------------------------------------
+
+MESSAGE_TYPES: dict[str, type[Message]] = {}
+
+
+class Message(BaseModel):
+    """Base of every bus payload."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, arbitrary_types_allowed=True, frozen=False)
+
+    TYPE: ClassVar[str] = ""
+    VERSION: ClassVar[int] = 1
+    #: Older versions the decoder still accepts for this type.
+    ACCEPTS: ClassVar[tuple[int, ...]] = ()
+
+    @classmethod
+    def __pydantic_init_subclass__(cls, **kwargs: Any) -> None:
+        super().__pydantic_init_subclass__(**kwargs)
+        name = cls.__dict__.get("TYPE") or ""
+        if name:
+            if name in MESSAGE_TYPES and MESSAGE_TYPES[name] is not cls:
+                raise TypeError(f"message type {name!r} registered twice")
+            MESSAGE_TYPES[name] = cls
+
+
+class Event(Message):
+    """A fact for the event log; published on ``Keys.event(TYPE)``."""
+
+
+class Envelope(BaseModel):
+    """What travels on the wire around every payload."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+
+    type: str
+    version: int
+    id: str = Field(default_factory=lambda: uuid.uuid4().hex)
+    created: float = Field(default_factory=time.time)  # unix seconds at the sender
+    source: str = ""
+    payload: dict[str, Any]
+
+
+class Reply(Message):
+    """Every queryable answers with a Reply (or a subclass): ``{ok, error, ...}``."""
+
+    TYPE: ClassVar[str] = "Reply"
+    ok: bool = True
+    error: str | None = None
+
+
+class Empty(Message):
+    """A request with no arguments."""
+
+    TYPE: ClassVar[str] = "Empty"
+
+
+# ---------------------------------------------------------------------------------------
+# Shared pieces
+# ---------------------------------------------------------------------------------------
+
+
+class NamedFrame(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, arbitrary_types_allowed=True)
+    name: str
+    pose: PoseArray
+
+
+class SceneObject(BaseModel):
+    """One object as perception (or a declaration, or the simulator) reports it, in the base frame."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, arbitrary_types_allowed=True)
+    name: str  # unique in the scene, e.g. "cracker_box" or "master_chef_can_2"
+    object_class: str  # catalogue name (shared/objects.py) or "unknown"
+    pose: PoseArray
+    size: Array("float64", (3,))  # bounding box extents (m) in the object frame
+    confidence: float = Field(ge=0.0, le=1.0)
+    symmetry: str = "none"  # "none" | "cylindrical" | ...
+    source: Literal["detected", "declared", "ground_truth"] = "detected"
+    yaw_known: bool = True  # False e.g. for a mug whose handle is hidden
+
+
+class ToolCall(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    name: str
+    arguments: dict[str, Any] = Field(default_factory=dict)
+
+
+# ---------------------------------------------------------------------------------------
+# Robot
+# ---------------------------------------------------------------------------------------
+
+RobotMode = Literal["idle", "hold", "zero_gravity", "teach", "execute", "estop"]
+
+
+class RobotState(Message):
+    TYPE: ClassVar[str] = "RobotState"
+    t_sim: float  # simulated (or hardware) time, s
+    q: Array("float64", (7,))
+    dq: Array("float64", (7,))
+    tau: Array("float64", (7,))
+    ee_pose: PoseArray
+    gripper: float = Field(ge=0.0, le=1.0)  # opening: 0 closed, 1 open
+    mode: RobotMode
+    execution_id: str | None = None
+    episode_id: str | None = None
+
+
+class Trajectory(BaseModel):
+    """Time-stamped end-effector targets in the base frame."""
+
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, arbitrary_types_allowed=True)
+    t: Array("float64", (None,))  # seconds from start, increasing
+    pose: Array("float64", (None, 7))
+    gripper: Array("float64", (None,))  # 0 closed .. 1 open
+    position_cov: Array("float64", (None, 3, 3)) | None = None
+
+
+class ExecuteRequest(Message):
+    TYPE: ClassVar[str] = "ExecuteRequest"
+    trajectory: Trajectory
+    execution_id: str = Field(default_factory=lambda: uuid.uuid4().hex)
+    skill: str | None = None
+    commander: str = "cli"  # service whose liveliness token the robot watches while moving
+    episode: bool = True  # record the execution as an episode
+
+
+class ExecuteReply(Reply):
+    TYPE: ClassVar[str] = "ExecuteReply"
+    execution_id: str | None = None
+    reasons: list[str] = Field(default_factory=list)
+
+
+class ExecutionProgress(Message):
+    TYPE: ClassVar[str] = "ExecutionProgress"
+    execution_id: str
+    fraction: float = Field(ge=0.0, le=1.0)
+    tracking_error_mm: float
+    t_sim: float
+
+
+class ModeRequest(Message):
+    TYPE: ClassVar[str] = "ModeRequest"
+    mode: Literal["hold", "zero_gravity", "idle"]
+
+
+class GripperRequest(Message):
+    TYPE: ClassVar[str] = "GripperRequest"
+    action: Literal["open", "close"]
+    force: float = Field(default=20.0, gt=0.0, le=100.0)  # N
+
+
+class StopRequest(Message):
+    TYPE: ClassVar[str] = "StopRequest"
+    source: str = "cli"
+    reason: str = ""
+
+
+class TeachRequest(Message):
+    TYPE: ClassVar[str] = "TeachRequest"
+    verb: Literal["run", "start", "pause", "resume", "stop", "cancel", "gripper_open", "gripper_close"]
+    task: str | None = None  # grasp_and_place | grasp_and_pour | insert_ring
+    demos: int = Field(default=1, ge=1, le=20)
+    seed: int = 0
+
+
+class StateReply(Reply):
+    TYPE: ClassVar[str] = "StateReply"
+    state: RobotState | None = None
+
+
+class SimSceneReply(Reply):
+    """Ground-truth object poses from the simulator (simulation only)."""
+
+    TYPE: ClassVar[str] = "SimSceneReply"
+    objects: list[SceneObject] = Field(default_factory=list)
+
+
+# ---------------------------------------------------------------------------------------
+# Perception
+# ---------------------------------------------------------------------------------------
+
+
+class CameraImage(Message):
+    TYPE: ClassVar[str] = "CameraImage"
+    image_id: str = Field(default_factory=lambda: uuid.uuid4().hex)
+    stamp: float
+    rgb: Array("uint8", (None, None, 3))
+    depth: Array("float32", (None, None), finite=False) | None = None  # metres; 0 or NaN = no return
+    intrinsics: Array("float64", (3, 3))
+    camera_pose: PoseArray  # camera (OpenCV convention) in the base frame
+
+
+class Scene(Message):
+    TYPE: ClassVar[str] = "Scene"
+    stamp: float
+    objects: list[SceneObject] = Field(default_factory=list)
+    camera_pose: PoseArray | None = None
+    image_id: str | None = None
+
+
+class CaptureRequest(Message):
+    TYPE: ClassVar[str] = "CaptureRequest"
+    include_image: bool = False
+
+
+class SceneReply(Reply):
+    TYPE: ClassVar[str] = "SceneReply"
+    scene: Scene | None = None
+    image: CameraImage | None = None
+
+
+# ---------------------------------------------------------------------------------------
+# Skills
+# ---------------------------------------------------------------------------------------
+
+
+class SkillInfo(BaseModel):
+    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+    name: str
+    schema_: dict[str, Any] = Field(alias="schema")
+    n_frames: int
+    combined_from: list[str] = Field(default_factory=list)
+    created: str | None = None
+
+
+class SkillListReply(Reply):
+    TYPE: ClassVar[str] = "SkillListReply"
+    skills: list[SkillInfo] = Field(default_factory=list)
+
+
+class PredictRequest(Message):
+    TYPE: ClassVar[str] = "PredictRequest"
+    skill: str
+    frames: list[NamedFrame]  # in object order
+    n_points: int | None = Field(default=None, ge=2, le=20000)
+    duration: float | None = Field(default=None, gt=0.0)  # seconds; default: the demonstrations' mean
+
+
+class PredictReply(Reply):
+    TYPE: ClassVar[str] = "PredictReply"
+    trajectory: Trajectory | None = None
+    mean: Array("float64", (None, None)) | None = None
+    cov: Array("float64", (None, None, None)) | None = None
+
+
+class DemonstrationData(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, arbitrary_types_allowed=True)
+    t: Array("float64", (None,))
+    pose: Array("float64", (None, 7))
+    gripper: Array("float64", (None,)) | None = None
+    frames: list[NamedFrame]
+    episode_id: str | None = None
+
+
+class TrainRequest(Message):
+    TYPE: ClassVar[str] = "TrainRequest"
+    name: str
+    demos: list[DemonstrationData] = Field(default_factory=list)
+    episodes: list[str] = Field(default_factory=list)  # recording files/ids to train from instead
+    schema_yaml: str | None = None
+    hyper: dict[str, float | int | str] = Field(default_factory=dict)
+
+
+class CombineRequest(Message):
+    TYPE: ClassVar[str] = "CombineRequest"
+    sources: list[tuple[str, str]]  # (skill name, "self.field") in frame order
+    name: str | None = None
+    manipulate: Literal["auto", "on", "off"] = "auto"
+    schema_yaml: str | None = None
+
+
+class CompatRequest(Message):
+    TYPE: ClassVar[str] = "CompatRequest"
+    sources: list[tuple[str, str]]
+
+
+class NameRequest(Message):
+    """A request naming one thing (delete a skill, show a skill, read an episode...)."""
+
+    TYPE: ClassVar[str] = "NameRequest"
+    name: str
+
+
+class DataReply(Reply):
+    """A reply carrying a JSON-able document (skill report, compatibility analysis...)."""
+
+    TYPE: ClassVar[str] = "DataReply"
+    data: dict[str, Any] = Field(default_factory=dict)
+
+
+# ---------------------------------------------------------------------------------------
+# Agent
+# ---------------------------------------------------------------------------------------
+
+
+class SayRequest(Message):
+    TYPE: ClassVar[str] = "SayRequest"
+    text: str = Field(max_length=4000)
+    dry_run: bool = False
+    session: str = "default"
+
+
+class SayReply(Reply):
+    TYPE: ClassVar[str] = "SayReply"
+    tool_calls: list[ToolCall] = Field(default_factory=list)
+    messages: list[str] = Field(default_factory=list)
+    executed: list[dict[str, Any]] = Field(default_factory=list)
+
+
+class AgentMessage(Message):
+    TYPE: ClassVar[str] = "AgentMessage"
+    role: Literal["user", "robot", "system"]
+    text: str
+    session: str = "default"
+
+
+# ---------------------------------------------------------------------------------------
+# Recorder
+# ---------------------------------------------------------------------------------------
+
+
+class EpisodeInfo(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    episode_id: str
+    path: str
+    kind: str
+    task: str | None = None
+    start: float | None = None
+    end: float | None = None
+    messages: int = 0
+    complete: bool = True
+
+
+class EpisodeListReply(Reply):
+    TYPE: ClassVar[str] = "EpisodeListReply"
+    episodes: list[EpisodeInfo] = Field(default_factory=list)
+
+
+class ReadEpisodeRequest(Message):
+    TYPE: ClassVar[str] = "ReadEpisodeRequest"
+    episode_id: str
+    types: list[str] = Field(default_factory=list)  # message TYPE names to include; empty = all
+    limit: int = Field(default=10000, ge=1, le=1_000_000)
+
+
+class ReadEpisodeReply(Reply):
+    TYPE: ClassVar[str] = "ReadEpisodeReply"
+    messages: list[dict[str, Any]] = Field(default_factory=list)  # {"key", "type", "log_time", "payload"}
+    truncated: bool = False
+
+
+# ---------------------------------------------------------------------------------------
+# Events (the event log)
+# ---------------------------------------------------------------------------------------
+
+
+class EpisodeStarted(Event):
+    TYPE: ClassVar[str] = "EpisodeStarted"
+    episode_id: str
+    kind: Literal["demonstration", "execution", "evaluation"]
+    task: str | None = None
+    skill: str | None = None
+    scene: Scene | None = None
+    scene_source: Literal["perception", "ground_truth", "none"] = "none"
+
+
+class EpisodeStopped(Event):
+    TYPE: ClassVar[str] = "EpisodeStopped"
+    episode_id: str
+    outcome: Literal["completed", "cancelled", "aborted", "failed"]
+    reason: str = ""
+
+
+class DemonstrationRecorded(Event):
+    """A whole demonstration, as training needs it; written into the demonstration's episode."""
+
+    TYPE: ClassVar[str] = "DemonstrationRecorded"
+    episode_id: str
+    task: str
+    t: Array("float64", (None,))
+    pose: Array("float64", (None, 7))
+    gripper: Array("float64", (None,))
+    q: Array("float64", (None, 7)) | None = None
+    frames: list[NamedFrame]  # in object order for the task
+    scene: Scene | None = None
+    scene_source: Literal["perception", "ground_truth"] = "ground_truth"
+
+
+class SkillTrained(Event):
+    TYPE: ClassVar[str] = "SkillTrained"
+    name: str
+    n_demos: int
+    episodes: list[str] = Field(default_factory=list)
+    hyper: dict[str, float | int | str] = Field(default_factory=dict)
+
+
+class SkillCombined(Event):
+    TYPE: ClassVar[str] = "SkillCombined"
+    name: str
+    sources: list[tuple[str, str]]
+    manipulated: bool
+
+
+class SkillDeleted(Event):
+    TYPE: ClassVar[str] = "SkillDeleted"
+    name: str
+
+
+class SchemaGenerated(Event):
+    TYPE: ClassVar[str] = "SchemaGenerated"
+    skill: str
+    schema_yaml: str
+    attempts: int
+    backend: str
+
+
+class CommandReceived(Event):
+    TYPE: ClassVar[str] = "CommandReceived"
+    text: str
+    session: str = "default"
+
+
+class ToolCallMade(Event):
+    TYPE: ClassVar[str] = "ToolCallMade"
+    call: ToolCall
+    attempt: int = 1
+    valid: bool = True
+    error: str | None = None
+    session: str = "default"
+
+
+class PlanComputed(Event):
+    TYPE: ClassVar[str] = "PlanComputed"
+    skill: str
+    frames: list[NamedFrame]
+    trajectory: Trajectory
+
+
+class ExecutionStarted(Event):
+    TYPE: ClassVar[str] = "ExecutionStarted"
+    execution_id: str
+    skill: str | None = None
+    duration: float
+    n_points: int
+
+
+class ExecutionFinished(Event):
+    TYPE: ClassVar[str] = "ExecutionFinished"
+    execution_id: str
+    rms_error_mm: float
+    max_error_mm: float
+    duration: float
+
+
+class ExecutionAborted(Event):
+    TYPE: ClassVar[str] = "ExecutionAborted"
+    execution_id: str
+    reason: str
+
+
+class ExecutionRejected(Event):
+    TYPE: ClassVar[str] = "ExecutionRejected"
+    execution_id: str
+    reasons: list[str]
+
+
+class EStopTriggered(Event):
+    TYPE: ClassVar[str] = "EStopTriggered"
+    source: str
+    reason: str = ""
+
+
+class ErrorEvent(Event):
+    """Something invalid arrived or failed; the process that saw it keeps running."""
+
+    TYPE: ClassVar[str] = "ErrorEvent"
+    source: str  # the service that saw it
+    key: str = ""
+    kind: str  # e.g. "decode", "validation", "handler", "version"
+    error: str
+
+
+class ServiceStatus(Message):
+    TYPE: ClassVar[str] = "ServiceStatus"
+    service: str
+    uptime: float
+    received: int = 0
+    invalid: int = 0
+    dropped: int = 0
+    published: int = 0
