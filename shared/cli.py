@@ -18,12 +18,13 @@ from collections.abc import Sequence
 
 # Modules whose ``register`` adds commands, in the order they appear in ``--help``.
 COMMAND_MODULES: tuple[str, ...] = (
-    "services.stack.cli",  # demo, up, router, bus, eval, view, retrain
+    "services.stack.cli",  # demo, up, router, bus, eval, retrain
     "services.robot.cli",  # robot, estop
     "services.perception.cli",  # perception, calibrate, scene
     "services.skills.cli",  # skills
     "services.agent.cli",  # agent, chat, say
     "services.recorder.cli",  # recorder, recordings, replay
+    "services.viewer.cli",  # view
 )
 
 
