@@ -48,6 +48,10 @@ class Keys:
     def events_all(self) -> str:
         return f"{ROOT}/{self.robot_id}/events/*"
 
+    def foxglove(self, topic: str) -> str:
+        """MCAP topic (not a bus key) of a Foxglove well-known-schema view, e.g. ``tf``."""
+        return f"{ROOT}/{self.robot_id}/foxglove/{topic}"
+
     # -- robot ----------------------------------------------------------------------------
     @property
     def robot_state(self) -> str:

@@ -1,0 +1,212 @@
+"""The event store's logic, without a bus: route envelopes into one MCAP file per episode.
+
+An ``EpisodeStarted`` event opens ``<dir>/<UTC stamp>_<kind>_<episode_id>.mcap`` and the
+matching ``EpisodeStopped`` closes it; a new ``EpisodeStarted`` while one is open closes the
+old one as ``interrupted``. Everything outside an episode goes to a session file
+``<dir>/<UTC stamp>_session.mcap`` opened on first use. The service (``service.py``) feeds
+this from the bus; tests and tools can feed it directly.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import re
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from shared import codec
+from shared.eventlog import EPISODE_METADATA, EpisodeWriter, read_messages, summarize
+from shared.messages import (
+    Envelope,
+    EpisodeInfo,
+    EpisodeStarted,
+    EpisodeStopped,
+    Message,
+    ReadEpisodeReply,
+    ReadEpisodeRequest,
+)
+
+log = logging.getLogger(__name__)
+
+_SAFE = re.compile(r"[^A-Za-z0-9_.-]+")
+
+
+def _stamp(t: float) -> str:
+    return time.strftime("%Y%m%dT%H%M%S", time.gmtime(t)) + f"{t % 1:.3f}"[1:].replace(".", "_")
+
+
+def safe_name(text: str) -> str:
+    """A file-name-safe form of an id (ids come from the bus: never trust them as paths)."""
+    return _SAFE.sub("-", text)[:80] or "unnamed"
+
+
+class Recorder:
+    """Writes what it is given into episode and session files under ``directory``."""
+
+    def __init__(
+        self, directory: str | os.PathLike[str], *, flush_period: float = 0.5, foxglove: bool = True
+    ) -> None:
+        self.directory = Path(directory)
+        self.directory.mkdir(parents=True, exist_ok=True)
+        self.flush_period = flush_period
+        self.foxglove = foxglove
+        self._lock = threading.RLock()
+        self.episode: EpisodeWriter | None = None
+        self.episode_id: str | None = None
+        self.session: EpisodeWriter | None = None
+        self.written = 0
+        self._summaries: dict[Path, tuple[float, int, dict[str, Any]]] = {}
+
+    # -- writing ----------------------------------------------------------------------------
+    def _open(self, name: str, episode: dict[str, Any]) -> EpisodeWriter:
+        path = self.directory / name
+        n = 1
+        while path.exists():
+            path = self.directory / f"{Path(name).stem}-{n}.mcap"
+            n += 1
+        log.info("recording %s", path)
+        return EpisodeWriter(path, episode=episode, flush_period=self.flush_period, foxglove=self.foxglove)
+
+    def record(
+        self,
+        key: str,
+        raw: bytes,
+        *,
+        envelope: Envelope | None = None,
+        message: Message | None = None,
+        log_time: float | None = None,
+    ) -> None:
+        """Write one envelope (already validated by the caller, or decoded here)."""
+        if envelope is None:
+            envelope = codec.decode_envelope(raw)
+        if message is None:
+            message = codec.message_from_envelope(envelope)
+        t = time.time() if log_time is None else log_time
+        with self._lock:
+            if isinstance(message, EpisodeStarted):
+                if self.episode is not None:
+                    self._close_episode(
+                        {"outcome": "interrupted", "reason": f"episode {message.episode_id} started"}
+                    )
+                kind = message.kind
+                self.episode = self._open(
+                    f"{_stamp(t)}_{kind}_{safe_name(message.episode_id)}.mcap",
+                    {
+                        "episode_id": message.episode_id,
+                        "kind": kind,
+                        "task": message.task,
+                        "skill": message.skill,
+                        "start": f"{t:.6f}",
+                    },
+                )
+                self.episode_id = message.episode_id
+                self.episode.write_raw(key, raw, log_time=t, envelope=envelope, message=message)
+            elif (
+                isinstance(message, EpisodeStopped)
+                and self.episode is not None
+                and message.episode_id == self.episode_id
+            ):
+                self.episode.write_raw(key, raw, log_time=t, envelope=envelope, message=message)
+                self._close_episode({"outcome": message.outcome, "reason": message.reason, "end": f"{t:.6f}"})
+            else:
+                writer = self.episode if self.episode is not None else self._session()
+                writer.write_raw(key, raw, log_time=t, envelope=envelope, message=message)
+            self.written += 1
+
+    def _session(self) -> EpisodeWriter:
+        if self.session is None:
+            t = time.time()
+            stamp = _stamp(t)
+            self.session = self._open(
+                f"{stamp}_session.mcap",
+                {"episode_id": f"session_{stamp}", "kind": "session", "start": f"{t:.6f}"},
+            )
+        return self.session
+
+    def _close_episode(self, end: dict[str, Any]) -> None:
+        if self.episode is not None:
+            self.episode.close(end=end)
+            log.info("closed %s (%d messages, %s)", self.episode.path, self.episode.count, end.get("outcome"))
+        self.episode = None
+        self.episode_id = None
+
+    def flush(self) -> None:
+        with self._lock:
+            for w in (self.episode, self.session):
+                if w is not None:
+                    w.flush()
+
+    def close(self) -> None:
+        with self._lock:
+            if self.episode is not None:
+                self._close_episode({"outcome": "interrupted", "reason": "recorder stopped"})
+            if self.session is not None:
+                self.session.close()
+                self.session = None
+
+    # -- reading ----------------------------------------------------------------------------
+    def _summary(self, path: Path) -> dict[str, Any]:
+        st = path.stat()
+        cached = self._summaries.get(path)
+        if cached is not None and cached[0] == st.st_mtime and cached[1] == st.st_size:
+            return cached[2]
+        s = summarize(path)
+        self._summaries[path] = (st.st_mtime, st.st_size, s)
+        return s
+
+    def episodes(self) -> list[EpisodeInfo]:
+        """Every recording in the directory (including ones being written and crashed ones)."""
+        self.flush()
+        out = []
+        for path in sorted(self.directory.glob("*.mcap")):
+            try:
+                s = self._summary(path)
+            except (OSError, ValueError) as exc:
+                log.warning("cannot read %s: %s", path, exc)
+                continue
+            out.append(info_from_summary(path, s))
+        return out
+
+    def find(self, episode_id: str) -> Path:
+        for info in self.episodes():
+            if info.episode_id == episode_id or Path(info.path).stem == episode_id:
+                return Path(info.path)
+        raise KeyError(f"no recording of episode {episode_id!r} in {self.directory}")
+
+    def read(self, request: ReadEpisodeRequest) -> ReadEpisodeReply:
+        path = self.find(request.episode_id)
+        messages: list[dict[str, Any]] = []
+        truncated = False
+        for logged in read_messages(path, types=request.types or None):
+            if len(messages) >= request.limit:
+                truncated = True
+                break
+            messages.append(
+                {
+                    "key": logged.key,
+                    "type": logged.type,
+                    "log_time": logged.log_time,
+                    "payload": logged.message.model_dump(mode="python", by_alias=True),
+                }
+            )
+        return ReadEpisodeReply(messages=messages, truncated=truncated)
+
+
+def info_from_summary(path: Path, s: dict[str, Any]) -> EpisodeInfo:
+    ep = s.get("episode") or {}
+    return EpisodeInfo(
+        episode_id=ep.get("episode_id", path.stem),
+        path=str(path),
+        kind=ep.get("kind", "unknown"),
+        task=ep.get("task"),
+        start=s.get("start"),
+        end=s.get("end_time"),
+        messages=int(s.get("messages", 0)),
+        complete=bool(s.get("complete")),
+    )
+
+
+__all__ = ["EPISODE_METADATA", "Recorder", "info_from_summary", "safe_name"]

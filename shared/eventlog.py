@@ -1,0 +1,791 @@
+"""The event log on disk: bus envelopes in MCAP files, and the readers that get them back.
+
+Why MCAP: one self-describing, chunked, indexed file per episode that Foxglove and rerun
+open directly, that survives a crash chunk by chunk, and that training can be rebuilt from.
+
+Layout of a file written here:
+
+- one channel per (key expression, message type), topic = the key, schema = the JSON schema
+  of the envelope with the pydantic model as payload (``jsonschema``), message encoding
+  ``msgpack``; every record's data is the envelope exactly as it travelled on the bus (so
+  replay republishes the original bytes);
+- Foxglove well-known schema channels (JSON): ``.../foxglove/ee_pose`` (``foxglove.PoseInFrame``),
+  ``.../foxglove/tf`` (``foxglove.FrameTransforms``: base→ee, base→objects),
+  ``.../foxglove/objects`` (``foxglove.SceneUpdate``: object boxes with labels),
+  ``.../foxglove/trajectory`` and ``.../foxglove/demonstration`` (``foxglove.PosesInFrame``);
+- metadata record ``skillweave.episode`` (episode id, kind, task, start) when given.
+
+Chunks are closed and flushed to the OS at least every ``flush_period`` (0.5 s), so a writer
+killed with SIGKILL loses at most that much; :func:`repair` turns such a file into a valid one.
+
+Usage without a bus (e.g. ``robot teach`` when no recorder runs)::
+
+    from shared.eventlog import EpisodeWriter, read_messages
+    with EpisodeWriter("recordings/demo.mcap", episode={"episode_id": eid, "kind": "demonstration"}) as w:
+        w.write_message(keys.event("EpisodeStarted"), started)
+        w.write_message(keys.robot_state, state)          # log time defaults to now
+    for logged in read_messages("recordings/demo.mcap"):
+        print(logged.key, logged.type, logged.log_time, logged.message)
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import threading
+import time
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from mcap.exceptions import McapError
+from mcap.reader import make_reader
+from mcap.records import Channel as McapChannel
+from mcap.records import Message as McapMessage
+from mcap.records import Metadata as McapMetadata
+from mcap.records import Schema as McapSchema
+from mcap.records import Statistics as McapStatistics
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from shared import codec
+from shared.keys import Keys
+from shared.messages import (
+    MESSAGE_TYPES,
+    DemonstrationRecorded,
+    Envelope,
+    EpisodeStarted,
+    Message,
+    PlanComputed,
+    RobotState,
+    Scene,
+    SceneObject,
+)
+
+log = logging.getLogger(__name__)
+
+MESSAGE_ENCODING = "msgpack"
+FOXGLOVE_ENCODING = "json"
+EPISODE_METADATA = "skillweave.episode"
+EPISODE_END_METADATA = "skillweave.episode_end"
+BASE_FRAME = "base"
+EE_FRAME = "ee"
+PROFILE = "skillweave"
+
+# ---------------------------------------------------------------------------------------
+# Schemas
+# ---------------------------------------------------------------------------------------
+
+_schema_cache: dict[str, bytes] = {}
+
+
+def envelope_schema(type_name: str) -> bytes:
+    """JSON schema of an envelope whose payload is ``type_name`` (bytes, cached)."""
+    cached = _schema_cache.get(type_name)
+    if cached is not None:
+        return cached
+    cls = MESSAGE_TYPES.get(type_name)
+    payload: dict[str, Any] = {"type": "object"}
+    if cls is not None:
+        try:
+            payload = cls.model_json_schema()
+        except Exception as exc:  # noqa: BLE001 - a schema we cannot express must not stop recording
+            log.warning("no JSON schema for %s: %s", type_name, exc)
+    schema = {
+        "title": type_name,
+        "description": "skillweave envelope (msgpack; numpy arrays: ext type 1, [dtype, shape] + raw bytes)",
+        "type": "object",
+        "properties": {
+            "type": {"type": "string", "const": type_name},
+            "version": {"type": "integer"},
+            "id": {"type": "string"},
+            "created": {"type": "number"},
+            "source": {"type": "string"},
+            "payload": payload,
+        },
+        "required": ["type", "version", "id", "created", "source", "payload"],
+    }
+    data = json.dumps(schema).encode()
+    _schema_cache[type_name] = data
+    return data
+
+
+_TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
+_VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
+_QUAT = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}}
+_POSE = {"type": "object", "properties": {"position": _VEC3, "orientation": _QUAT}}
+_COLOR = {"type": "object", "properties": {k: {"type": "number"} for k in "rgba"}}
+_FRAME_TRANSFORM = {
+    "title": "foxglove.FrameTransform",
+    "type": "object",
+    "properties": {
+        "timestamp": _TIME,
+        "parent_frame_id": {"type": "string"},
+        "child_frame_id": {"type": "string"},
+        "translation": _VEC3,
+        "rotation": _QUAT,
+    },
+}
+FOXGLOVE_SCHEMAS: dict[str, dict[str, Any]] = {
+    "foxglove.PoseInFrame": {
+        "title": "foxglove.PoseInFrame",
+        "type": "object",
+        "properties": {"timestamp": _TIME, "frame_id": {"type": "string"}, "pose": _POSE},
+    },
+    "foxglove.PosesInFrame": {
+        "title": "foxglove.PosesInFrame",
+        "type": "object",
+        "properties": {
+            "timestamp": _TIME,
+            "frame_id": {"type": "string"},
+            "poses": {"type": "array", "items": _POSE},
+        },
+    },
+    "foxglove.FrameTransform": _FRAME_TRANSFORM,
+    "foxglove.FrameTransforms": {
+        "title": "foxglove.FrameTransforms",
+        "type": "object",
+        "properties": {"transforms": {"type": "array", "items": _FRAME_TRANSFORM}},
+    },
+    "foxglove.SceneUpdate": {
+        "title": "foxglove.SceneUpdate",
+        "type": "object",
+        "properties": {
+            "deletions": {"type": "array"},
+            "entities": {
+                "type": "array",
+                "items": {
+                    "type": "object",
+                    "properties": {
+                        "timestamp": _TIME,
+                        "frame_id": {"type": "string"},
+                        "id": {"type": "string"},
+                        "lifetime": _TIME,
+                        "frame_locked": {"type": "boolean"},
+                        "cubes": {
+                            "type": "array",
+                            "items": {
+                                "type": "object",
+                                "properties": {"pose": _POSE, "size": _VEC3, "color": _COLOR},
+                            },
+                        },
+                        "texts": {"type": "array"},
+                    },
+                },
+            },
+        },
+    },
+}
+
+# ---------------------------------------------------------------------------------------
+# Foxglove views of skillweave messages
+# ---------------------------------------------------------------------------------------
+
+
+def _ts(t: float) -> dict[str, int]:
+    sec = int(math.floor(t))
+    return {"sec": sec, "nsec": int(round((t - sec) * 1e9)) % 1_000_000_000}
+
+
+def _pose(p: np.ndarray) -> dict[str, Any]:
+    return {
+        "position": {"x": float(p[0]), "y": float(p[1]), "z": float(p[2])},
+        "orientation": {"x": float(p[3]), "y": float(p[4]), "z": float(p[5]), "w": float(p[6])},
+    }
+
+
+def _transform(t: float, child: str, p: np.ndarray, parent: str = BASE_FRAME) -> dict[str, Any]:
+    return {
+        "timestamp": _ts(t),
+        "parent_frame_id": parent,
+        "child_frame_id": child,
+        "translation": {"x": float(p[0]), "y": float(p[1]), "z": float(p[2])},
+        "rotation": {"x": float(p[3]), "y": float(p[4]), "z": float(p[5]), "w": float(p[6])},
+    }
+
+
+def _scene_views(keys: Keys, t: float, objects: list[SceneObject]) -> list[tuple[str, str, dict[str, Any]]]:
+    if not objects:
+        return []
+    tf = {"transforms": [_transform(t, o.name, o.pose) for o in objects]}
+    entities = []
+    for o in objects:
+        box_pose = np.array(o.pose, dtype=float).copy()
+        entities.append(
+            {
+                "timestamp": _ts(t),
+                "frame_id": BASE_FRAME,
+                "id": o.name,
+                "lifetime": {"sec": 0, "nsec": 0},
+                "frame_locked": False,
+                "metadata": [{"key": "class", "value": o.object_class}],
+                "arrows": [],
+                "spheres": [],
+                "cylinders": [],
+                "lines": [],
+                "triangles": [],
+                "models": [],
+                "cubes": [
+                    {
+                        "pose": _pose(box_pose),
+                        "size": {"x": float(o.size[0]), "y": float(o.size[1]), "z": float(o.size[2])},
+                        "color": {"r": 0.2, "g": 0.6, "b": 1.0, "a": 0.4},
+                    }
+                ],
+                "texts": [
+                    {
+                        "pose": _pose(box_pose),
+                        "billboard": True,
+                        "font_size": 14.0,
+                        "scale_invariant": True,
+                        "color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0},
+                        "text": o.name,
+                    }
+                ],
+            }
+        )
+    return [
+        (keys.foxglove("tf"), "foxglove.FrameTransforms", tf),
+        (keys.foxglove("objects"), "foxglove.SceneUpdate", {"deletions": [], "entities": entities}),
+    ]
+
+
+def _path(t: float, poses: np.ndarray, max_poses: int = 500) -> dict[str, Any]:
+    step = max(1, int(math.ceil(len(poses) / max_poses)))
+    picked = poses[::step]
+    if len(poses) and step > 1 and not np.array_equal(picked[-1], poses[-1]):
+        picked = np.vstack([picked, poses[-1:]])
+    return {"timestamp": _ts(t), "frame_id": BASE_FRAME, "poses": [_pose(p) for p in picked]}
+
+
+def foxglove_views(key: str, message: Message, t: float) -> list[tuple[str, str, dict[str, Any]]]:
+    """(topic, well-known schema name, JSON document) views of a message for Foxglove/rerun."""
+    parts = key.split("/")
+    keys = Keys(parts[1] if len(parts) > 1 else "arm0")
+    if isinstance(message, RobotState):
+        return [
+            (
+                keys.foxglove("ee_pose"),
+                "foxglove.PoseInFrame",
+                {"timestamp": _ts(t), "frame_id": BASE_FRAME, "pose": _pose(message.ee_pose)},
+            ),
+            (
+                keys.foxglove("tf"),
+                "foxglove.FrameTransforms",
+                {"transforms": [_transform(t, EE_FRAME, message.ee_pose)]},
+            ),
+        ]
+    if isinstance(message, Scene):
+        return _scene_views(keys, t, message.objects)
+    if isinstance(message, EpisodeStarted):
+        return _scene_views(keys, t, message.scene.objects) if message.scene else []
+    if isinstance(message, DemonstrationRecorded):
+        views = [(keys.foxglove("demonstration"), "foxglove.PosesInFrame", _path(t, message.pose))]
+        if message.scene is not None:
+            views += _scene_views(keys, t, message.scene.objects)
+        return views
+    if isinstance(message, PlanComputed):
+        tf = {"transforms": [_transform(t, f.name, f.pose) for f in message.frames]}
+        return [
+            (keys.foxglove("trajectory"), "foxglove.PosesInFrame", _path(t, message.trajectory.pose)),
+            (keys.foxglove("tf"), "foxglove.FrameTransforms", tf),
+        ]
+    return []
+
+
+# ---------------------------------------------------------------------------------------
+# Writing
+# ---------------------------------------------------------------------------------------
+
+
+class EpisodeWriter:
+    """Append bus envelopes to one MCAP file; thread-safe; flushes at least every ``flush_period``.
+
+    ``episode`` (strings) goes into a ``skillweave.episode`` metadata record at the start.
+    Call :meth:`close` (or use ``with``) to write the index and summary; a file whose writer
+    died without closing can be fixed with :func:`repair`.
+    """
+
+    def __init__(
+        self,
+        path: str | os.PathLike[str],
+        *,
+        episode: dict[str, Any] | None = None,
+        flush_period: float = 0.5,
+        foxglove: bool = True,
+        chunk_size: int = 1024 * 1024,
+        compression: str = "zstd",
+        foxglove_rate: float = 100.0,
+    ) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._file = open(self.path, "wb")  # noqa: SIM115 - closed in close()
+        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4, "none": CompressionType.NONE}[
+            compression
+        ]
+        self._writer = Writer(self._file, chunk_size=chunk_size, compression=comp)
+        self._writer.start(profile=PROFILE, library="skillweave")
+        self._lock = threading.Lock()
+        self._schemas: dict[tuple[str, str], int] = {}
+        self._channels: dict[tuple[str, str, str], int] = {}
+        self._sequence: dict[int, int] = {}
+        self._foxglove = foxglove
+        #: Foxglove views of a high-rate stream are thinned to this rate (the envelopes never are).
+        self._view_period = 1.0 / foxglove_rate if foxglove_rate > 0 else 0.0
+        self._view_last: dict[str, float] = {}
+        self.flush_period = flush_period
+        self.count = 0  # envelopes written (Foxglove views not counted)
+        self.first_log_time: float | None = None
+        self.last_log_time: float | None = None
+        self._dirty = False
+        self._last_flush = time.monotonic()
+        self.closed = False
+        self.episode = {k: str(v) for k, v in (episode or {}).items() if v is not None}
+        if self.episode:
+            self._writer.add_metadata(EPISODE_METADATA, self.episode)
+        self._file.flush()
+        self._stop = threading.Event()
+        self._flusher = threading.Thread(
+            target=self._flush_loop, name=f"mcap-flush:{self.path.name}", daemon=True
+        )
+        self._flusher.start()
+
+    # -- channels ---------------------------------------------------------------------------
+    def _schema_id(self, name: str, encoding: str, data: bytes) -> int:
+        sid = self._schemas.get((name, encoding))
+        if sid is None:
+            sid = self._writer.register_schema(name=name, encoding=encoding, data=data)
+            self._schemas[(name, encoding)] = sid
+        return sid
+
+    def _channel_id(self, topic: str, type_name: str, encoding: str) -> int:
+        cid = self._channels.get((topic, type_name, encoding))
+        if cid is None:
+            if encoding == MESSAGE_ENCODING:
+                sid = self._schema_id(type_name, "jsonschema", envelope_schema(type_name))
+                cls = MESSAGE_TYPES.get(type_name)
+                meta = {"type": type_name, "version": str(cls.VERSION if cls else "")}
+            else:
+                sid = self._schema_id(
+                    type_name, "jsonschema", json.dumps(FOXGLOVE_SCHEMAS[type_name]).encode()
+                )
+                meta = {"view": "foxglove"}
+            cid = self._writer.register_channel(
+                topic=topic, message_encoding=encoding, schema_id=sid, metadata=meta
+            )
+            self._channels[(topic, type_name, encoding)] = cid
+        return cid
+
+    # -- writing ----------------------------------------------------------------------------
+    def write_raw(
+        self,
+        key: str,
+        raw: bytes,
+        *,
+        log_time: float | None = None,
+        envelope: Envelope | None = None,
+        message: Message | None = None,
+    ) -> None:
+        """Write an encoded envelope. Invalid bytes raise :class:`codec.DecodeError` (nothing written)."""
+        if envelope is None:
+            envelope = codec.decode_envelope(raw)
+        if message is None and self._foxglove:
+            try:
+                message = codec.message_from_envelope(envelope)
+            except codec.DecodeError:
+                message = None
+        t = time.time() if log_time is None else log_time
+        log_ns = int(t * 1e9)
+        pub_ns = int(envelope.created * 1e9)
+        views: list[tuple[str, str, dict[str, Any]]] = []
+        throttle = f"{key}|{envelope.type}"  # views are thinned per source stream
+        if self._foxglove and message is not None:
+            if t - self._view_last.get(throttle, -math.inf) >= self._view_period:
+                views = foxglove_views(key, message, t)
+        with self._lock:
+            if self.closed:
+                raise ValueError(f"{self.path} is closed")
+            cid = self._channel_id(key, envelope.type, MESSAGE_ENCODING)
+            seq = self._sequence.get(cid, 0)
+            self._sequence[cid] = seq + 1
+            self._writer.add_message(
+                channel_id=cid, log_time=log_ns, data=raw, publish_time=pub_ns, sequence=seq
+            )
+            if views:
+                self._view_last[throttle] = t
+            for topic, schema_name, doc in views:
+                vid = self._channel_id(topic, schema_name, FOXGLOVE_ENCODING)
+                self._writer.add_message(
+                    channel_id=vid, log_time=log_ns, data=json.dumps(doc).encode(), publish_time=pub_ns
+                )
+            self.count += 1
+            if self.first_log_time is None:
+                self.first_log_time = t
+            self.last_log_time = t
+            self._dirty = True
+            if time.monotonic() - self._last_flush >= self.flush_period:
+                self._flush_locked()
+
+    def write_message(
+        self, key: str, message: Message, *, log_time: float | None = None, source: str = ""
+    ) -> None:
+        """Encode a message in an envelope and write it."""
+        raw = codec.encode(message, source=source)
+        self.write_raw(key, raw, log_time=log_time, message=message)
+
+    def _flush_locked(self) -> None:
+        self._writer.flush()  # closes the open chunk and flushes the stream to the OS
+        self._dirty = False
+        self._last_flush = time.monotonic()
+
+    def flush(self) -> None:
+        with self._lock:
+            if not self.closed:
+                self._flush_locked()
+
+    def _flush_loop(self) -> None:
+        while not self._stop.wait(self.flush_period / 2):
+            with self._lock:
+                if self.closed:
+                    return
+                if self._dirty and time.monotonic() - self._last_flush >= self.flush_period:
+                    self._flush_locked()
+
+    def close(self, end: dict[str, Any] | None = None) -> None:
+        """Finish the file (index, summary); ``end`` goes into a ``skillweave.episode_end`` record."""
+        with self._lock:
+            if self.closed:
+                return
+            if end:
+                self._writer.add_metadata(
+                    EPISODE_END_METADATA, {k: str(v) for k, v in end.items() if v is not None}
+                )
+            self._writer.finish()
+            self._file.close()
+            self.closed = True
+        self._stop.set()
+
+    def __enter__(self) -> EpisodeWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# ---------------------------------------------------------------------------------------
+# Reading
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass
+class LoggedMessage:
+    """One envelope read back from a file."""
+
+    key: str
+    type: str
+    log_time: float  # unix seconds at the recorder
+    publish_time: float  # envelope creation time at the sender
+    raw: bytes
+    _message: Message | None = field(default=None, repr=False)
+
+    @property
+    def envelope(self) -> Envelope:
+        return codec.decode_envelope(self.raw)
+
+    @property
+    def message(self) -> Message:
+        """Decoded and validated (raises :class:`codec.DecodeError` for an invalid record)."""
+        if self._message is None:
+            self._message = codec.decode(self.raw)
+        return self._message
+
+
+@dataclass
+class FileContents:
+    """Everything a tolerant read of one file found."""
+
+    schemas: dict[int, McapSchema]
+    channels: dict[int, McapChannel]
+    messages: list[McapMessage]
+    metadata: list[McapMetadata]
+    complete: bool  # footer reached: the writer closed the file
+    error: str | None  # why reading stopped early, if it did
+    statistics: McapStatistics | None = None
+
+
+def read_records(path: str | os.PathLike[str]) -> FileContents:
+    """Read every complete record in file order, stopping quietly at a truncated/corrupt tail.
+
+    Works on files whose writer was killed: complete chunks are recovered, the partial one
+    (and anything after a CRC mismatch) is dropped.
+    """
+    schemas: dict[int, McapSchema] = {}
+    channels: dict[int, McapChannel] = {}
+    messages: list[McapMessage] = []
+    metadata: list[McapMetadata] = []
+    complete = False
+    error: str | None = None
+    stats: McapStatistics | None = None
+    with open(path, "rb") as f:
+        reader = StreamReader(f, validate_crcs=True, record_size_limit=1 << 31)
+        try:
+            for rec in reader.records:
+                if isinstance(rec, McapMessage):
+                    messages.append(rec)
+                elif isinstance(rec, McapChannel):
+                    channels[rec.id] = rec
+                elif isinstance(rec, McapSchema):
+                    schemas[rec.id] = rec
+                elif isinstance(rec, McapMetadata):
+                    metadata.append(rec)
+                elif isinstance(rec, McapStatistics):
+                    stats = rec
+            complete = True
+        except (McapError, ValueError, EOFError, OSError, KeyError) as exc:
+            error = f"{type(exc).__name__}: {exc}" if str(exc) else type(exc).__name__
+        except Exception as exc:  # noqa: BLE001 - zstd/struct errors of a torn tail
+            error = f"{type(exc).__name__}: {exc}"
+    return FileContents(schemas, channels, messages, metadata, complete, error, stats)
+
+
+def read_envelopes(
+    path: str | os.PathLike[str], *, types: Iterable[str] | None = None, keys: Iterable[str] | None = None
+) -> Iterator[LoggedMessage]:
+    """Yield the file's bus envelopes in log-time order (Foxglove view channels skipped).
+
+    Reads complete files through their index and crashed ones tolerantly (see :func:`read_records`).
+    """
+    want_types = set(types) if types else None
+    want_keys = set(keys) if keys else None
+
+    def keep(ch: McapChannel) -> bool:
+        if ch.message_encoding != MESSAGE_ENCODING:
+            return False
+        t = ch.metadata.get("type", "")
+        return (want_types is None or t in want_types) and (want_keys is None or ch.topic in want_keys)
+
+    indexed = False
+    try:
+        with open(path, "rb") as f:
+            reader = make_reader(f)
+            summary = reader.get_summary()
+            if summary is not None and summary.chunk_indexes:
+                indexed = True
+                topics = [ch.topic for ch in summary.channels.values() if keep(ch)]
+                if not topics:
+                    return
+                for _schema, ch, msg in reader.iter_messages(topics=topics, log_time_order=True):
+                    if keep(ch):
+                        yield _logged(ch, msg)
+                return
+    except (McapError, ValueError, EOFError, OSError, KeyError):
+        if indexed:
+            raise
+    contents = read_records(path)
+    rows: list[tuple[McapMessage, McapChannel]] = []
+    for m in contents.messages:
+        channel = contents.channels.get(m.channel_id)
+        if channel is not None and keep(channel):
+            rows.append((m, channel))
+    rows.sort(key=lambda r: r[0].log_time)  # stable: equal times keep file order
+    for msg, ch in rows:
+        yield _logged(ch, msg)
+
+
+def _logged(ch: McapChannel, msg: McapMessage) -> LoggedMessage:
+    return LoggedMessage(
+        key=ch.topic,
+        type=ch.metadata.get("type", ""),
+        log_time=msg.log_time / 1e9,
+        publish_time=msg.publish_time / 1e9,
+        raw=bytes(msg.data),
+    )
+
+
+def read_messages(
+    path: str | os.PathLike[str], *, types: Iterable[str] | None = None, skip_invalid: bool = True
+) -> Iterator[LoggedMessage]:
+    """Like :func:`read_envelopes`, with ``.message`` decoded; invalid records skipped (logged)."""
+    for logged in read_envelopes(path, types=types):
+        try:
+            _ = logged.message
+        except codec.DecodeError as exc:
+            if not skip_invalid:
+                raise
+            log.warning("%s: skipping invalid %s on %s: %s", path, logged.type, logged.key, exc)
+            continue
+        yield logged
+
+
+def recording_files(paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str]]) -> list[Path]:
+    """MCAP files from files and/or directories (searched recursively), sorted by name."""
+    if isinstance(paths, (str, os.PathLike)):
+        paths = [paths]
+    out: list[Path] = []
+    for p in paths:
+        p = Path(p)
+        if p.is_dir():
+            out.extend(sorted(p.rglob("*.mcap")))
+        elif p.exists():
+            out.append(p)
+        else:
+            raise FileNotFoundError(f"no such recording file or directory: {p}")
+    return out
+
+
+def load_demonstrations(
+    paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str]], *, task: str | None = None
+) -> list[DemonstrationRecorded]:
+    """Every valid ``DemonstrationRecorded`` event in the recordings (files or directories).
+
+    Sorted by log time; duplicates of one episode id (e.g. a file and its repaired copy)
+    are kept once. ``task`` filters by task name. Crashed files are read tolerantly.
+    """
+    found: list[tuple[float, DemonstrationRecorded]] = []
+    seen: set[str] = set()
+    for path in recording_files(paths):
+        for logged in read_messages(path, types=[DemonstrationRecorded.TYPE]):
+            demo = logged.message
+            assert isinstance(demo, DemonstrationRecorded)
+            if task is not None and demo.task != task:
+                continue
+            ident = f"{demo.episode_id}:{logged.envelope.id}"
+            if ident in seen:
+                continue
+            seen.add(ident)
+            found.append((logged.log_time, demo))
+    found.sort(key=lambda x: x[0])
+    return [d for _, d in found]
+
+
+# ---------------------------------------------------------------------------------------
+# Summaries and repair
+# ---------------------------------------------------------------------------------------
+
+
+def summarize(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """Channels with counts, time span, episode metadata, whether the file was closed cleanly."""
+    contents = read_records(path)
+    counts: dict[int, int] = {}
+    t_min = t_max = None
+    for m in contents.messages:
+        counts[m.channel_id] = counts.get(m.channel_id, 0) + 1
+        t_min = m.log_time if t_min is None else min(t_min, m.log_time)
+        t_max = m.log_time if t_max is None else max(t_max, m.log_time)
+    episode: dict[str, str] = {}
+    end: dict[str, str] = {}
+    for md in contents.metadata:
+        if md.name == EPISODE_METADATA:
+            episode = dict(md.metadata)
+        elif md.name == EPISODE_END_METADATA:
+            end = dict(md.metadata)
+    channels: list[dict[str, Any]] = []
+    for cid, ch in sorted(contents.channels.items()):
+        schema = contents.schemas.get(ch.schema_id)
+        channels.append(
+            {
+                "topic": ch.topic,
+                "schema": schema.name if schema else "",
+                "encoding": ch.message_encoding,
+                "messages": counts.get(cid, 0),
+            }
+        )
+    envelopes = sum(int(c["messages"]) for c in channels if c["encoding"] == MESSAGE_ENCODING)
+    return {
+        "path": str(path),
+        "bytes": os.path.getsize(path),
+        "complete": contents.complete,
+        "error": contents.error,
+        "episode": episode,
+        "end": end,
+        "messages": envelopes,
+        "records": len(contents.messages),
+        "start": t_min / 1e9 if t_min is not None else None,
+        "end_time": t_max / 1e9 if t_max is not None else None,
+        "duration": (t_max - t_min) / 1e9 if t_min is not None and t_max is not None else 0.0,
+        "channels": channels,
+    }
+
+
+@dataclass
+class RepairReport:
+    source: str
+    output: str
+    messages: int  # all records recovered, Foxglove views included
+    envelopes: int
+    channels: int
+    was_complete: bool
+    stopped_because: str | None
+    last_log_time: float | None
+
+
+def repair(source: str | os.PathLike[str], output: str | os.PathLike[str]) -> RepairReport:
+    """Write a valid, indexed MCAP with every complete record of ``source`` (which may be torn).
+
+    Raises ``ValueError`` for a file that is not MCAP at all, or ``FileNotFoundError``.
+    """
+    source, output = Path(source), Path(output)
+    if not source.exists():
+        raise FileNotFoundError(f"no such file: {source}")
+    if source.resolve() == output.resolve():
+        raise ValueError("repair writes a new file: give an output path other than the source")
+    with open(source, "rb") as f:
+        magic = f.read(8)
+    if magic != b"\x89MCAP0\r\n":
+        raise ValueError(f"{source} is not an MCAP file (bad magic {magic!r})")
+    contents = read_records(source)
+    output.parent.mkdir(parents=True, exist_ok=True)
+    tmp = output.with_name(output.name + ".tmp")
+    envelopes = 0
+    with open(tmp, "wb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD)
+        w.start(profile=PROFILE, library="skillweave repair")
+        schema_map: dict[int, int] = {}
+        for sid, s in contents.schemas.items():
+            schema_map[sid] = w.register_schema(name=s.name, encoding=s.encoding, data=s.data)
+        channel_map: dict[int, int] = {}
+        for cid, ch in contents.channels.items():
+            channel_map[cid] = w.register_channel(
+                topic=ch.topic,
+                message_encoding=ch.message_encoding,
+                schema_id=schema_map.get(ch.schema_id, 0),
+                metadata=ch.metadata,
+            )
+        envelope_channels = {
+            cid for cid, ch in contents.channels.items() if ch.message_encoding == MESSAGE_ENCODING
+        }
+        for md in contents.metadata:
+            w.add_metadata(md.name, dict(md.metadata))
+        last = None
+        for m in contents.messages:
+            if m.channel_id not in channel_map:
+                continue
+            w.add_message(
+                channel_id=channel_map[m.channel_id],
+                log_time=m.log_time,
+                data=m.data,
+                publish_time=m.publish_time,
+                sequence=m.sequence,
+            )
+            envelopes += m.channel_id in envelope_channels
+            last = m.log_time if last is None else max(last, m.log_time)
+        if not contents.complete:
+            w.add_metadata(
+                "skillweave.repair", {"source": str(source), "stopped_because": contents.error or ""}
+            )
+        w.finish()
+    os.replace(tmp, output)
+    return RepairReport(
+        str(source),
+        str(output),
+        len(contents.messages),
+        envelopes,
+        len(contents.channels),
+        contents.complete,
+        contents.error,
+        last / 1e9 if last is not None else None,
+    )
