@@ -1,0 +1,303 @@
+"""6D pose of an upright object from its partial point cloud: the upright-prior registration.
+
+Why an upright prior (measured, see the field notes): objects stand on the table, so the table
+plane fixes roll, pitch and height and leaves (x, y, yaw). Seeding yaw from the footprint's
+minimum-area rectangle (4 hypotheses for boxes, 1 for round objects, 12 for the mug) and running
+coarse-to-fine point-to-plane ICP in those three degrees of freedom is reliable; global feature
+registration (FPFH + RANSAC) flipped boxes and turned cans upside down, and ICP with no prior
+failed on half the objects. A last unconstrained open3d point-to-plane ICP step checks the
+upright assumption: if the object is really tilted (tipped over), its 6-DoF result is kept.
+
+Hypotheses are ranked by how much of the observed cloud the posed model explains minus how much
+of the model the camera sees *through* (free-space violation): a wrong yaw that fits the visible
+side but would stick out into space the camera sees empty is rejected.
+
+Frames: the *table frame* has z along the plane normal and its origin on the plane; all points
+here are in it. Poses are 4x4 object-to-table transforms.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+
+from services.perception.camera import CameraIntrinsics
+from services.perception.library import ObjectModel
+from shared.geometry import invert_transform, yaw_matrix
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class DepthView:
+    """What the camera saw, for free-space and occlusion checks of a posed model."""
+
+    depth: NDArray[np.float32]  # planar metric depth, 0 = no return
+    intrinsics: CameraIntrinsics
+    camera_in_table: FloatArray  # 4x4 camera (OpenCV axes) pose in the table frame
+
+
+@dataclass(frozen=True)
+class Visibility:
+    """How the camera's depth agrees with a posed model's camera-facing surface points."""
+
+    in_view: int  # camera-facing model points inside the image with a depth return
+    supported: int  # measured depth agrees with the model (within the margin)
+    violated: int  # the camera sees past where the model says a surface is
+    occluded: int  # something nearer hides the model point
+
+    @property
+    def violation(self) -> float:
+        return self.violated / self.in_view if self.in_view else 1.0
+
+    @property
+    def support(self) -> float:
+        return self.supported / self.in_view if self.in_view else 0.0
+
+    @property
+    def occlusion(self) -> float:
+        return self.occluded / self.in_view if self.in_view else 1.0
+
+
+@dataclass(frozen=True)
+class PoseFit:
+    """A posed model and how well it explains the observation."""
+
+    model: ObjectModel
+    transform: FloatArray  # 4x4 object -> table
+    fitness: float  # fraction of observed points within the inlier distance of the model
+    rmse: float  # RMS point-to-model distance of those inliers (m)
+    visibility: Visibility | None
+    score: float  # fitness - violation penalty (what ranks hypotheses)
+    upright: bool  # False when the final 6-DoF check found the object tilted
+    yaw_known: bool  # False when the yaw-fixing feature (mug handle) was not seen
+    explained: NDArray[np.bool_]  # per observed point: within the explain distance of the model
+
+    @property
+    def yaw(self) -> float:
+        return math.atan2(self.transform[1, 0], self.transform[0, 0])
+
+
+def upright_transform(x: float, y: float, yaw: float, z: float = 0.0) -> FloatArray:
+    T = np.eye(4)
+    T[:3, :3] = yaw_matrix(yaw)
+    T[:3, 3] = [x, y, z]
+    return T
+
+
+def footprint_rectangle(points: FloatArray) -> tuple[float, float, float, float, float]:
+    """Minimum-area rectangle of the points' xy: ``(cx, cy, width, length, angle_rad)``."""
+    (cx, cy), (w, h), ang = cv2.minAreaRect(points[:, :2].astype(np.float32))
+    return float(cx), float(cy), float(w), float(h), math.radians(float(ang))
+
+
+class UprightPoseEstimator:
+    """Fit one :class:`ObjectModel` to an observed cluster (table frame) by upright-prior ICP.
+
+    Parameters are the measured defaults: coarse-to-fine correspondence distances 20 → 10 → 5 mm,
+    at most ``max_points`` observed points during the hypothesis search.
+    """
+
+    def __init__(
+        self,
+        distances: tuple[float, ...] = (0.02, 0.01, 0.005),
+        iterations: int = 12,
+        inlier_distance: float = 0.005,
+        explain_distance: float = 0.008,
+        violation_margin: float = 0.012,
+        violation_weight: float = 1.0,
+        max_points: int = 400,
+        keep_best: int = 3,
+        tilt_check: bool = True,
+        tilt_tolerance_deg: float = 8.0,
+        seed: int = 0,
+    ) -> None:
+        if not distances or any(d <= 0 for d in distances):
+            raise ValueError("ICP distances must be positive")
+        self.distances = distances
+        self.iterations = iterations
+        self.inlier_distance = inlier_distance
+        self.explain_distance = explain_distance
+        self.violation_margin = violation_margin
+        self.violation_weight = violation_weight
+        self.max_points = max_points
+        self.keep_best = keep_best
+        self.tilt_check = tilt_check
+        self.tilt_tolerance_deg = tilt_tolerance_deg
+        self.rng = np.random.default_rng(seed)
+        self._trees: dict[str, cKDTree] = {}
+
+    # -- the 3-DoF (x, y, yaw) point-to-plane ICP ---------------------------------------------
+    def _tree(self, model: ObjectModel) -> cKDTree:
+        tree = self._trees.get(model.name)
+        if tree is None:
+            tree = cKDTree(model.points)
+            self._trees[model.name] = tree
+        return tree
+
+    def _icp(
+        self, model: ObjectModel, obs: FloatArray, T: FloatArray, max_dist: float, iterations: int
+    ) -> FloatArray:
+        tree = self._tree(model)
+        x, y = T[0, 3], T[1, 3]
+        yaw = math.atan2(T[1, 0], T[0, 0])
+        for _ in range(iterations):
+            c, s = math.cos(yaw), math.sin(yaw)
+            # observed points in the object frame
+            q = obs - [x, y, 0.0]
+            qo = np.stack([c * q[:, 0] + s * q[:, 1], -s * q[:, 0] + c * q[:, 1], q[:, 2]], axis=1)
+            dist, idx = tree.query(qo, distance_upper_bound=max_dist)
+            ok = np.isfinite(dist)
+            if ok.sum() < 6:
+                break
+            m = model.points[idx[ok]]
+            n = model.normals[idx[ok]]
+            p = obs[ok]
+            # model points and normals in the table frame under the current pose
+            mt = np.stack([c * m[:, 0] - s * m[:, 1] + x, s * m[:, 0] + c * m[:, 1] + y, m[:, 2]], axis=1)
+            nt = np.stack([c * n[:, 0] - s * n[:, 1], s * n[:, 0] + c * n[:, 1], n[:, 2]], axis=1)
+            r = np.sum(nt * (p - mt), axis=1)
+            # increment applied on the left: m -> Rz(dθ) m + dt
+            J = np.stack([nt[:, 0], nt[:, 1], nt[:, 1] * mt[:, 0] - nt[:, 0] * mt[:, 1]], axis=1)
+            w = 1.0 / np.maximum(1.0, np.abs(r) / (0.3 * max_dist))  # Huber-like weights
+            A = J.T @ (J * w[:, None]) + 1e-6 * np.eye(3)
+            b = J.T @ (w * r)
+            d = np.linalg.solve(A, b)
+            dth = float(np.clip(d[2], -0.3, 0.3))
+            cd, sd = math.cos(dth), math.sin(dth)
+            x, y = cd * x - sd * y + d[0], sd * x + cd * y + d[1]
+            yaw += dth
+            if abs(d[0]) + abs(d[1]) < 2e-5 and abs(dth) < 2e-4:
+                break
+        return upright_transform(x, y, yaw)
+
+    # -- scoring ------------------------------------------------------------------------------
+    def _residuals(self, model: ObjectModel, obs: FloatArray, T: FloatArray) -> FloatArray:
+        inv = invert_transform(T)
+        q = obs @ inv[:3, :3].T + inv[:3, 3]
+        dist, _ = self._tree(model).query(q)
+        return np.asarray(dist)
+
+    def visibility(self, model: ObjectModel, T: FloatArray, view: DepthView) -> Visibility:
+        """Compare the posed model's camera-facing points with the measured depth."""
+        cam_T = invert_transform(view.camera_in_table) @ T  # object -> camera
+        pts = model.points @ cam_T[:3, :3].T + cam_T[:3, 3]
+        nrm = model.normals @ cam_T[:3, :3].T
+        facing = np.sum(nrm * pts, axis=1) < 0.0
+        facing &= pts[:, 2] > 0.05
+        pts = pts[facing]
+        u, v = view.intrinsics.project(pts)
+        ui, vi = np.round(u).astype(np.int64), np.round(v).astype(np.int64)
+        inside = (ui >= 0) & (ui < view.intrinsics.width) & (vi >= 0) & (vi < view.intrinsics.height)
+        ui, vi, z = ui[inside], vi[inside], pts[inside, 2]
+        d = view.depth[vi, ui].astype(np.float64)
+        ret = d > 0
+        d, z = d[ret], z[ret]
+        margin = self.violation_margin
+        supported = int(np.sum(np.abs(d - z) <= margin))
+        violated = int(np.sum(d > z + margin))
+        occluded = int(np.sum(d < z - margin))
+        return Visibility(int(len(z)), supported, violated, occluded)
+
+    def _score(
+        self, model: ObjectModel, obs: FloatArray, T: FloatArray, view: DepthView | None
+    ) -> tuple[float, float, float, Visibility | None]:
+        res = self._residuals(model, obs, T)
+        inl = res < self.inlier_distance
+        fitness = float(inl.mean()) if len(res) else 0.0
+        rmse = float(np.sqrt(np.mean(res[inl] ** 2))) if inl.any() else math.inf
+        vis = self.visibility(model, T, view) if view is not None else None
+        score = fitness - (self.violation_weight * vis.violation if vis is not None else 0.0)
+        return score, fitness, rmse, vis
+
+    # -- the search ---------------------------------------------------------------------------
+    def fit(
+        self,
+        model: ObjectModel,
+        cluster: FloatArray,
+        view: DepthView | None = None,
+        seed_points: FloatArray | None = None,
+    ) -> PoseFit:
+        """Best pose of ``model`` for the observed ``cluster`` (N, 3) in the table frame.
+
+        ``seed_points`` (default: the cluster) give the footprint rectangle that seeds x, y and yaw;
+        the pipeline passes the points near the cluster's top, which outline the whole footprint
+        even when the camera sees only one side.
+        """
+        obs = np.asarray(cluster, dtype=np.float64)
+        if obs.ndim != 2 or obs.shape[1] != 3 or len(obs) < 6:
+            raise ValueError(f"need an (N >= 6, 3) cluster, got shape {obs.shape}")
+        if not np.all(np.isfinite(obs)):
+            raise ValueError("cluster contains NaN or infinite coordinates")
+        seed = obs if seed_points is None or len(seed_points) < 6 else seed_points
+        cx, cy, _, _, ang = footprint_rectangle(seed)
+        sub = obs
+        if len(obs) > self.max_points:
+            sub = obs[self.rng.choice(len(obs), self.max_points, replace=False)]
+        # hypotheses: coarse ICP from each, keep the best few, refine those
+        cands: list[tuple[float, FloatArray]] = []
+        for dyaw in model.yaw_hypotheses:
+            T = upright_transform(cx, cy, ang + dyaw)
+            T = self._icp(model, sub, T, self.distances[0], self.iterations)
+            s, _, _, vis = self._score(model, sub, T, view)
+            cands.append((s, T))
+        cands.sort(key=lambda c: -c[0])
+        best: tuple[float, FloatArray] | None = None
+        for _, T in cands[: self.keep_best]:
+            for dist in self.distances[1:]:
+                T = self._icp(model, sub, T, dist, self.iterations)
+            s, _, _, _ = self._score(model, sub, T, view)
+            if best is None or s > best[0]:
+                best = (s, T)
+        assert best is not None
+        T = self._icp(model, obs, best[1], self.distances[-1], self.iterations)
+        upright = True
+        if self.tilt_check:
+            T, upright = self._tilt_check(model, obs, T)
+        score, fitness, rmse, vis = self._score(model, obs, T, view)
+        explained = self._residuals(model, obs, T) < self.explain_distance
+        yaw_known = self._yaw_known(model, T, view)
+        return PoseFit(model, T, fitness, rmse, vis, score, upright, yaw_known, explained)
+
+    def _tilt_check(self, model: ObjectModel, obs: FloatArray, T: FloatArray) -> tuple[FloatArray, bool]:
+        """Unconstrained point-to-plane ICP (open3d); keep it only if it finds a real tilt."""
+        import open3d as o3d
+
+        src = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(obs))
+        tgt = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(model.points))
+        tgt.normals = o3d.utility.Vector3dVector(model.normals)
+        est = o3d.pipelines.registration.TransformationEstimationPointToPlane()
+        crit = o3d.pipelines.registration.ICPConvergenceCriteria(max_iteration=20)
+        res = o3d.pipelines.registration.registration_icp(
+            src, tgt, self.distances[-1], invert_transform(T), est, crit
+        )
+        T6 = invert_transform(np.asarray(res.transformation))
+        tilt = math.degrees(math.acos(float(np.clip(T6[2, 2], -1.0, 1.0))))
+        if tilt <= self.tilt_tolerance_deg:
+            return T, True
+        return T6, False
+
+    def _yaw_known(self, model: ObjectModel, T: FloatArray, view: DepthView | None) -> bool:
+        """Whether the camera saw the part that fixes the yaw (the mug's handle)."""
+        if len(model.yaw_feature) == 0:
+            return True
+        if view is None:
+            return False
+        feature_model = ObjectModel(
+            model.name,
+            model.object_class,
+            model.points[model.yaw_feature],
+            model.normals[model.yaw_feature],
+            model.size,
+            model.color,
+            model.yaw_symmetry,
+            model.yaw_hypotheses,
+            np.zeros(0, dtype=np.int64),
+        )
+        vis = self.visibility(feature_model, T, view)
+        return vis.supported >= 8 and vis.support >= 0.3
