@@ -1,0 +1,224 @@
+"""Stack-level commands: ``skillweave router``, ``skillweave bus echo KEY``, ``skillweave up``.
+
+``demo``, ``eval``, ``view`` and ``retrain`` are added here by their owners (each with its
+own ``_register_<name>`` function called from :func:`register`).
+"""
+
+from __future__ import annotations
+
+import argparse
+from typing import Any
+
+
+def register(sub: Any) -> None:
+    p = sub.add_parser("router", help="run a Zenoh router in this Python process (stands in for zenohd)")
+    p.add_argument(
+        "--listen",
+        action="append",
+        default=None,
+        help="endpoint to listen on (repeatable; default tcp/127.0.0.1:$SKILLWEAVE_BUS_PORT or 7447)",
+    )
+    p.set_defaults(func=cmd_router)
+
+    b = sub.add_parser("bus", help="look at the bus")
+    bs = b.add_subparsers(dest="bus_command", metavar="ACTION", required=True)
+    e = bs.add_parser("echo", help="print decoded messages on a key expression, one line each")
+    e.add_argument(
+        "key",
+        help="key expression: full (sw/arm0/robot/state) or relative to sw/<robot_id>/ "
+        "(robot/state, events/*, **)",
+    )
+    e.add_argument("--json", action="store_true", help="print each message as one JSON object")
+    e.add_argument("--count", type=int, default=0, help="exit after this many messages (0: run until Ctrl-C)")
+    e.add_argument("--timeout", type=float, default=0.0, help="exit after this many seconds (0: never)")
+    e.set_defaults(func=cmd_echo)
+    a = bs.add_parser("alive", help="list the services whose liveliness token is present")
+    a.set_defaults(func=cmd_alive)
+
+    u = sub.add_parser("up", help="start every service process that exists, with one log stream")
+    u.add_argument(
+        "--services",
+        help="comma-separated subset (default: all that exist) of recorder,robot,perception,skills,agent",
+    )
+    u.add_argument("--router", action="store_true", help="also start a router first")
+    u.add_argument("--dry-run", action="store_true", help="print what would start and exit")
+    u.set_defaults(func=cmd_up)
+
+
+def cmd_router(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    import zenoh
+
+    from shared.bus import make_zenoh_config
+
+    conf = make_zenoh_config(args.zenoh_config, mode="router", listen=args.listen)
+    session = zenoh.open(conf)
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    print(
+        f"router {session.zid()} listening on {conf.get_json('listen/endpoints')} (Ctrl-C stops)", flush=True
+    )
+    try:
+        while not stop.wait(0.5):
+            pass
+    except KeyboardInterrupt:
+        pass
+    finally:
+        session.close()
+    return 0
+
+
+def resolve_key(key: str, robot_id: str) -> str:
+    from shared.keys import ROOT
+
+    if key.startswith(ROOT + "/") or key == ROOT:
+        return key
+    return f"{ROOT}/{robot_id}/{key.lstrip('/')}"
+
+
+def format_message(key: str, raw: bytes, as_json: bool) -> str:
+    """One line for a payload: decoded message, or why it is invalid."""
+    import json
+    import time
+
+    from shared import codec
+    from shared.messages import Message
+
+    try:
+        env = codec.decode_envelope(raw)
+        msg: Message = codec.message_from_envelope(env)
+    except codec.DecodeError as exc:
+        if as_json:
+            return json.dumps({"key": key, "invalid": exc.kind, "error": str(exc)})
+        return f"INVALID {key} ({exc.kind}): {exc}"
+    body = msg.model_dump(mode="json", by_alias=True)
+    if as_json:
+        return json.dumps(
+            {
+                "key": key,
+                "type": env.type,
+                "version": env.version,
+                "id": env.id,
+                "created": env.created,
+                "source": env.source,
+                "payload": body,
+            }
+        )
+    text = json.dumps(body, separators=(",", ":"))
+    if len(text) > 300:
+        text = text[:297] + "..."
+    stamp = time.strftime("%H:%M:%S", time.localtime(env.created)) + f"{env.created % 1:.3f}"[1:]
+    return f"{stamp} {key} {env.type} {text}"
+
+
+def cmd_echo(args: argparse.Namespace) -> int:
+    import queue
+    import signal
+    import time
+
+    import zenoh
+
+    from shared.bus import Bus
+
+    key = resolve_key(args.key, args.robot_id)
+    items: queue.Queue[tuple[str, bytes]] = queue.Queue()
+    signal.signal(signal.SIGTERM, lambda *_: items.put(("", b"")))
+    with Bus.from_args("cli", args, liveliness=False, status_period=None, error_events=False) as bus:
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            items.put((str(sample.key_expr), sample.payload.to_bytes()))
+
+        sub = bus.session.declare_subscriber(key, on_sample)
+        if not args.json:
+            print(f"echo {key} (Ctrl-C stops)", flush=True)
+        n = 0
+        deadline = time.monotonic() + args.timeout if args.timeout > 0 else None
+        try:
+            while args.count <= 0 or n < args.count:
+                wait = 0.2 if deadline is None else min(0.2, deadline - time.monotonic())
+                if deadline is not None and wait <= 0:
+                    break
+                try:
+                    k, raw = items.get(timeout=max(0.01, wait))
+                except queue.Empty:
+                    continue
+                if not k:
+                    break
+                print(format_message(k, raw, args.json), flush=True)
+                n += 1
+        except KeyboardInterrupt:
+            pass
+        finally:
+            sub.undeclare()
+    return 0
+
+
+def cmd_alive(args: argparse.Namespace) -> int:
+    from shared.bus import Bus
+
+    with Bus.from_args("cli", args, liveliness=False, status_period=None) as bus:
+        names = sorted(bus.alive_services(timeout=2.0))
+    print("\n".join(names) if names else "(no service is alive)")
+    return 0
+
+
+def cmd_up(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from services.stack.up import SERVICE_COMMANDS, Supervisor, resolve_services
+    from shared.bus import Bus
+
+    names = [n.strip() for n in args.services.split(",")] if args.services else None
+    try:
+        services = resolve_services(names)
+    except ValueError as exc:
+        print(f"up: {exc}")
+        return 2
+    missing = [n for n in (names or SERVICE_COMMANDS) if n not in services]
+    global_args = ["--robot-id", args.robot_id] + (
+        ["--zenoh-config", args.zenoh_config] if args.zenoh_config else []
+    )
+    if args.dry_run:
+        for name, argv in services.items():
+            print(f"{name}: skillweave {' '.join(global_args + argv)}")
+        for name in missing:
+            print(f"{name}: (no command registered yet: skipped)")
+        return 0
+    if not services:
+        print("up: no service command is registered yet")
+        return 1
+    sup = Supervisor(global_args=global_args)
+    for name in missing:
+        sup.log("up", f"{name}: no command registered yet, skipped")
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        if args.router:
+            sup.start("router", ["router"])
+            stop.wait(1.0)
+        with Bus.from_args("up", args, status_period=None) as bus:
+            expected = set(services)
+            bus.watch_alive(
+                None,
+                lambda s, alive: (
+                    sup.log("up", f"{s} is {'up' if alive else 'GONE'}") if s in expected else None
+                ),
+            )
+            for name, argv in services.items():
+                sup.start(name, argv)
+            while not stop.wait(0.5):
+                sup.poll()
+                if not sup.running():
+                    sup.log("up", "every service has exited")
+                    break
+    except KeyboardInterrupt:
+        pass
+    finally:
+        sup.log("up", "stopping...")
+        sup.stop()
+    failed = [c.name for c in sup.children.values() if c.exit_code not in (0, 130, -2)]
+    sup.log("up", "stopped" + (f"; non-zero exit: {', '.join(failed)}" if failed else ""))
+    return 0
