@@ -127,6 +127,12 @@ def covariance_ellipsoids(cov: np.ndarray, sigma: float = 2.0) -> tuple[np.ndarr
     return half, quats
 
 
+def _transform(pose: np.ndarray) -> rr.Transform3D:
+    """A ``[x, y, z, qx, qy, qz, qw]`` pose as a rerun transform (child in parent)."""
+    pose = np.asarray(pose, dtype=np.float64)
+    return rr.Transform3D(translation=pose[:3], quaternion=rr.Quaternion(xyzw=pose[3:]))
+
+
 def subsample_indices(n: int, k: int) -> np.ndarray:
     """At most ``k`` indices spread evenly over ``range(n)``, first and last included."""
     if n <= 0 or k <= 0:
@@ -226,9 +232,7 @@ class RerunLogger:
         return True
 
     def _camera_pose(self, pose: np.ndarray) -> None:
-        self.rec.log(
-            "world/camera", rr.Transform3D(translation=pose[:3], quaternion=rr.Quaternion(xyzw=pose[3:]))
-        )
+        self.rec.log("world/camera", _transform(pose))
 
     def _scene(self, msg: Scene) -> bool:
         if msg.camera_pose is not None:
@@ -240,7 +244,7 @@ class RerunLogger:
             size = np.asarray(obj.size, dtype=float)
             self.rec.log(
                 path,
-                rr.Transform3D(translation=obj.pose[:3], quaternion=rr.Quaternion(xyzw=obj.pose[3:])),
+                _transform(obj.pose),
                 rr.TransformAxes3D(self.axis_length),
                 rr.Boxes3D(
                     half_sizes=[size / 2.0],
@@ -281,7 +285,7 @@ class RerunLogger:
             present.add(path)
             self.rec.log(
                 path,
-                rr.Transform3D(translation=frame.pose[:3], quaternion=rr.Quaternion(xyzw=frame.pose[3:])),
+                _transform(frame.pose),
                 rr.TransformAxes3D(self.axis_length * 0.75, show_frame=True),
             )
         for gone in known - present:
@@ -293,6 +297,8 @@ class RerunLogger:
         self.rec.log(
             f"{base}/path", rr.LineStrips3D([positions], colors=[PLAN_COLOR], radii=[0.003], labels=[label])
         )
+        if traj.position_cov is not None and len(traj.position_cov) != len(positions):
+            raise ValueError(f"{len(traj.position_cov)} covariances for {len(positions)} poses")
         if traj.position_cov is not None and self.max_ellipsoids > 0:
             idx = subsample_indices(len(traj.position_cov), self.max_ellipsoids)
             half, quats = covariance_ellipsoids(traj.position_cov[idx], self.sigma)
@@ -310,6 +316,11 @@ class RerunLogger:
             self.rec.log(f"{base}/covariance", rr.Clear(recursive=False))
 
     def _plan(self, msg: PlanComputed) -> bool:
+        n = len(msg.trajectory.t)
+        if n == 0 or len(msg.trajectory.pose) != n:
+            raise ValueError(
+                f"plan {msg.skill!r} has {n} times and {len(msg.trajectory.pose)} poses: nothing to draw"
+            )
         self._trajectory("world/plan", msg.trajectory, msg.skill)
         self._plan_frames = self._frames("world/plan/frames", msg.frames, self._plan_frames)
         self.rec.log(
@@ -329,7 +340,7 @@ class RerunLogger:
             self._last_ee_t = msg.t_sim
             self.rec.log(
                 "world/robot/ee",
-                rr.Transform3D(translation=msg.ee_pose[:3], quaternion=rr.Quaternion(xyzw=msg.ee_pose[3:])),
+                _transform(msg.ee_pose),
                 rr.TransformAxes3D(self.axis_length * 0.5),
             )
             self.rec.log("plots/gripper", rr.Scalars(float(msg.gripper)))
@@ -339,7 +350,7 @@ class RerunLogger:
         path = self._path
         if msg.execution_id != path.execution_id:
             self._path = path = _Path(execution_id=msg.execution_id)
-        p = np.asarray(msg.ee_pose[:3], dtype=float)
+        p = np.asarray(msg.ee_pose, dtype=np.float64)[:3]
         if path.points and float(np.linalg.norm(p - path.points[-1])) < self.path_step_m:
             return drew
         path.points.append(p)
@@ -349,6 +360,11 @@ class RerunLogger:
             path.last_logged_t = msg.t_sim
             self._log_path()
         return True
+
+    def finish(self) -> None:
+        """Draw the executed path's final shape (call at the end of a recording or before closing)."""
+        with self._lock:
+            self._log_path()
 
     def _log_path(self) -> None:
         if len(self._path.points) >= 2:

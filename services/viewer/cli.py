@@ -1,0 +1,246 @@
+"""``skillweave view`` (the rerun live view / recording viewer) and ``skillweave health``.
+
+Imports here stay cheap; rerun and zenoh are imported inside the handlers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+DEFAULT_WEB_PORT = 9090
+DEFAULT_GRPC_PORT = 9876
+
+
+def register(subparsers: Any) -> None:
+    view = subparsers.add_parser(
+        "view",
+        help="rerun view of the live bus or of a recording",
+        description=(
+            "Draw the camera image, detected object frames, demonstrations, predicted trajectories with "
+            "their covariance ellipsoids and the executed path in rerun. Without RECORDING: live from the "
+            "bus until Ctrl-C (or --duration). With RECORDING.mcap: that episode, at its recorded times."
+        ),
+    )
+    view.add_argument("recording", nargs="?", help="an MCAP recording to draw instead of the live bus")
+    sink = view.add_mutually_exclusive_group()
+    sink.add_argument(
+        "--serve",
+        action="store_true",
+        help="serve the web viewer (default for the live view): http://HOST:--web-port",
+    )
+    sink.add_argument("--spawn", action="store_true", help="spawn the native rerun viewer (needs a display)")
+    sink.add_argument(
+        "--save", metavar="FILE.rrd", help="write an .rrd file (default for a recording: next to it)"
+    )
+    sink.add_argument("--summary", metavar="FILE.rrd", help="print what a saved .rrd holds and exit")
+    view.add_argument(
+        "--web-port",
+        type=int,
+        default=int(os.environ.get("SKILLWEAVE_WEB_PORT", DEFAULT_WEB_PORT)),
+        help=f"web viewer HTTP port (default {DEFAULT_WEB_PORT}, env SKILLWEAVE_WEB_PORT)",
+    )
+    view.add_argument(
+        "--grpc-port",
+        type=int,
+        default=int(os.environ.get("SKILLWEAVE_GRPC_PORT", DEFAULT_GRPC_PORT)),
+        help=f"rerun gRPC port the web viewer reads from (default {DEFAULT_GRPC_PORT})",
+    )
+    view.add_argument(
+        "--public-host",
+        default=os.environ.get("SKILLWEAVE_PUBLIC_HOST", "127.0.0.1"),
+        help="host name a browser uses to reach this machine (for the printed URL)",
+    )
+    view.add_argument(
+        "--duration",
+        type=float,
+        default=None,
+        help="stop after this many seconds (live) or keep serving a recording this long",
+    )
+    view.add_argument(
+        "--sigma", type=float, default=2.0, help="covariance ellipsoid size in standard deviations"
+    )
+    view.add_argument(
+        "--max-ellipsoids", type=int, default=30, help="ellipsoids drawn along a predicted path"
+    )
+    view.add_argument("--no-depth", action="store_true", help="do not draw depth images")
+    view.set_defaults(func=run_view)
+
+    health = subparsers.add_parser(
+        "health",
+        help="exit 0 if a service's liveliness token is on the bus, else 1",
+        description="Checks that sw/<robot_id>/alive/SERVICE exists (container healthchecks use this).",
+    )
+    health.add_argument("service", help="robot, perception, skills, agent, recorder, viewer, ...")
+    health.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for the token")
+    health.set_defaults(func=run_health)
+
+
+# ---------------------------------------------------------------------------------------
+
+
+def _has_display() -> bool:
+    if sys.platform != "linux":
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+class _Stop:
+    """Set by SIGINT/SIGTERM (compose stops containers with SIGTERM) or by --duration."""
+
+    def __init__(self, duration: float | None) -> None:
+        self.event = threading.Event()
+        self.deadline = None if duration is None else time.monotonic() + duration
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                signal.signal(sig, lambda *_: self.event.set())
+            except ValueError:  # not the main thread (tests calling main() from a thread)
+                pass
+
+    def wait(self) -> None:
+        while not self.event.is_set():
+            if self.deadline is not None and time.monotonic() >= self.deadline:
+                return
+            self.event.wait(0.2)
+
+
+def _open_sink(args: argparse.Namespace, rec: Any, default_save: Path | None) -> str:
+    """Attach the chosen sink to ``rec``; returns a line telling the user where to look."""
+    import rerun as rr
+
+    from services.viewer.rerun_log import blueprint
+
+    bp = blueprint()
+    if args.spawn:
+        if not _has_display():
+            raise RuntimeError(
+                "--spawn needs a display (DISPLAY/WAYLAND_DISPLAY unset): use --serve and open the "
+                "web viewer in a browser, or --save FILE.rrd"
+            )
+        rec.spawn(port=args.grpc_port, default_blueprint=bp)
+        return f"native viewer spawned (gRPC port {args.grpc_port})"
+    save = Path(args.save) if args.save else default_save
+    if save is not None:
+        if save.suffix != ".rrd":
+            raise ValueError(f"--save wants a .rrd file name, got {save}")
+        save.parent.mkdir(parents=True, exist_ok=True)
+        rec.save(save, default_blueprint=bp)
+        return f"saving to {save}"
+    uri = rec.serve_grpc(grpc_port=args.grpc_port, default_blueprint=bp)
+    rr.serve_web_viewer(web_port=args.web_port, open_browser=False, connect_to=uri)
+    public_uri = uri.replace("127.0.0.1", args.public_host).replace("0.0.0.0", args.public_host)
+    return f"web viewer: http://{args.public_host}:{args.web_port}/?url={public_uri}"
+
+
+def run_view(args: argparse.Namespace) -> int:
+    if args.summary:
+        from services.viewer.rrd import format_summary, summarize_rrd
+
+        try:
+            print(format_summary(summarize_rrd(args.summary)))
+        except (FileNotFoundError, ValueError) as exc:
+            print(f"skillweave view: {exc}", file=sys.stderr)
+            return 1
+        return 0
+    if args.sigma <= 0 or args.max_ellipsoids < 0:
+        print("skillweave view: --sigma must be > 0 and --max-ellipsoids >= 0", file=sys.stderr)
+        return 2
+    if args.recording:
+        return _view_recording(args)
+    return _view_live(args)
+
+
+def _make_logger(args: argparse.Namespace) -> tuple[Any, Any]:
+    from services.viewer.rerun_log import RerunLogger, new_recording
+
+    rec = new_recording()
+    logger = RerunLogger(
+        rec, sigma=args.sigma, max_ellipsoids=args.max_ellipsoids, log_depth=not args.no_depth
+    )
+    return rec, logger
+
+
+def _view_recording(args: argparse.Namespace) -> int:
+    from services.viewer.service import draw_recording
+
+    path = Path(args.recording)
+    if not path.is_file():
+        print(f"skillweave view: no such recording: {path}", file=sys.stderr)
+        return 1
+    default_save = None if (args.serve or args.spawn or args.save) else path.with_suffix(".rrd")
+    rec, logger = _make_logger(args)
+    try:
+        where = _open_sink(args, rec, default_save)
+        drawn = draw_recording(path, logger)
+    except (RuntimeError, ValueError, OSError) as exc:
+        print(f"skillweave view: {exc}", file=sys.stderr)
+        return 1
+    rec.flush()
+    print(f"{path}: {drawn.messages} messages, {drawn.drawn} drawn, {drawn.failed} failed; {where}")
+    if args.serve or args.spawn:
+        print("serving; Ctrl-C to stop", flush=True)
+        _Stop(args.duration).wait()
+    rec.disconnect()
+    return 0
+
+
+def _view_live(args: argparse.Namespace) -> int:
+    from services.viewer.service import ViewerBridge
+    from shared.bus import Bus
+
+    if not (args.spawn or args.save):
+        args.serve = True
+    rec, logger = _make_logger(args)
+    try:
+        where = _open_sink(args, rec, None)
+    except (RuntimeError, ValueError, OSError) as exc:
+        print(f"skillweave view: {exc}", file=sys.stderr)
+        return 1
+    stop = _Stop(args.duration)
+    with Bus.from_args("viewer", args) as bus:
+        bridge = ViewerBridge(bus, logger)
+        print(f"viewer bridge on {bus.keys.all}; {where}", flush=True)
+        try:
+            stop.wait()
+        finally:
+            bridge.close()
+            c = bridge.counters
+            print(
+                f"received {c.received}, drawn {c.drawn}, failed {c.failed}, invalid {bus.counters.invalid}",
+                flush=True,
+            )
+    rec.flush()
+    rec.disconnect()
+    return 0
+
+
+def run_health(args: argparse.Namespace) -> int:
+    """Exit 0 when ``sw/<robot_id>/alive/<service>`` is visible within ``--timeout``."""
+    from shared.bus import Bus
+
+    deadline = time.monotonic() + max(0.1, args.timeout)
+    try:
+        bus = Bus.from_args("health", args, liveliness=False, status_period=None, error_events=False)
+    except Exception as exc:  # noqa: BLE001 - no router, bad config: unhealthy, with the reason
+        print(f"unhealthy: cannot open the bus: {exc}", file=sys.stderr)
+        return 1
+    with bus:
+        key = bus.keys.alive(args.service)
+        while True:
+            remaining = deadline - time.monotonic()
+            replies = list(bus.session.liveliness().get(key, timeout=max(0.1, min(1.0, remaining))))
+            if any(r.ok is not None for r in replies):
+                print(f"{args.service}: alive ({key})")
+                return 0
+            if time.monotonic() >= deadline:
+                print(
+                    f"{args.service}: no liveliness token {key} within {args.timeout:.1f} s", file=sys.stderr
+                )
+                return 1
+            time.sleep(0.1)
