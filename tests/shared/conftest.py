@@ -8,12 +8,15 @@ child processes, which inherit the environment — meet on a port of its own.
 from __future__ import annotations
 
 import os
+import sys
 import uuid
+from pathlib import Path
 
 import pytest
 
 from shared.bus import ENV_PORT, free_port
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 os.environ[ENV_PORT] = str(free_port())
 
 

@@ -3,11 +3,8 @@
 from __future__ import annotations
 
 import subprocess
-import sys
-import threading
 import time
 from collections.abc import Iterator
-from pathlib import Path
 
 import msgpack
 import numpy as np
@@ -16,30 +13,8 @@ import pytest
 from shared import codec
 from shared.bus import Bus, BusTimeout, NoResponder, RemoteError
 from shared.messages import DataReply, Empty, ErrorEvent, ModeRequest, Reply, RobotState, Scene, ServiceStatus
-
-PEER = Path(__file__).with_name("bus_peer.py")
-
-
-def spawn(*args: str) -> subprocess.Popen[str]:
-    return subprocess.Popen([sys.executable, str(PEER), *args], stdin=subprocess.PIPE,
-                            stdout=subprocess.PIPE, text=True)
-
-
-def wait_line(proc: subprocess.Popen[str], prefix: str, timeout: float = 30.0) -> str:
-    assert proc.stdout is not None
-    result: list[str] = []
-
-    def read() -> None:
-        for line in proc.stdout:  # type: ignore[union-attr]
-            if line.startswith(prefix):
-                result.append(line.strip())
-                return
-
-    t = threading.Thread(target=read, daemon=True)
-    t.start()
-    t.join(timeout)
-    assert result, f"process never printed {prefix!r}"
-    return result[0]
+from tests.shared.procs import spawn_peer as spawn
+from tests.shared.procs import wait_line
 
 
 @pytest.fixture
@@ -173,7 +148,7 @@ def test_publish_subscribe_between_processes_loses_nothing(robot_id: str) -> Non
     sub = spawn("subscriber", robot_id, str(n))
     wait_line(sub, "ready")
     pub = spawn("publisher", robot_id, str(n), "1000")
-    assert wait_line(pub, "sent", timeout=60).startswith(f"sent {n}")
+    assert wait_line(pub, f"sent {n} in", timeout=60)
     assert wait_line(sub, "got", timeout=60) == f"got {n} True"
     for p in (sub, pub):
         p.wait(timeout=20)
