@@ -106,6 +106,6 @@ def test_sigkilled_recorder_is_repaired_with_all_but_the_last_second(tmp_path: P
     assert len(must_have) > 1500
     assert len(t_sims) >= len(must_have), (len(t_sims), len(must_have))
     lost_window = t_kill - sent_at[len(t_sims) - 1]
-    print(f"recovered {len(t_sims)} of {len(must_have)} required; lost the last {lost_window:.3f} s before the kill")
+    print(f"recovered {len(t_sims)} of {len(must_have)} required; lost the last {lost_window:.3f} s")
     assert lost_window < 1.0, f"lost the last {lost_window:.2f} s"
     assert summarize(repaired)["episode"]["episode_id"] == "ep-kill"

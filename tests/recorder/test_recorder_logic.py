@@ -1,0 +1,266 @@
+"""Episode routing, schemas, Foxglove views, queryables, replay timing and demonstration loading."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+from services.recorder.recorder import Recorder
+from services.recorder.replay import remap_key, replay
+from services.recorder.service import RecorderService
+from shared import codec
+from shared.bus import Bus, RemoteError
+from shared.eventlog import EpisodeWriter, load_demonstrations, read_envelopes, summarize
+from shared.keys import Keys
+from shared.messages import (
+    DemonstrationRecorded,
+    Empty,
+    EpisodeListReply,
+    EpisodeStarted,
+    EpisodeStopped,
+    NamedFrame,
+    ReadEpisodeReply,
+    ReadEpisodeRequest,
+    RobotState,
+    Scene,
+    SceneObject,
+)
+
+K = Keys("arm0")
+
+
+def state(i: int, x: float = 0.5) -> RobotState:
+    return RobotState(
+        t_sim=float(i),
+        q=np.zeros(7),
+        dq=np.zeros(7),
+        tau=np.zeros(7),
+        ee_pose=np.array([x, 0.1, 0.4, 0.0, 0.0, 0.0, 1.0]),
+        gripper=1.0,
+        mode="idle",
+    )
+
+
+def feed(rec: Recorder, key: str, msg, t: float) -> None:  # type: ignore[no-untyped-def]
+    rec.record(key, codec.encode(msg, source="test"), log_time=t)
+
+
+def demo(episode_id: str, task: str = "grasp_and_place", n: int = 20) -> DemonstrationRecorded:
+    t = np.linspace(0, 2, n)
+    pose = np.tile([0.5, 0.0, 0.3, 0.0, 0.0, 0.0, 1.0], (n, 1))
+    pose[:, 0] += t * 0.1
+    return DemonstrationRecorded(
+        episode_id=episode_id,
+        task=task,
+        t=t,
+        pose=pose,
+        gripper=np.ones(n),
+        frames=[NamedFrame(name="box", pose=np.array([0.6, 0, 0, 0, 0, 0, 1.0]))],
+    )
+
+
+def test_episodes_are_bounded_by_start_and_stop_events(tmp_path: Path) -> None:
+    rec = Recorder(tmp_path)
+    t = 1000.0
+    feed(rec, K.robot_state, state(0), t)  # before any episode -> session file
+    feed(
+        rec,
+        K.event("EpisodeStarted"),
+        EpisodeStarted(episode_id="a", kind="demonstration", task="pour"),
+        t + 1,
+    )
+    for i in range(1, 6):
+        feed(rec, K.robot_state, state(i), t + 1 + i * 0.01)
+    feed(rec, K.event("EpisodeStopped"), EpisodeStopped(episode_id="a", outcome="completed"), t + 2)
+    feed(rec, K.robot_state, state(6), t + 3)  # between episodes -> session file
+    feed(rec, K.event("EpisodeStarted"), EpisodeStarted(episode_id="b", kind="execution"), t + 4)
+    feed(rec, K.robot_state, state(7), t + 4.5)
+    feed(
+        rec, K.event("EpisodeStarted"), EpisodeStarted(episode_id="c", kind="execution"), t + 5
+    )  # b interrupted
+    feed(
+        rec, K.event("EpisodeStopped"), EpisodeStopped(episode_id="zzz", outcome="failed"), t + 5.5
+    )  # unknown id
+    rec.close()
+
+    infos = {e.episode_id: e for e in rec.episodes()}
+    assert set(infos) == {"a", "b", "c", next(i for i in infos if i.startswith("session_"))}
+    a = summarize(infos["a"].path)
+    assert a["complete"] and a["episode"]["kind"] == "demonstration" and a["episode"]["task"] == "pour"
+    assert a["end"]["outcome"] == "completed"
+    assert [m.type for m in read_envelopes(infos["a"].path)] == ["EpisodeStarted"] + ["RobotState"] * 5 + [
+        "EpisodeStopped"
+    ]
+    assert summarize(infos["b"].path)["end"]["outcome"] == "interrupted"
+    c_types = [m.type for m in read_envelopes(infos["c"].path)]
+    assert c_types == [
+        "EpisodeStarted",
+        "EpisodeStopped",
+    ]  # the stray stop of "zzz" went with the open episode
+    session = next(e for e in infos.values() if e.kind == "session")
+    assert [m.message.t_sim for m in read_envelopes(session.path)] == [0.0, 6.0]  # type: ignore[attr-defined]
+
+
+def test_every_channel_has_a_schema_and_foxglove_views_carry_the_poses(tmp_path: Path) -> None:
+    path = tmp_path / "e.mcap"
+    scene = Scene(
+        stamp=1.0,
+        objects=[
+            SceneObject(
+                name="cracker_box",
+                object_class="cracker_box",
+                pose=np.array([0.6, -0.1, 0.1, 0, 0, 0.3826834, 0.9238795]),
+                size=np.array([0.07, 0.16, 0.21]),
+                confidence=0.9,
+            )
+        ],
+    )
+    with EpisodeWriter(path, episode={"episode_id": "e", "kind": "demonstration"}) as w:
+        for i in range(50):
+            w.write_message(K.robot_state, state(i, x=0.5 + i * 1e-3), log_time=100.0 + i * 0.001)  # 1 kHz
+        w.write_message(K.perception_scene, scene, log_time=100.2)
+        w.write_message(K.event("DemonstrationRecorded"), demo("e"), log_time=100.3)
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert summary is not None
+        for ch in summary.channels.values():
+            schema = summary.schemas[ch.schema_id]
+            assert schema.encoding == "jsonschema" and json.loads(schema.data)["title"] == schema.name
+        by_topic = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
+        assert by_topic["sw/arm0/foxglove/ee_pose"] == "foxglove.PoseInFrame"
+        assert by_topic["sw/arm0/foxglove/tf"] == "foxglove.FrameTransforms"
+        assert by_topic["sw/arm0/foxglove/objects"] == "foxglove.SceneUpdate"
+        assert by_topic["sw/arm0/foxglove/demonstration"] == "foxglove.PosesInFrame"
+        views: dict[str, list[dict]] = {}
+        for _s, ch, msg in reader.iter_messages():
+            if ch.message_encoding == "json":
+                views.setdefault(ch.topic, []).append(json.loads(msg.data))
+    ee = views["sw/arm0/foxglove/ee_pose"]
+    assert len(ee) == 5  # 1 kHz thinned to 100 Hz for the views (the 50 envelopes are all kept)
+    assert ee[0]["pose"]["position"] == {"x": 0.5, "y": 0.1, "z": 0.4} and ee[0]["frame_id"] == "base"
+    obj_tf = [
+        t
+        for v in views["sw/arm0/foxglove/tf"]
+        for t in v["transforms"]
+        if t["child_frame_id"] == "cracker_box"
+    ]
+    assert len(obj_tf) == 1 and obj_tf[0]["rotation"]["z"] == pytest.approx(0.3826834)
+    cube = views["sw/arm0/foxglove/objects"][0]["entities"][0]["cubes"][0]
+    assert cube["size"] == {"x": 0.07, "y": 0.16, "z": 0.21}
+    assert len(views["sw/arm0/foxglove/demonstration"][0]["poses"]) == 20
+    assert sum(1 for m in read_envelopes(path) if m.type == "RobotState") == 50
+
+
+def test_reader_yields_log_time_order_even_for_a_torn_file(tmp_path: Path) -> None:
+    path = tmp_path / "torn.mcap"
+    w = EpisodeWriter(path, flush_period=0.01)
+    for i, t in enumerate([5.0, 1.0, 3.0, 2.0, 4.0]):
+        w.write_message(K.robot_state, state(i), log_time=t)
+        w.flush()
+    w._file.close()  # simulate a crash: no summary, no footer  # noqa: SLF001
+    assert [m.log_time for m in read_envelopes(path)] == [1.0, 2.0, 3.0, 4.0, 5.0]
+
+
+def test_load_demonstrations_from_files_and_directories(tmp_path: Path) -> None:
+    with EpisodeWriter(tmp_path / "a" / "one.mcap") as w:
+        w.write_message(K.event("DemonstrationRecorded"), demo("d1"), log_time=10.0)
+        w.write_message(K.robot_state, state(0), log_time=11.0)
+        w.write_message(K.event("DemonstrationRecorded"), demo("d3", task="pour"), log_time=30.0)
+    torn = EpisodeWriter(tmp_path / "b" / "two.mcap")
+    torn.write_message(K.event("DemonstrationRecorded"), demo("d2"), log_time=20.0)
+    torn.flush()
+    torn._file.close()  # noqa: SLF001 - crashed writer
+    demos = load_demonstrations(tmp_path)
+    assert [d.episode_id for d in demos] == ["d1", "d2", "d3"]
+    assert [
+        d.episode_id for d in load_demonstrations([tmp_path / "a", tmp_path / "b"], task="grasp_and_place")
+    ] == ["d1", "d2"]
+    np.testing.assert_allclose(demos[0].pose, demo("d1").pose)
+    with pytest.raises(FileNotFoundError):
+        load_demonstrations(tmp_path / "missing")
+
+
+def test_repair_rejects_what_is_not_mcap(tmp_path: Path) -> None:
+    from shared.eventlog import repair
+
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"this is not an mcap file at all")
+    with pytest.raises(ValueError, match="not an MCAP file"):
+        repair(junk, tmp_path / "out.mcap")
+    with pytest.raises(FileNotFoundError):
+        repair(tmp_path / "nope.mcap", tmp_path / "out.mcap")
+
+
+def test_replay_keeps_the_original_timing_with_absolute_deadlines(tmp_path: Path) -> None:
+    path = tmp_path / "r.mcap"
+    with EpisodeWriter(path) as w:
+        for i in range(40):
+            w.write_message(K.robot_state, state(i), log_time=50.0 + 0.02 * i)  # 20 ms apart, 0.78 s
+    got: list[tuple[float, str, float]] = []
+    t0 = time.monotonic()
+
+    def publish(key: str, raw: bytes) -> None:
+        got.append((time.monotonic() - t0, key, codec.decode(raw).t_sim))  # type: ignore[attr-defined]
+        time.sleep(0.005)  # slow publishing must not accumulate into drift
+
+    stats = replay(path, publish, speed=2.0, robot_id="other")
+    assert stats.published == 40 and not stats.stopped
+    assert [g[2] for g in got] == [float(i) for i in range(40)]
+    assert all(g[1] == "sw/other/robot/state" for g in got)
+    errors = [abs(g[0] - 0.01 * i) for i, g in enumerate(got)]
+    assert max(errors) < 0.03, max(errors)  # per message within 30 ms of its deadline, no drift
+    assert abs(got[-1][0] - 0.39) < 0.03
+
+    stop_event = threading.Event()
+    got.clear()
+    threading.Timer(0.2, stop_event.set).start()
+    stats = replay(path, publish, speed=1.0, stop=stop_event)
+    assert stats.stopped and 5 <= stats.published <= 15
+
+
+def test_remap_key() -> None:
+    assert remap_key("sw/arm0/robot/state", "arm7") == "sw/arm7/robot/state"
+    assert remap_key("sw/arm0/robot/state", None) == "sw/arm0/robot/state"
+
+
+def test_recorder_queryables_list_and_read_episodes(tmp_path: Path, robot_id: str) -> None:
+    with (
+        Bus("recorder", robot_id, status_period=None) as rbus,
+        Bus("cli", robot_id, status_period=None) as bus,
+    ):
+        service = RecorderService(rbus, tmp_path)
+        assert bus.wait_matching(bus.keys.robot_state, 5)
+        bus.emit(EpisodeStarted(episode_id="q1", kind="execution", skill="pour"))
+        for i in range(30):
+            bus.publish(bus.keys.robot_state, state(i))
+        bus.emit(EpisodeStopped(episode_id="q1", outcome="completed"))
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            episodes = bus.get(bus.keys.recorder_episodes, Empty(), EpisodeListReply, timeout=5).episodes
+            if any(e.episode_id == "q1" and e.complete for e in episodes):
+                break
+            time.sleep(0.1)
+        info = next(e for e in episodes if e.episode_id == "q1")
+        assert info.messages == 32 and info.kind == "execution"
+        reply = bus.get(
+            bus.keys.recorder_read,
+            ReadEpisodeRequest(episode_id="q1", types=["RobotState"], limit=10),
+            ReadEpisodeReply,
+            timeout=10,
+        )
+        assert reply.truncated and len(reply.messages) == 10
+        assert [m["payload"]["t_sim"] for m in reply.messages] == [float(i) for i in range(10)]
+        assert reply.messages[0]["key"] == f"sw/{robot_id}/robot/state"
+        np.testing.assert_array_equal(reply.messages[0]["payload"]["q"], np.zeros(7))
+        with pytest.raises(RemoteError, match="no recording of episode"):
+            bus.get(
+                bus.keys.recorder_read, ReadEpisodeRequest(episode_id="nope"), ReadEpisodeReply, timeout=5
+            )
+        service.close()
