@@ -13,10 +13,15 @@ REPO = Path(__file__).resolve().parents[2]
 PEER = Path(__file__).with_name("bus_peer.py")
 
 
-def spawn_peer(*args: str) -> subprocess.Popen[str]:
+def spawn_peer(*args: str, env: dict[str, str] | None = None) -> subprocess.Popen[str]:
     """``tests/shared/bus_peer.py ARGS`` as a separate process (stdin/stdout pipes)."""
     return subprocess.Popen(
-        [sys.executable, str(PEER), *args], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, cwd=REPO
+        [sys.executable, str(PEER), *args],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        cwd=REPO,
+        env={**os.environ, **(env or {})},
     )
 
 
