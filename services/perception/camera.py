@@ -178,6 +178,9 @@ class MujocoRGBDCamera:
         fovy = float(model.cam_fovy[self.camera_id])
         self.intrinsics = CameraIntrinsics.from_fovy(width, height, fovy)
         self._renderer: Any = None
+        # Sites are markers, not matter: a camera never sees them.
+        self._option = mujoco.MjvOption()
+        self._option.sitegroup[:] = 0
         self._far = float(model.vis.map.zfar * model.stat.extent)
 
     def _get_renderer(self) -> Any:
@@ -191,14 +194,14 @@ class MujocoRGBDCamera:
         r = self._get_renderer()
         r.disable_depth_rendering()
         r.disable_segmentation_rendering()
-        r.update_scene(data, camera=self.camera_id)
+        r.update_scene(data, camera=self.camera_id, scene_option=self._option)
         return np.asarray(r.render(), dtype=np.uint8).copy()
 
     def render_depth(self, data: Any) -> NDArray[np.float32]:
         r = self._get_renderer()
         r.disable_segmentation_rendering()
         r.enable_depth_rendering()
-        r.update_scene(data, camera=self.camera_id)
+        r.update_scene(data, camera=self.camera_id, scene_option=self._option)
         depth = np.asarray(r.render(), dtype=np.float32).copy()
         r.disable_depth_rendering()
         depth[~np.isfinite(depth) | (depth >= 0.999 * self._far)] = 0.0
@@ -211,7 +214,7 @@ class MujocoRGBDCamera:
         r = self._get_renderer()
         r.disable_depth_rendering()
         r.enable_segmentation_rendering()
-        r.update_scene(data, camera=self.camera_id)
+        r.update_scene(data, camera=self.camera_id, scene_option=self._option)
         seg = np.asarray(r.render())
         r.disable_segmentation_rendering()
         ids = seg[..., 0].astype(np.int32)
