@@ -1,0 +1,353 @@
+"""``skillweave skills ...``: train, predict, list, show, delete, combine, check-compat, serve.
+
+Every command works on the library directory without the bus (``--library DIR``, else
+``$SKILLWEAVE_SKILLS``, else ``./skills``); ``serve`` runs the skills service on Zenoh.
+Module-level imports stay cheap: numpy and the engine load inside the handlers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from typing import Any
+
+
+def _parse_source(text: str) -> tuple[str, str]:
+    if ":" not in text:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected SkillName:self.field")
+    skill, fld = text.split(":", 1)
+    if not skill or not fld:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected SkillName:self.field")
+    return skill, fld if fld.startswith("self.") else f"self.{fld}"
+
+
+def register(subparsers: Any) -> None:
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument(
+        "--library",
+        metavar="DIR",
+        default=None,
+        help="skill library directory (default: $SKILLWEAVE_SKILLS or ./skills)",
+    )
+
+    sk = subparsers.add_parser(
+        "skills",
+        help="train, predict, combine and manage TP-KMP skills",
+        description="Train, predict, combine and manage TP-KMP skills in the skill library.",
+    )
+    sub = sk.add_subparsers(dest="skills_command", metavar="SUBCOMMAND")
+    sk.set_defaults(func=lambda args: (sk.print_help(), 2)[1])
+
+    tr = sub.add_parser("train", parents=[common], help="train a skill from demonstrations")
+    src = tr.add_mutually_exclusive_group(required=True)
+    src.add_argument("--demos", metavar="DEMOS.json", help="demonstrations as JSON (see docs/skills.md)")
+    src.add_argument(
+        "--from",
+        dest="recordings",
+        metavar="REC.mcap",
+        nargs="+",
+        help="one or more MCAP demonstration recordings (each holds a DemonstrationRecorded event)",
+    )
+    tr.add_argument("--name", required=True, help="skill name, Skill + CamelCase (e.g. SkillGraspAndPlace)")
+    tr.add_argument(
+        "--schema", metavar="FILE", help="schema YAML (thesis appendix B format); default: generated"
+    )
+    tr.add_argument("--components", type=int, default=26, help="GMM components per frame (26)")
+    tr.add_argument("--lam", type=float, default=0.1, help="KMP mean regularisation λ (0.1)")
+    tr.add_argument("--lam-c", type=float, default=None, help="KMP covariance regularisation λ_c (default λ)")
+    tr.add_argument("--length-scale", type=float, default=0.1, help="kernel length scale (0.1)")
+    tr.add_argument("--kernel", choices=("matern52", "squared_exponential"), default="matern52")
+    tr.add_argument("--points", type=int, default=150, help="reference points N (150)")
+    tr.add_argument(
+        "--shrinkage", type=float, default=0.5, help="reference covariance shrinkage β (0.5; 0 = thesis)"
+    )
+    tr.add_argument("--seed", type=int, default=0, help="GMM seed (0)")
+    tr.add_argument("--overwrite", action="store_true", help="replace an existing skill of that name")
+    tr.add_argument("--json", action="store_true", help="print the result as JSON")
+    tr.set_defaults(func=_train)
+
+    pr = sub.add_parser("predict", parents=[common], help="predict a skill's trajectory for frame poses")
+    pr.add_argument("name")
+    pr.add_argument(
+        "--frames", metavar="FRAMES.json", required=True, help='{"frames": [{"name", "pose"}...]}'
+    )
+    pr.add_argument("--points", type=int, default=None, help="number of points (default: the skill's N)")
+    pr.add_argument(
+        "--duration", type=float, default=None, help="seconds (default: the demonstrations' mean)"
+    )
+    pr.add_argument(
+        "--json", action="store_true", help="print t, position, quaternion, gripper, mean, cov as JSON"
+    )
+    pr.add_argument("--no-cov", action="store_true", help="leave the covariance out of the JSON")
+    pr.set_defaults(func=_predict)
+
+    ls = sub.add_parser("list", parents=[common], help="list the skills in the library")
+    ls.add_argument("--json", action="store_true")
+    ls.set_defaults(func=_list)
+
+    sh = sub.add_parser("show", parents=[common], help="show a skill's schema and provenance")
+    sh.add_argument("name")
+    sh.add_argument("--json", action="store_true")
+    sh.set_defaults(func=_show)
+
+    de = sub.add_parser("delete", parents=[common], help="delete a skill")
+    de.add_argument("name")
+    de.set_defaults(func=_delete)
+
+    co = sub.add_parser(
+        "combine", parents=[common], help="combine frames of existing skills into a new skill"
+    )
+    co.add_argument(
+        "--from",
+        dest="sources",
+        metavar="SKILL:self.field",
+        action="append",
+        type=_parse_source,
+        required=True,
+        help="a frame to take, in order (repeat)",
+    )
+    co.add_argument("--name", default=None, help="name of the new skill (default: derived from the sources)")
+    co.add_argument(
+        "--manipulate",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="covariance manipulation: auto (from the compatibility analysis), on, off",
+    )
+    co.add_argument("--schema", metavar="FILE", help="schema YAML for the new skill (default: merged)")
+    co.add_argument("--rho-max", type=float, default=30.0, help="manipulation scale ρ_max (30)")
+    co.add_argument("--overwrite", action="store_true")
+    co.add_argument("--json", action="store_true")
+    co.set_defaults(func=_combine)
+
+    cc = sub.add_parser("check-compat", parents=[common], help="can these frames be combined, and how?")
+    cc.add_argument("sources", metavar="SKILL:self.field", nargs="+", type=_parse_source)
+    cc.add_argument("--json", action="store_true")
+    cc.set_defaults(func=_check_compat)
+
+    sv = sub.add_parser("serve", parents=[common], help="run the skills service on the bus")
+    sv.set_defaults(func=_serve)
+
+
+def _fail(exc: Exception) -> int:
+    print(f"error: {exc}", file=sys.stderr)
+    return 1
+
+
+def _train(args: argparse.Namespace) -> int:
+    import time
+
+    from .demos import load_demos_json
+    from .errors import SkillError
+    from .library import SkillLibrary, train_skill
+    from .schema import SchemaError, load_schema
+
+    try:
+        if args.demos:
+            demos = load_demos_json(args.demos)
+            provenance: dict[str, Any] = {"source": {"demos_json": str(args.demos)}}
+        else:
+            from .recordings import load_demos_mcap
+
+            demos = load_demos_mcap(args.recordings)
+            provenance = {"source": {"recordings": [str(p) for p in args.recordings]}}
+        schema = load_schema(args.schema) if args.schema else None
+        t0 = time.perf_counter()
+        skill = train_skill(
+            SkillLibrary(args.library),
+            args.name,
+            demos,
+            schema=schema,
+            overwrite=args.overwrite,
+            provenance=provenance,
+            n_components=args.components,
+            lam=args.lam,
+            lam_c=args.lam_c,
+            length_scale=args.length_scale,
+            kernel=args.kernel,
+            n_points=args.points,
+            cov_shrinkage=args.shrinkage,
+            seed=args.seed,
+        )
+        dt = time.perf_counter() - t0
+    except (SkillError, SchemaError) as exc:
+        return _fail(exc)
+    lib = SkillLibrary(args.library)
+    out = {
+        "ok": True,
+        "name": skill.name,
+        "path": str(lib.path / skill.name),
+        "n_demos": len(demos),
+        "n_frames": skill.n_frames,
+        "fields": skill.schema.object_order,
+        "train_s": round(dt, 4),
+    }
+    if args.json:
+        print(json.dumps(out))
+    else:
+        print(
+            f"trained {skill.name} from {len(demos)} demonstration(s), {skill.n_frames} frame(s) "
+            f"({', '.join(skill.schema.object_order)}) in {dt:.2f} s -> {out['path']}"
+        )
+    return 0
+
+
+def _predict(args: argparse.Namespace) -> int:
+    from .demos import load_frames_json
+    from .errors import SkillError
+    from .library import SkillLibrary
+    from .schema import SchemaError
+
+    try:
+        names, poses = load_frames_json(args.frames)
+        skill = SkillLibrary(args.library).load(args.name)
+        pred = skill.predict(poses, n_points=args.points, duration=args.duration)
+    except (SkillError, SchemaError) as exc:
+        return _fail(exc)
+    if args.json:
+        print(json.dumps(pred.to_json_dict(include_cov=not args.no_cov)))
+    else:
+        p0, p1 = pred.position[0], pred.position[-1]
+        print(
+            f"{skill.name}: {len(pred.t)} points over {pred.t[-1]:.2f} s with frames "
+            f"{', '.join(f'{f}={n}' for f, n in zip(skill.schema.object_order, names, strict=False))}"
+        )
+        print(
+            f"  start [{p0[0]:.3f}, {p0[1]:.3f}, {p0[2]:.3f}]  end [{p1[0]:.3f}, {p1[1]:.3f}, {p1[2]:.3f}] m; "
+            f"gripper {pred.gripper.min():.2f}..{pred.gripper.max():.2f}"
+        )
+    return 0
+
+
+def _list(args: argparse.Namespace) -> int:
+    from .library import SkillLibrary
+
+    lib = SkillLibrary(args.library)
+    items = lib.list()
+    if args.json:
+        print(json.dumps({"library": str(lib.path), "skills": items}))
+        return 0
+    if not items:
+        print(f"no skills in {lib.path}")
+    for it in items:
+        if "error" in it:
+            print(f"{it['name']}: BROKEN ({it['error']})")
+            continue
+        comb = f"  (combined from {', '.join(it['combined_from'])})" if it["combined_from"] else ""
+        print(f"{it['name']}  [{', '.join(it['schema']['object_order'])}]{comb}")
+    return 0
+
+
+def _show(args: argparse.Namespace) -> int:
+    import yaml
+
+    from .errors import SkillError
+    from .library import SkillLibrary
+    from .schema import SchemaError
+
+    try:
+        skill = SkillLibrary(args.library).load(args.name)
+    except (SkillError, SchemaError) as exc:
+        return _fail(exc)
+    info = {k: v for k, v in skill.info.items() if k != "compatibility"}
+    if args.json:
+        print(json.dumps({"schema": skill.schema.to_dict(), "info": skill.info}))
+    else:
+        print(skill.schema.to_yaml().rstrip())
+        print("---")
+        print(yaml.safe_dump(info, sort_keys=False, width=100).rstrip())
+    return 0
+
+
+def _delete(args: argparse.Namespace) -> int:
+    from .errors import SkillError
+    from .library import SkillLibrary
+
+    try:
+        SkillLibrary(args.library).delete(args.name)
+    except SkillError as exc:
+        return _fail(exc)
+    print(f"deleted {args.name}")
+    return 0
+
+
+def _print_report(report: dict[str, Any]) -> None:
+    print(f"verdict: {report['verdict']}")
+    for r in report["reasons"]:
+        print(f"  - {r}")
+    for f in report["frames"]:
+        own = ", ".join(f"{a:.2f}-{b:.2f}" for a, b in f["owned_intervals"]) or "nowhere"
+        print(
+            f"  {f['label']}: critical motion at s≈{f['critical_s']:.2f} (region {f['region'] + 1}); "
+            f"dominates {own}"
+        )
+    for p in report["pairs"]:
+        print(f"  {p['first']} + {p['second']}: {p['status']} ({p['reason']})")
+
+
+def _combine(args: argparse.Namespace) -> int:
+    from .errors import CompatibilityError, SkillError
+    from .library import SkillLibrary, combine_skills
+    from .schema import SchemaError, load_schema
+
+    try:
+        schema = load_schema(args.schema) if args.schema else None
+        skill, report = combine_skills(
+            SkillLibrary(args.library),
+            args.sources,
+            name=args.name,
+            manipulate=args.manipulate,
+            schema=schema,
+            overwrite=args.overwrite,
+            rho_max=args.rho_max,
+        )
+    except CompatibilityError as exc:
+        if args.json:
+            print(json.dumps({"ok": False, "error": str(exc), "report": exc.report}))
+        else:
+            _print_report(exc.report)
+        return _fail(exc)
+    except (SkillError, SchemaError) as exc:
+        return _fail(exc)
+    applied = skill.info["manipulation"]["applied"]
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "ok": True,
+                    "name": skill.name,
+                    "manipulated": applied,
+                    "report": report.to_dict(),
+                    "schema": skill.schema.to_dict(),
+                }
+            )
+        )
+    else:
+        print(
+            f"combined {skill.name} from {', '.join(f'{s}:{f}' for s, f in args.sources)} "
+            f"({'with' if applied else 'without'} covariance manipulation)"
+        )
+        _print_report(report.to_dict())
+    return 0
+
+
+def _check_compat(args: argparse.Namespace) -> int:
+    from .errors import SkillError
+    from .library import SkillLibrary, check_compatibility
+    from .schema import SchemaError
+
+    try:
+        report = check_compatibility(SkillLibrary(args.library), args.sources)
+    except (SkillError, SchemaError) as exc:
+        return _fail(exc)
+    if args.json:
+        print(json.dumps(report.to_dict()))
+    else:
+        _print_report(report.to_dict())
+    return 0
+
+
+def _serve(args: argparse.Namespace) -> int:
+    from .service import main as service_main
+
+    return int(service_main(args) or 0)

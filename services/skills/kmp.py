@@ -1,0 +1,318 @@
+"""Kernelized movement primitive (thesis 3.1): mean and covariance from a reference database.
+
+Given the reference database ``{s_n, μ_n, Σ_n}`` (N points, O outputs, usually from GMR)
+and a kernel ``k``, with ``K = [k(s_i, s_j) I_O]`` (N·O × N·O), ``Σ = blockdiag(Σ_1..Σ_N)``:
+
+- mean (eq. 3.21):        ``E[ζ(s*)] = k* (K + λ Σ)⁻¹ μ``
+- covariance (eq. 3.27):  ``D[ζ(s*)] = N/λ_c · (k(s*, s*) I − k* (K + λ_c Σ)⁻¹ k*ᵀ)``
+
+``λ`` (mean) and ``λ_c`` (covariance) are separate parameters; ``λ_c`` defaults to ``λ``.
+The ``N/λ_c`` scale is kept: it is what makes the covariances of different frames
+comparable when a TP-KMP fuses them.
+
+Cost: training factorises ``K + λΣ`` once by Cholesky (with a jitter retry) and solves for
+``α = (K + λΣ)⁻¹ μ``; the covariance term keeps ``L_c⁻¹`` (the inverse of the triangular
+factor, from LAPACK ``trtri``), so a covariance at any query is ``k** − ‖L_c⁻¹ k*ᵀ‖²``
+with one matrix product, never a solve against an explicit inverse of ``K + λΣ``. The
+predictions at the reference inputs are computed once at training time and cached.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import scipy.linalg
+from numpy.typing import ArrayLike, NDArray
+
+from .errors import NumericalError, SkillError
+from .kernels import KERNEL_CODES, KERNEL_NAMES, Kernel, KernelName
+
+FloatArray = NDArray[np.float64]
+
+
+def _check_database(
+    s: ArrayLike, mu: ArrayLike, sigma: ArrayLike
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    s = np.asarray(s, dtype=np.float64).reshape(-1)
+    mu = np.asarray(mu, dtype=np.float64)
+    sigma = np.asarray(sigma, dtype=np.float64)
+    N = s.shape[0]
+    if N < 1:
+        raise SkillError("a KMP needs at least one reference point")
+    if mu.ndim != 2 or mu.shape[0] != N:
+        raise SkillError(f"reference means must have shape (N={N}, O), got {mu.shape}")
+    O = mu.shape[1]
+    if sigma.shape != (N, O, O):
+        raise SkillError(f"reference covariances must have shape ({N}, {O}, {O}), got {sigma.shape}")
+    for name, arr in (("inputs", s), ("means", mu), ("covariances", sigma)):
+        if not np.all(np.isfinite(arr)):
+            raise SkillError(f"reference {name} contain NaN or infinite values")
+    if not np.allclose(sigma, np.swapaxes(sigma, 1, 2), rtol=1e-8, atol=1e-12):
+        raise SkillError("reference covariances must be symmetric")
+    try:
+        np.linalg.cholesky(sigma)
+    except np.linalg.LinAlgError:
+        bad = [n for n in range(N) if np.min(np.linalg.eigvalsh(sigma[n])) <= 0]
+        raise SkillError(
+            f"reference covariances must be positive definite (not at points {bad[:10]})"
+        ) from None
+    return s, mu, sigma
+
+
+class KMP:
+    """Kernelized movement primitive over a one-dimensional input (normalised time).
+
+    Parameters
+    ----------
+    kernel, length_scale, kernel_variance:
+        The kernel ``k`` (``"matern52"`` default, or ``"squared_exponential"``), its
+        length scale ℓ (0.1) and variance h (1).
+    lam, lam_c:
+        Regularisation of the mean (λ, default 0.1) and of the covariance (λ_c, default λ).
+    jitter:
+        Relative diagonal jitter tried first when a Cholesky factorisation fails; it grows
+        tenfold per retry.
+    """
+
+    def __init__(
+        self,
+        kernel: KernelName = "matern52",
+        length_scale: float = 0.1,
+        kernel_variance: float = 1.0,
+        lam: float = 0.1,
+        lam_c: float | None = None,
+        jitter: float = 1e-12,
+    ) -> None:
+        self.kernel = kernel
+        self.length_scale = length_scale
+        self.kernel_variance = kernel_variance
+        self.lam = lam
+        self.lam_c = lam_c
+        self.jitter = jitter
+
+    # -- helpers --------------------------------------------------------------------------
+    @property
+    def kernel_(self) -> Kernel:
+        return Kernel(self.kernel, float(self.length_scale), float(self.kernel_variance))
+
+    @property
+    def lam_c_(self) -> float:
+        return float(self.lam if self.lam_c is None else self.lam_c)
+
+    def _check_params(self) -> None:
+        self.kernel_  # validates the kernel parameters  # noqa: B018
+        for name, value in (("lam", self.lam), ("lam_c", self.lam_c_)):
+            if not (np.isfinite(value) and value > 0):
+                raise SkillError(f"{name} must be positive, got {value}")
+
+    def _factor(self, lam: float) -> FloatArray:
+        """Lower Cholesky factor of ``K + lam Σ`` (jitter retried)."""
+        s, sigma = self.s_, self.sigma_
+        N, O = sigma.shape[0], sigma.shape[1]
+        Kmat = self.kernel_(s, s)
+        idx = np.arange(N)
+        base = np.kron(Kmat, np.eye(O))
+        B4 = base.reshape(N, O, N, O)
+        B4[idx, :, idx, :] += lam * sigma
+        scale = float(np.mean(np.diag(base)))
+        jitter = 0.0
+        for _ in range(8):
+            try:
+                A = base if jitter == 0.0 else base + jitter * scale * np.eye(N * O)
+                return scipy.linalg.cholesky(A, lower=True, check_finite=False)
+            except np.linalg.LinAlgError:
+                jitter = self.jitter if jitter == 0.0 else jitter * 10.0
+        raise NumericalError(
+            "K + λΣ is not positive definite even with jitter; the reference database is degenerate"
+        )
+
+    def _inverse_factor(self) -> FloatArray:
+        """``L_c⁻¹`` for the covariance term, computed on first use after loading."""
+        if getattr(self, "_linv_c", None) is None:
+            L = self._factor(self.lam_c_)
+            linv, info = scipy.linalg.lapack.dtrtri(L, lower=1)
+            if info != 0:
+                raise NumericalError(f"triangular inverse failed (LAPACK info {info})")
+            self._linv_c = np.asarray(linv)
+        return self._linv_c
+
+    # -- training -------------------------------------------------------------------------
+    def fit(self, s: ArrayLike, mu: ArrayLike, sigma: ArrayLike) -> KMP:
+        """Learn from a reference database: inputs ``(N,)``, means ``(N, O)``, covariances ``(N, O, O)``."""
+        self._check_params()
+        self.s_, self.mu_, self.sigma_ = _check_database(s, mu, sigma)
+        N, O = self.mu_.shape
+        L = self._factor(float(self.lam))
+        self.alpha_ = scipy.linalg.cho_solve((L, True), self.mu_.reshape(-1), check_finite=False).reshape(
+            N, O
+        )
+        if self.lam_c_ == float(self.lam):
+            linv, info = scipy.linalg.lapack.dtrtri(L, lower=1, overwrite_c=1)
+            if info != 0:
+                raise NumericalError(f"triangular inverse failed (LAPACK info {info})")
+            self._linv_c = np.asarray(linv)
+        else:
+            self._linv_c = None
+        del L
+        self.ref_mean_ = self.kernel_(self.s_, self.s_) @ self.alpha_
+        self.ref_cov_ = self._reference_covariance()
+        return self
+
+    def _reference_covariance(self) -> FloatArray:
+        """Covariance at the reference inputs from the diagonal blocks of ``B_c⁻¹`` only.
+
+        With ``B_c = K + λ_c Σ`` and the query inputs equal to the database's,
+        ``K B_c⁻¹ K = K − λ_c Σ + λ_c² Σ B_c⁻¹ Σ``, so eq. 3.27 becomes
+        ``D_n = N (Σ_n − λ_c Σ_n [B_c⁻¹]_nn Σ_n)``: the diagonal blocks of ``B_c⁻¹``
+        (a batched product of column blocks of ``L_c⁻¹``) replace the ``k* B_c⁻¹ k*ᵀ`` products.
+        """
+        N, O = self.mu_.shape
+        linv = self._inverse_factor().reshape(N * O, N, O)
+        W = np.ascontiguousarray(np.transpose(linv, (1, 0, 2)))  # (N, NO, O): column block n of L_c⁻¹
+        binv = np.matmul(np.swapaxes(W, 1, 2), W)  # [B_c⁻¹]_nn = (L_c⁻¹)_{:,n}ᵀ (L_c⁻¹)_{:,n}
+        S = self.sigma_
+        cov = N * (S - self.lam_c_ * np.matmul(np.matmul(S, binv), S))
+        return 0.5 * (cov + np.swapaxes(cov, 1, 2))
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "alpha_"):
+            raise SkillError("KMP is not fitted yet; call fit(s, mu, sigma) first")
+
+    @property
+    def n_points_(self) -> int:
+        return int(self.s_.shape[0])
+
+    @property
+    def n_outputs_(self) -> int:
+        return int(self.mu_.shape[1])
+
+    # -- prediction -----------------------------------------------------------------------
+    def predict(self, s_query: ArrayLike, return_cov: bool = True) -> tuple[FloatArray, FloatArray | None]:
+        """Mean ``(M, O)`` and covariance ``(M, O, O)`` at the query inputs ``(M,)``."""
+        self._check_fitted()
+        q = np.asarray(s_query, dtype=np.float64).reshape(-1)
+        if not np.all(np.isfinite(q)):
+            raise SkillError("KMP query inputs contain NaN or infinite values")
+        if q.shape == self.s_.shape and np.array_equal(q, self.s_):
+            return self.ref_mean_.copy(), (self.ref_cov_.copy() if return_cov else None)
+        if not return_cov:
+            return self.kernel_(q, self.s_) @ self.alpha_, None
+        return self._predict_uncached(q)
+
+    def _predict_uncached(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
+        kern = self.kernel_
+        N, O = self.mu_.shape
+        M = q.shape[0]
+        kq = kern(q, self.s_)  # (M, N)
+        mean = kq @ self.alpha_
+        linv = self._inverse_factor().reshape(N * O, N, O)
+        # V[:, m, b] = L_c⁻¹ (k_m ⊗ I)[:, b]  (the kernel's Kronecker structure: O products of (NO×N)(N×M))
+        V = np.tensordot(linv, kq, axes=([1], [1]))  # (NO, O, M)
+        Vm = np.ascontiguousarray(np.transpose(V, (2, 0, 1)))  # (M, NO, O)
+        quad = np.matmul(np.swapaxes(Vm, 1, 2), Vm)  # (M, O, O)
+        cov = (N / self.lam_c_) * (kern.diag(q)[:, None, None] * np.eye(O)[None] - quad)
+        cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+        del M
+        return mean, cov
+
+    # -- via-points (KMP modulation) -----------------------------------------------------
+    def with_via_points(
+        self,
+        s: ArrayLike,
+        mu: ArrayLike,
+        sigma: ArrayLike | None = None,
+        replace_tol: float | None = None,
+    ) -> KMP:
+        """A new KMP whose database also holds desired points (small covariance = hard constraint).
+
+        A via-point within ``replace_tol`` of an existing input replaces it (default: half
+        the smallest spacing of the database); otherwise it is appended.
+        """
+        self._check_fitted()
+        sv = np.asarray(s, dtype=np.float64).reshape(-1)
+        O = self.n_outputs_
+        muv = np.asarray(mu, dtype=np.float64).reshape(len(sv), O)
+        if sigma is None:
+            sigv = np.repeat(1e-6 * np.eye(O)[None], len(sv), axis=0)
+        else:
+            sigv = np.asarray(sigma, dtype=np.float64)
+            if sigv.ndim == 2:
+                sigv = np.repeat(sigv[None], len(sv), axis=0)
+        _check_database(sv, muv, sigv)
+        s_db, mu_db, sig_db = self.s_.copy(), self.mu_.copy(), self.sigma_.copy()
+        if replace_tol is None:
+            gaps = np.diff(np.sort(s_db))
+            replace_tol = 0.5 * float(np.min(gaps)) if len(gaps) and np.min(gaps) > 0 else 0.0
+        keep = np.ones(len(s_db), dtype=bool)
+        for x in sv:
+            d = np.abs(s_db - x)
+            j = int(np.argmin(d))
+            if d[j] <= replace_tol:
+                keep[j] = False
+        s_new = np.concatenate([s_db[keep], sv])
+        order = np.argsort(s_new, kind="stable")
+        new = KMP(self.kernel, self.length_scale, self.kernel_variance, self.lam, self.lam_c, self.jitter)
+        return new.fit(
+            s_new[order],
+            np.concatenate([mu_db[keep], muv])[order],
+            np.concatenate([sig_db[keep], sigv])[order],
+        )
+
+    # -- persistence (numbers only) -------------------------------------------------------
+    def get_state(self) -> dict[str, FloatArray]:
+        """Arrays that restore this fitted KMP without refactorising (``from_state``)."""
+        self._check_fitted()
+        hyper = np.array(
+            [
+                self.lam,
+                self.lam_c_,
+                self.length_scale,
+                self.kernel_variance,
+                KERNEL_CODES[self.kernel],
+                self.jitter,
+            ],
+            dtype=np.float64,
+        )
+        return {
+            "s": self.s_,
+            "mu": self.mu_,
+            "sigma": self.sigma_,
+            "alpha": self.alpha_,
+            "ref_mean": self.ref_mean_,
+            "ref_cov": self.ref_cov_,
+            "hyper": hyper,
+        }
+
+    @classmethod
+    def from_state(cls, state: dict[str, Any]) -> KMP:
+        try:
+            hyper = np.asarray(state["hyper"], dtype=np.float64)
+            code = int(hyper[4])
+            if code not in KERNEL_NAMES or hyper.shape != (6,):
+                raise SkillError(f"unknown kernel code {code}")
+            kmp = cls(
+                KERNEL_NAMES[code],
+                float(hyper[2]),
+                float(hyper[3]),
+                float(hyper[0]),
+                float(hyper[1]),
+                float(hyper[5]),
+            )
+            kmp._check_params()
+            kmp.s_, kmp.mu_, kmp.sigma_ = _check_database(state["s"], state["mu"], state["sigma"])
+            N, O = kmp.mu_.shape
+            kmp.alpha_ = np.asarray(state["alpha"], dtype=np.float64).reshape(N, O)
+            kmp.ref_mean_ = np.asarray(state["ref_mean"], dtype=np.float64).reshape(N, O)
+            kmp.ref_cov_ = np.asarray(state["ref_cov"], dtype=np.float64).reshape(N, O, O)
+        except KeyError as exc:
+            raise SkillError(f"KMP state lacks {exc.args[0]!r}") from None
+        except ValueError as exc:
+            if isinstance(exc, SkillError):
+                raise
+            raise SkillError(f"KMP state is inconsistent: {exc}") from None
+        for name in ("alpha_", "ref_mean_", "ref_cov_"):
+            if not np.all(np.isfinite(getattr(kmp, name))):
+                raise SkillError(f"KMP state {name[:-1]} contains NaN or infinite values")
+        kmp._linv_c = None
+        return kmp

@@ -1,0 +1,642 @@
+"""Task-parameterised KMP (thesis 3.2, Algorithm 2): one local KMP per object frame, fused.
+
+Output per sample (O = 10): position p (3), orientation as the 6D representation
+r = [R[:, 0], R[:, 1]] (6), gripper opening g (1, 0 closed .. 1 open). A frame with
+rotation A and origin v maps outputs by ``M = blockdiag(A, A, A, 1)``, ``b = [v, 0, 0, 0]``:
+into the frame ``ζ̃ = Mᵀ (ζ − b)`` (M is orthogonal), back out ``μ = M μ̃ + b``,
+``Σ = M Σ̃ Mᵀ``. Because the 6D representation is linear under rotation, a frame change is
+exact: no quaternion sign flips and no log-map conventions.
+
+Fusion is the product of Gaussians with full O×O blocks. Since M is orthogonal,
+``(M Σ̃ Mᵀ)⁻¹ = M Σ̃⁻¹ Mᵀ``: the local precisions are computed once (training or loading)
+and a prediction only rotates them, sums, and inverts the sum once per time step
+(batched). Orientation leaves by Gram-Schmidt on the fused 6D vector; quaternions appear
+only in the returned poses.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from shared.geometry import matrix_to_quat, quat_to_matrix, quat_to_sixd, sixd_to_matrix
+
+from .errors import DemonstrationError, FrameError, NumericalError, SkillError
+from .gmm import GaussianMixture
+from .gmr import gmr
+from .kernels import KernelName
+from .kmp import KMP
+
+FloatArray = NDArray[np.float64]
+
+OUTPUT_DIM = 10
+POSITION = slice(0, 3)
+ROTATION = slice(3, 9)
+GRIPPER = 9
+#: Output groups for reports: (name, indices).
+OUTPUT_GROUPS: tuple[tuple[str, tuple[int, ...]], ...] = (
+    ("position", (0, 1, 2)),
+    ("rotation_x_axis", (3, 4, 5)),
+    ("rotation_y_axis", (6, 7, 8)),
+    ("gripper", (9,)),
+)
+OUTPUT_LABELS = ("x", "y", "z", "r1x", "r1y", "r1z", "r2x", "r2y", "r2z", "gripper")
+
+
+# ---------------------------------------------------------------------------------------
+# Demonstrations
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Demonstration:
+    """One kinesthetic demonstration in the robot base frame.
+
+    ``t`` (T,) seconds, increasing; ``pose`` (T, 7) end-effector ``[x, y, z, qx, qy, qz, qw]``;
+    ``gripper`` (T,) opening 0..1; ``frames`` (P, 7) object poses at the start, in object order.
+    """
+
+    t: FloatArray
+    pose: FloatArray
+    gripper: FloatArray
+    frames: FloatArray
+    frame_names: tuple[str, ...] = ()
+    episode_id: str | None = None
+    task: str | None = None
+
+    @classmethod
+    def create(
+        cls,
+        t: ArrayLike,
+        pose: ArrayLike,
+        frames: ArrayLike,
+        gripper: ArrayLike | None = None,
+        frame_names: Sequence[str] | None = None,
+        episode_id: str | None = None,
+        task: str | None = None,
+        label: str = "demonstration",
+    ) -> Demonstration:
+        """Validated demonstration; every problem raises :class:`DemonstrationError` naming it."""
+        try:
+            t_arr = np.asarray(t, dtype=np.float64)
+            pose_arr = np.asarray(pose, dtype=np.float64)
+            frames_arr = np.asarray(frames, dtype=np.float64)
+            g_arr = None if gripper is None else np.asarray(gripper, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise DemonstrationError(f"{label}: not numeric arrays ({exc})") from None
+        if t_arr.ndim != 1 or t_arr.shape[0] < 2:
+            raise DemonstrationError(
+                f"{label}: 't' must be a list of at least 2 times, got shape {t_arr.shape}"
+            )
+        T = t_arr.shape[0]
+        if pose_arr.shape != (T, 7):
+            raise DemonstrationError(
+                f"{label}: 'pose' must have shape ({T}, 7) to match 't', got {pose_arr.shape}"
+            )
+        if g_arr is None:
+            g_arr = np.ones(T)
+        if g_arr.shape != (T,):
+            raise DemonstrationError(
+                f"{label}: 'gripper' must have {T} values to match 't', got shape {g_arr.shape}"
+            )
+        if frames_arr.ndim == 1 and frames_arr.shape == (7,):
+            frames_arr = frames_arr[None]
+        if frames_arr.ndim != 2 or frames_arr.shape[1] != 7 or frames_arr.shape[0] < 1:
+            raise DemonstrationError(
+                f"{label}: 'frames' must be a non-empty list of 7-number poses, got shape {frames_arr.shape}"
+            )
+        for name, arr in (("t", t_arr), ("pose", pose_arr), ("gripper", g_arr), ("frames", frames_arr)):
+            bad = ~np.isfinite(arr)
+            if np.any(bad):
+                first = int(np.argwhere(bad)[0][0])
+                what = "frame" if name == "frames" else "sample"
+                raise DemonstrationError(
+                    f"{label}: '{name}' contains NaN or infinite values (first at {what} {first})"
+                )
+        dt = np.diff(t_arr)
+        if np.any(dt <= 0):
+            i = int(np.argmax(dt <= 0))
+            raise DemonstrationError(
+                f"{label}: 't' must strictly increase (sample {i + 1}: {t_arr[i + 1]} after {t_arr[i]})"
+            )
+        qn = np.linalg.norm(pose_arr[:, 3:7], axis=1)
+        if np.any(qn < 1e-6):
+            raise DemonstrationError(
+                f"{label}: 'pose' has a zero quaternion at sample {int(np.argmax(qn < 1e-6))}"
+            )
+        fn = np.linalg.norm(frames_arr[:, 3:7], axis=1)
+        if np.any(fn < 1e-6):
+            raise DemonstrationError(f"{label}: frame {int(np.argmax(fn < 1e-6))} has a zero quaternion")
+        if np.any((g_arr < -1e-6) | (g_arr > 1 + 1e-6)):
+            raise DemonstrationError(f"{label}: 'gripper' values must lie in [0, 1] (0 closed, 1 open)")
+        names = (
+            tuple(frame_names)
+            if frame_names is not None
+            else tuple(f"frame_{i + 1}" for i in range(len(frames_arr)))
+        )
+        if len(names) != len(frames_arr):
+            raise DemonstrationError(f"{label}: {len(names)} frame names for {len(frames_arr)} frames")
+        return cls(t_arr, pose_arr, np.clip(g_arr, 0.0, 1.0), frames_arr, names, episode_id, task)
+
+    @property
+    def n_frames(self) -> int:
+        return int(self.frames.shape[0])
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] - self.t[0])
+
+    def outputs(self) -> tuple[FloatArray, FloatArray]:
+        """Normalised time ``s`` (T,) in [0, 1] and outputs ``ζ`` (T, 10) in the base frame."""
+        s = (self.t - self.t[0]) / (self.t[-1] - self.t[0])
+        zeta = np.concatenate(
+            [self.pose[:, :3], quat_to_sixd(self.pose[:, 3:7]), self.gripper[:, None]], axis=1
+        )
+        return s, zeta
+
+
+def shrink_covariances(mu: FloatArray, sigma: FloatArray, beta: float) -> tuple[FloatArray, FloatArray]:
+    """``(1 − β) Σ + β diag(Σ)`` per reference point: variances kept, correlations damped."""
+    if beta == 0.0:
+        return mu, sigma
+    diag = np.einsum("nii->ni", sigma)
+    out = (1.0 - beta) * sigma
+    idx = np.arange(sigma.shape[1])
+    out[:, idx, idx] = diag
+    return mu, out
+
+
+def resample(s: FloatArray, zeta: FloatArray, n: int) -> tuple[FloatArray, FloatArray]:
+    """Outputs linearly interpolated at ``n`` uniform normalised times (per output column)."""
+    su = np.linspace(0.0, 1.0, n)
+    return su, np.stack([np.interp(su, s, zeta[:, k]) for k in range(zeta.shape[1])], axis=1)
+
+
+# ---------------------------------------------------------------------------------------
+# Frames
+# ---------------------------------------------------------------------------------------
+
+
+def check_frame_poses(frames: ArrayLike, n_frames: int | None = None, what: str = "frames") -> FloatArray:
+    """Frame poses as a (P, 7) array; wrong count, shape, NaN or zero quaternion raise :class:`FrameError`."""
+    try:
+        arr = np.asarray(frames, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise FrameError(f"{what}: frame poses must be numbers ({exc})") from None
+    if arr.ndim == 1 and arr.shape == (7,):
+        arr = arr[None]
+    if arr.ndim != 2 or arr.shape[1] != 7:
+        raise FrameError(
+            f"{what}: each frame pose must be 7 numbers [x, y, z, qx, qy, qz, qw], got shape {arr.shape}"
+        )
+    if n_frames is not None and arr.shape[0] != n_frames:
+        raise FrameError(
+            f"{what}: the skill has {n_frames} frame(s) but {arr.shape[0]} frame pose(s) were given"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise FrameError(
+            f"{what}: frame pose {int(np.argwhere(~np.isfinite(arr))[0][0])} contains NaN or inf"
+        )
+    qn = np.linalg.norm(arr[:, 3:7], axis=1)
+    if np.any(qn < 1e-9):
+        raise FrameError(f"{what}: frame {int(np.argmax(qn < 1e-9))} has a zero quaternion")
+    return arr
+
+
+def frame_maps(frames: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """``M`` (P, 10, 10) and ``b`` (P, 10) of frame poses (P, 7)."""
+    f = check_frame_poses(frames)
+    A = quat_to_matrix(f[:, 3:7])
+    P = f.shape[0]
+    M = np.zeros((P, OUTPUT_DIM, OUTPUT_DIM))
+    for k in range(3):
+        M[:, 3 * k : 3 * k + 3, 3 * k : 3 * k + 3] = A
+    M[:, GRIPPER, GRIPPER] = 1.0
+    b = np.zeros((P, OUTPUT_DIM))
+    b[:, POSITION] = f[:, :3]
+    return M, b
+
+
+def to_local(zeta: FloatArray, M: FloatArray, b: FloatArray) -> FloatArray:
+    """``Mᵀ (ζ − b)`` for rows of ``zeta`` (T, 10)."""
+    return (zeta - b) @ M
+
+
+def outputs_to_poses(mean: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Rotation matrices (N, 3, 3), poses (N, 7) and gripper (N,) from fused outputs (N, 10)."""
+    R = sixd_to_matrix(mean[:, ROTATION])
+    poses = np.concatenate([mean[:, POSITION], matrix_to_quat(R)], axis=1)
+    return R, poses, np.clip(mean[:, GRIPPER], 0.0, 1.0)
+
+
+def precision_from_cov(cov: FloatArray) -> FloatArray:
+    """Precisions of a stack of covariances through their Cholesky factors (symmetric by construction)."""
+    try:
+        L = np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        L = np.empty_like(cov)
+        eye = np.eye(cov.shape[-1])
+        for n in range(cov.shape[0]):
+            scale = float(np.trace(cov[n])) / cov.shape[-1]
+            for jitter in (0.0, 1e-12, 1e-10, 1e-8, 1e-6):
+                try:
+                    L[n] = np.linalg.cholesky(cov[n] + jitter * scale * eye)
+                    break
+                except np.linalg.LinAlgError:
+                    continue
+            else:
+                raise NumericalError(f"predicted covariance at point {n} is not positive definite") from None
+    Linv = np.linalg.inv(L)  # triangular factor of a 10×10 block
+    return np.matmul(np.swapaxes(Linv, 1, 2), Linv)
+
+
+def product_of_gaussians(means: ArrayLike, covs: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Fuse P Gaussians per time step: means (P, N, O), covs (P, N, O, O) -> (N, O), (N, O, O)."""
+    mu = np.asarray(means, dtype=np.float64)
+    S = np.asarray(covs, dtype=np.float64)
+    P, N, O = mu.shape
+    prec = precision_from_cov(S.reshape(P * N, O, O)).reshape(P, N, O, O)
+    lam = prec.sum(axis=0)
+    eta = np.einsum("pnij,pnj->ni", prec, mu)
+    cov = np.linalg.inv(lam)
+    cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+    return np.einsum("nij,nj->ni", cov, eta), cov
+
+
+# ---------------------------------------------------------------------------------------
+# Frame models and predictions
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass
+class FrameModel:
+    """One local KMP of a TP-KMP, with where it came from.
+
+    ``gmm`` is the mixture its reference database was regressed from (kept so the frame
+    can be re-sampled at another number of points when combined); ``source`` is
+    ``(skill, "self.field")`` for a frame taken from another skill.
+    """
+
+    kmp: KMP
+    gmm: GaussianMixture | None = None
+    name: str = ""
+    source: tuple[str, str] | None = None
+    manipulated: bool = False
+    _precision: FloatArray | None = field(default=None, repr=False)
+    _information: FloatArray | None = field(default=None, repr=False)
+
+    def reference_precision(self) -> tuple[FloatArray, FloatArray]:
+        """Local precisions Σ̃⁻¹ (N, O, O) and information vectors Σ̃⁻¹ μ̃ (N, O) at the reference inputs."""
+        if self._precision is None or self._information is None:
+            self._precision = precision_from_cov(self.kmp.ref_cov_)
+            self._information = np.einsum("nij,nj->ni", self._precision, self.kmp.ref_mean_)
+        return self._precision, self._information
+
+
+@dataclass
+class TrajectoryPrediction:
+    """A fused prediction in the robot base frame.
+
+    ``mean`` (N, 10) and ``cov`` (N, 10, 10) are the product of the frames' Gaussians;
+    ``poses`` (N, 7) and ``gripper`` (N,) are what the robot executes; ``t`` = ``s`` × duration.
+    ``frame_means`` / ``frame_covs`` (P, N, 10[, 10]) are each frame's own prediction mapped
+    into the base frame, when asked for.
+    """
+
+    s: FloatArray
+    t: FloatArray
+    mean: FloatArray
+    cov: FloatArray
+    rotation: FloatArray
+    poses: FloatArray
+    gripper: FloatArray
+    frame_means: FloatArray | None = None
+    frame_covs: FloatArray | None = None
+
+    @property
+    def position(self) -> FloatArray:
+        return self.poses[:, :3]
+
+    @property
+    def quaternion(self) -> FloatArray:
+        return self.poses[:, 3:7]
+
+    def to_json_dict(self, include_cov: bool = True) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "t": self.t.tolist(),
+            "position": self.position.tolist(),
+            "quaternion": self.quaternion.tolist(),
+            "gripper": self.gripper.tolist(),
+            "mean": self.mean.tolist(),
+        }
+        if include_cov:
+            out["cov"] = self.cov.tolist()
+        return out
+
+
+class TPKMP:
+    """Task-parameterised KMP: ``TPKMP(...).fit(demos)``, then ``.predict(frame_poses)``.
+
+    Parameters (thesis defaults)
+    ----------------------------
+    n_components: mixture components per frame (26).
+    n_points: reference inputs N = linspace(0, 1, N) (150).
+    lam, lam_c: KMP regularisation of mean and covariance (0.1; λ_c defaults to λ).
+    kernel, length_scale, kernel_variance: the KMP kernel (Matérn 5/2, 0.1, 1).
+    samples_per_demo: each demonstration is resampled to this many uniform normalised
+        times before the mixture is fitted (200; ``None`` keeps every sample). At 100 Hz a
+        demonstration has 1000–2000 samples; resampling keeps the EM cost independent of
+        the recording rate and weights demonstrations equally regardless of their length.
+    cov_shrinkage: β in ``Σ̂_n ← (1 − β) Σ̂_n + β diag(Σ̂_n)`` applied to every GMR reference
+        covariance (0.5; 0 is the thesis exactly). With H demonstrations the spread across
+        demonstrations has rank ≤ H − 1 in a 10-D output, so each frame looks confident in the
+        directions no demonstration happened to vary, and the product of Gaussians then averages
+        frames there. Shrinking toward the diagonal keeps every variance (so fusion weights per
+        output and the compatibility analysis are unchanged) and damps those spurious
+        correlations. Measured on the synthetic grasp-and-place (4 demonstrations, 10 novel
+        scenes): worst grasp/place position error 31/160 mm at β = 0, 2.8/8.0 mm at 0.1,
+        0.7/2.5 mm at 0.5.
+    reg_covar, max_iter, tol, gmm_init, seed: the mixture's EM settings.
+    """
+
+    def __init__(
+        self,
+        n_components: int = 26,
+        n_points: int = 150,
+        lam: float = 0.1,
+        lam_c: float | None = None,
+        kernel: KernelName = "matern52",
+        length_scale: float = 0.1,
+        kernel_variance: float = 1.0,
+        samples_per_demo: int | None = 200,
+        cov_shrinkage: float = 0.5,
+        reg_covar: float = 1e-6,
+        max_iter: int = 100,
+        tol: float = 1e-4,
+        gmm_init: str = "time_bins",
+        seed: int = 0,
+    ) -> None:
+        self.n_components = n_components
+        self.n_points = n_points
+        self.lam = lam
+        self.lam_c = lam_c
+        self.kernel = kernel
+        self.length_scale = length_scale
+        self.kernel_variance = kernel_variance
+        self.samples_per_demo = samples_per_demo
+        self.cov_shrinkage = cov_shrinkage
+        self.reg_covar = reg_covar
+        self.max_iter = max_iter
+        self.tol = tol
+        self.gmm_init = gmm_init
+        self.seed = seed
+
+    def hyperparameters(self) -> dict[str, Any]:
+        return {
+            "n_components": self.n_components,
+            "n_points": self.n_points,
+            "lam": self.lam,
+            "lam_c": self.lam if self.lam_c is None else self.lam_c,
+            "kernel": self.kernel,
+            "length_scale": self.length_scale,
+            "kernel_variance": self.kernel_variance,
+            "samples_per_demo": self.samples_per_demo,
+            "cov_shrinkage": self.cov_shrinkage,
+            "reg_covar": self.reg_covar,
+            "max_iter": self.max_iter,
+            "tol": self.tol,
+            "gmm_init": self.gmm_init,
+            "seed": self.seed,
+        }
+
+    # -- training -------------------------------------------------------------------------
+    def fit(self, demos: Sequence[Demonstration]) -> TPKMP:
+        """Train one local KMP per frame on the demonstrations expressed in that frame."""
+        demos = list(demos)
+        if not demos:
+            raise DemonstrationError("training needs at least one demonstration")
+        for i, d in enumerate(demos):
+            if not isinstance(d, Demonstration):
+                raise DemonstrationError(
+                    f"demonstration {i}: expected a Demonstration, got {type(d).__name__}"
+                )
+        P = demos[0].n_frames
+        for i, d in enumerate(demos):
+            if d.n_frames != P:
+                raise DemonstrationError(
+                    f"demonstration {i} has {d.n_frames} frame(s) but demonstration 0 has {P}; "
+                    "every demonstration needs the same objects in the same order"
+                )
+        N = int(self.n_points)
+        if N < 2:
+            raise SkillError(f"n_points must be at least 2, got {N}")
+        if not (0.0 <= float(self.cov_shrinkage) <= 1.0):
+            raise SkillError(f"cov_shrinkage must lie in [0, 1], got {self.cov_shrinkage}")
+        if self.samples_per_demo is not None and int(self.samples_per_demo) < 2:
+            raise SkillError(f"samples_per_demo must be at least 2, got {self.samples_per_demo}")
+
+        per_demo = []
+        for d in demos:
+            s, zeta = d.outputs()
+            if self.samples_per_demo is not None:
+                s, zeta = resample(s, zeta, int(self.samples_per_demo))
+            M, b = frame_maps(d.frames)
+            per_demo.append((s, zeta, M, b))
+
+        s_ref = np.linspace(0.0, 1.0, N)
+        frames: list[FrameModel] = []
+        for p in range(P):
+            X = np.concatenate([np.column_stack([s, to_local(z, M[p], b[p])]) for s, z, M, b in per_demo])
+            gmm = GaussianMixture(
+                self.n_components,
+                max_iter=self.max_iter,
+                tol=self.tol,
+                reg_covar=self.reg_covar,
+                init=self.gmm_init,  # type: ignore[arg-type]
+                seed=self.seed,
+            ).fit(X)
+            mu, sigma = shrink_covariances(*gmr(gmm, s_ref), self.cov_shrinkage)
+            kmp = KMP(self.kernel, self.length_scale, self.kernel_variance, self.lam, self.lam_c).fit(
+                s_ref, mu, sigma
+            )
+            frames.append(FrameModel(kmp=kmp, gmm=gmm, name=demos[0].frame_names[p]))
+        self.frames_ = frames
+        self.duration_ = float(np.mean([d.duration for d in demos]))
+        self.n_demos_ = len(demos)
+        return self
+
+    @classmethod
+    def from_frames(cls, frames: Sequence[FrameModel], duration: float, **params: Any) -> TPKMP:
+        """A TP-KMP assembled from existing local KMPs (a loaded or combined skill)."""
+        if not frames:
+            raise SkillError("a TP-KMP needs at least one frame")
+        if not (np.isfinite(duration) and duration > 0):
+            raise SkillError(f"duration must be positive, got {duration}")
+        model = cls(**params)
+        model.frames_ = list(frames)
+        model.duration_ = float(duration)
+        model.n_demos_ = 0
+        return model
+
+    def _check_fitted(self) -> None:
+        if not hasattr(self, "frames_"):
+            raise SkillError("TPKMP is not fitted yet; call fit(demos) first")
+
+    @property
+    def n_frames(self) -> int:
+        self._check_fitted()
+        return len(self.frames_)
+
+    # -- prediction -----------------------------------------------------------------------
+    def local_predictions(self, s: ArrayLike | None = None) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Each frame's own prediction in its frame: s (N,), means (P, N, O), covs (P, N, O, O)."""
+        self._check_fitted()
+        s_arr = self.frames_[0].kmp.s_ if s is None else np.asarray(s, dtype=np.float64).reshape(-1)
+        means, covs = [], []
+        for f in self.frames_:
+            m, c = f.kmp.predict(s_arr)
+            means.append(m)
+            covs.append(c)
+        return s_arr, np.stack(means), np.stack(covs)
+
+    def predict(
+        self,
+        frames: ArrayLike,
+        n_points: int | None = None,
+        duration: float | None = None,
+        return_frames: bool = False,
+    ) -> TrajectoryPrediction:
+        """Fused trajectory for the given frame poses (P, 7), in object order.
+
+        ``n_points`` defaults to the reference inputs (fast path: cached local predictions);
+        any other number predicts the local KMPs at ``linspace(0, 1, n_points)``.
+        ``duration`` (seconds) scales time; default: the demonstrations' mean duration.
+        """
+        self._check_fitted()
+        poses = check_frame_poses(frames, len(self.frames_))
+        dur = self.duration_ if duration is None else float(duration)
+        if not (np.isfinite(dur) and dur > 0):
+            raise SkillError(f"duration must be positive, got {duration}")
+        M, b = frame_maps(poses)
+        ref_s = self.frames_[0].kmp.s_
+        same_grid = all(
+            f.kmp.s_.shape == ref_s.shape and np.array_equal(f.kmp.s_, ref_s) for f in self.frames_
+        )
+        if n_points is None and same_grid:
+            s = ref_s
+            local = [f.reference_precision() + (f.kmp.ref_mean_, f.kmp.ref_cov_) for f in self.frames_]
+            precs = np.stack([x[0] for x in local])
+            infos = np.stack([x[1] for x in local])
+            lmeans = np.stack([x[2] for x in local])
+            lcovs = np.stack([x[3] for x in local]) if return_frames else None
+        else:
+            n = int(n_points) if n_points is not None else len(ref_s)
+            if n < 2:
+                raise SkillError(f"n_points must be at least 2, got {n}")
+            s, lmeans, lcovs_all = self.local_predictions(np.linspace(0.0, 1.0, n))
+            P, N, O = lmeans.shape
+            precs = precision_from_cov(lcovs_all.reshape(P * N, O, O)).reshape(P, N, O, O)
+            infos = np.einsum("pnij,pnj->pni", precs, lmeans)
+            lcovs = lcovs_all if return_frames else None
+        mean, cov = fuse_in_base(M, b, precs, infos)
+        R, out_poses, grip = outputs_to_poses(mean)
+        fm = fc = None
+        if return_frames:
+            fm = np.einsum("pij,pnj->pni", M, lmeans) + b[:, None, :]
+            assert lcovs is not None
+            fc = np.matmul(np.matmul(M[:, None], lcovs), np.swapaxes(M, 1, 2)[:, None])
+        return TrajectoryPrediction(
+            s=s.copy(),
+            t=s * dur,
+            mean=mean,
+            cov=cov,
+            rotation=R,
+            poses=out_poses,
+            gripper=grip,
+            frame_means=fm,
+            frame_covs=fc,
+        )
+
+    # -- via-points ------------------------------------------------------------------------
+    def with_via_point(
+        self,
+        frame: int,
+        s: float,
+        pose: ArrayLike,
+        frame_pose: ArrayLike | None = None,
+        gripper: float | None = None,
+        variance: float = 1e-6,
+    ) -> TPKMP:
+        """A copy whose frame ``frame`` must pass through ``pose`` at normalised time ``s``.
+
+        The via-point is attached to that frame (thesis 3.2, after Knauer et al.): give it
+        in the frame's coordinates, or in the base frame together with ``frame_pose`` (the
+        object's pose it was specified for); either way it moves with the object.
+        ``gripper=None`` leaves the gripper free (large variance at that point).
+        """
+        self._check_fitted()
+        if not 0 <= frame < len(self.frames_):
+            raise FrameError(f"frame index {frame} out of range; the skill has {len(self.frames_)} frame(s)")
+        if not (np.isfinite(s) and 0.0 <= s <= 1.0):
+            raise SkillError(f"via-point time must lie in [0, 1], got {s}")
+        p = check_frame_poses(pose, 1, what="via-point pose")[0]
+        fm = self.frames_[frame]
+        zeta = np.concatenate([p[:3], quat_to_sixd(p[3:7]), [0.0]])
+        if frame_pose is not None:
+            M, b = frame_maps(check_frame_poses(frame_pose, 1, what="via-point frame pose"))
+            zeta = to_local(zeta[None], M[0], b[0])[0]
+        sigma = variance * np.eye(OUTPUT_DIM)
+        if gripper is None:
+            zeta[GRIPPER] = float(fm.kmp.predict([s], return_cov=False)[0][0, GRIPPER])
+            sigma[GRIPPER, GRIPPER] = 1.0
+        else:
+            zeta[GRIPPER] = float(gripper)
+        new_kmp = fm.kmp.with_via_points([s], zeta[None], sigma[None])
+        frames = list(self.frames_)
+        frames[frame] = FrameModel(
+            kmp=new_kmp, gmm=fm.gmm, name=fm.name, source=fm.source, manipulated=fm.manipulated
+        )
+        out = TPKMP.from_frames(frames, self.duration_, **self.get_params())
+        out.n_demos_ = getattr(self, "n_demos_", 0)
+        return out
+
+    def get_params(self) -> dict[str, Any]:
+        return {
+            "n_components": self.n_components,
+            "n_points": self.n_points,
+            "lam": self.lam,
+            "lam_c": self.lam_c,
+            "kernel": self.kernel,
+            "length_scale": self.length_scale,
+            "kernel_variance": self.kernel_variance,
+            "samples_per_demo": self.samples_per_demo,
+            "cov_shrinkage": self.cov_shrinkage,
+            "reg_covar": self.reg_covar,
+            "max_iter": self.max_iter,
+            "tol": self.tol,
+            "gmm_init": self.gmm_init,
+            "seed": self.seed,
+        }
+
+
+def fuse_in_base(
+    M: FloatArray, b: FloatArray, precs: FloatArray, infos: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Product of the frames' Gaussians in the base frame from local precisions and information vectors.
+
+    ``Λ_p = M_p Λ̃_p M_pᵀ`` and ``Λ_p μ_p = M_p η̃_p + Λ_p b_p`` (M orthogonal), so each time
+    step needs one batched inverse of ``Σ_p Λ_p``: ``Σ̄ = (Σ_p Λ_p)⁻¹``, ``μ̄ = Σ̄ Σ_p Λ_p μ_p``.
+    """
+    Mt = np.swapaxes(M, 1, 2)
+    lam_p = np.matmul(np.matmul(M[:, None], precs), Mt[:, None])  # (P, N, O, O)
+    eta_p = np.einsum("pij,pnj->pni", M, infos) + np.einsum("pnij,pj->pni", lam_p, b)
+    lam = lam_p.sum(axis=0)
+    eta = eta_p.sum(axis=0)
+    cov = np.linalg.inv(lam)
+    cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+    mean = np.einsum("nij,nj->ni", cov, eta)
+    return mean, cov
