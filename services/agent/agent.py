@@ -1,0 +1,270 @@
+"""One conversation: a request in, validated tool calls out, and what they did.
+
+Each request starts a perception -> tool call -> prediction -> execution cycle (thesis 4.3).
+The backend proposes tool calls; each is validated (:mod:`.validation`) and a rejected
+attempt goes back with the reason, three attempts in all, after which the person is told
+what went wrong. Accepted calls act through a :class:`~.executor.RobotPort` when one is
+given (without one, e.g. ``skillweave say --scene --skills``, nothing moves and the calls are
+only reported). A combination adds the new skill as a tool at once and the request is planned
+again with it. ``confirm`` is asked before anything that moves the robot.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+from services.skills.schema import SchemaError, SkillSchema, parse_schema
+from shared.messages import SceneObject, ToolCall
+
+from .backends import Backend, Proposal, TurnContext, image_data_url
+from .executor import PortError, RobotPort, run_skill
+from .openai_client import BackendError, RawToolCall
+from .schema_gen import SchemaGenerationError, SchemaGenerator
+from .tools import STATIC_TOOLS, ToolRegistry
+from .validation import CompatCheck, ToolValidationError, ValidatedCall, validate_call
+
+log = logging.getLogger(__name__)
+
+#: ``events(kind, payload)``: "CommandReceived" / "ToolCallMade" facts for the event log.
+EventSink = Callable[[str, dict[str, Any]], None]
+#: ``confirm(question) -> bool``: ask the person before motion.
+Confirm = Callable[[str], bool]
+
+
+@dataclass
+class TurnResult:
+    tool_calls: list[ToolCall] = field(default_factory=list)
+    messages: list[str] = field(default_factory=list)
+    executed: list[dict[str, Any]] = field(default_factory=list)
+    outcome: str = "message"
+    attempts: int = 0
+    rejected: list[str] = field(default_factory=list)  # validation errors of rejected attempts
+
+    def to_json(self) -> dict[str, Any]:
+        return {"tool_calls": [c.model_dump() for c in self.tool_calls], "messages": self.messages,
+                "outcome": self.outcome, "executed": self.executed, "attempts": self.attempts,
+                "rejected": self.rejected}
+
+
+class Agent:
+    def __init__(self, backend: Backend, registry: ToolRegistry, port: RobotPort | None = None,
+                 compat: CompatCheck | None = None, schema_generator: SchemaGenerator | None = None,
+                 max_attempts: int = 3, confirm: Confirm | None = None, events: EventSink | None = None,
+                 session: str = "default") -> None:
+        self.backend = backend
+        self.registry = registry
+        self.port = port
+        self.compat = compat if compat is not None else (port.check_compat if port is not None else None)
+        self.schema_generator = schema_generator or SchemaGenerator()
+        self.max_attempts = max_attempts
+        self.confirm = confirm
+        self.events = events
+        self.session = session
+        self.history: list[tuple[str, TurnResult]] = []
+
+    # -- one request ------------------------------------------------------------------------
+    def say(self, text: str, scene: Sequence[SceneObject] | None = None, image: bytes | None = None,
+            dry_run: bool = False) -> TurnResult:
+        self._emit("CommandReceived", {"text": text, "session": self.session})
+        result = TurnResult()
+        if scene is None:
+            if self.port is None:
+                scene = []
+            else:
+                try:
+                    scene, image = self.port.capture_scene(include_image=self.backend.name != "offline")
+                except PortError as exc:
+                    result.messages.append(f"I cannot see the table right now: {exc}")
+                    result.outcome = "failed"
+                    return self._done(text, result)
+        ctx = TurnContext(text=text, scene=list(scene), registry=self.registry,
+                          image_data_url=image_data_url(image) if image else None, max_attempts=self.max_attempts)
+        self._turn(ctx, result, dry_run)
+        return self._done(text, result)
+
+    def _done(self, text: str, result: TurnResult) -> TurnResult:
+        self.history.append((text, result))
+        return result
+
+    def _turn(self, ctx: TurnContext, result: TurnResult, dry_run: bool) -> None:
+        accepted = self._propose_valid(ctx, result)
+        if accepted is None:
+            return
+        proposal, valid = accepted
+        if proposal.outcome and not ctx.continuation:
+            result.outcome = proposal.outcome
+        elif not ctx.continuation:
+            result.outcome = _outcome_of(valid)
+        records: list[tuple[RawToolCall, str]] = []
+        combined: str | None = None
+        for raw, call in valid:
+            result.tool_calls.append(call.call)
+            outcome = self._act(call, ctx, result, dry_run)
+            records.append((raw, outcome))
+            if call.name == "CombineSkills" and outcome.startswith("created "):
+                combined = outcome.split()[1]
+        self.backend.record(records)
+        if combined and not ctx.continuation and (proposal.replan_after_combine or self.backend.name != "offline"):
+            again = TurnContext(text=ctx.text, scene=ctx.scene, registry=self.registry,
+                                image_data_url=ctx.image_data_url, max_attempts=self.max_attempts, continuation=True)
+            if not any(c.name == combined for _, c in valid):
+                self._turn(again, result, dry_run)
+
+    def _propose_valid(self, ctx: TurnContext,
+                       result: TurnResult) -> tuple[Proposal, list[tuple[RawToolCall, ValidatedCall]]] | None:
+        last_error = ""
+        for attempt in range(self.max_attempts):
+            ctx.attempt = attempt
+            result.attempts += 1
+            try:
+                proposal = self.backend.propose(ctx)
+            except BackendError as exc:
+                result.messages.append(f"I cannot reach my language model: {exc}")
+                result.outcome = "failed"
+                return None
+            errors: list[tuple[RawToolCall, str]] = []
+            valid: list[tuple[RawToolCall, ValidatedCall]] = []
+            if not proposal.calls:
+                errors.append((RawToolCall(name="", arguments=None), "the answer contained no tool call; "
+                               "answer only with tool calls"))
+            for raw in proposal.calls:
+                try:
+                    vc = validate_call(raw.name, raw.arguments, self.registry, ctx.scene, self.compat)
+                    valid.append((raw, vc))
+                    self._emit("ToolCallMade", {"call": vc.call.model_dump(), "attempt": attempt + 1, "valid": True})
+                except ToolValidationError as exc:
+                    errors.append((raw, str(exc)))
+                    self._emit("ToolCallMade", {"call": {"name": raw.name or "?", "arguments": _jsonable(raw.arguments)},
+                                                "attempt": attempt + 1, "valid": False, "error": str(exc)})
+            if not errors:
+                return proposal, valid
+            last_error = "; ".join(e for _, e in errors)
+            result.rejected.append(last_error)
+            log.info("attempt %d rejected: %s", attempt + 1, last_error)
+            ctx.feedback = errors
+        result.messages.append(f"Sorry, I could not work out a valid action after {self.max_attempts} attempts. "
+                               f"The last problem was: {last_error}")
+        result.outcome = "failed"
+        return None
+
+    # -- acting -----------------------------------------------------------------------------
+    def _act(self, call: ValidatedCall, ctx: TurnContext, result: TurnResult, dry_run: bool) -> str:
+        args = call.call.arguments
+        if call.name == "TellUserAMessage":
+            result.messages.append(args["message"])
+            return "said"
+        if call.name == "NoToolsAvailable":
+            result.messages.append(args["why_cannot_do_anything"])
+            return "said"
+        if call.name == "StopRobot":
+            return self._port_call(result, "stop", lambda p: p.stop(), "stopped")
+        if call.name == "StartRobot":
+            if not self._confirmed("start the robot", result):
+                return "the person declined"
+            return self._port_call(result, "start", lambda p: p.start(), "started")
+        if call.name == "CombineSkills":
+            return self._combine(call, result)
+        # a skill
+        objects = ", ".join(f"{k}={v}" for k, v in args.items())
+        if not dry_run and not self._confirmed(f"run {call.name} with {objects}", result):
+            return "the person declined"
+        if self.port is None:
+            result.executed.append({"skill": call.name, "frames": [o.name for o in call.frames],
+                                    "status": "not executed (no robot connection)"})
+            result.messages.append(f"I would run {call.name} with {objects}; no robot is connected, so nothing moved.")
+            return f"{call.name} chosen; no robot connected"
+        try:
+            record = run_skill(self.port, call.name, call.frames, dry_run)
+        except PortError as exc:
+            result.messages.append(f"I could not carry out {call.name}: {exc}")
+            result.executed.append({"skill": call.name, "status": "failed", "error": str(exc)})
+            return f"failed: {exc}"
+        result.executed.append(record)
+        result.messages.append(f"{'Planned' if dry_run else 'Done'}: {call.name} with {objects}.")
+        return str(record.get("status", "done"))
+
+    def _confirmed(self, what: str, result: TurnResult) -> bool:
+        if self.confirm is None:
+            return True
+        if self.confirm(f"I am about to {what}. Go ahead?"):
+            return True
+        result.messages.append("Okay, I will not do that.")
+        return False
+
+    def _port_call(self, result: TurnResult, verb: str, fn: Callable[[RobotPort], dict[str, Any]], done: str) -> str:
+        if self.port is None:
+            result.executed.append({"action": verb, "status": "not sent (no robot connection)"})
+            return f"{done} (no robot connected)"
+        try:
+            reply = fn(self.port)
+        except PortError as exc:
+            result.messages.append(f"I could not {verb} the robot: {exc}")
+            return f"failed: {exc}"
+        result.executed.append({"action": verb, **reply})
+        return done
+
+    def _combine(self, call: ValidatedCall, result: TurnResult) -> str:
+        sources = [(self.registry.skills[s], f) for s, f in call.sources]
+        try:
+            generated = self.schema_generator.combine(sources, taken=list(self.registry.skills))
+        except (SchemaGenerationError, SchemaError) as exc:
+            result.messages.append(f"I could not describe the combined skill: {exc}")
+            return f"failed: {exc}"
+        schema = generated.schema
+        self._emit("SchemaGenerated", {"skill": schema.action_name, "schema_yaml": schema.to_yaml(),
+                                       "attempts": generated.attempts, "backend": generated.backend})
+        if self.port is not None:
+            try:
+                reply = self.port.combine(call.sources, schema.action_name, schema.to_yaml())
+            except PortError as exc:
+                result.messages.append(f"The skill engine could not combine the skills: {exc}")
+                return f"failed: {exc}"
+            if reply.get("schema_yaml"):
+                try:
+                    schema = parse_schema(reply["schema_yaml"])
+                except SchemaError:
+                    pass
+            result.executed.append({"action": "combine", "skill": schema.action_name, **reply})
+            note = ""
+        else:
+            result.executed.append({"action": "combine", "skill": schema.action_name,
+                                    "status": "schema only (no skill engine connected)"})
+            note = " (only as a tool here: no skill engine is connected to train it)"
+        self.registry.add(schema)
+        parts = " and ".join(f"{f} of {s}" for s, f in call.sources)
+        result.messages.append(f"None of my skills did this on its own, so I combined {parts} into "
+                               f"{schema.action_name}{note}.")
+        return f"created {schema.action_name} with fields {', '.join(schema.field_names)}; call it now to do the task"
+
+    def _emit(self, kind: str, payload: dict[str, Any]) -> None:
+        if self.events is not None:
+            try:
+                self.events(kind, payload)
+            except Exception:  # noqa: BLE001 - the event log must never break a conversation
+                log.exception("event sink failed for %s", kind)
+
+
+def _outcome_of(valid: list[tuple[RawToolCall, ValidatedCall]]) -> str:
+    names = [v.name for _, v in valid]
+    if "CombineSkills" in names:
+        return "combination"
+    if any(n not in STATIC_TOOLS for n in names):
+        return "motion"
+    if any(n in ("StopRobot", "StartRobot") for n in names):
+        return "control"
+    if "NoToolsAvailable" in names:
+        return "no_skill"
+    return "message"
+
+
+def _jsonable(value: Any) -> Any:
+    if isinstance(value, (dict, list, str, int, float, bool)) or value is None:
+        return value
+    return str(value)
+
+
+def registry_from(schemas: dict[str, SkillSchema]) -> ToolRegistry:
+    return ToolRegistry(schemas.values())

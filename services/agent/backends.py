@@ -1,0 +1,154 @@
+"""Where tool calls come from: the embedded offline planner or an OpenAI-compatible server.
+
+Both implement :class:`Backend`: ``propose`` gives the tool calls for one attempt of a turn
+(with the previous attempt's validation errors as feedback), ``record`` tells the backend what
+the accepted calls did so the conversation history stays true.
+"""
+
+from __future__ import annotations
+
+import base64
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from shared.messages import SceneObject
+
+from . import prompts
+from .openai_client import ChatClient, ClientConfig, RawToolCall
+from .planner import OfflinePlanner, Pending
+from .tools import ToolRegistry
+
+
+@dataclass
+class TurnContext:
+    text: str
+    scene: Sequence[SceneObject]
+    registry: ToolRegistry
+    image_data_url: str | None = None
+    attempt: int = 0
+    max_attempts: int = 3
+    feedback: list[tuple[RawToolCall, str]] = field(default_factory=list)  # (call, why it was rejected)
+    continuation: bool = False  # planning again within the same turn (after CombineSkills)
+
+
+@dataclass
+class Proposal:
+    calls: list[RawToolCall]
+    outcome: str | None = None  # the offline planner knows what kind of answer it gave
+    replan_after_combine: bool = False
+    text: str = ""  # any text the model wrote besides its tool calls
+
+
+class Backend(Protocol):
+    name: str
+
+    def propose(self, ctx: TurnContext) -> Proposal: ...
+
+    def record(self, results: list[tuple[RawToolCall, str]]) -> None: ...
+
+    def reset(self) -> None: ...
+
+
+def image_data_url(image: bytes, mime: str = "image/png") -> str:
+    """An image as a data URL, the way chat-completions servers take images."""
+    return f"data:{mime};base64,{base64.b64encode(image).decode('ascii')}"
+
+
+class OfflineBackend:
+    """The embedded planner as a backend; it remembers the question it asked last."""
+
+    name = "offline"
+
+    def __init__(self, planner: OfflinePlanner | None = None) -> None:
+        self.planner = planner or OfflinePlanner()
+        self.pending: Pending | None = None
+
+    def propose(self, ctx: TurnContext) -> Proposal:
+        pending = None if ctx.continuation else self.pending
+        plan = self.planner.plan(ctx.text, ctx.registry.skills, ctx.scene, pending=pending,
+                                 allow_combine=not ctx.continuation)
+        if not ctx.continuation:
+            self.pending = plan.pending
+        calls = [RawToolCall(name=c.name, arguments=dict(c.arguments), source="offline") for c in plan.calls]
+        return Proposal(calls=calls, outcome=plan.outcome, replan_after_combine=plan.replan_after_combine)
+
+    def record(self, results: list[tuple[RawToolCall, str]]) -> None:
+        return None
+
+    def reset(self) -> None:
+        self.pending = None
+
+
+class OpenAIBackend:
+    """Tool calls from an OpenAI-compatible chat-completions server, with the conversation history."""
+
+    name = "openai"
+
+    def __init__(self, config: ClientConfig | None = None, client: ChatClient | None = None,
+                 system_prompt: str = prompts.SYSTEM_PROMPT, max_history: int = 40) -> None:
+        self.client = client or ChatClient(config or ClientConfig.from_env())
+        self.system_prompt = system_prompt
+        self.max_history = max_history
+        self.history: list[dict[str, Any]] = []
+        self._last_assistant: dict[str, Any] | None = None
+
+    def _messages(self) -> list[dict[str, Any]]:
+        return [{"role": "system", "content": self.system_prompt}] + self.history[-self.max_history:]
+
+    def propose(self, ctx: TurnContext) -> Proposal:
+        if ctx.attempt == 0 and not ctx.continuation:
+            text = f"{ctx.text}\n\n{prompts.scene_text(ctx.scene)}"
+            if ctx.image_data_url:
+                content: Any = [{"type": "text", "text": text},
+                                {"type": "image_url", "image_url": {"url": ctx.image_data_url}}]
+            else:
+                content = text
+            self.history.append({"role": "user", "content": content})
+        elif ctx.feedback:
+            self._add_feedback(ctx)
+        result = self.client.chat(self._messages(), tools=ctx.registry.openai_tools())
+        calls = result.tool_calls
+        for i, c in enumerate(calls):
+            if c.id is None:
+                c.id = f"call_{len(self.history)}_{i}"
+        self._last_assistant = {"role": "assistant", "content": result.content or None}
+        if calls:
+            self._last_assistant["tool_calls"] = [
+                {"id": c.id, "type": "function",
+                 "function": {"name": c.name, "arguments": c.arguments if isinstance(c.arguments, str)
+                              else _json(c.arguments)}} for c in calls]
+        return Proposal(calls=calls, text=result.content)
+
+    def _add_feedback(self, ctx: TurnContext) -> None:
+        if self._last_assistant is not None:
+            self.history.append(self._last_assistant)
+            self._last_assistant = None
+        rejected = {c.id: err for c, err in ctx.feedback if c.id}
+        last = self.history[-1] if self.history else {}
+        if last.get("tool_calls"):
+            for tc in last["tool_calls"]:
+                err = rejected.get(tc["id"], "not run because another call of this answer was rejected")
+                self.history.append({"role": "tool", "tool_call_id": tc["id"],
+                                     "content": prompts.retry_text(err, ctx.attempt - 1, ctx.max_attempts)})
+        else:
+            err = "; ".join(e for _, e in ctx.feedback)
+            self.history.append({"role": "user", "content": prompts.retry_text(err, ctx.attempt - 1,
+                                                                               ctx.max_attempts)})
+
+    def record(self, results: list[tuple[RawToolCall, str]]) -> None:
+        if self._last_assistant is not None:
+            self.history.append(self._last_assistant)
+            self._last_assistant = None
+        for call, outcome in results:
+            self.history.append({"role": "tool", "tool_call_id": call.id or "", "content": outcome})
+
+    def reset(self) -> None:
+        self.history.clear()
+        self._last_assistant = None
+
+
+def _json(value: Any) -> str:
+    import json
+
+    return json.dumps(value, ensure_ascii=False)

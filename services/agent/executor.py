@@ -1,0 +1,54 @@
+"""Acting on accepted tool calls, through a port to the other services.
+
+The agent never talks to the bus directly here: :class:`RobotPort` is what it needs from
+perception (a scene), the skill engine (a prediction, a combination, a compatibility check)
+and the robot (execute, stop, start). ``service.py`` implements the port over Zenoh; tests
+implement it in memory. ``--dry-run`` predicts but never executes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any, Protocol
+
+from shared.messages import NamedFrame, SceneObject
+
+
+class PortError(RuntimeError):
+    """A service the agent depends on failed or refused; the message says which and why."""
+
+
+class RobotPort(Protocol):
+    def capture_scene(self, include_image: bool = False) -> tuple[list[SceneObject], bytes | None]: ...
+
+    def predict(self, skill: str, frames: list[NamedFrame]) -> dict[str, Any]: ...
+
+    def execute(self, skill: str, prediction: dict[str, Any]) -> dict[str, Any]: ...
+
+    def stop(self) -> dict[str, Any]: ...
+
+    def start(self) -> dict[str, Any]: ...
+
+    def combine(self, sources: list[tuple[str, str]], name: str, schema_yaml: str) -> dict[str, Any]: ...
+
+    def check_compat(self, sources: list[tuple[str, str]]) -> dict[str, Any]: ...
+
+
+def frames_of(objects: Sequence[SceneObject]) -> list[NamedFrame]:
+    """The skill's frames: the objects' poses in object order."""
+    return [NamedFrame(name=o.name, pose=o.pose) for o in objects]
+
+
+def run_skill(port: RobotPort, skill: str, objects: Sequence[SceneObject], dry_run: bool) -> dict[str, Any]:
+    """Predict the motion from the objects' poses and, unless ``dry_run``, execute it."""
+    frames = frames_of(objects)
+    prediction = port.predict(skill, frames)
+    record: dict[str, Any] = {"skill": skill, "frames": [f.name for f in frames],
+                              "predicted_points": prediction.get("n_points")}
+    if dry_run:
+        record["status"] = "predicted (dry run, not executed)"
+        return record
+    result = port.execute(skill, prediction)
+    record.update(result)
+    record.setdefault("status", "executed")
+    return record
