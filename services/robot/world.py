@@ -84,10 +84,12 @@ PLACEMENT_Y = (-0.35, 0.35)
 MIN_GAP = 0.04  # m between footprint circles of randomly placed objects
 PARK_POSITION = (2.0, 2.0, -1.0)  # off-table parking place for objects not in the scene
 
-#: Joint configuration at home: end-effector 0.5 m in front, 0.45 m above the table, pointing down.
-HOME_Q = np.array([0.0, 0.26226, 0.0, -1.44476, 0.0, 1.43457, 1.5708])
-#: Orientation of a top-down end-effector (gripper z along world -z, fingers closing along world x).
-TOP_DOWN_QUAT = np.array([1.0, 0.0, 0.0, 0.0])
+#: Joint configuration at home: end-effector 0.5 m in front, 0.45 m above the table, pointing down
+#: with the fingers closing along world y (yaw π/2, see :func:`top_down_quat`). Joint 7 turns the
+#: finger axis as ``yaw = π/2 − q7``, so any top grasp yaw in [0, π) keeps joint 7 within ±π/2.
+HOME_Q = np.array([0.0, 0.26226, 0.0, -1.44476, 0.0, 1.43457, 0.0])
+HOME_POSITION = np.array([0.5, 0.0, 0.45])
+HOME_YAW = np.pi / 2
 
 # Measurement unit geometry in its own frame (bottom centre of its bounding box at the origin).
 # The ring is seated with its axis along +x (facing the plate), centre at RING_SEAT.
@@ -149,9 +151,16 @@ def _add_checkerboard(spec: mujoco.MjSpec, ee: mujoco.MjsBody, board: Checkerboa
     plate.gravcomp = 1
     plate.add_site(name="checkerboard", pos=[0, 0, 0], size=[0.005, 0.005, 0.005], rgba=[0, 0, 0, 0])
     half = board.square / 2
-    plate.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, name="checkerboard_backing",
-                   size=[board.cols * half + 0.01, board.rows * half + 0.01, 0.002],
-                   pos=[0, 0, -0.0025], rgba=[0.9, 0.9, 0.9, 1], contype=0, conaffinity=0, mass=0.05)
+    plate.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        name="checkerboard_backing",
+        size=[board.cols * half + 0.01, board.rows * half + 0.01, 0.002],
+        pos=[0, 0, -0.0025],
+        rgba=[0.9, 0.9, 0.9, 1],
+        contype=0,
+        conaffinity=0,
+        mass=0.05,
+    )
     for i in range(board.cols):
         for j in range(board.rows):
             dark = (i + j) % 2 == 0
@@ -160,7 +169,9 @@ def _add_checkerboard(spec: mujoco.MjSpec, ee: mujoco.MjsBody, board: Checkerboa
                 size=[half, half, 0.0005],
                 pos=[(i - board.cols / 2 + 0.5) * board.square, (j - board.rows / 2 + 0.5) * board.square, 0],
                 rgba=[0.02, 0.02, 0.02, 1] if dark else [0.98, 0.98, 0.98, 1],
-                contype=0, conaffinity=0, mass=0.0001,
+                contype=0,
+                conaffinity=0,
+                mass=0.0001,
             )
 
 
@@ -188,20 +199,45 @@ def _add_object(spec: mujoco.MjSpec, name: str, pose_in: ArrayLike | None) -> No
     common = dict(friction=list(obj.friction), condim=4, rgba=list(obj.color), contype=1, conaffinity=1)
     if name == "bearing_ring":
         verts, faces = catalogue.load_mesh(name)
-        spec.add_mesh(name=f"{name}_mesh", uservert=verts.astype(np.float32).ravel().tolist(),
-                      userface=faces.ravel().tolist())
-        body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"{name}_mesh", name=f"{name}/visual",
-                      contype=0, conaffinity=0, rgba=list(obj.color), mass=0.0)
+        spec.add_mesh(
+            name=f"{name}_mesh",
+            uservert=verts.astype(np.float32).ravel().tolist(),
+            userface=faces.ravel().tolist(),
+        )
+        body.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_MESH,
+            meshname=f"{name}_mesh",
+            name=f"{name}/visual",
+            contype=0,
+            conaffinity=0,
+            rgba=list(obj.color),
+            mass=0.0,
+        )
         # collision: the outer cylinder (the hole is never touched by the tasks modelled here)
-        body.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, name=f"{name}/collision",
-                      size=[catalogue.RING_OUTER_RADIUS, catalogue.RING_WIDTH / 2, 0],
-                      pos=[0, 0, catalogue.RING_WIDTH / 2], mass=obj.mass, group=3, **common)
+        body.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            name=f"{name}/collision",
+            size=[catalogue.RING_OUTER_RADIUS, catalogue.RING_WIDTH / 2, 0],
+            pos=[0, 0, catalogue.RING_WIDTH / 2],
+            mass=obj.mass,
+            group=3,
+            **common,
+        )
         return
     verts, faces = catalogue.load_mesh(name)
-    spec.add_mesh(name=f"{name}_mesh", uservert=verts.astype(np.float32).ravel().tolist(),
-                  userface=faces.ravel().tolist(), inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_CONVEX)
-    body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=f"{name}_mesh", name=f"{name}/collision",
-                  mass=obj.mass, **common)
+    spec.add_mesh(
+        name=f"{name}_mesh",
+        uservert=verts.astype(np.float32).ravel().tolist(),
+        userface=faces.ravel().tolist(),
+        inertia=mujoco.mjtMeshInertia.mjMESH_INERTIA_CONVEX,
+    )
+    body.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_MESH,
+        meshname=f"{name}_mesh",
+        name=f"{name}/collision",
+        mass=obj.mass,
+        **common,
+    )
 
 
 def _add_measurement_unit(spec: mujoco.MjSpec, pos: list[float], quat: list[float]) -> None:
@@ -212,27 +248,64 @@ def _add_measurement_unit(spec: mujoco.MjSpec, pos: list[float], quat: list[floa
     for k, (lo, hi) in enumerate(catalogue.measurement_unit_boxes()):
         c = [(a + b) / 2 for a, b in zip(lo, hi, strict=True)]
         h = [(b - a) / 2 for a, b in zip(lo, hi, strict=True)]
-        unit.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, name=f"{name}/block{k}", pos=c, size=h, rgba=grey,
-                      friction=[1, 0.005, 0.0001], condim=4)
+        unit.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            name=f"{name}/block{k}",
+            pos=c,
+            size=h,
+            rgba=grey,
+            friction=[1, 0.005, 0.0001],
+            condim=4,
+        )
     # two fixed contact pins near the top of the measurement circle, protruding from the plate (-x)
     for tag, ang in zip(("a", "b"), CONTACT_ANGLES, strict=True):
         y = RING_SEAT[1] + (_R + _CONTACT_R) * np.cos(ang)
         z = RING_SEAT[2] + (_R + _CONTACT_R) * np.sin(ang)
-        unit.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, name=f"{name}/contact_{tag}",
-                      size=[_CONTACT_R, 0.02, 0], pos=[0.02, y, z], quat=[0.7071068, 0, 0.7071068, 0],
-                      rgba=[0.85, 0.7, 0.2, 1], friction=[0.6, 0.005, 0.0001], condim=4)
+        unit.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            name=f"{name}/contact_{tag}",
+            size=[_CONTACT_R, 0.02, 0],
+            pos=[0.02, y, z],
+            quat=[0.7071068, 0, 0.7071068, 0],
+            rgba=[0.85, 0.7, 0.2, 1],
+            friction=[0.6, 0.005, 0.0001],
+            condim=4,
+        )
     # spring-loaded measurement pin at the bottom, sliding vertically, pushing the ring up
     py = RING_SEAT[1] + (_R + _PIN_R) * np.cos(_PIN_ANGLE)
     pz = RING_SEAT[2] + (_R + _PIN_R) * np.sin(_PIN_ANGLE)
     pin = unit.add_body(name=f"{name}/pin", pos=[0.0, py, pz])
-    pin.add_joint(name=f"{name}/pin_slide", type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 0, 1],
-                  range=list(PIN_TRAVEL), limited=True, stiffness=[PIN_STIFFNESS, 0, 0],
-                  springref=PIN_SPRINGREF, damping=[3.0, 0, 0])
-    pin.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, name=f"{name}/pin_tip", size=[_PIN_R, 0.0415, 0],
-                 pos=[-0.0035, 0, 0], quat=[0.7071068, 0, 0.7071068, 0], rgba=[0.9, 0.3, 0.2, 1],
-                 friction=[0.6, 0.005, 0.0001], condim=4, mass=0.02)
-    pin.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, name=f"{name}/pin_post", size=[0.003, 0.003, 0.015],
-                 pos=[0.03, 0, -0.018], rgba=[0.5, 0.5, 0.5, 1], contype=0, conaffinity=0, mass=0.005)
+    pin.add_joint(
+        name=f"{name}/pin_slide",
+        type=mujoco.mjtJoint.mjJNT_SLIDE,
+        axis=[0, 0, 1],
+        range=list(PIN_TRAVEL),
+        limited=True,
+        stiffness=[PIN_STIFFNESS, 0, 0],
+        springref=PIN_SPRINGREF,
+        damping=[3.0, 0, 0],
+    )
+    pin.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        name=f"{name}/pin_tip",
+        size=[_PIN_R, 0.0415, 0],
+        pos=[-0.0035, 0, 0],
+        quat=[0.7071068, 0, 0.7071068, 0],
+        rgba=[0.9, 0.3, 0.2, 1],
+        friction=[0.6, 0.005, 0.0001],
+        condim=4,
+        mass=0.02,
+    )
+    pin.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        name=f"{name}/pin_post",
+        size=[0.003, 0.003, 0.015],
+        pos=[0.03, 0, -0.018],
+        rgba=[0.5, 0.5, 0.5, 1],
+        contype=0,
+        conaffinity=0,
+        mass=0.005,
+    )
 
 
 def build_spec(
@@ -288,11 +361,22 @@ def build_spec(
     wb = spec.worldbody
     wb.add_light(name="key", pos=[0.5, -0.5, 2.0], dir=[0, 0.3, -1], diffuse=[0.7, 0.7, 0.7])
     wb.add_light(name="fill", pos=[-0.5, 0.8, 1.5], dir=[0.5, -0.5, -1], diffuse=[0.3, 0.3, 0.3])
-    wb.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, name="floor", size=[3, 3, 0.1], pos=[0, 0, -0.75],
-                rgba=[0.45, 0.47, 0.5, 1])
-    wb.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, name="table", size=[0.7, 0.8, 0.375],
-                pos=[0.35, 0.0, TABLE_Z - 0.375], rgba=[0.62, 0.5, 0.38, 1], friction=[1, 0.005, 0.0001],
-                condim=4)
+    wb.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_PLANE,
+        name="floor",
+        size=[3, 3, 0.1],
+        pos=[0, 0, -0.75],
+        rgba=[0.45, 0.47, 0.5, 1],
+    )
+    wb.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        name="table",
+        size=[0.7, 0.8, 0.375],
+        pos=[0.35, 0.0, TABLE_Z - 0.375],
+        rgba=[0.62, 0.5, 0.38, 1],
+        friction=[1, 0.005, 0.0001],
+        condim=4,
+    )
     cam_pos = [0.55, -1.05, 0.70]
     wb.add_camera(name=CAMERA_NAME, pos=cam_pos, quat=_look_at_quat(cam_pos, [0.55, 0.0, 0.05]), fovy=45.0)
     arm_frame = wb.add_frame()
@@ -321,8 +405,13 @@ class World:
         checkerboard: CheckerboardSpec | None = None,
     ) -> None:
         self.object_names: tuple[str, ...] = tuple(objects)
-        self.spec = build_spec(self.object_names, timestep=timestep, poses=poses, hand_hooks=hand_hooks,
-                               checkerboard=checkerboard)
+        self.spec = build_spec(
+            self.object_names,
+            timestep=timestep,
+            poses=poses,
+            hand_hooks=hand_hooks,
+            checkerboard=checkerboard,
+        )
         self.model: mujoco.MjModel = self.spec.compile()
         self.data: mujoco.MjData = mujoco.MjData(self.model)
         m = self.model
@@ -346,7 +435,7 @@ class World:
     def timestep(self) -> float:
         return float(self.model.opt.timestep)
 
-    def reset_arm(self, q: Sequence[float] | None = None, gripper_open: bool = True) -> None:
+    def reset_arm(self, q: ArrayLike | None = None, gripper_open: bool = True) -> None:
         """Arm to ``q`` (default :data:`HOME_Q`) at rest; fingers open (or closed)."""
         qa = HOME_Q if q is None else np.asarray(q, dtype=np.float64)
         d = self.data
@@ -379,7 +468,7 @@ class World:
         R = d.site_xmat[self.ee_site].reshape(3, 3)
         return np.concatenate([d.site_xpos[self.ee_site], matrix_to_quat(R)])
 
-    def settle(self, seconds: float, hold_q: Sequence[float] | None = None) -> None:
+    def settle(self, seconds: float, hold_q: ArrayLike | None = None) -> None:
         """Step physics with a stiff joint PD holding the arm (at ``hold_q`` or where it is)."""
         q0 = self.q() if hold_q is None else np.asarray(hold_q, float)
         for _ in range(int(round(seconds / self.timestep))):
@@ -393,7 +482,8 @@ class World:
         if name not in self._body:
             catalogue.get(name)  # unknown in the catalogue: that error
             raise catalogue.UnknownObjectError(
-                f"object {name!r} is not in this world; it holds {', '.join(self.object_names)}")
+                f"object {name!r} is not in this world; it holds {', '.join(self.object_names)}"
+            )
         return self._body[name]
 
     def place(self, poses: Mapping[str, ArrayLike]) -> None:
@@ -412,15 +502,16 @@ class World:
                 continue
             jnt = m.body_jntadr[bid]
             adr, dof = m.jnt_qposadr[jnt], m.jnt_dofadr[jnt]
-            d.qpos[adr:adr + 3] = p[:3]
-            d.qpos[adr + 3:adr + 7] = _wxyz(q)
-            d.qvel[dof:dof + 6] = 0.0
+            d.qpos[adr : adr + 3] = p[:3]
+            d.qpos[adr + 3 : adr + 7] = _wxyz(q)
+            d.qvel[dof : dof + 6] = 0.0
         mujoco.mj_forward(m, d)
 
     def park(self, names: Iterable[str]) -> None:
         """Move objects off the table (out of the scene)."""
-        self.place({n: [*PARK_POSITION[:2], PARK_POSITION[2] - 0.3 * i, 0, 0, 0, 1]
-                    for i, n in enumerate(names)})
+        self.place(
+            {n: [*PARK_POSITION[:2], PARK_POSITION[2] - 0.3 * i, 0, 0, 0, 1] for i, n in enumerate(names)}
+        )
 
     def object_pose(self, name: str) -> FloatArray:
         bid = self._check(name)
@@ -469,8 +560,10 @@ class World:
                 for _ in range(max_tries // 50):
                     x = rng.uniform(*x_range)
                     y = rng.uniform(*y_range)
-                    if all(np.hypot(x - p[0], y - p[1]) >= r + self.footprint_radius(o) + MIN_GAP
-                           for o, p in placed.items()):
+                    if all(
+                        np.hypot(x - p[0], y - p[1]) >= r + self.footprint_radius(o) + MIN_GAP
+                        for o, p in placed.items()
+                    ):
                         break
                 else:
                     break
@@ -495,7 +588,8 @@ class World:
             na = m.geom(c.geom1).name
             nb = m.geom(c.geom2).name
             if (na.startswith(geom_prefix_a) and nb.startswith(geom_prefix_b)) or (
-                    na.startswith(geom_prefix_b) and nb.startswith(geom_prefix_a)):
+                na.startswith(geom_prefix_b) and nb.startswith(geom_prefix_a)
+            ):
                 count += 1
         return count
 
@@ -516,7 +610,7 @@ def camera_pose(model: mujoco.MjModel, data: mujoco.MjData, camera: str = CAMERA
     return np.concatenate([data.cam_xpos[cid], matrix_to_quat(R)])
 
 
-def top_down_quat(yaw: float = 0.0) -> FloatArray:
+def top_down_quat(yaw: float = HOME_YAW) -> FloatArray:
     """End-effector orientation pointing down with the fingers closing along world ``(cos yaw, sin yaw)``."""
     R = np.diag([1.0, -1.0, -1.0])
     c, s = np.cos(yaw), np.sin(yaw)
@@ -524,9 +618,33 @@ def top_down_quat(yaw: float = 0.0) -> FloatArray:
     return matrix_to_quat(Rz @ R)
 
 
-__all__ = [
-    "ARM_ACTUATORS", "ARM_JOINTS", "CAMERA_NAME", "CheckerboardSpec", "EE_SITE", "FINGER_ACTUATORS",
-    "FINGER_JOINTS", "HOME_Q", "TABLE_Z", "World", "build_spec", "camera_intrinsics", "camera_pose",
-    "top_down_quat",
-]
+def grasp_yaw(axis_yaw: float) -> float:
+    """The finger-axis yaw in [0, π) that closes the fingers along a direction of yaw ``axis_yaw``."""
+    return float(np.mod(axis_yaw, np.pi))
 
+
+def home_pose() -> FloatArray:
+    return np.r_[HOME_POSITION, top_down_quat(HOME_YAW)]
+
+
+__all__ = [
+    "ARM_ACTUATORS",
+    "ARM_JOINTS",
+    "CAMERA_NAME",
+    "CheckerboardSpec",
+    "EE_SITE",
+    "FINGER_ACTUATORS",
+    "FINGER_JOINTS",
+    "HOME_Q",
+    "TABLE_Z",
+    "World",
+    "build_spec",
+    "camera_intrinsics",
+    "camera_pose",
+    "top_down_quat",
+    "home_pose",
+    "grasp_yaw",
+    "HOME_POSITION",
+    "HOME_YAW",
+    "RING_SEAT",
+]

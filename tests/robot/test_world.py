@@ -20,7 +20,8 @@ def test_home_pose_is_top_down_in_front_of_the_robot(full_world: W.World) -> Non
     full_world.reset_arm()
     ee = full_world.ee_pose()
     assert np.allclose(ee[:3], [0.5, 0.0, 0.45], atol=1e-3)
-    assert np.degrees(quat_angle(ee[3:], W.top_down_quat(0.0))) < 0.1
+    assert np.degrees(quat_angle(ee[3:], W.home_pose()[3:])) < 0.1
+    assert np.allclose(ee, W.home_pose(), atol=1e-3)
 
 
 def test_random_scenes_are_upright_separate_and_stay_put(full_world: W.World) -> None:
@@ -68,8 +69,12 @@ def test_bad_input_fails_clearly(full_world: W.World) -> None:
 def test_camera_sees_the_table_and_checkerboard_hook_attaches() -> None:
     board = W.CheckerboardSpec(pose=(0.0, 0.0, 0.03, 0.0, 0.0, 0.0, 1.0))
     calls: list[str] = []
-    w = W.World(["cracker_box"], checkerboard=board, hand_hooks=[lambda spec, body: calls.append(body.name)],
-                poses={"cracker_box": [0.55, 0.0, 0.0, 0, 0, 0, 1]})
+    w = W.World(
+        ["cracker_box"],
+        checkerboard=board,
+        hand_hooks=[lambda spec, body: calls.append(body.name)],
+        poses={"cracker_box": [0.55, 0.0, 0.0, 0, 0, 0, 1]},
+    )
     assert calls == [W.EE_BODY]
     assert w.model.site("checkerboard").id >= 0
     K = W.camera_intrinsics(w.model, 640, 480)

@@ -1,0 +1,474 @@
+"""The arm's behaviour, one control cycle at a time: modes, execution, teaching, stop, e-stop.
+
+:class:`Robot` sits on a :class:`~services.robot.driver.RobotDriver` and is driven by calling
+:meth:`Robot.step` once per control cycle (the service does it in its loop; tests do it
+directly). It owns no thread and no bus, so every behaviour is testable in simulated time.
+
+Modes (``robot.mode``):
+
+- ``hold`` — Cartesian impedance to the pose captured on entering hold (the default).
+- ``zero_gravity`` — the arm floats (teaching); a demonstration may be recording.
+- ``executing`` — tracking an accepted trajectory; ends in ``hold`` with a result.
+- ``streaming`` — tracking targets sent one by one (:meth:`Robot.stream_target`); when no new
+  target arrives for ``stale_after`` seconds the robot holds (``stale targets``).
+- ``estop`` — brakes engaged, motors off, every command refused until :meth:`Robot.reset_estop`.
+
+Stop (:meth:`Robot.stop`) engages the brakes until the arm is at rest, then holds there (an
+execution is aborted with reason ``stopped``). Both halt the arm within a few control cycles
+(tests bound it at 10 ms of simulated time). :meth:`Robot.commander_lost` — called when the
+commanding process's liveliness token disappears — aborts an execution or stream and holds.
+
+Events the service publishes are appended to ``robot.events`` (drain it each cycle).
+"""
+
+from __future__ import annotations
+
+import uuid
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from services.robot.control import (
+    CartesianImpedanceController,
+    CartesianTarget,
+    ImpedanceGains,
+    ZeroGravityController,
+)
+from services.robot.driver import ArmState, RobotDriver
+from services.robot.safety import Rejection, SafetyLimits, check_trajectory
+from services.robot.trajectory import Trajectory, TrajectoryError, TrajectorySampler, point_to_point
+from shared.geometry import quat_angle, quat_to_matrix
+
+FloatArray = NDArray[np.float64]
+
+MODES = ("hold", "zero_gravity", "executing", "streaming", "estop")
+SETTLE_AFTER_S = 0.3  # s the executor keeps tracking the final pose before it reports
+ABORT_TRACKING_ERROR = 0.05  # m: larger deviation during execution means a collision → abort
+APPROACH_SPEED = 0.10  # m/s of the automatic approach to a trajectory's first pose
+APPROACH_TOLERANCE = 0.005  # m: closer than this, no approach segment is added
+REST_SPEED = 0.002  # m/s: below this the arm counts as halted
+
+
+class RobotError(RuntimeError):
+    """A command the robot cannot take in its current state (the message says why)."""
+
+
+@dataclass
+class ExecutionResult:
+    execution_id: str
+    ok: bool
+    reason: (
+        str  # "completed" | "stopped" | "estop" | "commander lost" | "stale targets" | "tracking error" ...
+    )
+    duration: float  # s of simulated time
+    rms_error: float  # m over the execution
+    max_error: float  # m
+    final_error: float  # m at the end
+
+
+@dataclass
+class RobotEvent:
+    kind: str  # "execution_started" | "progress" | "execution_finished" | "mode" | "estop" | "demo_*"
+    data: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass
+class _Execution:
+    id: str
+    sampler: TrajectorySampler
+    t0: float
+    commander: str | None
+    errors: list[float] = field(default_factory=list)
+    last_progress: float = -1.0
+
+
+@dataclass
+class Demonstration:
+    """One recorded kinesthetic demonstration (100 Hz)."""
+
+    demo_id: str
+    task: str
+    t: FloatArray  # (N,) s from the start
+    poses: FloatArray  # (N, 7)
+    gripper: FloatArray  # (N,) commanded opening 0..1
+    gripper_width: FloatArray  # (N,) m
+    q: FloatArray  # (N, 7)
+    dq: FloatArray  # (N, 7)
+    scene: dict[str, FloatArray]  # object poses at the start
+    scene_ground_truth: bool  # True: from the simulator, not perception
+    metadata: dict[str, Any] = field(default_factory=dict)
+
+
+class DemonstrationRecorder:
+    """Samples the arm at a fixed rate (100 Hz) while recording; pause/resume keep one time base."""
+
+    def __init__(
+        self,
+        task: str,
+        scene: dict[str, FloatArray],
+        ground_truth: bool,
+        rate: float = 100.0,
+        metadata: dict[str, Any] | None = None,
+    ) -> None:
+        self.demo_id = uuid.uuid4().hex[:12]
+        self.task = task
+        self.scene = {k: np.asarray(v, float).copy() for k, v in scene.items()}
+        self.ground_truth = ground_truth
+        self.period = 1.0 / rate
+        self.metadata = dict(metadata or {})
+        self.paused = False
+        self._next_t: float | None = None
+        self._t0: float | None = None
+        self._rows: list[tuple[float, FloatArray, float, float, FloatArray, FloatArray]] = []
+
+    def sample(self, s: ArmState) -> None:
+        if self.paused:
+            return
+        if self._t0 is None:
+            self._t0 = s.t
+            self._next_t = s.t
+        assert self._next_t is not None
+        if s.t + 1e-9 >= self._next_t:
+            self._rows.append(
+                (
+                    s.t - self._t0,
+                    s.ee_pose.copy(),
+                    s.gripper_command,
+                    s.gripper_width,
+                    s.q.copy(),
+                    s.dq.copy(),
+                )
+            )
+            self._next_t += self.period
+            while self._next_t <= s.t:
+                self._next_t += self.period
+
+    def __len__(self) -> int:
+        return len(self._rows)
+
+    def finish(self) -> Demonstration:
+        if len(self._rows) < 2:
+            raise RobotError("the demonstration recorded fewer than 2 samples")
+        t, poses, g, gw, q, dq = zip(*self._rows, strict=True)
+        return Demonstration(
+            demo_id=self.demo_id,
+            task=self.task,
+            t=np.asarray(t),
+            poses=np.asarray(poses),
+            gripper=np.asarray(g),
+            gripper_width=np.asarray(gw),
+            q=np.asarray(q),
+            dq=np.asarray(dq),
+            scene=self.scene,
+            scene_ground_truth=self.ground_truth,
+            metadata=self.metadata,
+        )
+
+
+class Robot:
+    """Modes, safety and control on one driver; see the module docstring."""
+
+    def __init__(
+        self,
+        driver: RobotDriver,
+        gains: ImpedanceGains | None = None,
+        limits: SafetyLimits | None = None,
+        posture: ArrayLike | None = None,
+        stale_after: float = 0.2,
+    ) -> None:
+        self.driver = driver
+        self.limits = limits or SafetyLimits()
+        s = driver.state()
+        self.impedance = CartesianImpedanceController(gains, posture=s.q if posture is None else posture)
+        self.zero_g = ZeroGravityController()
+        self.stale_after = stale_after
+        self.events: list[RobotEvent] = []
+        self.mode = "hold"
+        self._hold = self._target_from_pose(s.ee_pose)
+        self._execution: _Execution | None = None
+        self._stream: tuple[CartesianTarget, float] | None = None
+        self._stream_commander: str | None = None
+        self._stopping = False
+        self._stop_started = 0.0
+        self.recorder: DemonstrationRecorder | None = None
+        self.last_result: ExecutionResult | None = None
+        self.estop_count = 0
+        self.state: ArmState = s
+        self.on_cycle: Callable[[Robot], None] | None = None
+
+    # -- helpers -----------------------------------------------------------------------------
+    @staticmethod
+    def _target_from_pose(pose: ArrayLike) -> CartesianTarget:
+        p = np.asarray(pose, dtype=np.float64)
+        return CartesianTarget(position=p[:3].copy(), rotation=quat_to_matrix(p[3:]))
+
+    def _set_mode(self, mode: str, reason: str = "") -> None:
+        if mode != self.mode:
+            self.events.append(RobotEvent("mode", {"mode": mode, "previous": self.mode, "reason": reason}))
+        self.mode = mode
+
+    def _enter_hold(self, reason: str = "") -> None:
+        self._hold = self._target_from_pose(self.driver.state().ee_pose)
+        self._set_mode("hold", reason)
+
+    def _finish_execution(self, ok: bool, reason: str) -> None:
+        ex = self._execution
+        if ex is None:
+            return
+        err = np.asarray(ex.errors) if ex.errors else np.zeros(1)
+        res = ExecutionResult(
+            ex.id,
+            ok,
+            reason,
+            self.state.t - ex.t0,
+            float(np.sqrt(np.mean(err**2))),
+            float(err.max()),
+            float(err[-1]),
+        )
+        self.last_result = res
+        self._execution = None
+        self.events.append(RobotEvent("execution_finished", res.__dict__.copy()))
+
+    # -- commands ----------------------------------------------------------------------------
+    def set_mode(self, mode: str) -> None:
+        """Switch to ``hold`` or ``zero_gravity`` (other modes are entered by their commands)."""
+        if mode not in ("hold", "zero_gravity"):
+            raise RobotError(f"mode {mode!r} cannot be set directly; use hold or zero_gravity")
+        if self.mode == "estop":
+            raise RobotError("e-stop is active; reset it first")
+        if self._execution is not None:
+            self._finish_execution(False, f"mode changed to {mode}")
+        self._stream = None
+        if mode == "hold":
+            self._enter_hold("requested")
+        else:
+            self._set_mode("zero_gravity", "requested")
+
+    def set_gripper(self, opening: float) -> None:
+        if self.mode == "estop":
+            raise RobotError("e-stop is active; reset it first")
+        if not np.isfinite(opening) or not 0.0 <= opening <= 1.0:
+            raise RobotError(f"gripper opening must be within 0..1, got {opening}")
+        self.driver.command_gripper(float(opening))
+
+    def validate(self, traj: Trajectory) -> tuple[Trajectory, Rejection | None]:
+        """The trajectory as it would run (with an approach from here) and its safety verdict."""
+        s = self.driver.state()
+        start = traj.poses[0]
+        dist = float(np.linalg.norm(start[:3] - s.ee_pose[:3]))
+        ang = float(quat_angle(start[3:], s.ee_pose[3:]))
+        full = traj
+        if dist > APPROACH_TOLERANCE or ang > np.deg2rad(2.0):
+            dur = max(1.0, 1.875 * dist / APPROACH_SPEED, 1.875 * ang / 0.5)
+            approach = point_to_point(s.ee_pose, start, dur, gripper=float(traj.gripper[0]))
+            full = traj.prepend(approach)
+        return full, check_trajectory(full, self.driver, s.q, self.limits)
+
+    def execute(
+        self,
+        t: ArrayLike,
+        poses: ArrayLike,
+        gripper: ArrayLike | None = None,
+        commander: str | None = None,
+        execution_id: str | None = None,
+    ) -> str:
+        """Check and start a trajectory; returns its id or raises :class:`ExecutionRejected`."""
+        if self.mode == "estop":
+            raise ExecutionRejected(Rejection("estop", "e-stop is active; reset it first"))
+        if self._execution is not None:
+            raise ExecutionRejected(Rejection("busy", f"execution {self._execution.id} is still running"))
+        try:
+            traj = Trajectory.from_arrays(t, poses, gripper)
+        except TrajectoryError as exc:
+            raise ExecutionRejected(Rejection("malformed", str(exc))) from None
+        full, rejection = self.validate(traj)
+        if rejection is not None:
+            raise ExecutionRejected(rejection)
+        ex_id = execution_id or uuid.uuid4().hex[:12]
+        self._stream = None
+        self._execution = _Execution(ex_id, TrajectorySampler(full), self.driver.state().t, commander)
+        self._set_mode("executing", f"execution {ex_id}")
+        self.events.append(
+            RobotEvent(
+                "execution_started",
+                {"execution_id": ex_id, "duration": full.duration, "commander": commander},
+            )
+        )
+        return ex_id
+
+    def stream_target(
+        self, pose: ArrayLike, gripper: float | None = None, commander: str | None = None
+    ) -> None:
+        """Track one streamed target pose (safety box checked); hold if none follows in ``stale_after`` s."""
+        if self.mode == "estop":
+            raise RobotError("e-stop is active; reset it first")
+        if self._execution is not None:
+            raise RobotError("an execution is running")
+        p = np.asarray(pose, dtype=np.float64).reshape(7)
+        if not np.all(np.isfinite(p)):
+            raise RobotError("target pose contains NaN")
+        lo, hi = np.asarray(self.limits.workspace_min), np.asarray(self.limits.workspace_max)
+        if np.any(p[:3] < lo) or np.any(p[:3] > hi):
+            raise RobotError(f"target {np.round(p[:3], 3).tolist()} is outside the workspace")
+        if np.linalg.norm(p[:3] - self.driver.state().ee_pose[:3]) > 0.05:
+            raise RobotError(
+                "streamed target more than 5 cm from the end-effector; send an execution instead"
+            )
+        self._stream = (self._target_from_pose(p), self.driver.state().t)
+        self._stream_commander = commander
+        if gripper is not None:
+            self.set_gripper(gripper)
+        self._set_mode("streaming", "target received")
+
+    def stop(self) -> None:
+        """Halt now (brakes until at rest), then hold; aborts an execution with reason ``stopped``."""
+        if self.mode == "estop":
+            return
+        self._finish_execution(False, "stopped")
+        self._stream = None
+        self._stopping = True
+        self._stop_started = self.driver.state().t
+        self.driver.set_brakes(True)
+        self._set_mode("hold", "stop")
+
+    def estop(self, source: str = "unknown") -> None:
+        """Emergency stop: brakes on, motors off, commands refused until :meth:`reset_estop`."""
+        self.driver.set_brakes(True)
+        self.driver.command_torque(np.zeros(7))
+        self._finish_execution(False, "estop")
+        self._stream = None
+        self.estop_count += 1
+        if self.mode != "estop":
+            self.events.append(RobotEvent("estop", {"source": source, "t": self.driver.state().t}))
+        self._set_mode("estop", f"e-stop from {source}")
+
+    def reset_estop(self) -> None:
+        if self.mode != "estop":
+            return
+        self.driver.set_brakes(False)
+        self._enter_hold("e-stop reset")
+
+    def commander_lost(self, commander: str) -> bool:
+        """The process ``commander`` is gone: abort what it commanded and hold. True if anything stopped."""
+        hit = False
+        if self._execution is not None and self._execution.commander == commander:
+            self._finish_execution(False, "commander lost")
+            hit = True
+        if self._stream is not None and self._stream_commander == commander:
+            self._stream = None
+            hit = True
+        if hit:
+            self._enter_hold("commander lost")
+        return hit
+
+    # -- teaching ----------------------------------------------------------------------------
+    def start_demonstration(
+        self,
+        task: str,
+        scene: dict[str, FloatArray],
+        ground_truth: bool,
+        metadata: dict[str, Any] | None = None,
+    ) -> str:
+        if self.mode == "estop":
+            raise RobotError("e-stop is active; reset it first")
+        if self.recorder is not None:
+            raise RobotError(f"demonstration {self.recorder.demo_id} is already recording")
+        if self._execution is not None:
+            raise RobotError("an execution is running")
+        self.set_mode("zero_gravity")
+        self.recorder = DemonstrationRecorder(task, scene, ground_truth, metadata=metadata)
+        self.events.append(RobotEvent("demo_started", {"demo_id": self.recorder.demo_id, "task": task}))
+        return self.recorder.demo_id
+
+    def pause_demonstration(self, paused: bool = True) -> None:
+        if self.recorder is None:
+            raise RobotError("no demonstration is recording")
+        self.recorder.paused = paused
+        self.events.append(
+            RobotEvent("demo_paused" if paused else "demo_resumed", {"demo_id": self.recorder.demo_id})
+        )
+
+    def stop_demonstration(self, cancel: bool = False) -> Demonstration | None:
+        """End the demonstration (hold); returns it, or ``None`` when cancelled."""
+        if self.recorder is None:
+            raise RobotError("no demonstration is recording")
+        rec, self.recorder = self.recorder, None
+        if self.mode == "zero_gravity":
+            self._enter_hold("demonstration ended")
+        if cancel:
+            self.events.append(RobotEvent("demo_cancelled", {"demo_id": rec.demo_id}))
+            return None
+        demo = rec.finish()
+        self.events.append(RobotEvent("demo_recorded", {"demo_id": demo.demo_id, "demonstration": demo}))
+        return demo
+
+    # -- the control cycle -------------------------------------------------------------------
+    def step(self) -> None:
+        """One control cycle: compute and send torques, advance the driver, record."""
+        drv = self.driver
+        s = drv.state()
+        self.state = s
+        if self.mode == "estop":
+            drv.command_torque(np.zeros(7))
+        elif self._stopping:
+            drv.command_torque(np.zeros(7))
+            if np.linalg.norm(s.ee_twist[:3]) < REST_SPEED and s.t - self._stop_started > 0.02:
+                drv.set_brakes(False)
+                self._stopping = False
+                self._hold = self._target_from_pose(s.ee_pose)
+        elif self.mode == "zero_gravity":
+            drv.command_torque(self.zero_g.torque(s.dq))
+        else:
+            dyn = drv.dynamics()
+            target = self._hold
+            if self.mode == "executing" and self._execution is not None:
+                ex = self._execution
+                tt = s.t - ex.t0
+                target = ex.sampler.target(tt)
+                drv.command_gripper(ex.sampler.gripper(tt))
+                err = float(np.linalg.norm(target.position - dyn.ee_pos))
+                ex.errors.append(err)
+                frac = min(tt / max(ex.sampler.duration, 1e-9), 1.0)
+                if frac - ex.last_progress >= 0.05 or (frac >= 1.0 > ex.last_progress):
+                    ex.last_progress = frac
+                    self.events.append(
+                        RobotEvent(
+                            "progress", {"execution_id": ex.id, "fraction": frac, "tracking_error": err}
+                        )
+                    )
+                if err > ABORT_TRACKING_ERROR:
+                    self._finish_execution(False, f"tracking error {err * 1000:.0f} mm (collision?)")
+                    self._enter_hold("tracking error")
+                    target = self._hold
+                elif tt >= ex.sampler.duration + SETTLE_AFTER_S:
+                    final = ex.sampler.target(ex.sampler.duration)
+                    self._hold = final
+                    self._finish_execution(True, "completed")
+                    self._set_mode("hold", "execution completed")
+            elif self.mode == "streaming" and self._stream is not None:
+                target, t_recv = self._stream
+                if s.t - t_recv > self.stale_after:
+                    self._stream = None
+                    self._enter_hold("stale targets")
+                    target = self._hold
+            drv.command_torque(self.impedance.torque(dyn, s.q, s.dq, target))
+        if self.on_cycle is not None:
+            self.on_cycle(self)
+        if self.recorder is not None:
+            self.recorder.sample(s)
+        drv.step()
+
+    def run_for(self, seconds: float) -> None:
+        for _ in range(int(round(seconds / self.driver.dt))):
+            self.step()
+
+
+class ExecutionRejected(RobotError):
+    """A trajectory refused before any motion; ``rejection`` carries the code and reason."""
+
+    def __init__(self, rejection: Rejection) -> None:
+        super().__init__(str(rejection))
+        self.rejection = rejection

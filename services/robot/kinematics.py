@@ -1,0 +1,67 @@
+"""Inverse kinematics on any :class:`~services.robot.driver.RobotDriver`'s forward kinematics.
+
+Damped least squares with a null-space pull towards a preferred posture, warm-started from the
+previous solution along a path, so a path is checked with the joint configurations the arm
+would actually pass through (used by the safety checks before execution).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from services.robot.control import orientation_error
+from services.robot.driver import RobotDriver
+from shared.geometry import quat_to_matrix
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass
+class IKResult:
+    q: FloatArray
+    position_error: float  # m
+    rotation_error: float  # rad
+    converged: bool
+
+
+def solve_ik(
+    driver: RobotDriver,
+    pose: ArrayLike,
+    q0: ArrayLike,
+    posture: ArrayLike | None = None,
+    iterations: int = 60,
+    pos_tol: float = 1e-3,
+    rot_tol: float = np.deg2rad(0.5),
+    damping: float = 1e-3,
+    max_step: float = 0.3,
+) -> IKResult:
+    """Joint configuration reaching ``pose`` ``[x y z qx qy qz qw]``, starting at ``q0``.
+
+    Joint limits are not enforced here (the caller checks them): a solution that leaves the
+    limits means the pose is not reachable from this branch.
+    """
+    p = np.asarray(pose, dtype=np.float64)
+    target_pos, target_R = p[:3], quat_to_matrix(p[3:])
+    q = np.asarray(q0, dtype=np.float64).copy()
+    q_pref = q.copy() if posture is None else np.asarray(posture, dtype=np.float64)
+    ep_n = er_n = np.inf
+    for _ in range(iterations):
+        pos, R, J = driver.forward_kinematics(q)
+        ep = target_pos - pos
+        er = orientation_error(target_R, R)
+        ep_n, er_n = float(np.linalg.norm(ep)), float(np.linalg.norm(er))
+        if ep_n < pos_tol and er_n < rot_tol:
+            return IKResult(q, ep_n, er_n, True)
+        e = np.r_[ep, er]
+        JJt = J @ J.T + damping * np.eye(6)
+        dq = J.T @ np.linalg.solve(JJt, e)
+        J_pinv = J.T @ np.linalg.inv(JJt)
+        dq += 0.2 * (np.eye(7) - J_pinv @ J) @ (q_pref - q)
+        nrm = np.linalg.norm(dq)
+        if nrm > max_step:
+            dq *= max_step / nrm
+        q = q + dq
+    return IKResult(q, ep_n, er_n, ep_n < pos_tol and er_n < rot_tol)

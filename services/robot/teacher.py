@@ -1,0 +1,501 @@
+"""A simulated teacher: a hand that guides the floating arm through a task, as a person would.
+
+Kinesthetic teaching in simulation: the robot is in zero-gravity mode and the teacher pushes the
+end-effector with a wrench (``xfrc_applied`` through :meth:`MuJoCoDriver.apply_hand_wrench`),
+a PD "hand" (1000 N/m, 141 Ns/m, 30 Nm/rad, 6 Nms/rad, |F| ≤ 40 N, design/FIELD-NOTES.md)
+following a path the teacher has in mind. The recorded motion is the arm's physics response
+to that push, never written into the state. The teacher also presses the gripper button:
+before closing or opening it waits until the hand has settled (< 3 mm, < 2°).
+
+The path is planned from the object poses at the start (:func:`plan_task`) as waypoints joined
+by minimum-jerk segments, and varies between demonstrations the way people do (seeded): overall
+speed ×0.8–1.25, per-segment timing ±10 %, approach height +0–4 cm, a sideways bulge of up to
+4 cm on transport segments, grasp height ±5 mm, place offset ±8 mm, grasp yaw ±2°, pour tilt
+75–100°.
+
+Tasks (:data:`TASKS`):
+
+- ``grasp_and_place`` — top grasp of ``cracker_box``, set it on ``master_chef_can``.
+- ``grasp_and_pour`` — side grasp of ``cracker_box`` (fingers on its cover and back), carry it
+  over ``master_chef_can``, tilt to pour, tilt back, set it down where it was.
+- ``insert_ring`` — ``bearing_ring`` already in the gripper: approach the measurement unit,
+  press the spring-loaded pin down, slip under the two contacts, rise onto them, release.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.spatial.transform import Rotation
+
+from services.robot.arm import Demonstration, Robot
+from services.robot.control import orientation_error
+from services.robot.driver import MuJoCoDriver
+from services.robot.trajectory import min_jerk
+from services.robot.world import RING_SEAT, TABLE_Z, World, grasp_yaw, home_pose, top_down_quat
+from shared import objects as catalogue
+from shared.geometry import quat_to_matrix
+
+FloatArray = NDArray[np.float64]
+
+TASKS = ("grasp_and_place", "grasp_and_pour", "insert_ring")
+TASK_OBJECTS: dict[str, tuple[str, ...]] = {
+    "grasp_and_place": ("cracker_box", "master_chef_can"),
+    "grasp_and_pour": ("cracker_box", "master_chef_can"),
+    "insert_ring": ("bearing_ring", "ring_measurement_unit"),
+}
+
+
+@dataclass
+class HandGains:
+    stiffness: float = 1000.0  # N/m
+    damping: float = 141.0  # Ns/m
+    rot_stiffness: float = 30.0  # Nm/rad
+    rot_damping: float = 6.0  # Nms/rad
+    max_force: float = 40.0  # N
+    max_torque: float = 6.0  # Nm
+    integral: float = 3000.0  # N/(m·s): a person adapts to a carried weight within a second or so
+    max_integral_force: float = 10.0  # N
+
+
+@dataclass
+class Waypoint:
+    """Where the hand goes next, how long it takes, and what it does on arrival."""
+
+    pose: FloatArray
+    duration: float
+    gripper: float | None = None  # press the gripper button on arrival (0 close, 1 open)
+    settle: bool = False  # wait until settled before the gripper action
+    dwell: float = 0.0  # s to wait after arriving (and after the gripper action)
+    bulge: FloatArray = field(default_factory=lambda: np.zeros(3))  # m, peak sideways offset
+
+
+@dataclass
+class TeachOutcome:
+    duration: float  # s simulated
+    tracking_rms: float  # m between the hand's reference and the end-effector
+    peak_force: float  # N
+    completed: bool  # every waypoint reached in time
+
+
+@dataclass
+class Variation:
+    """Human-like differences between demonstrations (drawn by :meth:`draw`)."""
+
+    speed: float = 1.0
+    timing: tuple[float, ...] = ()
+    approach_height: float = 0.06
+    bulge: float = 0.0
+    bulge_dir: float = 0.0
+    grasp_height: float = 0.0
+    place_offset: tuple[float, float] = (0.0, 0.0)
+    yaw: float = 0.0
+    tilt: float = np.deg2rad(90.0)
+
+    @classmethod
+    def draw(cls, rng: np.random.Generator) -> Variation:
+        return cls(
+            speed=float(rng.uniform(0.8, 1.25)),
+            timing=tuple(rng.uniform(0.9, 1.1, 16).tolist()),
+            approach_height=float(rng.uniform(0.05, 0.09)),
+            bulge=float(rng.uniform(0.0, 0.04)),
+            bulge_dir=float(rng.choice([-1.0, 1.0])),
+            grasp_height=float(rng.uniform(-0.005, 0.005)),
+            place_offset=(float(rng.uniform(-0.008, 0.008)), float(rng.uniform(-0.008, 0.008))),
+            yaw=float(np.deg2rad(rng.uniform(-2.0, 2.0))),
+            tilt=float(np.deg2rad(rng.uniform(75, 100))),
+        )
+
+
+def _yaw_of(pose: ArrayLike) -> float:
+    R = quat_to_matrix(np.asarray(pose, float)[3:])
+    return float(np.arctan2(R[1, 0], R[0, 0]))
+
+
+def _pose(p: ArrayLike, q: ArrayLike) -> FloatArray:
+    return np.r_[np.asarray(p, float), np.asarray(q, float)]
+
+
+def _bulge(a: ArrayLike, b: ArrayLike, amount: float, sign: float) -> FloatArray:
+    d = np.asarray(b, float)[:3] - np.asarray(a, float)[:3]
+    side = np.cross([0.0, 0.0, 1.0], d)
+    n = np.linalg.norm(side)
+    return np.zeros(3) if n < 1e-6 else side / n * amount * sign
+
+
+def plan_grasp_and_place(scene: Mapping[str, FloatArray], start: FloatArray, v: Variation) -> list[Waypoint]:
+    box, can = scene["cracker_box"], scene["master_chef_can"]
+    H = catalogue.get("cracker_box").size[2]
+    can_h = catalogue.get("master_chef_can").size[2]
+    yaw = grasp_yaw(_yaw_of(box) + v.yaw)  # fingers across the box's 72 mm side
+    q_grasp = top_down_quat(yaw)
+    grasp_z = box[2] + H - 0.021 + v.grasp_height  # palm 31 mm above the site clears the top
+    above_box = _pose([box[0], box[1], box[2] + H + v.approach_height], q_grasp)
+    grasp = _pose([box[0], box[1], grasp_z], q_grasp)
+    carry_z = TABLE_Z + can_h + (grasp_z - box[2]) + 0.035 + v.approach_height * 0.5
+    lift = _pose([box[0], box[1], carry_z], q_grasp)
+    place_xy = can[:2] + np.asarray(v.place_offset)
+    q_place = q_grasp
+    over_can = _pose([place_xy[0], place_xy[1], carry_z], q_place)
+    place = _pose([place_xy[0], place_xy[1], can[2] + can_h + (grasp_z - box[2]) + 0.006], q_place)
+    retreat = _pose([place_xy[0], place_xy[1], carry_z + 0.05], q_place)
+    return [
+        Waypoint(above_box, 2.0, bulge=_bulge(start, above_box, v.bulge, v.bulge_dir)),
+        Waypoint(grasp, 1.6, gripper=0.0, settle=True, dwell=0.6),
+        Waypoint(lift, 1.4),
+        Waypoint(over_can, 2.0, bulge=_bulge(lift, over_can, v.bulge, -v.bulge_dir)),
+        Waypoint(place, 1.4, gripper=1.0, settle=True, dwell=0.5),
+        Waypoint(retreat, 1.0),
+    ]
+
+
+def side_quat(approach_yaw: float) -> FloatArray:
+    """Horizontal gripper (z along ``approach_yaw`` in the table plane), fingers closing horizontally."""
+    z = np.array([np.cos(approach_yaw), np.sin(approach_yaw), 0.0])
+    y = np.array([0.0, 0.0, -1.0])  # finger-closing axis x must be horizontal: x = y × z
+    x = np.cross(y, z)
+    return Rotation.from_matrix(np.stack([x, y, z], axis=1)).as_quat()
+
+
+def plan_grasp_and_pour(scene: Mapping[str, FloatArray], start: FloatArray, v: Variation) -> list[Waypoint]:
+    box, can = scene["cracker_box"], scene["master_chef_can"]
+    sx, sy, H = catalogue.get("cracker_box").size
+    can_h = catalogue.get("master_chef_can").size[2]
+    byaw = _yaw_of(box)
+    # approach along the box's long horizontal axis (y), from the side facing the robot base
+    ay = np.array([-np.sin(byaw), np.cos(byaw)])
+    if np.dot(ay, box[:2]) < 0:
+        ay = -ay
+    approach_yaw = float(np.arctan2(ay[1], ay[0])) + v.yaw
+    q_side = side_quat(approach_yaw)
+    grasp_z = box[2] + 0.62 * H + v.grasp_height
+    depth = sy / 2 - 0.035  # pads 3.5 cm in from the box's edge
+    centre = box[:2]
+    grasp_xy = centre - ay * depth
+    pre_xy = centre - ay * (sy / 2 + 0.07 + v.approach_height * 0.3)
+    pre = _pose([pre_xy[0], pre_xy[1], grasp_z], q_side)
+    grasp = _pose([grasp_xy[0], grasp_xy[1], grasp_z], q_side)
+    lift_z = TABLE_Z + can_h + 0.07 + H * 0.4 + v.approach_height * 0.5
+    lift = _pose([grasp_xy[0], grasp_xy[1], lift_z], q_side)
+    # over the can: box centre above the can rim, then tilt about the gripper approach axis
+    over_xy = can[:2] + np.asarray(v.place_offset) - ay * (depth + 0.02)
+    over = _pose([over_xy[0], over_xy[1], lift_z], q_side)
+    tilt_axis = np.array([ay[0], ay[1], 0.0])
+    q_tilt = (Rotation.from_rotvec(tilt_axis * v.tilt) * Rotation.from_quat(q_side)).as_quat()
+    tilted = _pose([over_xy[0], over_xy[1], lift_z + 0.02], q_tilt)
+    back = _pose([over_xy[0], over_xy[1], lift_z], q_side)
+    down = _pose([grasp_xy[0], grasp_xy[1], grasp_z + 0.004], q_side)
+    retreat = _pose([pre_xy[0], pre_xy[1], grasp_z + 0.004], q_side)
+    return [
+        Waypoint(pre, 2.4, bulge=_bulge(start, pre, v.bulge, v.bulge_dir)),
+        Waypoint(grasp, 1.6, gripper=0.0, settle=True, dwell=0.6),
+        Waypoint(lift, 1.4),
+        Waypoint(over, 2.0, bulge=_bulge(lift, over, v.bulge, -v.bulge_dir)),
+        Waypoint(tilted, 1.8, dwell=0.6),
+        Waypoint(back, 1.6),
+        Waypoint(lift, 2.0),
+        Waypoint(down, 1.4, gripper=1.0, settle=True, dwell=0.5),
+        Waypoint(retreat, 1.2),
+    ]
+
+
+def ring_grip_pose(unit: ArrayLike, ring_centre_local: ArrayLike) -> FloatArray:
+    """End-effector pose holding the ring (axis along the unit's x) with its centre at a unit-frame point."""
+    u = np.asarray(unit, float)
+    R_u = quat_to_matrix(u[3:])
+    c = u[:3] + R_u @ np.asarray(ring_centre_local, float)
+    yaw_u = float(np.arctan2(R_u[1, 0], R_u[0, 0]))
+    # fingers close along the unit's y axis (across the ring's diameter, horizontally)
+    return _pose(c, top_down_quat(grasp_yaw(yaw_u + np.pi / 2)))
+
+
+def plan_insert_ring(scene: Mapping[str, FloatArray], start: FloatArray, v: Variation) -> list[Waypoint]:
+    unit = scene["ring_measurement_unit"]
+    seat = RING_SEAT
+    front = seat + np.array([-0.045 - v.approach_height * 0.2, 0.0, 0.0])
+    pressed_z = seat[2] - 0.009
+    above_front = ring_grip_pose(unit, front + np.array([0.0, 0.0, 0.05 + v.approach_height * 0.5]))
+    hover = ring_grip_pose(unit, front + np.array([0.0, 0.0, 0.012]))
+    press = ring_grip_pose(unit, [front[0], front[1], pressed_z])
+    slip = ring_grip_pose(unit, [seat[0], seat[1], pressed_z])
+    seated = ring_grip_pose(unit, seat + np.array([0.0, 0.0, 0.001]))
+    up_clear = ring_grip_pose(unit, seat + np.array([0.0, 0.0, 0.07]))
+    back_off = ring_grip_pose(unit, seat + np.array([-0.10, 0.0, 0.12]))
+    return [
+        Waypoint(above_front, 2.2, bulge=_bulge(start, above_front, v.bulge, v.bulge_dir)),
+        Waypoint(hover, 1.2, settle=True),
+        Waypoint(press, 1.2, settle=True),
+        Waypoint(slip, 1.4, settle=True),
+        Waypoint(seated, 0.8, gripper=1.0, settle=True, dwell=0.5),
+        Waypoint(up_clear, 1.2),
+        Waypoint(back_off, 1.2),
+    ]
+
+
+PLANNERS: dict[str, Callable[[Mapping[str, FloatArray], FloatArray, Variation], list[Waypoint]]] = {
+    "grasp_and_place": plan_grasp_and_place,
+    "grasp_and_pour": plan_grasp_and_pour,
+    "insert_ring": plan_insert_ring,
+}
+
+
+def plan_task(
+    task: str, scene: Mapping[str, FloatArray], start: ArrayLike, variation: Variation
+) -> list[Waypoint]:
+    if task not in PLANNERS:
+        raise ValueError(f"unknown teaching task {task!r}; known: {', '.join(TASKS)}")
+    held = {"insert_ring": "bearing_ring"}.get(task)  # already in the gripper, not on the table
+    missing = [n for n in TASK_OBJECTS[task] if n not in scene and n != held]
+    if missing:
+        raise ValueError(f"task {task!r} needs {missing} in the scene, which holds {sorted(scene)}")
+    return PLANNERS[task](scene, np.asarray(start, float), variation)
+
+
+class SimulatedTeacher:
+    """Pushes the end-effector of a zero-gravity :class:`Robot` along planned waypoints."""
+
+    def __init__(self, robot: Robot, driver: MuJoCoDriver, gains: HandGains | None = None) -> None:
+        self.robot = robot
+        self.driver = driver
+        self.gains = gains or HandGains()
+        self._integral = np.zeros(3)
+
+    def _push(
+        self, p_ref: FloatArray, v_ref: FloatArray, R_ref: FloatArray, w_ref: FloatArray
+    ) -> tuple[float, float]:
+        s = self.robot.driver.state()
+        g = self.gains
+        e = p_ref - s.ee_pose[:3]
+        self._integral = np.clip(
+            self._integral + e * self.driver.dt,
+            -g.max_integral_force / g.integral,
+            g.max_integral_force / g.integral,
+        )
+        F = g.stiffness * e + g.damping * (v_ref - s.ee_twist[:3]) + g.integral * self._integral
+        nf = float(np.linalg.norm(F))
+        if nf > g.max_force:
+            F *= g.max_force / nf
+        er = orientation_error(R_ref, quat_to_matrix(s.ee_pose[3:]))
+        T = g.rot_stiffness * er + g.rot_damping * (w_ref - s.ee_twist[3:])
+        nt = float(np.linalg.norm(T))
+        if nt > g.max_torque:
+            T *= g.max_torque / nt
+        self.driver.apply_hand_wrench(F, T)
+        return float(np.linalg.norm(p_ref - s.ee_pose[:3])), min(nf, g.max_force)
+
+    def guide(
+        self,
+        waypoints: list[Waypoint],
+        speed: float = 1.0,
+        timing: tuple[float, ...] = (),
+        settle_timeout: float = 3.0,
+    ) -> TeachOutcome:
+        """Guide the arm through ``waypoints``; the robot must be in zero-gravity mode."""
+        if self.robot.mode != "zero_gravity":
+            raise RuntimeError(f"the teacher needs zero-gravity mode, the robot is in {self.robot.mode!r}")
+        dt = self.driver.dt
+        t_start = self.driver.time
+        self._integral = np.zeros(3)
+        errors: list[float] = []
+        peak = 0.0
+        completed = True
+        current = self.robot.driver.state().ee_pose.copy()
+        for k, wp in enumerate(waypoints):
+            scale = (timing[k] if k < len(timing) else 1.0) / speed
+            T = max(wp.duration * scale, 0.3)
+            r0 = Rotation.from_quat(current[3:])
+            rel = (r0.inv() * Rotation.from_quat(wp.pose[3:])).as_rotvec()
+            n = int(round(T / dt))
+            for i in range(1, n + 1):
+                s = i / n
+                b = min_jerk(s)
+                bd = 30 * s**2 * (1 - s) ** 2 / T  # d/dt of the minimum-jerk blend
+                hump, hump_d = np.sin(np.pi * s), np.pi * np.cos(np.pi * s) / T
+                p_ref = current[:3] + b * (wp.pose[:3] - current[:3]) + hump * wp.bulge
+                v_ref = bd * (wp.pose[:3] - current[:3]) + hump_d * wp.bulge
+                R_ref = (r0 * Rotation.from_rotvec(b * rel)).as_matrix()
+                w_ref = r0.apply(rel) * bd
+                e, f = self._push(p_ref, v_ref, R_ref, w_ref)
+                errors.append(e)
+                peak = max(peak, f)
+                self.robot.step()
+            target_R = quat_to_matrix(wp.pose[3:])
+            if wp.settle:
+                waited = 0.0
+                while waited < settle_timeout:
+                    e, f = self._push(wp.pose[:3], np.zeros(3), target_R, np.zeros(3))
+                    self.robot.step()
+                    waited += dt
+                    st = self.robot.driver.state()
+                    ang = np.linalg.norm(orientation_error(target_R, quat_to_matrix(st.ee_pose[3:])))
+                    if e < 0.003 and ang < np.deg2rad(2.0) and np.linalg.norm(st.ee_twist[:3]) < 0.01:
+                        break
+                else:
+                    completed = False
+            if wp.gripper is not None:
+                self.robot.set_gripper(wp.gripper)
+            for _ in range(int(round(wp.dwell / dt))):
+                self._push(wp.pose[:3], np.zeros(3), target_R, np.zeros(3))
+                self.robot.step()
+            current = wp.pose.copy()
+        self.driver.clear_hand_wrench()
+        err = np.asarray(errors) if errors else np.zeros(1)
+        return TeachOutcome(self.driver.time - t_start, float(np.sqrt(np.mean(err**2))), peak, completed)
+
+
+def place_ring_in_gripper(world: World, robot: Robot, unit_pose: ArrayLike) -> None:
+    """Start of ``insert_ring``: the ring held across its diameter in front of the unit, at rest."""
+    from services.robot.kinematics import solve_ik
+
+    start_local = RING_SEAT + np.array([-0.06, 0.0, 0.09])
+    ee = ring_grip_pose(unit_pose, start_local)
+    res = solve_ik(robot.driver, ee, world.q(), iterations=200)
+    if not res.converged:
+        raise RuntimeError("the start of insert_ring is not reachable")
+    world.reset_arm(res.q, gripper_open=True)
+    R_ee = quat_to_matrix(ee[3:])
+    # ring axis along the unit's x; its frame z is its axis: x_ring = -z_world? keep simple: z along unit x
+    R_u = quat_to_matrix(np.asarray(unit_pose, float)[3:])
+    z = R_u[:, 0]
+    x = np.array([0.0, 0.0, 1.0])
+    y = np.cross(z, x)
+    ring_R = np.stack([x, y, z], axis=1)
+    w = catalogue.RING_WIDTH
+    centre = ee[:3]
+    ring_origin = centre - z * (w / 2)  # ring frame origin is its bottom face centre
+    world.place({"bearing_ring": np.r_[ring_origin, Rotation.from_matrix(ring_R).as_quat()]})
+    robot.set_mode("hold")
+    robot._hold.position = ee[:3].copy()
+    robot._hold.rotation = R_ee
+    robot.set_gripper(0.0)
+    robot.run_for(0.6)
+
+
+def home_start(world: World) -> FloatArray:
+    world.reset_arm()
+    return home_pose()
+
+
+@dataclass
+class DemoRun:
+    """A simulated demonstration and whether the task really happened in the physics."""
+
+    demo: Demonstration
+    outcome: TeachOutcome
+    success: bool
+    detail: str
+    scene: dict[str, FloatArray]
+    variation: Variation
+
+
+def task_success(
+    world: World, task: str, scene: Mapping[str, FloatArray], max_lift: float
+) -> tuple[bool, str]:
+    """Judge a demonstration by the true object poses afterwards (the physics is the referee)."""
+    if task in ("grasp_and_place", "grasp_and_pour"):
+        box = world.object_pose("cracker_box")
+        can = world.object_pose("master_chef_can")
+        tilt = float(np.degrees(np.arccos(np.clip(quat_to_matrix(box[3:])[2, 2], -1.0, 1.0))))
+        lifted = max_lift - scene["cracker_box"][2]
+        if task == "grasp_and_place":
+            dz = box[2] - (can[2] + catalogue.get("master_chef_can").size[2])
+            dxy = float(np.hypot(*(box[:2] - can[:2])))
+            ok = lifted > 0.05 and abs(dz) < 0.01 and dxy < 0.03 and tilt < 10.0
+            return (
+                ok,
+                f"lifted {lifted * 1000:.0f} mm, on the can: dz {dz * 1000:.1f} mm, dxy {dxy * 1000:.1f} mm, tilt {tilt:.1f}°",
+            )
+        moved = float(np.linalg.norm(box[:2] - scene["cracker_box"][:2]))
+        can_moved = float(np.linalg.norm(can[:2] - scene["master_chef_can"][:2]))
+        ok = lifted > 0.05 and tilt < 10.0 and box[2] > TABLE_Z - 0.005 and can_moved < 0.02
+        return (
+            ok,
+            f"lifted {lifted * 1000:.0f} mm, set back {moved * 1000:.0f} mm away upright (tilt {tilt:.1f}°)",
+        )
+    if task == "insert_ring":
+        a = world.contacts_between("bearing_ring", "ring_measurement_unit/contact_a")
+        b = world.contacts_between("bearing_ring", "ring_measurement_unit/contact_b")
+        pin = world.contacts_between("bearing_ring", "ring_measurement_unit/pin_tip")
+        ok = a > 0 and b > 0 and pin > 0
+        return ok, f"ring touches contact a: {a > 0}, contact b: {b > 0}, pin: {pin > 0}"
+    raise ValueError(f"unknown teaching task {task!r}")
+
+
+def random_task_scene(world: World, task: str, rng: np.random.Generator) -> dict[str, FloatArray]:
+    """A random scene for ``task`` (arm at home); for insert_ring also puts the ring in the gripper."""
+    world.reset_arm()
+    if task == "insert_ring":
+        yaw = float(rng.uniform(-0.35, 0.35))
+        unit = np.r_[
+            rng.uniform(0.5, 0.62), rng.uniform(-0.2, 0.2), TABLE_Z, 0, 0, np.sin(yaw / 2), np.cos(yaw / 2)
+        ]
+        others = [n for n in world.object_names if n not in ("bearing_ring", "ring_measurement_unit")]
+        world.park(others)
+        world.place({"ring_measurement_unit": unit})
+        return {"ring_measurement_unit": unit}
+    names = [n for n in TASK_OBJECTS[task] if n in world.object_names]
+    if len(names) != len(TASK_OBJECTS[task]):
+        raise ValueError(f"task {task!r} needs {TASK_OBJECTS[task]} in the world")
+    return world.random_scene(rng, names, x_range=(0.42, 0.68), y_range=(-0.3, 0.3))
+
+
+def run_simulated_demonstration(
+    world: World,
+    driver: MuJoCoDriver,
+    robot: Robot,
+    task: str,
+    rng: np.random.Generator,
+    scene: Mapping[str, FloatArray] | None = None,
+    scene_ground_truth: bool = True,
+    on_cycle: Callable[[Robot], None] | None = None,
+) -> DemoRun:
+    """Lay out a scene (unless given), teach one demonstration of ``task`` and judge it."""
+    if task not in TASKS:
+        raise ValueError(f"unknown teaching task {task!r}; known: {', '.join(TASKS)}")
+    if scene is None:
+        scene = random_task_scene(world, task, rng)
+    scene = {k: np.asarray(v, float) for k, v in scene.items()}
+    if task == "insert_ring":
+        place_ring_in_gripper(world, robot, scene["ring_measurement_unit"])
+    variation = Variation.draw(rng)
+    plan = plan_task(task, scene, driver.state().ee_pose, variation)
+    watched = TASK_OBJECTS[task][0]
+    max_lift = [world.object_pose(watched)[2]]
+
+    def cycle(r: Robot) -> None:
+        max_lift[0] = max(max_lift[0], float(world.data.xpos[world.model.body(watched).id][2]))
+        if on_cycle is not None:
+            on_cycle(r)
+
+    previous = robot.on_cycle
+    robot.on_cycle = cycle
+    try:
+        robot.start_demonstration(
+            task,
+            scene,
+            scene_ground_truth,
+            metadata={"teacher": "simulated", "variation": variation.__dict__},
+        )
+        outcome = teacher_for(robot, driver).guide(plan, variation.speed, variation.timing)
+        demo = robot.stop_demonstration()
+        assert demo is not None
+        robot.run_for(0.5)
+    finally:
+        robot.on_cycle = previous
+    ok, detail = task_success(world, task, scene, max_lift[0])
+    demo.metadata.update(
+        {
+            "success": ok,
+            "detail": detail,
+            "tracking_rms": outcome.tracking_rms,
+            "peak_force": outcome.peak_force,
+        }
+    )
+    return DemoRun(demo, outcome, ok, detail, dict(scene), variation)
+
+
+def teacher_for(robot: Robot, driver: MuJoCoDriver) -> SimulatedTeacher:
+    return SimulatedTeacher(robot, driver)

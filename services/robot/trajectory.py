@@ -1,0 +1,186 @@
+"""Time-stamped end-effector trajectories: validation, smooth interpolation, simple generators.
+
+A :class:`Trajectory` is what the robot executes and what a skill predicts: times ``t`` (N,)
+in seconds from the start, poses (N, 7) ``[x y z qx qy qz qw]`` in the robot base frame,
+gripper openings (N,) in ``[0, 1]`` (1 = open) and optionally a position covariance (N, 3, 3).
+:class:`TrajectorySampler` turns it into a twice-differentiable reference — a clamped cubic
+spline through the positions and a rotation spline (``scipy.spatial.transform.RotationSpline``)
+through the orientations — so the impedance controller gets a velocity and acceleration to
+feed forward, not finite differences of a staircase.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from scipy.interpolate import CubicSpline
+from scipy.spatial.transform import Rotation, RotationSpline
+
+from services.robot.control import CartesianTarget
+
+FloatArray = NDArray[np.float64]
+
+
+class TrajectoryError(ValueError):
+    """A trajectory that is malformed (shapes, NaN, time not increasing)."""
+
+
+@dataclass
+class Trajectory:
+    t: FloatArray
+    poses: FloatArray
+    gripper: FloatArray
+    covariance: FloatArray | None = None
+
+    @classmethod
+    def from_arrays(
+        cls,
+        t: ArrayLike,
+        poses: ArrayLike,
+        gripper: ArrayLike | None = None,
+        covariance: ArrayLike | None = None,
+    ) -> Trajectory:
+        """Validated trajectory; raises :class:`TrajectoryError` saying what is wrong."""
+        t_a = np.asarray(t, dtype=np.float64).reshape(-1)
+        p_a = np.asarray(poses, dtype=np.float64)
+        if p_a.ndim != 2 or p_a.shape[1] != 7:
+            raise TrajectoryError(f"poses must have shape (N, 7), got {p_a.shape}")
+        n = len(p_a)
+        if n < 2:
+            raise TrajectoryError("a trajectory needs at least 2 points")
+        if t_a.shape != (n,):
+            raise TrajectoryError(f"t has {t_a.size} entries for {n} poses")
+        g_a = np.ones(n) if gripper is None else np.asarray(gripper, dtype=np.float64).reshape(-1)
+        if g_a.shape != (n,):
+            raise TrajectoryError(f"gripper has {g_a.size} entries for {n} poses")
+        for name, arr in (("t", t_a), ("poses", p_a), ("gripper", g_a)):
+            if not np.all(np.isfinite(arr)):
+                raise TrajectoryError(f"{name} contains NaN or infinite values")
+        if np.any(np.diff(t_a) <= 0):
+            i = int(np.argmax(np.diff(t_a) <= 0))
+            raise TrajectoryError(f"time must increase strictly (t[{i + 1}] = {t_a[i + 1]} after {t_a[i]})")
+        qn = np.linalg.norm(p_a[:, 3:], axis=1)
+        if np.any(qn < 1e-6):
+            raise TrajectoryError("a pose has a zero quaternion")
+        p_a = p_a.copy()
+        p_a[:, 3:] /= qn[:, None]
+        cov = None
+        if covariance is not None:
+            cov = np.asarray(covariance, dtype=np.float64)
+            if cov.shape[0] != n or not np.all(np.isfinite(cov)):
+                raise TrajectoryError(f"covariance must be finite with {n} entries, got shape {cov.shape}")
+        return cls(t=t_a - t_a[0], poses=p_a, gripper=np.clip(g_a, 0.0, 1.0), covariance=cov)
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1])
+
+    def prepend(self, other: Trajectory) -> Trajectory:
+        """``other`` followed by this trajectory (shifted in time; the shared point is dropped)."""
+        t = np.r_[other.t, other.t[-1] + self.t[1:]]
+        return Trajectory(
+            t=t,
+            poses=np.vstack([other.poses, self.poses[1:]]),
+            gripper=np.r_[other.gripper, self.gripper[1:]],
+        )
+
+
+class TrajectorySampler:
+    """Smooth reference (pose, twist, its rate, gripper) at any time of a :class:`Trajectory`."""
+
+    def __init__(self, traj: Trajectory) -> None:
+        self.traj = traj
+        self._pos = CubicSpline(traj.t, traj.poses[:, :3], bc_type="clamped", axis=0)
+        rots = Rotation.from_quat(traj.poses[:, 3:])
+        # keep successive quaternions in one hemisphere so the spline takes the short way
+        self._rot = RotationSpline(traj.t, rots) if len(traj.t) >= 2 else None
+        self._vel = self._pos.derivative(1)
+        self._acc = self._pos.derivative(2)
+
+    @property
+    def duration(self) -> float:
+        return self.traj.duration
+
+    def target(self, t: float) -> CartesianTarget:
+        tc = float(np.clip(t, 0.0, self.duration))
+        p = self._pos(tc)
+        assert self._rot is not None
+        R = self._rot(tc).as_matrix()
+        if t >= self.duration or t <= 0.0:
+            v = np.zeros(6)
+            a = np.zeros(6)
+        else:
+            w = self._rot(tc, 1)
+            al = self._rot(tc, 2)
+            v = np.r_[self._vel(tc), w]
+            a = np.r_[self._acc(tc), al]
+        return CartesianTarget(position=np.asarray(p), rotation=np.asarray(R), velocity=v, acceleration=a)
+
+    def gripper(self, t: float) -> float:
+        """Commanded gripper opening at ``t``: the latest sample's value, thresholded (open ≥ 0.5)."""
+        i = int(np.searchsorted(self.traj.t, t, side="right")) - 1
+        i = min(max(i, 0), len(self.traj.t) - 1)
+        return 1.0 if self.traj.gripper[i] >= 0.5 else 0.0
+
+    def dense(self, dt: float) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """Samples every ``dt``: times, positions (n, 3), linear velocities, linear accelerations."""
+        ts = np.arange(0.0, self.duration + 1e-9, dt)
+        return ts, self._pos(ts), self._vel(ts), self._acc(ts)
+
+    def angular(self, dt: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """Rotations (n, 4 quats), angular velocity (n, 3) and acceleration (n, 3) every ``dt``."""
+        ts = np.arange(0.0, self.duration + 1e-9, dt)
+        assert self._rot is not None
+        return self._rot(ts).as_quat(), self._rot(ts, 1), self._rot(ts, 2)
+
+
+def min_jerk(s: ArrayLike) -> FloatArray:
+    """Minimum-jerk blend 10s³ − 15s⁴ + 6s⁵ for s in [0, 1]."""
+    s = np.clip(np.asarray(s, dtype=np.float64), 0.0, 1.0)
+    return np.asarray(s**3 * (10 - 15 * s + 6 * s * s))
+
+
+def straight_line(
+    start: ArrayLike, end: ArrayLike, speed: float, ramp: float = 0.3, rate: float = 100.0
+) -> Trajectory:
+    """Straight line from pose ``start`` to ``end`` (same orientation as start) cruising at ``speed``.
+
+    The velocity ramps up and down smoothly over ``ramp`` seconds (minimum-jerk acceleration).
+    """
+    p0 = np.asarray(start, dtype=np.float64)
+    p1 = np.asarray(end, dtype=np.float64)
+    L = float(np.linalg.norm(p1[:3] - p0[:3]))
+    cruise = max(L / speed - ramp, 0.0)
+    T = cruise + 2 * ramp
+    ts = np.arange(0.0, T + 1e-9, 1.0 / rate)
+    if ts[-1] < T:
+        ts = np.r_[ts, T]
+    # velocity profile: v(t) = speed * blend up, cruise, blend down; integrate for distance
+    fine = np.linspace(0.0, T, 20001)
+    up = min_jerk(fine / ramp)
+    down = min_jerk((T - fine) / ramp)
+    v = speed * np.minimum(up, down)
+    dist = np.concatenate([[0.0], np.cumsum((v[1:] + v[:-1]) / 2 * np.diff(fine))])
+    dist *= L / dist[-1]
+    s = np.interp(ts, fine, dist) / L
+    pos = p0[:3] + s[:, None] * (p1[:3] - p0[:3])
+    poses = np.hstack([pos, np.tile(p0[3:], (len(ts), 1))])
+    return Trajectory.from_arrays(ts, poses)
+
+
+def point_to_point(
+    start: ArrayLike, end: ArrayLike, duration: float, rate: float = 100.0, gripper: float = 1.0
+) -> Trajectory:
+    """Minimum-jerk motion between two poses (position and orientation) in ``duration`` seconds."""
+    p0 = np.asarray(start, dtype=np.float64)
+    p1 = np.asarray(end, dtype=np.float64)
+    n = max(int(np.ceil(duration * rate)) + 1, 2)
+    ts = np.linspace(0.0, duration, n)
+    s = min_jerk(ts / duration)
+    r0 = Rotation.from_quat(p0[3:])
+    rel = (r0.inv() * Rotation.from_quat(p1[3:])).as_rotvec()
+    rots = r0 * Rotation.from_rotvec(s[:, None] * rel[None, :])
+    pos = p0[:3] + s[:, None] * (p1[:3] - p0[:3])
+    return Trajectory.from_arrays(ts, np.hstack([pos, rots.as_quat()]), np.full(n, gripper))
