@@ -406,7 +406,8 @@ def task_success(
             ok = lifted > 0.05 and abs(dz) < 0.01 and dxy < 0.03 and tilt < 10.0
             return (
                 ok,
-                f"lifted {lifted * 1000:.0f} mm, on the can: dz {dz * 1000:.1f} mm, dxy {dxy * 1000:.1f} mm, tilt {tilt:.1f}°",
+                f"lifted {lifted * 1000:.0f} mm, on the can: dz {dz * 1000:.1f} mm, "
+                f"dxy {dxy * 1000:.1f} mm, tilt {tilt:.1f}°",
             )
         moved = float(np.linalg.norm(box[:2] - scene["cracker_box"][:2]))
         can_moved = float(np.linalg.norm(can[:2] - scene["master_chef_can"][:2]))
