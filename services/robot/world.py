@@ -82,7 +82,18 @@ GRIP_FORCE = 20.0  # N, finger actuator force limit
 PLACEMENT_X = (0.38, 0.72)
 PLACEMENT_Y = (-0.35, 0.35)
 MIN_GAP = 0.04  # m between footprint circles of randomly placed objects
-PARK_POSITION = (2.0, 2.0, -1.0)  # off-table parking place for objects not in the scene
+FLOOR_Z = -0.75
+PARK_POSITION = (1.6, 1.6, FLOOR_Z)  # off-table parking row on the floor for objects not in the scene
+PARK_SPACING = 0.35  # m between parked objects
+
+
+def park_pose(name: str) -> FloatArray:
+    """Where an object waits on the floor, off the table, when it is not in the scene."""
+    i = list(catalogue.CATALOGUE).index(catalogue.get(name).name)
+    return np.array(
+        [PARK_POSITION[0] + PARK_SPACING * i, PARK_POSITION[1], PARK_POSITION[2] + 0.001, 0, 0, 0, 1]
+    )
+
 
 #: Joint configuration at home: end-effector 0.5 m in front, 0.45 m above the table, pointing down
 #: with the fingers closing along world y (yaw π/2, see :func:`top_down_quat`). Joint 7 turns the
@@ -189,7 +200,7 @@ def _look_at_quat(pos: Sequence[float], target: Sequence[float]) -> list[float]:
 def _add_object(spec: mujoco.MjSpec, name: str, pose_in: ArrayLike | None) -> None:
     obj = catalogue.get(name)
     pose = None if pose_in is None else np.asarray(pose_in, dtype=np.float64).reshape(7)
-    pos = list(pose[:3]) if pose is not None else list(PARK_POSITION)
+    pos = list(pose[:3]) if pose is not None else list(park_pose(name)[:3])
     quat = _wxyz(pose[3:7]) if pose is not None else [1.0, 0.0, 0.0, 0.0]
     if name == "ring_measurement_unit":
         _add_measurement_unit(spec, pos, quat)
@@ -509,9 +520,7 @@ class World:
 
     def park(self, names: Iterable[str]) -> None:
         """Move objects off the table (out of the scene)."""
-        self.place(
-            {n: [*PARK_POSITION[:2], PARK_POSITION[2] - 0.3 * i, 0, 0, 0, 1] for i, n in enumerate(names)}
-        )
+        self.place({n: park_pose(n) for n in names})
 
     def object_pose(self, name: str) -> FloatArray:
         bid = self._check(name)
