@@ -233,6 +233,8 @@ class Agent:
             result.executed.append({"action": "combine", "skill": schema.action_name,
                                     "status": "schema only (no skill engine connected)"})
             note = " (only as a tool here: no skill engine is connected to train it)"
+        if call.compat is not None:
+            result.executed[-1]["compatibility"] = {k: call.compat.get(k) for k in ("verdict", "reasons")}
         self.registry.add(schema)
         parts = " and ".join(f"{f} of {s}" for s, f in call.sources)
         result.messages.append(f"None of my skills did this on its own, so I combined {parts} into "

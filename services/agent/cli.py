@@ -130,7 +130,30 @@ def build_agent(args: argparse.Namespace, port: Any = None, confirm: Any = None,
     else:
         backend = OfflineBackend()
         generator = SchemaGenerator()
-    return Agent(backend, registry, port=port, schema_generator=generator, confirm=confirm, events=events)
+    compat = None if port is not None else local_compat(skills_dir(getattr(args, "skills", None)))
+    return Agent(backend, registry, port=port, compat=compat, schema_generator=generator, confirm=confirm,
+                 events=events)
+
+
+def local_compat(directory: Path) -> Any:
+    """The skill engine's compatibility analysis run on the library folder itself (no bus).
+
+    Skills that have only a schema (no trained model) cannot be analysed; the report says so
+    and does not block the combination, which without a skill engine is a schema only.
+    """
+
+    def check(sources: list[tuple[str, str]]) -> dict[str, Any]:
+        try:
+            from services.skills.errors import SkillError
+            from services.skills.library import check_compatibility
+        except ImportError as exc:
+            return {"verdict": "unknown", "compatible": True, "reasons": [f"skill engine unavailable: {exc}"]}
+        try:
+            return check_compatibility(directory, sources).to_dict()
+        except (SkillError, OSError, KeyError) as exc:
+            return {"verdict": "unknown", "compatible": True, "reasons": [f"not analysed: {exc}"]}
+
+    return check
 
 
 def _ask(question: str) -> bool:

@@ -22,7 +22,8 @@ from shared.messages import SceneObject, ToolCall
 from .grounding import Grounder
 from .tools import STATIC_TOOLS, ToolRegistry
 
-#: ``compat(sources) -> report``; report has ``compatible: bool`` and optionally ``reasons``.
+#: ``compat(sources) -> report``: the skill engine's analysis (``verdict``: "compatible" |
+#: "needs_manipulation" | "incompatible", ``reasons``) or ``compatible: bool``.
 CompatCheck = Callable[[list[tuple[str, str]]], dict[str, Any]]
 
 
@@ -130,7 +131,9 @@ def _validate_combine(args: dict[str, Any], registry: ToolRegistry, compat: Comp
     report: dict[str, Any] | None = None
     if compat is not None:
         report = compat(sources)
-        if not report.get("compatible", False):
+        verdict = report.get("verdict")
+        ok = report.get("compatible", verdict != "incompatible" if verdict is not None else False)
+        if not ok:
             reasons = report.get("reasons") or [report.get("error") or "the skill engine reports them incompatible"]
             raise ToolValidationError("CombineSkills: these frames cannot be combined: " + "; ".join(map(str, reasons)))
     return ValidatedCall(ToolCall(name="CombineSkills", arguments={"combination_dict": dict(sources)}),

@@ -1,0 +1,211 @@
+"""The agent on the bus: ``skillweave agent`` (queryable ``say``) and the port ``skillweave say`` uses.
+
+:class:`BusPort` is the :class:`~.executor.RobotPort` over Zenoh: perception's capture verb
+for the scene (and the camera image for a VLM), the skill engine's predict / combine /
+compatibility verbs, the robot's execute / stop / mode verbs. Every bus failure becomes a
+:class:`~.executor.PortError` with the service's own message, so the conversation reports it
+instead of crashing. The service answers ``SayRequest`` with ``SayReply`` and publishes each
+line of the conversation as an ``AgentMessage`` and the facts as events.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import logging
+import signal
+import threading
+from collections.abc import Iterator
+from typing import Any
+
+from services.skills.schema import SchemaError, parse_schema
+from shared.messages import (
+    AgentMessage,
+    CaptureRequest,
+    CombineRequest,
+    CommandReceived,
+    CompatRequest,
+    DataReply,
+    Empty,
+    ExecuteReply,
+    ExecuteRequest,
+    ModeRequest,
+    NamedFrame,
+    PredictReply,
+    PredictRequest,
+    Reply,
+    SayReply,
+    SayRequest,
+    SceneObject,
+    SceneReply,
+    SchemaGenerated,
+    SkillListReply,
+    StopRequest,
+    ToolCall,
+    ToolCallMade,
+)
+
+from .executor import PortError
+
+log = logging.getLogger(__name__)
+
+
+def _png(rgb: Any) -> bytes | None:
+    try:
+        import cv2
+
+        ok, buf = cv2.imencode(".png", rgb[..., ::-1])
+        return bytes(buf) if ok else None
+    except Exception:  # noqa: BLE001 - an image is optional for the planner
+        return None
+
+
+class BusPort:
+    """The other services, reached over the bus."""
+
+    def __init__(self, bus: Any) -> None:
+        from shared.bus import BusError
+
+        self.bus = bus
+        self.keys = bus.keys
+        self._errors = (BusError,)
+
+    def _get(self, key: str, request: Any, reply_type: Any) -> Any:
+        try:
+            return self.bus.get(key, request, reply_type)
+        except self._errors as exc:
+            raise PortError(str(exc)) from None
+
+    def capture_scene(self, include_image: bool = False) -> tuple[list[SceneObject], bytes | None]:
+        reply = self._get(self.keys.perception_capture, CaptureRequest(include_image=include_image), SceneReply)
+        if reply.scene is None:
+            raise PortError("perception answered without a scene")
+        image = _png(reply.image.rgb) if include_image and reply.image is not None else None
+        return list(reply.scene.objects), image
+
+    def predict(self, skill: str, frames: list[NamedFrame]) -> dict[str, Any]:
+        reply = self._get(self.keys.skills_predict, PredictRequest(skill=skill, frames=frames), PredictReply)
+        if reply.trajectory is None:
+            raise PortError(f"the skill engine returned no trajectory for {skill}")
+        return {"n_points": int(len(reply.trajectory.t)), "trajectory": reply.trajectory}
+
+    def execute(self, skill: str, prediction: dict[str, Any]) -> dict[str, Any]:
+        req = ExecuteRequest(trajectory=prediction["trajectory"], skill=skill, commander=self.bus.service)
+        reply = self._get(self.keys.robot_execute, req, ExecuteReply)
+        return {"status": "accepted by the robot", "execution_id": reply.execution_id}
+
+    def stop(self) -> dict[str, Any]:
+        self._get(self.keys.robot_stop, StopRequest(source=self.bus.service, reason="asked in conversation"), Reply)
+        return {"status": "stopped"}
+
+    def start(self) -> dict[str, Any]:
+        self._get(self.keys.robot_mode, ModeRequest(mode="hold"), Reply)
+        return {"status": "holding, ready"}
+
+    def combine(self, sources: list[tuple[str, str]], name: str, schema_yaml: str) -> dict[str, Any]:
+        reply = self._get(self.keys.skills_combine,
+                          CombineRequest(sources=sources, name=name, schema_yaml=schema_yaml), Reply)
+        out: dict[str, Any] = {"status": "combined"}
+        if isinstance(reply, DataReply):
+            out.update({k: v for k, v in reply.data.items() if k in ("name", "schema_yaml", "verdict")})
+        return out
+
+    def check_compat(self, sources: list[tuple[str, str]]) -> dict[str, Any]:
+        reply = self._get(self.keys.skills_check_compat, CompatRequest(sources=sources), DataReply)
+        return dict(reply.data)
+
+    def list_schemas(self) -> dict[str, Any]:
+        reply = self._get(self.keys.skills_list, Empty(), SkillListReply)
+        out = {}
+        for info in reply.skills:
+            try:
+                import yaml
+
+                schema = parse_schema(yaml.safe_dump(info.schema_))
+            except SchemaError as exc:
+                log.warning("skill %s has an invalid schema: %s", info.name, exc)
+                continue
+            out[schema.action_name] = schema
+        return out
+
+
+def _event_sink(bus: Any) -> Any:
+    def emit(kind: str, payload: dict[str, Any]) -> None:
+        if kind == "CommandReceived":
+            bus.emit(CommandReceived(text=payload["text"], session=payload.get("session", "default")))
+        elif kind == "ToolCallMade":
+            call = payload["call"]
+            args = call.get("arguments") if isinstance(call.get("arguments"), dict) else {"raw": str(call.get("arguments"))}
+            bus.emit(ToolCallMade(call=ToolCall(name=call.get("name") or "?", arguments=args),
+                                  attempt=payload["attempt"], valid=payload["valid"], error=payload.get("error")))
+        elif kind == "SchemaGenerated":
+            bus.emit(SchemaGenerated(**payload))
+
+    return emit
+
+
+def _refresh(agent: Any, port: BusPort) -> None:
+    """Take the skill list from the skill engine (new and combined skills become tools)."""
+    try:
+        schemas = port.list_schemas()
+    except PortError as exc:
+        log.info("skill list unavailable (%s); keeping the schemas from disk", exc)
+        return
+    for name in list(agent.registry.skills):
+        if name not in schemas:
+            agent.registry.remove(name)
+    for schema in schemas.values():
+        agent.registry.add(schema)
+
+
+@contextlib.contextmanager
+def bus_agent(args: argparse.Namespace, confirm: Any = None, service: str = "cli") -> Iterator[Any]:
+    """An agent whose port is the bus (what ``skillweave say`` without ``--scene`` uses)."""
+    from shared.bus import Bus
+
+    from .cli import build_agent
+
+    with Bus.from_args(service, args) as bus:
+        port = BusPort(bus)
+        agent = build_agent(args, port=port, confirm=confirm, events=_event_sink(bus))
+        _refresh(agent, port)
+        yield agent
+
+
+def run_service(args: argparse.Namespace) -> int:
+    """``skillweave agent``: answer ``say`` queries until SIGINT/SIGTERM."""
+    from shared.bus import Bus
+
+    from .cli import build_agent
+
+    stop = threading.Event()
+    with Bus.from_args("agent", args) as bus:
+        port = BusPort(bus)
+        agents: dict[str, Any] = {}
+        lock = threading.Lock()
+
+        def say(req: SayRequest) -> SayReply:
+            with lock:
+                agent = agents.get(req.session)
+                if agent is None:
+                    agent = agents[req.session] = build_agent(args, port=port, events=_event_sink(bus))
+                    agent.session = req.session
+                _refresh(agent, port)
+                bus.publish(bus.keys.agent_messages, AgentMessage(role="user", text=req.text, session=req.session))
+                result = agent.say(req.text, dry_run=req.dry_run)
+                for msg in result.messages:
+                    bus.publish(bus.keys.agent_messages, AgentMessage(role="robot", text=msg, session=req.session))
+            return SayReply(ok=result.outcome != "failed", error=None if result.outcome != "failed"
+                            else (result.messages[-1] if result.messages else "failed"),
+                            tool_calls=result.tool_calls, messages=result.messages,
+                            executed=[{k: v for k, v in e.items() if k != "trajectory"} for e in result.executed])
+
+        bus.queryable(bus.keys.agent_say, SayRequest, say)
+        log.info("agent ready on %s (backend %s)", bus.keys.agent_say, args.backend)
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+        try:
+            while not stop.wait(0.5):
+                pass
+        except KeyboardInterrupt:
+            pass
+    return 0
