@@ -1,0 +1,137 @@
+# The skillweave stack as containers: the same processes `skillweave up` starts locally.
+#
+#   docker compose up --build -d        # router + robot, perception, skills, agent, recorder, viewer
+#   open http://localhost:9090          # the rerun web viewer (the viewer bridge's live view)
+#   docker compose ps                   # health comes from each process's Zenoh liveliness token
+#   skillweave --zenoh-config config/zenoh/clients/cli.json5 say "put the cracker box on the can"
+#
+# Every process is a Zenoh *client* of one router (explicit TCP, no multicast scouting) and
+# authenticates with its own user; the router's access control (config/zenoh/acl.json5) lets
+# only the agent and the command line (`cli`) command motion. See docs/deploy.md.
+
+name: skillweave
+
+x-skillweave: &skillweave
+  image: skillweave:latest
+  build:
+    context: .
+    dockerfile: Dockerfile
+  init: true
+  restart: unless-stopped
+  stop_grace_period: 10s
+  depends_on:
+    router:
+      condition: service_healthy
+  networks: [bus]
+
+x-env: &env
+  SKILLWEAVE_ROBOT_ID: ${SKILLWEAVE_ROBOT_ID:-arm0}
+  MUJOCO_GL: egl
+  # each container mounts only its own credentials here (a list cannot be merged in YAML,
+  # so every service spells its volumes)
+  ZENOH_CONFIG: /etc/skillweave/zenoh.json5
+
+x-health: &health
+  interval: 10s
+  timeout: 10s
+  retries: 5
+  start_period: 60s
+
+services:
+  router:
+    image: eclipse/zenoh:1.10.2
+    restart: unless-stopped
+    command: ["--config", "/etc/zenoh/router.json5"]
+    volumes:
+      - ./config/zenoh/router.json5:/etc/zenoh/router.json5:ro
+      - ./config/zenoh/users.txt:/etc/zenoh/users.txt:ro
+    ports:
+      - "127.0.0.1:7447:7447"   # the command line on the host reaches the bus through here
+    environment:
+      RUST_LOG: info
+    healthcheck:
+      # the image is Alpine-based (busybox netstat); the router is healthy once it listens
+      test: ["CMD-SHELL", "netstat -ltn | grep -q ':7447 '"]
+      interval: 5s
+      timeout: 3s
+      retries: 10
+      start_period: 5s
+    networks: [bus]
+
+  robot:
+    <<: *skillweave
+    command: ["robot"]
+    environment: *env
+    volumes:
+      - ./config/zenoh/clients/robot.json5:/etc/skillweave/zenoh.json5:ro
+      - ./skills:/app/skills
+      - ./recordings:/app/recordings
+    healthcheck:
+      <<: *health
+      test: ["CMD", "skillweave", "health", "robot", "--timeout", "3"]
+
+  perception:
+    <<: *skillweave
+    command: ["perception"]
+    environment: *env
+    volumes:
+      - ./config/zenoh/clients/perception.json5:/etc/skillweave/zenoh.json5:ro
+      - ./skills:/app/skills
+      - ./recordings:/app/recordings
+    healthcheck:
+      <<: *health
+      test: ["CMD", "skillweave", "health", "perception", "--timeout", "3"]
+
+  skills:
+    <<: *skillweave
+    command: ["skills", "serve"]
+    environment: *env
+    volumes:
+      - ./config/zenoh/clients/skills.json5:/etc/skillweave/zenoh.json5:ro
+      - ./skills:/app/skills
+      - ./recordings:/app/recordings
+    healthcheck:
+      <<: *health
+      test: ["CMD", "skillweave", "health", "skills", "--timeout", "3"]
+
+  agent:
+    <<: *skillweave
+    command: ["agent"]
+    environment: *env
+    volumes:
+      - ./config/zenoh/clients/agent.json5:/etc/skillweave/zenoh.json5:ro
+      - ./skills:/app/skills
+      - ./recordings:/app/recordings
+    healthcheck:
+      <<: *health
+      test: ["CMD", "skillweave", "health", "agent", "--timeout", "3"]
+
+  recorder:
+    <<: *skillweave
+    command: ["recorder"]
+    environment: *env
+    volumes:
+      - ./config/zenoh/clients/recorder.json5:/etc/skillweave/zenoh.json5:ro
+      - ./skills:/app/skills
+      - ./recordings:/app/recordings
+    healthcheck:
+      <<: *health
+      test: ["CMD", "skillweave", "health", "recorder", "--timeout", "3"]
+
+  viewer:
+    <<: *skillweave
+    command: ["view", "--serve", "--web-port", "9090", "--grpc-port", "9876", "--public-host", "localhost"]
+    environment: *env
+    volumes:
+      - ./config/zenoh/clients/viewer.json5:/etc/skillweave/zenoh.json5:ro
+      - ./skills:/app/skills
+      - ./recordings:/app/recordings
+    ports:
+      - "9090:9090"   # rerun web viewer (HTTP)
+      - "9876:9876"   # rerun gRPC: the web viewer in the browser streams the data from here
+    healthcheck:
+      <<: *health
+      test: ["CMD", "skillweave", "health", "viewer", "--timeout", "3"]
+
+networks:
+  bus: {}
