@@ -534,10 +534,15 @@ class TPKMP:
             lmeans = np.stack([x[2] for x in local])
             lcovs = np.stack([x[3] for x in local]) if return_frames else None
         else:
-            n = int(n_points) if n_points is not None else len(ref_s)
-            if n < 2:
-                raise SkillError(f"n_points must be at least 2, got {n}")
-            s, lmeans, lcovs_all = self.local_predictions(np.linspace(0.0, 1.0, n))
+            if n_points is None:
+                # frames on different grids (a via-point replaced or added an input): predict
+                # at every frame's reference inputs, so each via-point time is on the grid
+                grid = np.unique(np.concatenate([f.kmp.s_ for f in self.frames_]))
+            else:
+                if int(n_points) < 2:
+                    raise SkillError(f"n_points must be at least 2, got {n_points}")
+                grid = np.linspace(0.0, 1.0, int(n_points))
+            s, lmeans, lcovs_all = self.local_predictions(grid)
             P, N, O = lmeans.shape
             precs = precision_from_cov(lcovs_all.reshape(P * N, O, O)).reshape(P, N, O, O)
             infos = np.einsum("pnij,pnj->pni", precs, lmeans)
