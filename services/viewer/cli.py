@@ -28,7 +28,9 @@ def register(subparsers: Any) -> None:
             "bus until Ctrl-C (or --duration). With RECORDING.mcap: that episode, at its recorded times."
         ),
     )
-    view.add_argument("recording", nargs="?", help="an MCAP recording to draw instead of the live bus")
+    view.add_argument(
+        "recording", nargs="?", help="an MCAP recording (or a folder of them) to draw instead of the live bus"
+    )
     sink = view.add_mutually_exclusive_group()
     sink.add_argument(
         "--serve",
@@ -168,21 +170,30 @@ def _make_logger(args: argparse.Namespace) -> tuple[Any, Any]:
 
 def _view_recording(args: argparse.Namespace) -> int:
     from services.viewer.service import draw_recording
+    from shared.eventlog import recording_files
 
     path = Path(args.recording)
-    if not path.is_file():
+    try:
+        files = recording_files(path)
+    except FileNotFoundError:
         print(f"skillweave view: no such recording: {path}", file=sys.stderr)
         return 1
-    default_save = None if (args.serve or args.spawn or args.save) else path.with_suffix(".rrd")
+    if not files:
+        print(f"skillweave view: no .mcap files under {path}", file=sys.stderr)
+        return 1
+    default = path / "recordings.rrd" if path.is_dir() else path.with_suffix(".rrd")
+    default_save = None if (args.serve or args.spawn or args.save) else default
     rec, logger = _make_logger(args)
     try:
         where = _open_sink(args, rec, default_save)
-        drawn = draw_recording(path, logger)
+        for f in files:
+            drawn = draw_recording(f, logger)
+            print(f"{f}: {drawn.messages} messages, {drawn.drawn} drawn, {drawn.failed} failed")
     except (RuntimeError, ValueError, OSError) as exc:
         print(f"skillweave view: {exc}", file=sys.stderr)
         return 1
     rec.flush()
-    print(f"{path}: {drawn.messages} messages, {drawn.drawn} drawn, {drawn.failed} failed; {where}")
+    print(where)
     if args.serve or args.spawn:
         print("serving; Ctrl-C to stop", flush=True)
         _Stop(args.duration).wait()

@@ -13,7 +13,7 @@ import httpx
 import msgpack
 import numpy as np
 import pytest
-from viewer_messages import make_image, make_plan, make_scene, make_states
+from viewer_messages import make_demo, make_image, make_plan, make_scene, make_states
 
 from services.viewer.rrd import summarize_rrd
 from shared import codec
@@ -167,6 +167,24 @@ def test_view_a_recording_saves_an_rrd_beside_it(tmp_path: Path, capsys: pytest.
     assert len(final) == 100 and final[-1][0] == pytest.approx(0.6, abs=0.002)
     assert main(["view", "--summary", str(rrd)]) == 0
     assert "/world/plan/covariance" in capsys.readouterr().out
+
+
+def test_view_a_folder_of_demonstrations(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    keys = Keys("arm0")
+    for i in range(3):
+        with EpisodeWriter(tmp_path / f"demo{i}.mcap") as w:
+            w.write_message(keys.event("DemonstrationRecorded"), make_demo("insert_ring", 50 + i, f"d{i}"))
+    out = tmp_path / "all.rrd"
+    assert main(["view", str(tmp_path), "--save", str(out)]) == 0
+    assert capsys.readouterr().out.count("1 messages, 1 drawn, 0 failed") == 3
+    s = summarize_rrd(out)
+    assert [
+        len(s[f"/world/demos/insert_ring/d{i}"].values["LineStrips3D:strips"][0][0]) for i in range(3)
+    ] == [50, 51, 52]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["view", str(empty)]) == 1
+    assert "no .mcap files" in capsys.readouterr().err
 
 
 def test_view_rejects_a_file_that_is_not_a_recording(
