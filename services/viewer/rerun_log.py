@@ -276,6 +276,20 @@ class RerunLogger:
                 [msg.pose[:, :3]], colors=[color], radii=[0.002], labels=[f"{msg.task} {msg.episode_id[:8]}"]
             ),
         )
+        self._frames(f"{path}/frames", msg.frames, set())
+        # where the person closed or opened the gripper: the moments a skill's frames matter most
+        closed = np.asarray(msg.gripper) < 0.5
+        switches = np.nonzero(np.diff(closed.astype(np.int8)))[0] + 1
+        if len(switches):
+            self.rec.log(
+                f"{path}/gripper",
+                rr.Points3D(
+                    msg.pose[switches, :3],
+                    colors=[color],
+                    radii=[0.006],
+                    labels=["close" if closed[i] else "open" for i in switches],
+                ),
+            )
         return True
 
     def _frames(self, base: str, frames: list[NamedFrame], known: set[str]) -> set[str]:

@@ -73,6 +73,12 @@ def test_every_entity_is_in_the_saved_file(tmp_path: Path) -> None:
     demo = s["/world/demos/grasp_and_place/demo0001"]
     assert [len(strip) for strip in demo.values["LineStrips3D:strips"][0]] == [100]
     assert [len(x) for x in s["/world/demos/insert_ring/demo0002"].values["LineStrips3D:strips"][0]] == [80]
+    # the demonstration's frames, and where the gripper closed (index 33) and opened (66)
+    assert "TransformAxes3D" in s["/world/demos/grasp_and_place/demo0001/frames/cracker_box"].archetypes
+    grip = s["/world/demos/grasp_and_place/demo0001/gripper"]
+    assert grip.values["Points3D:labels"][0] == ["close", "open"]
+    expected = np.linspace(0, 1, 100)[[33, 66], None] * [0.2, 0.4, -0.2] + [0.4, -0.2, 0.3]
+    np.testing.assert_allclose(grip.values["Points3D:positions"][0], expected, atol=1e-6)
     # the plan: the whole path, 30 ellipsoids (the default cap), the two conditioning frames with axes
     assert [len(x) for x in s["/world/plan/path"].values["LineStrips3D:strips"][0]] == [200]
     assert s["/world/plan/covariance"].instances["Ellipsoids3D:centers"] == [30]

@@ -68,7 +68,9 @@ def make_demo(
         task=task,
         t=np.linspace(0, 5, n),
         pose=pose,
-        gripper=np.ones(n),
+        gripper=np.where(
+            (np.arange(n) >= n // 3) & (np.arange(n) < 2 * n // 3), 0.0, 1.0
+        ),  # close, then open
         frames=[NamedFrame(name="cracker_box", pose=yaw_pose(0.5, -0.2, 0, 0))],
     )
 
