@@ -40,9 +40,7 @@ def test_a_demonstration_is_recorded_at_100hz_from_the_physics_and_varies() -> N
         assert d.poses.shape == (len(d.t), 7) and d.q.shape == (len(d.t), 7) and d.gripper.shape == d.t.shape
         assert np.allclose(np.diff(d.t), 0.01, atol=1e-6)  # 100 Hz
         assert d.scene_ground_truth and set(d.scene) == {"cracker_box", "master_chef_can"}
-        assert (
-            d.gripper[0] == 1.0 and d.gripper.min() == 0.0 and d.gripper[-1] == 1.0
-        )  # close, release
+        assert d.gripper[0] == 1.0 and d.gripper.min() == 0.0 and d.gripper[-1] == 1.0  # close, release
         assert d.gripper_width.min() > 0.06  # closed on the 72 mm box, not on air
         # the recorded motion is smooth physics: no jumps (< 5 mm per 10 ms sample)
         assert np.max(np.linalg.norm(np.diff(d.poses[:, :3], axis=0), axis=1)) < 0.005

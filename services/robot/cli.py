@@ -1,0 +1,343 @@
+"""``skillweave robot ...`` and ``skillweave estop``: the arm's service and its verbs.
+
+Module-level imports stay cheap (argparse only); the simulator and the bus load inside handlers.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+TASK_NAMES = ("grasp_and_place", "grasp_and_pour", "insert_ring")
+
+
+def register(sub: Any) -> None:
+    robot = sub.add_parser(
+        "robot", help="the simulated arm: run its service, teach, home, mode, gripper, stop"
+    )
+    _service_args(robot)
+    robot.set_defaults(func=cmd_serve)
+    rs = robot.add_subparsers(dest="robot_command", metavar="ACTION")
+
+    serve = rs.add_parser("serve", help="run the robot service (the default action)")
+    _service_args(serve)
+    serve.set_defaults(func=cmd_serve)
+
+    teach = rs.add_parser(
+        "teach", help="record N demonstrations of a task with the simulated teacher, one MCAP episode each"
+    )
+    teach.add_argument("task", choices=TASK_NAMES)
+    teach.add_argument("--demos", type=int, default=3, help="number of demonstrations (1..20, default 3)")
+    teach.add_argument("--seed", type=int, default=0, help="seed of the scenes and the teacher's variation")
+    teach.add_argument(
+        "--dir", default="recordings", help="where an in-process recorder writes (default recordings/)"
+    )
+    teach.add_argument(
+        "--speed",
+        type=float,
+        default=0.0,
+        help="simulation speed of an in-process robot (0 = as fast as possible)",
+    )
+    teach.add_argument("--timeout", type=float, default=600.0, help="seconds to wait for all demonstrations")
+    teach.set_defaults(func=cmd_teach)
+
+    home = rs.add_parser("home", help="move the arm to its home pose (through the safety checks)")
+    home.set_defaults(func=cmd_home)
+    mode = rs.add_parser("mode", help="hold (also releases an e-stop) or zero_gravity")
+    mode.add_argument("mode", choices=("hold", "zero_gravity"))
+    mode.set_defaults(func=cmd_mode)
+    grip = rs.add_parser("gripper", help="open or close the gripper")
+    grip.add_argument("action", choices=("open", "close"))
+    grip.set_defaults(func=cmd_gripper)
+    stop = rs.add_parser("stop", help="stop the arm and hold")
+    stop.set_defaults(func=cmd_stop)
+    state = rs.add_parser("state", help="print the latest robot state as JSON")
+    state.set_defaults(func=cmd_state)
+    ex = rs.add_parser(
+        "execute", help="execute a trajectory file (.npz or .json with t, pose (N,7), gripper)"
+    )
+    ex.add_argument("file")
+    ex.add_argument("--wait", action="store_true", help="wait for the result")
+    ex.set_defaults(func=cmd_execute)
+
+    estop = sub.add_parser(
+        "estop", help="emergency stop: brakes on, commands refused until 'robot mode hold'"
+    )
+    estop.add_argument("--reason", default="")
+    estop.set_defaults(func=cmd_estop)
+
+
+def _service_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second (0 = max)")
+    p.add_argument("--timestep", type=float, default=0.002, help="physics and control period (s)")
+    p.add_argument("--scene-seed", type=int, default=0, help="seed of the initial random scene")
+    p.add_argument("--no-perception", action="store_true", help="never ask perception for the scene")
+
+
+def cmd_serve(args: argparse.Namespace) -> int:
+    import signal
+    import threading
+
+    from services.robot.service import RobotService
+    from shared.bus import Bus
+
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    with Bus.from_args("robot", args) as bus:
+        service = RobotService(
+            bus,
+            speed=args.speed,
+            timestep=args.timestep,
+            scene_seed=args.scene_seed,
+            use_perception=not args.no_perception,
+        ).start()
+        print(
+            f"robot: simulated iiwa serving on sw/{bus.keys.robot_id}/robot/* "
+            f"(speed {args.speed or 'max'}, Ctrl-C stops)",
+            flush=True,
+        )
+        try:
+            while not stop.wait(0.5):
+                pass
+        except KeyboardInterrupt:
+            pass
+        finally:
+            service.close()
+    return 0
+
+
+def cmd_teach(args: argparse.Namespace) -> int:
+    import threading
+    import time
+
+    from services.robot.service import RobotService
+    from shared.bus import Bus, BusError
+    from shared.messages import DemonstrationRecorded, EpisodeStopped, TeachRequest
+
+    if not 1 <= args.demos <= 20:
+        print("error: --demos must be within 1..20", file=sys.stderr)
+        return 2
+    owned: list[Any] = []
+    with Bus.from_args("cli", args) as bus:
+        alive = bus.alive_services(timeout=1.0)
+        try:
+            if "recorder" not in alive:
+                from services.recorder.service import RecorderService
+
+                rbus = Bus.from_args("recorder", args)
+                owned.append(rbus)
+                owned.append(RecorderService(rbus, args.dir))
+                print(
+                    f"teach: no recorder on the bus; recording into {args.dir}/ in this process", flush=True
+                )
+            if "robot" not in alive:
+                robus = Bus.from_args("robot", args)
+                owned.append(robus)
+                owned.append(RobotService(robus, speed=args.speed, scene_seed=None).start())
+                print("teach: no robot service on the bus; simulating the arm in this process", flush=True)
+                bus.wait_alive("robot", timeout=10.0)
+            done: list[EpisodeStopped] = []
+            recorded: dict[str, DemonstrationRecorded] = {}
+            finished = threading.Event()
+
+            def on_demo(ev: DemonstrationRecorded) -> None:
+                recorded[ev.episode_id] = ev
+
+            def on_stop(ev: EpisodeStopped) -> None:
+                if not ev.episode_id.startswith(f"demo_{args.task}_"):
+                    return
+                deadline = time.monotonic() + 2.0  # the demonstration travels on another key
+                while (
+                    ev.episode_id not in recorded
+                    and ev.outcome == "completed"
+                    and time.monotonic() < deadline
+                ):
+                    time.sleep(0.01)
+                done.append(ev)
+                demo = recorded.get(ev.episode_id)
+                n = len(demo.t) if demo is not None else 0
+                dur = float(demo.t[-1]) if demo is not None and n else 0.0
+                print(
+                    f"  demo {len(done)}/{args.demos}: {ev.episode_id} {ev.outcome} — {n} samples, "
+                    f"{dur:.1f} s — {ev.reason}",
+                    flush=True,
+                )
+                if len(done) >= args.demos:
+                    finished.set()
+
+            bus.subscribe(bus.keys.event("DemonstrationRecorded"), DemonstrationRecorded, on_demo)
+            bus.subscribe(bus.keys.event("EpisodeStopped"), EpisodeStopped, on_stop)
+            time.sleep(0.3)  # let the subscriptions reach the robot before it starts
+            t0 = time.monotonic()
+            try:
+                bus.get(
+                    bus.keys.robot_teach,
+                    TeachRequest(verb="run", task=args.task, demos=args.demos, seed=args.seed),
+                )
+            except BusError as exc:
+                print(f"error: {exc}", file=sys.stderr)
+                return 1
+            print(
+                f"teach: {args.demos} demonstration(s) of {args.task} (seed {args.seed}) running", flush=True
+            )
+            if not finished.wait(args.timeout):
+                print(
+                    f"error: only {len(done)} of {args.demos} demonstrations finished "
+                    f"in {args.timeout:.0f} s",
+                    file=sys.stderr,
+                )
+                return 1
+            time.sleep(0.5)  # let the recorder receive the last messages
+            ok = sum(ev.outcome == "completed" for ev in done)
+            print(
+                f"teach: {ok}/{len(done)} demonstrations succeeded in {time.monotonic() - t0:.1f} s",
+                flush=True,
+            )
+            return 0 if ok == len(done) else 3
+        finally:
+            for thing in reversed(owned):
+                thing.close()
+            if any(type(o).__name__ == "RecorderService" for o in owned):
+                for p in sorted(Path(args.dir).glob("*_demonstration_*.mcap"))[-args.demos :]:
+                    print(f"  wrote {p}")
+
+
+def _verb(args: argparse.Namespace, key_attr: str, request: Any, reply_type: Any = None) -> Any:
+    from shared.bus import Bus, BusError
+    from shared.messages import Reply
+
+    with Bus.from_args("cli", args) as bus:
+        try:
+            return bus.get(getattr(bus.keys, key_attr), request, reply_type or Reply)
+        except BusError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return None
+
+
+def cmd_home(args: argparse.Namespace) -> int:
+    from shared.messages import Empty, ExecuteReply
+
+    reply = _verb(args, "robot_home", Empty(), ExecuteReply)
+    if reply is None:
+        return 1
+    print(f"homing (execution {reply.execution_id})")
+    return 0
+
+
+def cmd_mode(args: argparse.Namespace) -> int:
+    from shared.messages import ModeRequest
+
+    return 0 if _verb(args, "robot_mode", ModeRequest(mode=args.mode)) is not None else 1
+
+
+def cmd_gripper(args: argparse.Namespace) -> int:
+    from shared.messages import GripperRequest
+
+    return 0 if _verb(args, "robot_gripper", GripperRequest(action=args.action)) is not None else 1
+
+
+def cmd_stop(args: argparse.Namespace) -> int:
+    from shared.messages import StopRequest
+
+    return 0 if _verb(args, "robot_stop", StopRequest(source="cli")) is not None else 1
+
+
+def cmd_estop(args: argparse.Namespace) -> int:
+    from shared.messages import StopRequest
+
+    reply = _verb(args, "robot_estop", StopRequest(source="cli", reason=args.reason))
+    if reply is None:
+        return 1
+    print("e-stop engaged; release with: skillweave robot mode hold")
+    return 0
+
+
+def cmd_state(args: argparse.Namespace) -> int:
+    import threading
+
+    from shared.bus import Bus
+    from shared.messages import RobotState
+
+    got: list[RobotState] = []
+    ev = threading.Event()
+    with Bus.from_args("cli", args) as bus:
+
+        def on_state(s: RobotState) -> None:
+            got.append(s)
+            ev.set()
+
+        bus.subscribe(bus.keys.robot_state, RobotState, on_state, queue_size=10)
+        if not ev.wait(3.0):
+            print("error: no robot state within 3 s (is `skillweave robot` running?)", file=sys.stderr)
+            return 1
+    print(json.dumps(got[0].model_dump(mode="json")))
+    return 0
+
+
+def load_trajectory_file(path: str) -> dict[str, Any]:
+    """``t``, ``pose`` (N, 7) and ``gripper`` from a .npz or .json file; clear errors otherwise."""
+    import numpy as np
+
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"no such file: {path}")
+    if p.suffix == ".npz":
+        with np.load(p, allow_pickle=False) as z:
+            data = {k: z[k] for k in z.files}
+    elif p.suffix == ".json":
+        data = json.loads(p.read_text())
+    else:
+        raise ValueError("trajectory files are .npz or .json")
+    missing = [k for k in ("t", "pose") if k not in data]
+    if missing:
+        raise ValueError(f"trajectory file lacks {missing}")
+    t = np.asarray(data["t"], dtype=float)
+    return {
+        "t": t,
+        "pose": np.asarray(data["pose"], dtype=float),
+        "gripper": np.asarray(data.get("gripper", np.ones(len(t))), dtype=float),
+    }
+
+
+def cmd_execute(args: argparse.Namespace) -> int:
+    import threading
+
+    from shared.bus import Bus, BusError
+    from shared.messages import ExecuteReply, ExecuteRequest, ExecutionAborted, ExecutionFinished, Trajectory
+
+    try:
+        tr = Trajectory(**load_trajectory_file(args.file))
+    except (ValueError, TypeError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    done = threading.Event()
+    result: list[str] = []
+    with Bus.from_args("cli", args) as bus:
+        req = ExecuteRequest(trajectory=tr, commander="cli")
+
+        def fin(ev: ExecutionFinished) -> None:
+            if ev.execution_id == req.execution_id:
+                result.append(f"finished: RMS {ev.rms_error_mm:.2f} mm, max {ev.max_error_mm:.2f} mm")
+                done.set()
+
+        def abort(ev: ExecutionAborted) -> None:
+            if ev.execution_id == req.execution_id:
+                result.append(f"aborted: {ev.reason}")
+                done.set()
+
+        bus.subscribe(bus.keys.event("ExecutionFinished"), ExecutionFinished, fin)
+        bus.subscribe(bus.keys.event("ExecutionAborted"), ExecutionAborted, abort)
+        try:
+            reply = bus.get(bus.keys.robot_execute, req, ExecuteReply)
+        except BusError as exc:
+            print(f"rejected: {exc}", file=sys.stderr)
+            return 1
+        print(f"executing {reply.execution_id}")
+        if args.wait:
+            done.wait(float(tr.t[-1] - tr.t[0]) + 30.0)
+            print(result[0] if result else "no result")
+            return 0 if result and result[0].startswith("finished") else 1
+    return 0

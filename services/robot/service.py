@@ -1,0 +1,532 @@
+"""The robot node on the bus: the simulated arm's control loop, state stream, verbs and events.
+
+Thin on purpose — the behaviour is :class:`services.robot.arm.Robot` (modes, safety, execution,
+e-stop) and :mod:`services.robot.teacher` (the simulated teacher); this module moves messages.
+
+One control thread owns the simulation: it steps the :class:`Robot` at the physics rate
+(500 Hz simulated), paced to wall time × ``speed`` (``speed=0``: as fast as it goes), publishes
+:class:`~shared.messages.RobotState` every 10 ms of simulated time (100 Hz) and turns robot
+events into bus events. Queryables run in Zenoh's threads and hand their command to the control
+thread (a queue, executed at the start of the next cycle), so the robot is never touched by two
+threads; stop and e-stop take effect at the next cycle (≤ 2 ms simulated).
+
+Bus (keys from :mod:`shared.keys`):
+
+- publishes ``robot/state`` (100 Hz), ``robot/progress`` (:class:`ExecutionProgress`), events
+  ``EpisodeStarted``/``EpisodeStopped`` around each demonstration and execution,
+  ``DemonstrationRecorded`` (t, pose (N, 7), gripper (N), q, the task's frames and the scene at
+  the start), ``ExecutionStarted``/``Finished``/``Aborted``/``Rejected``, ``EStopTriggered``;
+- queryables ``robot/mode`` (:class:`ModeRequest`; ``hold`` also releases an e-stop),
+  ``robot/gripper``, ``robot/execute`` (:class:`ExecuteRequest` → :class:`ExecuteReply` with the
+  rejection reasons), ``robot/stop``, ``robot/estop``, ``robot/teach`` (:class:`TeachRequest`:
+  ``run`` a simulated teacher for N demonstrations, or ``start``/``pause``/``resume``/``stop``/
+  ``cancel``/``gripper_open``/``gripper_close`` for a hand-guided one), ``robot/home`` and
+  ``robot/sim_scene`` (simulator ground truth, answered from a snapshot, never blocking);
+- watches every liveliness token: when the process that commanded the current execution
+  disappears, the robot aborts and holds.
+
+The scene at the start of a demonstration comes from perception (``perception/capture``) when
+it answers within 3 s, else from the simulator's true object poses, flagged ``ground_truth``.
+"""
+
+from __future__ import annotations
+
+import logging
+import queue
+import threading
+import time
+import uuid
+from collections.abc import Callable, Sequence
+from concurrent.futures import Future
+from typing import Any
+
+import numpy as np
+
+from services.robot.arm import Demonstration, ExecutionRejected, Robot, RobotError, RobotEvent
+from services.robot.driver import MuJoCoDriver
+from services.robot.teacher import TASK_OBJECTS, TASKS, random_task_scene, run_simulated_demonstration
+from services.robot.world import World, home_pose
+from shared import objects as catalogue
+from shared.bus import Bus, BusError
+from shared.messages import (
+    CaptureRequest,
+    DemonstrationRecorded,
+    Empty,
+    EpisodeStarted,
+    EpisodeStopped,
+    EStopTriggered,
+    ExecuteReply,
+    ExecuteRequest,
+    ExecutionAborted,
+    ExecutionFinished,
+    ExecutionProgress,
+    ExecutionStarted,
+    GripperRequest,
+    ModeRequest,
+    NamedFrame,
+    Reply,
+    RobotState,
+    Scene,
+    SceneObject,
+    SceneReply,
+    SimSceneReply,
+    StopRequest,
+    TeachRequest,
+)
+from shared.messages import ExecutionRejected as ExecutionRejectedEvent
+
+log = logging.getLogger("skillweave.robot")
+
+STATE_PERIOD = 0.01  # s simulated between RobotState messages (100 Hz)
+COMMAND_TIMEOUT = 5.0  # s a verb waits for the control thread
+DEFAULT_OBJECTS = tuple(catalogue.CATALOGUE)
+#: frames of each task in object order (what TP-KMP learns relative to)
+TASK_FRAMES: dict[str, tuple[str, ...]] = {
+    "grasp_and_place": ("cracker_box", "master_chef_can"),
+    "grasp_and_pour": ("cracker_box", "master_chef_can"),
+    "insert_ring": ("ring_measurement_unit",),
+}
+_MODE_NAMES = {
+    "hold": "hold",
+    "zero_gravity": "zero_gravity",
+    "executing": "execute",
+    "streaming": "execute",
+    "estop": "estop",
+}
+
+
+def scene_from_poses(poses: dict[str, np.ndarray], source: str = "ground_truth") -> Scene:
+    objs = []
+    for name, pose in poses.items():
+        o = catalogue.get(name)
+        src: Any = "declared" if not o.detectable else source
+        objs.append(
+            SceneObject(
+                name=name,
+                object_class=name,
+                pose=np.asarray(pose, float),
+                size=np.asarray(o.size),
+                confidence=1.0,
+                symmetry=o.symmetry,
+                source=src,
+            )
+        )
+    return Scene(stamp=time.time(), objects=objs)
+
+
+class RobotService:
+    """The simulated arm on the bus; see the module docstring."""
+
+    def __init__(
+        self,
+        bus: Bus,
+        *,
+        objects: Sequence[str] = DEFAULT_OBJECTS,
+        timestep: float = 0.002,
+        speed: float = 1.0,
+        scene_seed: int | None = 0,
+        use_perception: bool = True,
+    ) -> None:
+        self.bus = bus
+        self.speed = speed
+        self.use_perception = use_perception
+        self.world = World(tuple(objects), timestep=timestep)
+        self.driver = MuJoCoDriver(self.world)
+        if scene_seed is not None:
+            self.world.random_scene(
+                np.random.default_rng(scene_seed),
+                [
+                    n
+                    for n in ("cracker_box", "master_chef_can", "potted_meat_can")
+                    if n in self.world.object_names
+                ],
+            )
+        self.robot = Robot(self.driver)
+        self._commands: queue.Queue[tuple[Callable[[], Any], Future[Any]]] = queue.Queue()
+        self._stop = threading.Event()
+        self._lock = threading.Lock()
+        self._snapshot: dict[str, np.ndarray] = self.world.object_poses()
+        self._last_state_t = -1.0
+        self._episode: dict[str, Any] | None = None  # the open episode (demonstration or execution)
+        self._exec_episode: dict[str, str] = {}
+        self._alive: set[str] = set()
+        self.states_published = 0
+        self.teach_jobs: queue.Queue[TeachRequest] = queue.Queue()
+        self.teach_running = False
+        self.robot.on_cycle = self._on_cycle
+        self._wall0 = time.monotonic()
+        self._sim0 = self.driver.time
+        k = bus.keys
+        bus.queryable(k.robot_mode, ModeRequest, self._h_mode)
+        bus.queryable(k.robot_gripper, GripperRequest, self._h_gripper)
+        bus.queryable(k.robot_execute, ExecuteRequest, self._h_execute)
+        bus.queryable(k.robot_stop, StopRequest, self._h_stop)
+        bus.queryable(k.robot_estop, StopRequest, self._h_estop)
+        bus.queryable(k.robot_teach, TeachRequest, self._h_teach)
+        bus.queryable(k.robot_home, Empty, self._h_home)
+        bus.queryable(k.robot_scene, Empty, self._h_scene)
+        bus.watch_alive(None, self._on_alive)
+        self._thread = threading.Thread(target=self._loop, name="robot-control", daemon=True)
+
+    # -- lifetime ------------------------------------------------------------------------------
+    def start(self) -> RobotService:
+        self._thread.start()
+        return self
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join(timeout=10.0)
+
+    def __enter__(self) -> RobotService:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- the control thread --------------------------------------------------------------------
+    def _call(self, fn: Callable[[], Any], timeout: float = COMMAND_TIMEOUT) -> Any:
+        """Run ``fn`` in the control thread at its next cycle and return its result (or raise)."""
+        if threading.current_thread() is self._thread:
+            return fn()
+        fut: Future[Any] = Future()
+        self._commands.put((fn, fut))
+        return fut.result(timeout=timeout)
+
+    def _run_commands(self) -> None:
+        while True:
+            try:
+                fn, fut = self._commands.get_nowait()
+            except queue.Empty:
+                return
+            try:
+                fut.set_result(fn())
+            except Exception as exc:  # noqa: BLE001 - the caller gets the error
+                fut.set_exception(exc)
+
+    def _pace(self) -> None:
+        if self.speed <= 0:
+            return
+        ahead = (self.driver.time - self._sim0) / self.speed - (time.monotonic() - self._wall0)
+        if ahead > 0.002:
+            time.sleep(ahead)
+        elif ahead < -0.5:  # fell behind (a slow cycle): do not try to catch up in a burst
+            self._wall0 = time.monotonic() - (self.driver.time - self._sim0) / self.speed
+
+    def _on_cycle(self, robot: Robot) -> None:
+        """Called by the robot every control cycle (also inside teaching runs)."""
+        self._run_commands()
+        if self.driver.time - self._last_state_t >= STATE_PERIOD - 1e-9:
+            self._last_state_t = self.driver.time
+            self._publish_state()
+        self._drain_events()
+        self._pace()
+
+    def _loop(self) -> None:
+        log.info("robot control loop running (%.0f Hz, speed %s)", 1.0 / self.driver.dt, self.speed or "max")
+        while not self._stop.is_set():
+            try:
+                job = self.teach_jobs.get_nowait()
+            except queue.Empty:
+                job = None
+            if job is not None:
+                self._run_teach_job(job)
+                continue
+            self.robot.step()
+        self._drain_events()
+
+    # -- state and events ----------------------------------------------------------------------
+    def _publish_state(self) -> None:
+        s = self.robot.state
+        mode = _MODE_NAMES.get(self.robot.mode, "hold")
+        if self.robot.recorder is not None:
+            mode = "teach"
+        ex = self.robot._execution
+        msg = RobotState(
+            t_sim=s.t,
+            q=s.q,
+            dq=s.dq,
+            tau=s.tau,
+            ee_pose=s.ee_pose,
+            gripper=float(np.clip(s.gripper_width / 0.08, 0.0, 1.0)),
+            mode=mode,  # type: ignore[arg-type]
+            execution_id=ex.id if ex is not None else None,
+            episode_id=self._episode["id"] if self._episode else None,
+        )
+        self.bus.publish(self.bus.keys.robot_state, msg, drop_if_congested=True)
+        self.states_published += 1
+        with self._lock:
+            self._snapshot = self.world.object_poses()
+
+    def _drain_events(self) -> None:
+        events, self.robot.events = self.robot.events, []
+        for ev in events:
+            try:
+                self._publish_event(ev)
+            except Exception:  # noqa: BLE001 - a bad event must not stop the arm
+                log.exception("could not publish %s", ev.kind)
+
+    def _publish_event(self, ev: RobotEvent) -> None:
+        d = ev.data
+        if ev.kind == "progress":
+            self.bus.publish(
+                self.bus.keys.robot_progress,
+                ExecutionProgress(
+                    execution_id=d["execution_id"],
+                    fraction=float(d["fraction"]),
+                    tracking_error_mm=float(d["tracking_error"]) * 1000,
+                    t_sim=self.driver.time,
+                ),
+                drop_if_congested=True,
+            )
+        elif ev.kind == "execution_started":
+            pass  # published by the execute handler (it knows the skill and point count)
+        elif ev.kind == "execution_finished":
+            if d["ok"]:
+                self.bus.emit(
+                    ExecutionFinished(
+                        execution_id=d["execution_id"],
+                        rms_error_mm=d["rms_error"] * 1000,
+                        max_error_mm=d["max_error"] * 1000,
+                        duration=d["duration"],
+                    )
+                )
+            else:
+                self.bus.emit(ExecutionAborted(execution_id=d["execution_id"], reason=d["reason"]))
+            ep = self._exec_episode.pop(d["execution_id"], None)
+            if ep is not None:
+                outcome: Any = "completed" if d["ok"] else "aborted"
+                self.bus.emit(EpisodeStopped(episode_id=ep, outcome=outcome, reason=d["reason"]))
+                if self._episode and self._episode["id"] == ep:
+                    self._episode = None
+        elif ev.kind == "estop":
+            self.bus.emit(EStopTriggered(source=str(d.get("source", "unknown")), reason="e-stop"))
+        elif ev.kind == "mode":
+            log.info("mode %s -> %s (%s)", d["previous"], d["mode"], d["reason"])
+
+    # -- demonstrations ------------------------------------------------------------------------
+    def capture_scene(self) -> tuple[dict[str, np.ndarray], Scene, str]:
+        """Object poses at a demonstration's start: perception if it answers, else ground truth."""
+        truth = self.world.object_poses()
+        if self.use_perception:
+            try:
+                reply = self.bus.get(
+                    self.bus.keys.perception_capture, CaptureRequest(), SceneReply, timeout=3.0
+                )
+                if reply.scene is not None and reply.scene.objects:
+                    poses: dict[str, np.ndarray] = {
+                        o.object_class: np.asarray(o.pose) for o in reply.scene.objects
+                    }
+                    # declared objects: the simulator knows where it put them
+                    for name, pose in truth.items():
+                        if not catalogue.get(name).detectable:
+                            poses[name] = pose
+                    return poses, reply.scene, "perception"
+            except BusError as exc:
+                log.info("no scene from perception (%s); using the simulator's ground truth", exc)
+        return truth, scene_from_poses(truth), "ground_truth"
+
+    def _begin_episode(self, task: str) -> tuple[str, dict[str, np.ndarray], Scene, str]:
+        poses, scene, source_name = self.capture_scene()
+        source: Any = source_name
+        ep = f"demo_{task}_{uuid.uuid4().hex[:8]}"
+        self.bus.emit(
+            EpisodeStarted(episode_id=ep, kind="demonstration", task=task, scene=scene, scene_source=source)
+        )
+        self._episode = {"id": ep, "task": task, "poses": poses, "scene": scene, "source": source}
+        return ep, poses, scene, source
+
+    def _finish_episode(self, demo: Demonstration | None, outcome: Any, reason: str = "") -> None:
+        ep = self._episode
+        if ep is None:
+            return
+        if demo is not None:
+            frames = [
+                NamedFrame(name=n, pose=ep["poses"][n])
+                for n in TASK_FRAMES.get(ep["task"], ())
+                if n in ep["poses"]
+            ]
+            self.bus.emit(
+                DemonstrationRecorded(
+                    episode_id=ep["id"],
+                    task=ep["task"],
+                    t=demo.t,
+                    pose=demo.poses,
+                    gripper=demo.gripper,
+                    q=demo.q,
+                    frames=frames,
+                    scene=ep["scene"],
+                    scene_source=ep["source"],
+                )
+            )
+        self.bus.emit(EpisodeStopped(episode_id=ep["id"], outcome=outcome, reason=reason))  # type: ignore[arg-type]
+        self._episode = None
+
+    def _run_teach_job(self, req: TeachRequest) -> None:
+        task = str(req.task)
+        self.teach_running = True
+        try:
+            for k in range(req.demos):
+                rng = np.random.default_rng([req.seed, k])
+                if self.robot.mode == "estop":
+                    break
+                random_task_scene(self.world, task, rng)  # a new scene: the arm is reset to home
+                self.robot.set_mode("hold")
+                ep, poses, _scene, source = self._begin_episode(task)
+                try:
+                    run = run_simulated_demonstration(
+                        self.world,
+                        self.driver,
+                        self.robot,
+                        task,
+                        rng,
+                        scene={n: poses[n] for n in TASK_OBJECTS[task] if n in poses},
+                        scene_ground_truth=source == "ground_truth",
+                        on_cycle=self._on_cycle,
+                    )
+                except Exception as exc:  # noqa: BLE001
+                    log.exception("demonstration failed")
+                    self.robot.recorder = None  # discard the partial recording
+                    self._finish_episode(None, "failed", str(exc))
+                    continue
+                log.info(
+                    "demonstration %d/%d of %s: %s (%s)",
+                    k + 1,
+                    req.demos,
+                    task,
+                    "success" if run.success else "FAILED",
+                    run.detail,
+                )
+                self._finish_episode(run.demo, "completed" if run.success else "failed", run.detail)
+        finally:
+            self.teach_running = False
+            self.robot.on_cycle = self._on_cycle
+
+    # -- verbs -----------------------------------------------------------------------------------
+    def _h_mode(self, req: ModeRequest) -> Reply:
+        def do() -> None:
+            if req.mode in ("hold", "idle") and self.robot.mode == "estop":
+                self.robot.reset_estop()
+            else:
+                self.robot.set_mode("hold" if req.mode == "idle" else req.mode)
+
+        self._call(do)
+        return Reply()
+
+    def _h_gripper(self, req: GripperRequest) -> Reply:
+        self._call(lambda: self.robot.set_gripper(1.0 if req.action == "open" else 0.0))
+        return Reply()
+
+    def _h_stop(self, req: StopRequest) -> Reply:
+        self._call(self.robot.stop)
+        return Reply()
+
+    def _h_estop(self, req: StopRequest) -> Reply:
+        self._call(lambda: self.robot.estop(req.source))
+        return Reply()
+
+    def _h_execute(self, req: ExecuteRequest) -> Reply:
+        tr = req.trajectory
+
+        def do() -> str:
+            return self.robot.execute(
+                tr.t, tr.pose, tr.gripper, commander=req.commander, execution_id=req.execution_id
+            )
+
+        try:
+            ex_id = self._call(do)
+        except ExecutionRejected as exc:
+            self.bus.emit(ExecutionRejectedEvent(execution_id=req.execution_id, reasons=[str(exc.rejection)]))
+            return ExecuteReply(
+                ok=False,
+                error=str(exc.rejection),
+                execution_id=req.execution_id,
+                reasons=[str(exc.rejection)],
+            )
+        except RobotError as exc:
+            return ExecuteReply(ok=False, error=str(exc), execution_id=req.execution_id, reasons=[str(exc)])
+        if req.commander and req.commander not in self._alive:
+            log.warning(
+                "execution %s commanded by %r, whose liveliness token is not visible", ex_id, req.commander
+            )
+        self.bus.emit(
+            ExecutionStarted(
+                execution_id=ex_id, skill=req.skill, duration=float(tr.t[-1] - tr.t[0]), n_points=len(tr.t)
+            )
+        )
+        if req.episode:
+            ep = f"exec_{ex_id}"
+            self._exec_episode[ex_id] = ep
+            self.bus.emit(
+                EpisodeStarted(
+                    episode_id=ep,
+                    kind="execution",
+                    skill=req.skill,
+                    scene=scene_from_poses(self.world.object_poses()),
+                    scene_source="ground_truth",
+                )
+            )
+        return ExecuteReply(execution_id=ex_id)
+
+    def _h_home(self, _req: Empty) -> Reply:
+        home = home_pose()
+
+        def do() -> str:
+            return self.robot.execute([0.0, 0.5], np.stack([home, home]), [1.0, 1.0], commander=None)
+
+        try:
+            ex_id = self._call(do)
+        except RobotError as exc:
+            return ExecuteReply(ok=False, error=str(exc), reasons=[str(exc)])
+        return ExecuteReply(execution_id=ex_id)
+
+    def _h_teach(self, req: TeachRequest) -> Reply:
+        if req.verb == "run":
+            if req.task not in TASKS:
+                return Reply(ok=False, error=f"unknown teaching task {req.task!r}; known: {', '.join(TASKS)}")
+            missing = [n for n in TASK_OBJECTS[req.task] if n not in self.world.object_names]
+            if missing:
+                return Reply(ok=False, error=f"task {req.task} needs {missing} in the simulated world")
+            if self.teach_running or self.robot.recorder is not None:
+                return Reply(ok=False, error="a demonstration is already running")
+            if self.robot.mode == "estop":
+                return Reply(ok=False, error="e-stop is active; reset it first (skillweave robot mode hold)")
+            self.teach_jobs.put(req)
+            return Reply()
+
+        def do() -> None:
+            r = self.robot
+            if req.verb == "start":
+                if req.task is None:
+                    raise RobotError("teach start needs a task name")
+                _, poses, _, source = self._begin_episode(req.task)
+                r.start_demonstration(req.task, poses, source == "ground_truth")
+            elif req.verb in ("pause", "resume"):
+                r.pause_demonstration(req.verb == "pause")
+            elif req.verb in ("stop", "cancel"):
+                demo = r.stop_demonstration(cancel=req.verb == "cancel")
+                self._finish_episode(demo, "completed" if demo is not None else "cancelled")
+            elif req.verb == "gripper_open":
+                r.set_gripper(1.0)
+            elif req.verb == "gripper_close":
+                r.set_gripper(0.0)
+
+        self._call(do)
+        return Reply()
+
+    def _h_scene(self, _req: Empty) -> Reply:
+        with self._lock:
+            snap = dict(self._snapshot)
+        return SimSceneReply(objects=scene_from_poses(snap).objects)
+
+    def _on_alive(self, service: str, alive: bool) -> None:
+        if alive:
+            self._alive.add(service)
+            return
+        self._alive.discard(service)
+        try:
+            hit = self._call(lambda: self.robot.commander_lost(service), timeout=2.0)
+        except Exception:  # noqa: BLE001 - closing
+            return
+        if hit:
+            log.warning("commander %s disappeared: holding", service)

@@ -1,0 +1,258 @@
+"""The robot service between real processes over Zenoh: state rate, verbs, e-stop, lost commander, teach."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from shared.bus import ENV_PORT, Bus, RemoteError, free_port
+from shared.eventlog import read_messages
+from shared.messages import (
+    EStopTriggered,
+    ExecuteReply,
+    ExecuteRequest,
+    ExecutionAborted,
+    ExecutionStarted,
+    ModeRequest,
+    RobotState,
+    StopRequest,
+    Trajectory,
+)
+
+ROOT = Path(__file__).resolve().parents[2]
+
+COMMANDER = """
+import sys, time, numpy as np
+from shared.bus import Bus
+from shared.messages import ExecuteRequest, ExecuteReply, Trajectory
+from services.robot.trajectory import straight_line
+from services.robot.world import top_down_quat
+robot_id, exec_id = sys.argv[1], sys.argv[2]
+tr = straight_line(np.r_[0.5, 0.0, 0.45, top_down_quat()], np.r_[0.5, 0.3, 0.45, top_down_quat()], 0.05)
+with Bus("commander_x", robot_id) as bus:
+    bus.wait_alive("robot", 20)
+    req = ExecuteRequest(trajectory=Trajectory(t=tr.t, pose=tr.poses, gripper=tr.gripper),
+                         execution_id=exec_id, commander="commander_x")
+    bus.get(bus.keys.robot_execute, req, ExecuteReply, timeout=10)
+    print("executing", flush=True)
+    time.sleep(60)
+"""
+
+
+def _env(port: int) -> dict[str, str]:
+    env = dict(os.environ)
+    env[ENV_PORT] = str(port)
+    env["PYTHONPATH"] = str(ROOT)
+    return env
+
+
+def _cli(robot_id: str, port: int, *args: str, timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "shared.cli", "--robot-id", robot_id, *args],
+        cwd=ROOT,
+        env=_env(port),
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+@pytest.fixture(scope="module")
+def robot_process() -> Iterator[tuple[str, int]]:
+    port = free_port()
+    robot_id = f"rt{uuid.uuid4().hex[:6]}"
+    os.environ[ENV_PORT] = str(port)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "shared.cli",
+            "--robot-id",
+            robot_id,
+            "robot",
+            "--speed",
+            "1",
+            "--no-perception",
+        ],
+        cwd=ROOT,
+        env=_env(port),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        with Bus("probe", robot_id) as bus:
+            assert bus.wait_alive("robot", timeout=60), "robot service did not come up"
+            _collect_states(bus, 1.5, at_least=50)  # past the start-up transient
+        yield robot_id, port
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+
+
+def _collect_states(bus: Bus, seconds: float, at_least: int = 5) -> list[RobotState]:
+    """States received over ``seconds`` (waiting up to 10 s more for ``at_least`` of them)."""
+    got: list[RobotState] = []
+    sub = bus.subscribe(bus.keys.robot_state, RobotState, got.append)
+    time.sleep(seconds)
+    deadline = time.monotonic() + 10.0
+    while len(got) < at_least and time.monotonic() < deadline:
+        time.sleep(0.05)
+    sub.close()
+    return got
+
+
+def test_state_is_published_at_100hz_or_more(robot_process: tuple[str, int]) -> None:
+    robot_id, _ = robot_process
+    with Bus("test_rate", robot_id) as bus:
+        _collect_states(bus, 0.5)  # warm up the subscription
+        t_wall = time.monotonic()
+        states = _collect_states(bus, 3.0)
+        t_wall = time.monotonic() - t_wall
+    t = np.array([s.t_sim for s in states])
+    sim_span = t[-1] - t[0]
+    # one state every 10 ms of simulated time, none lost (100 Hz in robot time)
+    assert np.allclose(np.diff(t), 0.01, atol=0.0021)
+    assert len(states) >= sim_span / 0.01
+    # and in wall time as fast as the simulation runs (real time when the machine keeps up)
+    rate = len(states) / t_wall
+    print(f"state rate {rate:.0f} Hz wall, simulation at {sim_span / t_wall:.2f}x real time")
+    assert rate >= 100 * 0.95 * min(1.0, sim_span / t_wall)
+    assert sim_span / t_wall > 0.5, "the simulation fell far behind real time"
+    assert states[-1].mode == "hold" and states[-1].q.shape == (7,)
+
+
+def test_unsafe_and_malformed_requests_are_refused_with_reasons(robot_process: tuple[str, int]) -> None:
+    robot_id, _ = robot_process
+    with Bus("test_reject", robot_id) as bus:
+        t = np.linspace(0, 2, 50)
+        poses = np.tile([0.5, 0.0, 0.45, 0.7071068, 0.7071068, 0.0, 0.0], (50, 1))
+        poses[:, 0] = np.linspace(0.5, 1.3, 50)  # out of the workspace
+        before = _collect_states(bus, 0.3)[-1]
+        with pytest.raises(RemoteError, match="workspace") as info:
+            bus.get(
+                bus.keys.robot_execute,
+                ExecuteRequest(trajectory=Trajectory(t=t, pose=poses, gripper=np.ones(50)), commander="test"),
+                ExecuteReply,
+            )
+        assert info.value.reply is not None and "workspace" in info.value.reply.reasons[0]
+        after = _collect_states(bus, 0.5)[-1]
+        assert np.linalg.norm(after.ee_pose[:3] - before.ee_pose[:3]) < 0.001  # nothing moved
+        # raw garbage to a verb: an error reply, and the robot keeps publishing
+        replies = list(bus.session.get(bus.keys.robot_execute, payload=b"\x93garbage", timeout=5.0))
+        assert replies and replies[0].ok is not None
+        assert b"invalid request" in replies[0].ok.payload.to_bytes()
+        assert len(_collect_states(bus, 0.3)) > 10
+
+
+def test_lost_commander_makes_the_robot_hold(robot_process: tuple[str, int]) -> None:
+    robot_id, port = robot_process
+    exec_id = uuid.uuid4().hex[:10]
+    aborted: list[ExecutionAborted] = []
+    started = threading.Event()
+    with Bus("test_watch", robot_id) as bus:
+        bus.subscribe(bus.keys.event("ExecutionAborted"), ExecutionAborted, aborted.append)
+        bus.subscribe(
+            bus.keys.event("ExecutionStarted"),
+            ExecutionStarted,
+            lambda e: started.set() if e.execution_id == exec_id else None,
+        )
+        time.sleep(0.3)
+        cmd = subprocess.Popen(
+            [sys.executable, "-c", COMMANDER, robot_id, exec_id],
+            cwd=ROOT,
+            env=_env(port),
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+        )
+        try:
+            assert started.wait(40), "execution did not start"
+            moving = _collect_states(bus, 1.0)
+            assert moving[-1].mode == "execute" and moving[-1].execution_id == exec_id
+            cmd.kill()  # the commanding process dies without saying goodbye
+            cmd.wait(5)
+            t_kill = time.monotonic()
+            while not any(a.execution_id == exec_id for a in aborted) and time.monotonic() - t_kill < 15:
+                time.sleep(0.05)
+        finally:
+            if cmd.poll() is None:
+                cmd.kill()
+        hit = [a for a in aborted if a.execution_id == exec_id]
+        assert hit and hit[0].reason == "commander lost", aborted
+        time.sleep(0.5)
+        held = _collect_states(bus, 1.0)
+        assert held[-1].mode == "hold"
+        travel = np.linalg.norm(held[-1].ee_pose[:3] - held[0].ee_pose[:3])
+        assert travel < 0.001, f"still moving {travel * 1000:.1f} mm/s after the commander died"
+
+
+def test_estop_from_the_command_line_halts_and_blocks_until_released(robot_process: tuple[str, int]) -> None:
+    robot_id, port = robot_process
+    estops: list[EStopTriggered] = []
+    with Bus("test_estop", robot_id) as bus:
+        bus.subscribe(bus.keys.event("EStopTriggered"), EStopTriggered, estops.append)
+        time.sleep(0.3)
+        out = _cli(robot_id, port, "estop", "--reason", "test")
+        assert out.returncode == 0, out.stderr
+        states = _collect_states(bus, 0.5)
+        assert states[-1].mode == "estop" and estops and estops[0].source == "cli"
+        t = np.linspace(0, 3, 30)
+        poses = np.tile(states[-1].ee_pose, (30, 1))
+        with pytest.raises(RemoteError, match="estop"):
+            bus.get(
+                bus.keys.robot_execute,
+                ExecuteRequest(trajectory=Trajectory(t=t, pose=poses, gripper=np.ones(30))),
+                ExecuteReply,
+            )
+        bus.get(bus.keys.robot_mode, ModeRequest(mode="hold"))
+        assert _collect_states(bus, 0.3)[-1].mode == "hold"
+        bus.get(bus.keys.robot_stop, StopRequest(source="test"))  # stop while holding: harmless
+
+
+@pytest.mark.slow
+def test_teach_cli_writes_one_mcap_episode_per_demonstration(tmp_path: Path) -> None:
+    port = free_port()
+    robot_id = f"tc{uuid.uuid4().hex[:6]}"
+    out = _cli(
+        robot_id,
+        port,
+        "robot",
+        "teach",
+        "grasp_and_place",
+        "--demos",
+        "2",
+        "--seed",
+        "5",
+        "--dir",
+        str(tmp_path),
+        timeout=240,
+    )
+    assert out.returncode == 0, out.stdout + out.stderr
+    files = sorted(tmp_path.glob("*_demonstration_*.mcap"))
+    assert len(files) == 2, out.stdout
+    for f in files:
+        demos = [m.message for m in read_messages(f) if m.type == "DemonstrationRecorded"]
+        states = [m for m in read_messages(f) if m.type == "RobotState"]
+        assert len(demos) == 1
+        d = demos[0]
+        assert d.task == "grasp_and_place" and [fr.name for fr in d.frames] == [
+            "cracker_box",
+            "master_chef_can",
+        ]
+        assert d.scene_source == "ground_truth" and d.pose.shape == (len(d.t), 7) and len(d.t) > 500
+        assert np.allclose(np.diff(d.t), 0.01, atol=1e-6)
+        assert len(states) >= 0.9 * len(d.t)  # the 100 Hz state stream is in the episode too
