@@ -51,7 +51,12 @@ def _model() -> Any:
         hf_logging.set_verbosity_error()
     except ImportError:
         pass
+    import torch
     from sentence_transformers import SentenceTransformer
+
+    # one short sentence per request: a second thread buys nothing and spins when the cores are
+    # busy (measured: 215 ms per request with 2 threads on a loaded 2-core machine, ~15 ms with 1)
+    torch.set_num_threads(int(os.environ.get("SKILLWEAVE_EMBED_THREADS", "1")))
 
     try:
         return SentenceTransformer(str(model_path()), device="cpu")
@@ -77,6 +82,10 @@ class Embedder:
             for t, v in zip(missing, vecs, strict=True):
                 self._cache[t] = np.asarray(v, dtype=np.float32)
         return np.stack([self._cache[t] for t in texts]) if texts else np.zeros((0, 384), np.float32)
+
+    def clear(self) -> None:
+        """Forget cached sentence vectors (benchmarks time the model, not the cache)."""
+        self._cache.clear()
 
 
 @functools.cache

@@ -213,6 +213,13 @@ class OfflinePlanner:
             if done is not None:
                 return done
 
+        raw_first = next(iter(tokenize(text, repair, drop_fillers=False)), None)
+        if raw_first is not None and raw_first.text in lexicon.GREETINGS:
+            tokens_g = [raw_first, *tokens] if tokens and tokens[0].text != raw_first.text else tokens
+            toks_g = [t.text for t in tokens_g]
+            if not lexicon.concepts_of(toks_g) and not Grounder(scene).find_mentions(tokens_g):
+                return _say("Hello! I am the robot arm. " + self._capabilities(skills), "message")
+
         control = self._control(toks)
         if control is not None:
             return control
@@ -496,13 +503,15 @@ class OfflinePlanner:
                     found.append((m.start(), s, f.name))
         found.sort()
         chosen: dict[str, str] = {}
-        for _, s, fname in found:
-            if s in chosen:
-                continue
-            if any(fname == v for v in chosen.values()) and any(
-                    fname in skills[o].field_names and o not in chosen for o in order if o != s):
-                continue
-            chosen[s] = fname
+        chosen_pos: dict[str, int] = {}
+        for p in sorted({p for p, _, _ in found}):
+            fnames = {f for q, _, f in found if q == p}
+            for fname in fnames:
+                owner = next((s for s in order if s not in chosen and fname in skills[s].field_names), None)
+                if owner is not None:
+                    chosen[owner] = fname
+                    chosen_pos[owner] = p
+                    break
         # the same field phrase may belong to both skills: give each skill one field
         if len(chosen) < 2:
             for s in order:
@@ -510,8 +519,7 @@ class OfflinePlanner:
                     fields = skills[s].field_names
                     chosen[s] = fields[0] if s == order[0] else fields[-1]
         # entries in the order the fields were mentioned (frame order)
-        pos = {s: next((p for p, s2, f in found if s2 == s and f == chosen[s]), 10**6 + i)
-               for i, s in enumerate(order)}
+        pos = {s: chosen_pos.get(s, 10**6 + i) for i, s in enumerate(order)}
         combo = {s: f"self.{chosen[s]}" for s in sorted(chosen, key=lambda s: pos[s])}
         return Plan([_call("CombineSkills", combination_dict=combo)], "combination")
 
@@ -523,7 +531,10 @@ class OfflinePlanner:
         best_name, (_, best_cov, _, best_assign) = ranked[0]
         best_prof, _ = self._profile(skills[best_name])
         # (a) the best skill assumes the robot holds an object the person names but no field takes
-        if best_prof.requires_held and best_assign.unused and not best_assign.missing:
+        toks = [t.text for t in tokens]
+        already_held = any(w in toks for w in ("holding", "already", "gripper", "hand", "hands", "have")) \
+            or " ".join(toks).find("you have") >= 0
+        if best_prof.requires_held and best_assign.unused and not best_assign.missing and not already_held:
             held = best_assign.unused[0]
             grasp = self._grasp_provider(skills, concepts, exclude=best_name)
             if grasp is not None:

@@ -17,8 +17,11 @@ from dataclasses import dataclass
 FILLERS = frozenset(
     """uh uhm um umm erm er hmm ah oh well like so okay ok kinda sorta basically actually literally just
     please pls plz kindly maybe perhaps really very quickly quick gently carefully now yeah yes hey
-    alright right you know i mean thanks thank""".split()
+    alright right""".split()
 )
+
+#: Multi-word fillers, removed before tokenising.
+_FILLER_PHRASES = re.compile(r"\b(you know|i mean|sort of|kind of)\b")
 
 #: Function words the role parser needs but that are never object names.
 STOPWORDS = frozenset(
@@ -101,7 +104,10 @@ class SpellingRepair:
 def tokenize(text: str, repair: SpellingRepair | None = None, drop_fillers: bool = True) -> list[Token]:
     """Tokens of a request, repaired and without fillers, indexed in order."""
     out: list[Token] = []
-    for raw in _TOKEN.findall(text.lower().replace("_", " ")):
+    lowered = text.lower().replace("_", " ")
+    if drop_fillers:
+        lowered = _FILLER_PHRASES.sub(" ", lowered)
+    for raw in _TOKEN.findall(lowered):
         word = repair.repair(raw) if repair is not None else raw
         if drop_fillers and word in FILLERS and word not in ("top",):
             continue
