@@ -101,7 +101,7 @@ def test_every_compose_service_runs_and_turns_healthy_under_the_acl(tmp_path: Pa
         for p in procs.values():
             if p.poll() is None:
                 p.terminate()
-        for name, p in procs.items():
+        for p in procs.values():
             try:
                 p.wait(timeout=20)
             except subprocess.TimeoutExpired:
