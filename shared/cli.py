@@ -18,7 +18,8 @@ from collections.abc import Sequence
 
 # Modules whose ``register`` adds commands, in the order they appear in ``--help``.
 COMMAND_MODULES: tuple[str, ...] = (
-    "services.stack.cli",  # demo, up, router, bus, eval, retrain
+    "services.demo.cli",  # demo, eval, retrain
+    "services.stack.cli",  # up, router, bus
     "services.robot.cli",  # robot, estop
     "services.perception.cli",  # perception, calibrate, scene
     "services.skills.cli",  # skills
