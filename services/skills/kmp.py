@@ -25,6 +25,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
+from .blas import limited_blas
 from .errors import NumericalError, SkillError
 from .kernels import KERNEL_CODES, KERNEL_NAMES, Kernel, KernelName
 
@@ -107,20 +108,23 @@ class KMP:
                 raise SkillError(f"{name} must be positive, got {value}")
 
     def _factor(self, lam: float) -> FloatArray:
-        """Lower Cholesky factor of ``K + lam Σ`` (jitter retried)."""
+        """Lower Cholesky factor of ``K + lam Σ`` (jitter retried), factorised in place."""
         s, sigma = self.s_, self.sigma_
         N, O = sigma.shape[0], sigma.shape[1]
         Kmat = self.kernel_(s, s)
         idx = np.arange(N)
-        base = np.kron(Kmat, np.eye(O))
-        B4 = base.reshape(N, O, N, O)
-        B4[idx, :, idx, :] += lam * sigma
-        scale = float(np.mean(np.diag(base)))
+        scale = float(np.mean(np.diag(Kmat))) + lam * float(np.mean(np.einsum("nii->n", sigma))) / O
         jitter = 0.0
         for _ in range(8):
+            B4 = np.zeros((N, O, N, O))
+            for a in range(O):
+                B4[:, a, :, a] = Kmat  # K ⊗ I_O without np.kron's temporaries
+            B4[idx, :, idx, :] += lam * sigma
+            base = B4.reshape(N * O, N * O)
+            if jitter:
+                base[np.diag_indices(N * O)] += jitter * scale
             try:
-                A = base if jitter == 0.0 else base + jitter * scale * np.eye(N * O)
-                return scipy.linalg.cholesky(A, lower=True, check_finite=False)
+                return scipy.linalg.cholesky(base, lower=True, overwrite_a=True, check_finite=False)
             except np.linalg.LinAlgError:
                 jitter = self.jitter if jitter == 0.0 else jitter * 10.0
         raise NumericalError(
@@ -140,6 +144,10 @@ class KMP:
     # -- training -------------------------------------------------------------------------
     def fit(self, s: ArrayLike, mu: ArrayLike, sigma: ArrayLike) -> KMP:
         """Learn from a reference database: inputs ``(N,)``, means ``(N, O)``, covariances ``(N, O, O)``."""
+        with limited_blas():
+            return self._fit(s, mu, sigma)
+
+    def _fit(self, s: ArrayLike, mu: ArrayLike, sigma: ArrayLike) -> KMP:
         self._check_params()
         self.s_, self.mu_, self.sigma_ = _check_database(s, mu, sigma)
         N, O = self.mu_.shape
@@ -168,9 +176,11 @@ class KMP:
         (a batched product of column blocks of ``L_c⁻¹``) replace the ``k* B_c⁻¹ k*ᵀ`` products.
         """
         N, O = self.mu_.shape
-        linv = self._inverse_factor().reshape(N * O, N, O)
-        W = np.ascontiguousarray(np.transpose(linv, (1, 0, 2)))  # (N, NO, O): column block n of L_c⁻¹
-        binv = np.matmul(np.swapaxes(W, 1, 2), W)  # [B_c⁻¹]_nn = (L_c⁻¹)_{:,n}ᵀ (L_c⁻¹)_{:,n}
+        linv = self._inverse_factor()
+        binv = np.empty((N, O, O))
+        for n in range(N):  # [B_c⁻¹]_nn = (L_c⁻¹)_{:,n}ᵀ (L_c⁻¹)_{:,n}; rows above block n are zero
+            col = linv[n * O :, n * O : (n + 1) * O]
+            binv[n] = col.T @ col
         S = self.sigma_
         cov = N * (S - self.lam_c_ * np.matmul(np.matmul(S, binv), S))
         return 0.5 * (cov + np.swapaxes(cov, 1, 2))
@@ -198,7 +208,8 @@ class KMP:
             return self.ref_mean_.copy(), (self.ref_cov_.copy() if return_cov else None)
         if not return_cov:
             return self.kernel_(q, self.s_) @ self.alpha_, None
-        return self._predict_uncached(q)
+        with limited_blas():
+            return self._predict_uncached(q)
 
     def _predict_uncached(self, q: FloatArray) -> tuple[FloatArray, FloatArray]:
         kern = self.kernel_

@@ -25,6 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from shared.geometry import matrix_to_quat, quat_to_matrix, quat_to_sixd, sixd_to_matrix
 
+from .blas import limited_blas
 from .errors import DemonstrationError, FrameError, NumericalError, SkillError
 from .gmm import GaussianMixture
 from .gmr import gmr
@@ -375,8 +376,8 @@ class TPKMP:
         samples_per_demo: int | None = 200,
         cov_shrinkage: float = 0.5,
         reg_covar: float = 1e-6,
-        max_iter: int = 100,
-        tol: float = 1e-4,
+        max_iter: int = 50,
+        tol: float = 1e-3,
         gmm_init: str = "time_bins",
         seed: int = 0,
     ) -> None:
@@ -416,6 +417,10 @@ class TPKMP:
     # -- training -------------------------------------------------------------------------
     def fit(self, demos: Sequence[Demonstration]) -> TPKMP:
         """Train one local KMP per frame on the demonstrations expressed in that frame."""
+        with limited_blas():
+            return self._fit(demos)
+
+    def _fit(self, demos: Sequence[Demonstration]) -> TPKMP:
         demos = list(demos)
         if not demos:
             raise DemonstrationError("training needs at least one demonstration")
