@@ -143,6 +143,11 @@ class MujocoRGBDCamera:
     The renderer is created lazily (EGL context) and reused. Depth is rendered in its own pass:
     depth read back after an RGB pass is blended at outlines (field notes). Pixels that see
     nothing (beyond the far plane) get depth 0, like a real sensor's missing return.
+
+    ``fast``: no shadows and no multisampling. With software OpenGL (no GPU here) an RGB render
+    of the robot world costs ~0.8 s with shadows and 4x multisampling, ~75 ms without; neither
+    changes the geometry or the colours perception uses. Calibration keeps multisampling (it
+    helps sub-pixel corners).
     """
 
     def __init__(
@@ -153,6 +158,7 @@ class MujocoRGBDCamera:
         height: int = 480,
         noise: DepthNoise | None = None,
         seed: int = 0,
+        fast: bool = False,
     ) -> None:
         import mujoco
 
@@ -177,6 +183,7 @@ class MujocoRGBDCamera:
         self.rng = np.random.default_rng(seed)
         fovy = float(model.cam_fovy[self.camera_id])
         self.intrinsics = CameraIntrinsics.from_fovy(width, height, fovy)
+        self.fast = fast
         self._renderer: Any = None
         # Sites are markers, not matter: a camera never sees them.
         self._option = mujoco.MjvOption()
@@ -187,21 +194,36 @@ class MujocoRGBDCamera:
         import mujoco
 
         if self._renderer is None:
-            self._renderer = mujoco.Renderer(self.model, height=self.height, width=self.width)
+            samples = int(self.model.vis.quality.offsamples)
+            if self.fast:
+                self.model.vis.quality.offsamples = 0
+            try:
+                self._renderer = mujoco.Renderer(self.model, height=self.height, width=self.width)
+            finally:
+                self.model.vis.quality.offsamples = samples
         return self._renderer
+
+    def _update(self, data: Any) -> None:
+        import mujoco
+
+        r = self._renderer
+        r.update_scene(data, camera=self.camera_id, scene_option=self._option)
+        if self.fast:
+            r.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+            r.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
 
     def render_rgb(self, data: Any) -> NDArray[np.uint8]:
         r = self._get_renderer()
         r.disable_depth_rendering()
         r.disable_segmentation_rendering()
-        r.update_scene(data, camera=self.camera_id, scene_option=self._option)
+        self._update(data)
         return np.asarray(r.render(), dtype=np.uint8).copy()
 
     def render_depth(self, data: Any) -> NDArray[np.float32]:
         r = self._get_renderer()
         r.disable_segmentation_rendering()
         r.enable_depth_rendering()
-        r.update_scene(data, camera=self.camera_id, scene_option=self._option)
+        self._update(data)
         depth = np.asarray(r.render(), dtype=np.float32).copy()
         r.disable_depth_rendering()
         depth[~np.isfinite(depth) | (depth >= 0.999 * self._far)] = 0.0
@@ -214,7 +236,7 @@ class MujocoRGBDCamera:
         r = self._get_renderer()
         r.disable_depth_rendering()
         r.enable_segmentation_rendering()
-        r.update_scene(data, camera=self.camera_id, scene_option=self._option)
+        self._update(data)
         seg = np.asarray(r.render())
         r.disable_segmentation_rendering()
         ids = seg[..., 0].astype(np.int32)

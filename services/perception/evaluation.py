@@ -41,6 +41,7 @@ class ObjectResult:
     rotation: float = math.nan  # rad
     add_s: float = math.nan  # m
     yaw_known: bool = True
+    details: dict[str, float] = field(default_factory=dict)
 
     @property
     def correct(self) -> bool:
@@ -172,6 +173,7 @@ def evaluate_scenes(
                 r.detected_as = det.object_class
                 r.confidence = det.confidence
                 r.yaw_known = det.yaw_known
+                r.details = dict(det.details)
                 if det.object_class == name:
                     e = pose_error(
                         perceiver.library[name], pose_to_matrix(det.pose), pose_to_matrix(pose), det.yaw_known
@@ -197,3 +199,74 @@ def edge_rows(ev: Evaluation, layout: TableTop | None = None, margin: float = 0.
         ):
             out.append(r)
     return out
+
+
+def evaluate_robot_world(
+    system: Any,
+    seeds: list[int],
+    n_objects: tuple[int, int] = (2, 4),
+    x_range: tuple[float, float] = (0.35, 0.78),
+    y_range: tuple[float, float] = (-0.40, 0.40),
+    measure_visibility: bool = True,
+) -> Evaluation:
+    """Like :func:`evaluate_scenes`, in the robot's own world (arm in view, physics-settled objects).
+
+    ``system`` is a :class:`~services.perception.system.PerceptionSystem` over a
+    :class:`~services.perception.source.SimulatedCamera`; it runs with its *calibrated* camera,
+    so the errors include the calibration's.
+    """
+    import mujoco
+
+    from shared import objects as catalogue
+
+    ev = Evaluation()
+    cam = system.camera
+    world = cam.world
+    pool = [
+        n
+        for n in catalogue.names(detectable_only=True)
+        if catalogue.get(n).ycb_id and n in world.object_names
+    ]
+    m = world.model
+    for seed in seeds:
+        rng = np.random.default_rng(seed)
+        names = list(rng.choice(pool, size=int(rng.integers(n_objects[0], n_objects[1] + 1)), replace=False))
+        truth = world.random_scene(rng, names=names, x_range=x_range, y_range=y_range)
+        world.reset_arm()
+        placements = [(n, truth[n]) for n in names]
+        cap = system.capture()
+        ev.times_ms.append(cap.timings.get("pipeline_ms", math.nan))
+        dets = cap.detections
+        if measure_visibility:
+            bodies = [mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, n) for n in names]
+            geoms = [[g for g in range(m.ngeom) if m.geom_bodyid[g] == b] for b in bodies]
+            vis = []
+            seg = cam.camera.render_segmentation(world.data)
+            for k, n in enumerate(names):
+                in_scene = int(np.isin(seg, geoms[k]).sum())
+                world.park([o for o in names if o != n])
+                alone = int(np.isin(cam.camera.render_segmentation(world.data), geoms[k]).sum())
+                world.place(truth)
+                vis.append(in_scene / alone if alone else 0.0)
+        else:
+            vis = [1.0] * len(names)
+        matched = match(dets, placements)
+        for (name, pose), det, v in zip(placements, matched, vis, strict=True):
+            r = ObjectResult(seed, name, pose, v)
+            if det is not None:
+                r.detected_as = det.object_class
+                r.confidence = det.confidence
+                r.yaw_known = det.yaw_known
+                r.details = dict(det.details)
+                if det.object_class == name:
+                    e = pose_error(
+                        system.perceiver.library[name],
+                        pose_to_matrix(det.pose),
+                        pose_to_matrix(pose),
+                        det.yaw_known,
+                    )
+                    r.translation, r.rotation, r.add_s = e.translation, e.rotation, e.add_s
+            ev.results.append(r)
+        ids = {id(d) for d in matched if d is not None}
+        ev.spurious += sum(1 for d in dets if id(d) not in ids and d.object_class != "unknown")
+    return ev

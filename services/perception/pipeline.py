@@ -105,15 +105,18 @@ class ScenePerceiver:
     def confidence(self, fit: PoseFit, cluster: Cluster) -> float:
         """How sure we are that ``fit`` is this object at this pose (0..1).
 
-        Product of: the share of observed points the posed model explains (5 mm), a penalty for
-        model surface the camera sees through, a penalty when little of the model's camera-facing
+        Product of: the share of observed points the posed model explains (8 mm), a penalty for
+        model surface the camera sees through (relative to the surface the depth confirms), a
+        penalty when little of the model's camera-facing
         surface is confirmed by the depth (a half-covered object is posed from less evidence: its
         confidence drops, from 1 at 60 % support to 0.6 at none), and colour.
         """
-        conf = fit.fitness
+        conf = float(fit.explained.mean()) if len(fit.explained) else 0.0
         vis = fit.visibility
         if vis is not None:
-            conf *= max(0.0, 1.0 - 2.0 * vis.violation)
+            # seen-through model surface, relative to the confirmed surface: a pose that sticks
+            # out into empty space is wrong, the more so the less of the object is seen
+            conf *= max(0.0, 1.0 - 3.0 * vis.violation / max(vis.support, 0.3))
             conf *= 0.6 + 0.4 * min(1.0, vis.support / 0.6)
         chroma = chromaticity(np.median(cluster.colors, axis=0))
         dc = float(np.linalg.norm(chroma - chromaticity(fit.model.color)))
@@ -149,11 +152,14 @@ class ScenePerceiver:
         table = self.segmenter.segment(pts, cols)
         self.table = table
         t2 = time.perf_counter()
-        view = DepthView(depth, intrinsics, invert_transform(table.table_in_base) @ camera_in_base)
+        view = DepthView.build(depth, intrinsics, invert_transform(table.table_in_base) @ camera_in_base)
         fits: list[tuple[PoseFit, Cluster, float]] = []
         unknown: list[Cluster] = []
         for cl in table.clusters:
+            start = len(fits)
             self._explain(cl, view, fits, unknown, 0)
+            if len(fits) - start > 1:
+                fits[start:] = self._share_points(cl, fits[start:], view)
         fits = self._merge_duplicates(fits, view)
         unknown = self._absorb(unknown, fits)
         t3 = time.perf_counter()
@@ -202,6 +208,27 @@ class ScenePerceiver:
                 self._explain(sub, view, fits, unknown, depth + 1)
             return
         fits.append((fit, cl, conf))
+
+    def _share_points(
+        self, cl: Cluster, fits: list[tuple[PoseFit, Cluster, float]], view: DepthView
+    ) -> list[tuple[PoseFit, Cluster, float]]:
+        """One cluster held several objects: give each point to the nearest posed model, refit each.
+
+        The greedy split fits the first object to the merged cloud; refitting it to the points
+        the others do not explain better keeps a wrong first guess from confirming itself.
+        """
+        dists = np.stack([self.estimator._residuals(f.model, cl.points, f.transform) for f, _, _ in fits])
+        owner = np.argmin(dists, axis=0)
+        out = []
+        for k, (fit, old, conf) in enumerate(fits):
+            mine = (owner == k) & (dists[k] < self.estimator.explain_distance)
+            if mine.sum() < self.segmenter.min_cluster_points:
+                out.append((fit, old, conf))
+                continue
+            sub = Cluster(cl.points[mine], cl.colors[mine])
+            refit = self.estimator.fit(fit.model, sub.points, view, init=fit.transform)
+            out.append((refit, sub, self.confidence(refit, sub)))
+        return out
 
     def _recluster(self, pts: FloatArray, cols: FloatArray) -> list[Cluster]:
         import open3d as o3d

@@ -40,6 +40,18 @@ class DepthView:
     depth: NDArray[np.float32]  # planar metric depth, 0 = no return
     intrinsics: CameraIntrinsics
     camera_in_table: FloatArray  # 4x4 camera (OpenCV axes) pose in the table frame
+    #: Nearest depth in each pixel's 3x3 neighbourhood (no return = far). A model point only
+    #: violates free space if the camera sees past it here too, so a pose a pixel off at the
+    #: object's outline is not punished as if it stuck out into empty space.
+    depth_near: NDArray[np.float32] | None = None
+
+    @classmethod
+    def build(
+        cls, depth: NDArray[np.float32], intrinsics: CameraIntrinsics, camera_in_table: FloatArray
+    ) -> DepthView:
+        far = np.where(depth > 0, depth, np.float32(1e6)).astype(np.float32)
+        near = cv2.erode(far, np.ones((3, 3), np.uint8))
+        return cls(depth, intrinsics, camera_in_table, near)
 
 
 @dataclass(frozen=True)
@@ -115,6 +127,7 @@ class UprightPoseEstimator:
         keep_best: int = 3,
         tilt_check: bool = True,
         tilt_tolerance_deg: float = 8.0,
+        rival_margin: float = 0.03,
         seed: int = 0,
     ) -> None:
         if not distances or any(d <= 0 for d in distances):
@@ -129,7 +142,8 @@ class UprightPoseEstimator:
         self.keep_best = keep_best
         self.tilt_check = tilt_check
         self.tilt_tolerance_deg = tilt_tolerance_deg
-        self.rng = np.random.default_rng(seed)
+        self.rival_margin = rival_margin
+        self.seed = seed
         self._trees: dict[str, cKDTree] = {}
 
     # -- the 3-DoF (x, y, yaw) point-to-plane ICP ---------------------------------------------
@@ -196,11 +210,12 @@ class UprightPoseEstimator:
         inside = (ui >= 0) & (ui < view.intrinsics.width) & (vi >= 0) & (vi < view.intrinsics.height)
         ui, vi, z = ui[inside], vi[inside], pts[inside, 2]
         d = view.depth[vi, ui].astype(np.float64)
+        near = view.depth_near[vi, ui].astype(np.float64) if view.depth_near is not None else d
         ret = d > 0
-        d, z = d[ret], z[ret]
+        d, z, near = d[ret], z[ret], near[ret]
         margin = self.violation_margin
         supported = int(np.sum(np.abs(d - z) <= margin))
-        violated = int(np.sum(d > z + margin))
+        violated = int(np.sum((d > z + margin) & (near > z + margin)))
         occluded = int(np.sum(d < z - margin))
         return Visibility(int(len(z)), supported, violated, occluded)
 
@@ -222,23 +237,28 @@ class UprightPoseEstimator:
         cluster: FloatArray,
         view: DepthView | None = None,
         seed_points: FloatArray | None = None,
+        init: FloatArray | None = None,
     ) -> PoseFit:
         """Best pose of ``model`` for the observed ``cluster`` (N, 3) in the table frame.
 
         ``seed_points`` (default: the cluster) give the footprint rectangle that seeds x, y and yaw;
         the pipeline passes the points near the cluster's top, which outline the whole footprint
-        even when the camera sees only one side.
+        even when the camera sees only one side. ``init`` (4x4) seeds from a pose instead.
         """
         obs = np.asarray(cluster, dtype=np.float64)
         if obs.ndim != 2 or obs.shape[1] != 3 or len(obs) < 6:
             raise ValueError(f"need an (N >= 6, 3) cluster, got shape {obs.shape}")
         if not np.all(np.isfinite(obs)):
             raise ValueError("cluster contains NaN or infinite coordinates")
-        seed = obs if seed_points is None or len(seed_points) < 6 else seed_points
-        cx, cy, _, _, ang = footprint_rectangle(seed)
+        if init is not None:  # start from a known pose (the yaw hypotheses still go all around)
+            cx, cy, ang = float(init[0, 3]), float(init[1, 3]), math.atan2(init[1, 0], init[0, 0])
+        else:
+            seed = obs if seed_points is None or len(seed_points) < 6 else seed_points
+            cx, cy, _, _, ang = footprint_rectangle(seed)
         sub = obs
-        if len(obs) > self.max_points:
-            sub = obs[self.rng.choice(len(obs), self.max_points, replace=False)]
+        if len(obs) > self.max_points:  # seeded by the data: the same cloud gives the same answer
+            rng = np.random.default_rng([self.seed, len(obs)])
+            sub = obs[rng.choice(len(obs), self.max_points, replace=False)]
         # hypotheses: coarse ICP from each, keep the best few, refine those
         cands: list[tuple[float, FloatArray]] = []
         for dyaw in model.yaw_hypotheses:
@@ -248,20 +268,30 @@ class UprightPoseEstimator:
             cands.append((s, T))
         cands.sort(key=lambda c: -c[0])
         best: tuple[float, FloatArray] | None = None
+        refined: list[tuple[float, FloatArray]] = []
         for _, T in cands[: self.keep_best]:
             for dist in self.distances[1:]:
                 T = self._icp(model, sub, T, dist, self.iterations)
             s, _, _, _ = self._score(model, sub, T, view)
+            refined.append((s, T))
             if best is None or s > best[0]:
                 best = (s, T)
         assert best is not None
+        # a rival yaw far from the best that explains the view about as well: the yaw is not known
+        yaw_rival = False
+        if len(model.yaw_feature):
+            by = math.atan2(best[1][1, 0], best[1][0, 0])
+            for s, T in refined:
+                dy = abs((math.atan2(T[1, 0], T[0, 0]) - by + math.pi) % (2 * math.pi) - math.pi)
+                if dy > math.radians(45) and s >= best[0] - self.rival_margin:
+                    yaw_rival = True
         T = self._icp(model, obs, best[1], self.distances[-1], self.iterations)
         upright = True
         if self.tilt_check:
             T, upright = self._tilt_check(model, obs, T)
         score, fitness, rmse, vis = self._score(model, obs, T, view)
         explained = self._residuals(model, obs, T) < self.explain_distance
-        yaw_known = self._yaw_known(model, T, view)
+        yaw_known = self._yaw_known(model, T, view) and not yaw_rival
         return PoseFit(model, T, fitness, rmse, vis, score, upright, yaw_known, explained)
 
     def _tilt_check(self, model: ObjectModel, obs: FloatArray, T: FloatArray) -> tuple[FloatArray, bool]:

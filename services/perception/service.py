@@ -1,0 +1,153 @@
+"""The perception service: a thin Zenoh node over :class:`~services.perception.system.PerceptionSystem`.
+
+- queryable ``keys.perception_capture`` (:class:`CaptureRequest` → :class:`SceneReply`): capture
+  now, answer with the scene (and the image when asked), publish both;
+- publishes :class:`Scene` on ``keys.perception_scene`` when it changes (periodic captures,
+  ``--period`` seconds) and after every requested capture, and :class:`CameraImage` on
+  ``keys.perception_image`` with each published scene;
+- subscribes to ``keys.robot_state`` (joints and gripper) and asks the robot's simulator
+  ``keys.robot_scene`` (:class:`SimSceneReply`) where the objects physically are, to set its
+  own copy of the world before rendering (see :mod:`services.perception.source` for why);
+  detection never reads those poses.
+
+When the robot is not reachable a capture answers ``ok=False`` with the reason; the periodic
+loop waits and tries again.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from typing import Any
+
+from services.perception.system import Capture, PerceptionSystem, scene_changed
+from shared.bus import Bus, BusError
+from shared.messages import CaptureRequest, RobotState, Scene, SceneReply, SimSceneReply
+
+log = logging.getLogger(__name__)
+
+
+class PerceptionService:
+    def __init__(
+        self, bus: Bus, system: PerceptionSystem, period: float = 1.0, sync_timeout: float = 2.0
+    ) -> None:
+        if period < 0:
+            raise ValueError("period must be >= 0 (0 = capture only on request)")
+        self.bus = bus
+        self.system = system
+        self.period = period
+        self.sync_timeout = sync_timeout
+        self._lock = threading.Lock()
+        self._state: RobotState | None = None
+        self._last_published: Scene | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self.captures = 0
+        self.last_timings: dict[str, float] = {}
+
+    # -- wiring -------------------------------------------------------------------------------
+    def start(self) -> PerceptionService:
+        k = self.bus.keys
+        self.bus.subscribe(k.robot_state, RobotState, self._on_state, queue_size=10)
+        self.bus.queryable(k.perception_capture, CaptureRequest, self.handle_capture)
+        if self.period > 0:
+            self._thread = threading.Thread(target=self._loop, name="perception-loop", daemon=True)
+            self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+
+    def _on_state(self, state: RobotState) -> None:
+        self._state = state
+
+    # -- capturing ----------------------------------------------------------------------------
+    def sync_world(self) -> None:
+        """Set the camera's copy of the world to the robot's simulator (raises BusError if absent)."""
+        reply = self.bus.get(self.bus.keys.robot_scene, None, SimSceneReply, timeout=self.sync_timeout)
+        poses = {o.object_class if o.object_class != "unknown" else o.name: o.pose for o in reply.objects}
+        known = set(self.system.camera.world.object_names)
+        skipped = sorted(set(poses) - known)
+        if skipped:
+            log.warning("simulator objects unknown to perception's world, not rendered: %s", skipped)
+        state = self._state
+        self.system.camera.sync(
+            q=state.q if state is not None else None,
+            gripper=state.gripper if state is not None else None,
+            objects={n: p for n, p in poses.items() if n in known},
+        )
+
+    def capture(self) -> Capture:
+        with self._lock:
+            self.sync_world()
+            cap = self.system.capture()
+            self.captures += 1
+            self.last_timings = cap.timings
+            return cap
+
+    def publish(self, cap: Capture, force: bool = False) -> bool:
+        if not force and not scene_changed(self._last_published, cap.scene):
+            return False
+        self.bus.publish(self.bus.keys.perception_image, cap.image, drop_if_congested=True)
+        self.bus.publish(self.bus.keys.perception_scene, cap.scene)
+        self._last_published = cap.scene
+        return True
+
+    def handle_capture(self, req: CaptureRequest) -> SceneReply:
+        try:
+            cap = self.capture()
+        except BusError as exc:
+            return SceneReply(
+                ok=False, error=f"robot simulation not reachable ({exc}); is `skillweave robot` running?"
+            )
+        self.publish(cap, force=True)
+        return SceneReply(ok=True, scene=cap.scene, image=cap.image if req.include_image else None)
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self.period):
+            try:
+                cap = self.capture()
+                self.publish(cap)
+            except BusError as exc:
+                log.debug("periodic capture skipped: %s", exc)
+            except Exception:  # noqa: BLE001 - keep serving; the error is logged
+                log.exception("periodic capture failed")
+
+
+def run_service(args: Any) -> int:
+    """``skillweave perception``: serve until interrupted."""
+    from pathlib import Path
+
+    from services.perception.camera import DepthNoise
+    from services.perception.declared import load_declared
+    from services.perception.source import SimulatedCamera
+    from services.perception.system import obtain_calibration
+
+    calibration = obtain_calibration(
+        Path(args.calibration) if args.calibration else None, auto=not args.no_auto_calibrate
+    )
+    declared = load_declared(args.declared)
+    camera = SimulatedCamera(
+        width=args.width, height=args.height, noise=DepthNoise() if args.depth_noise else None
+    )
+    system = PerceptionSystem(camera, calibration, declared)
+    with Bus.from_args("perception", args) as bus:
+        service = PerceptionService(bus, system, period=args.period).start()
+        log.info(
+            "perception serving on %s (period %.1f s, calibration %s)",
+            bus.keys.perception_capture,
+            args.period,
+            calibration.method or "loaded",
+        )
+        try:
+            while True:
+                time.sleep(1.0)
+        except KeyboardInterrupt:
+            pass
+        finally:
+            service.stop()
+            camera.close()
+    return 0

@@ -1,0 +1,226 @@
+"""Perception as one object: camera source + calibration + pipeline + declared objects → Scene.
+
+The service (:mod:`services.perception.service`) is a thin Zenoh node over this; the CLI's
+``skillweave scene --offline`` and the tests use it without a bus.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import os
+import time
+import uuid
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from numpy.typing import NDArray
+
+from services.perception.calibration import (
+    CalibrationError,
+    CameraCalibration,
+    calibrate_in_simulation,
+    load_calibration,
+    save_calibration,
+)
+from services.perception.camera import CameraIntrinsics
+from services.perception.declared import DeclaredObject
+from services.perception.pipeline import Detection, ScenePerceiver
+from services.perception.segmentation import TableSegmenter, Workspace
+from services.perception.source import Frame, SimulatedCamera, declared_exclusions
+from shared import objects as catalogue
+from shared.geometry import matrix_to_pose, quat_angle
+from shared.messages import CameraImage, Scene, SceneObject
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+
+ENV_CALIBRATION = "SKILLWEAVE_CALIBRATION"
+DEFAULT_CALIBRATION = Path("calibration") / "scene_camera.yaml"
+
+
+def default_calibration_path() -> Path:
+    return Path(os.environ.get(ENV_CALIBRATION, str(DEFAULT_CALIBRATION)))
+
+
+def scaled_intrinsics(intr: CameraIntrinsics, width: int, height: int) -> CameraIntrinsics:
+    """Intrinsics of the same camera at another resolution (pixel centres stay aligned)."""
+    if (intr.width, intr.height) == (width, height):
+        return intr
+    sx, sy = width / intr.width, height / intr.height
+    return CameraIntrinsics(
+        width, height, intr.fx * sx, intr.fy * sy, (intr.cx + 0.5) * sx - 0.5, (intr.cy + 0.5) * sy - 0.5
+    )
+
+
+def obtain_calibration(path: Path | None = None, auto: bool = True, views: int = 15) -> CameraCalibration:
+    """The calibration at ``path``; when missing and ``auto``, calibrate in simulation and save it."""
+    p = path or default_calibration_path()
+    if p.is_file() or not auto:
+        return load_calibration(p)
+    log.info("no calibration at %s: calibrating in simulation with %d views", p, views)
+    run = calibrate_in_simulation(views=views)
+    save_calibration(run.calibration, p)
+    log.info(
+        "calibration saved to %s (error vs simulator %.2f mm, %.3f deg)",
+        p,
+        run.error["translation_mm"],
+        run.error["rotation_deg"],
+    )
+    return run.calibration
+
+
+def detection_to_message(d: Detection) -> SceneObject:
+    return SceneObject(
+        name=d.name,
+        object_class=d.object_class,
+        pose=d.pose,
+        size=d.size,
+        confidence=float(np.clip(d.confidence, 0.0, 1.0)),
+        symmetry=d.symmetry,
+        source="detected",
+        yaw_known=bool(d.yaw_known),
+    )
+
+
+def declared_to_message(d: DeclaredObject) -> SceneObject:
+    obj = catalogue.get(d.object_class)
+    return SceneObject(
+        name=d.name,
+        object_class=d.object_class,
+        pose=d.pose,
+        size=np.asarray(obj.size),
+        confidence=1.0,
+        symmetry=obj.symmetry,
+        source="declared",
+        yaw_known=True,
+    )
+
+
+def scene_changed(a: Scene | None, b: Scene, translation: float = 0.005, rotation_deg: float = 3.0) -> bool:
+    """Whether ``b`` differs from ``a`` in what it holds or where (beyond perception noise)."""
+    if a is None:
+        return True
+    ka = {o.name: o for o in a.objects}
+    kb = {o.name: o for o in b.objects}
+    if set(ka) != set(kb):
+        return True
+    for name, ob in kb.items():
+        oa = ka[name]
+        if oa.object_class != ob.object_class:
+            return True
+        if float(np.linalg.norm(oa.pose[:3] - ob.pose[:3])) > translation:
+            return True
+        if (
+            math.degrees(float(quat_angle(oa.pose[3:], ob.pose[3:]))) > rotation_deg
+            and ob.symmetry != "cylindrical"
+        ):
+            return True
+    return False
+
+
+@dataclass
+class Capture:
+    scene: Scene
+    image: CameraImage
+    detections: list[Detection]
+    timings: dict[str, float] = field(default_factory=dict)
+
+
+class PerceptionSystem:
+    """Capture → detect → Scene, with the calibrated camera and the declared objects."""
+
+    def __init__(
+        self,
+        camera: SimulatedCamera,
+        calibration: CameraCalibration,
+        declared: list[DeclaredObject] | None = None,
+        perceiver: ScenePerceiver | None = None,
+        workspace: Workspace | None = None,
+    ) -> None:
+        self.camera = camera
+        self.calibration = calibration
+        self.declared = list(declared or [])
+        intr = camera.intrinsics
+        self.intrinsics = scaled_intrinsics(calibration.intrinsics, intr.width, intr.height)
+        ws = workspace or Workspace()
+        ws = Workspace(
+            ws.x, ws.y, ws.z, ws.max_height, tuple(ws.exclude) + tuple(declared_exclusions(self.declared))
+        )
+        self.perceiver = perceiver or ScenePerceiver(segmenter=TableSegmenter(ws))
+        if perceiver is not None:
+            self.perceiver.segmenter.workspace = ws
+
+    def process(self, frame: Frame) -> Capture:
+        """Run the pipeline on one frame (what ``capture`` does after rendering)."""
+        t0 = time.perf_counter()
+        dets = self.perceiver.predict(
+            frame.rgb, frame.depth, self.intrinsics, self.calibration.camera_in_base
+        )
+        t1 = time.perf_counter()
+        cam_pose = matrix_to_pose(self.calibration.camera_in_base)
+        image = CameraImage(
+            image_id=uuid.uuid4().hex,
+            stamp=frame.stamp,
+            rgb=frame.rgb,
+            depth=frame.depth,
+            intrinsics=self.intrinsics.matrix,
+            camera_pose=cam_pose,
+        )
+        objects = [detection_to_message(d) for d in dets] + [declared_to_message(d) for d in self.declared]
+        scene = Scene(stamp=frame.stamp, objects=objects, camera_pose=cam_pose, image_id=image.image_id)
+        timings = {
+            "render_ms": frame.render_ms,
+            **self.perceiver.timings,
+            "pipeline_ms": (t1 - t0) * 1e3,
+            "message_ms": (time.perf_counter() - t1) * 1e3,
+        }
+        return Capture(scene, image, dets, timings)
+
+    def capture(self) -> Capture:
+        frame = self.camera.capture()
+        return self.process(frame)
+
+
+def offline_scene(
+    seed: int,
+    n_objects: int | None = None,
+    calibration: CameraCalibration | None = None,
+    noise: bool = False,
+    declared: list[DeclaredObject] | None = None,
+) -> tuple[Capture, dict[str, FloatArray], PerceptionSystem]:
+    """A random simulated scene, captured and perceived without the bus.
+
+    The declared objects are put into the simulated world where they are declared (so the scene
+    is consistent) and random objects are placed around them. Returns the capture, the
+    simulator's true object poses (for scoring only) and the system.
+    """
+    from services.perception.camera import DepthNoise
+
+    rng = np.random.default_rng(seed)
+    cam = SimulatedCamera(noise=DepthNoise() if noise else None, seed=seed)
+    pool = [n for n in catalogue.names(detectable_only=True) if catalogue.get(n).ycb_id]
+    k = n_objects if n_objects is not None else int(rng.integers(2, 5))
+    if not 1 <= k <= len(pool):
+        raise ValueError(f"n_objects must be in 1..{len(pool)}, got {k}")
+    names = list(rng.choice(pool, size=k, replace=False))
+    decl = list(declared or [])
+    fixed = {d.object_class: d.pose for d in decl}
+    truth = cam.world.random_scene(rng, names=names, fixed=fixed)
+    for d in decl:
+        truth.pop(d.object_class, None)
+    cal = calibration if calibration is not None else obtain_calibration()
+    system = PerceptionSystem(cam, cal, decl)
+    return system.capture(), truth, system
+
+
+__all__ = [
+    "CalibrationError",
+    "Capture",
+    "PerceptionSystem",
+    "obtain_calibration",
+    "offline_scene",
+    "scene_changed",
+]
