@@ -49,6 +49,7 @@ def register(subparsers: Any) -> None:
         nargs="+",
         help="one or more MCAP demonstration recordings (each holds a DemonstrationRecorded event)",
     )
+    tr.add_argument("--task", default=None, help="with --from: only demonstrations of this task")
     tr.add_argument("--name", required=True, help="skill name, Skill + CamelCase (e.g. SkillGraspAndPlace)")
     tr.add_argument(
         "--schema", metavar="FILE", help="schema YAML (thesis appendix B format); default: generated"
@@ -149,7 +150,7 @@ def _train(args: argparse.Namespace) -> int:
         else:
             from .recordings import load_demos_mcap
 
-            demos = load_demos_mcap(args.recordings)
+            demos = load_demos_mcap(args.recordings, task=args.task)
             provenance = {"source": {"recordings": [str(p) for p in args.recordings]}}
         schema = load_schema(args.schema) if args.schema else None
         t0 = time.perf_counter()
