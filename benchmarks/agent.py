@@ -6,7 +6,8 @@ Each prompt has a scene, the skills of the set's own ``skills`` section and an e
 outcome (skill + objects, clarification, no skill, message, combination, control). A prompt
 counts as correct only when the outcome kind and, where given, the exact tool and arguments
 match. Latency is wall time of ``OfflinePlanner.plan`` per request after the model is loaded
-(the load is reported separately), with the sentence cache cleared before each run. The last line of output is one JSON object.
+(the load is reported separately), with the sentence cache cleared before each run. The last
+line of output is one JSON object.
 """
 
 from __future__ import annotations
@@ -37,8 +38,15 @@ def _scene(names: list[str]) -> list[SceneObject]:
     out = []
     for i, n in enumerate(names):
         cls = n[:-2] if n[-2:-1] == "_" and n[-1].isdigit() else n
-        out.append(SceneObject(name=n, object_class=cls, pose=np.array([0.4 + 0.05 * i, -0.2 + 0.1 * i, 0, 0, 0, 0, 1.0]),
-                               size=np.array([0.1, 0.1, 0.1]), confidence=0.9))
+        out.append(
+            SceneObject(
+                name=n,
+                object_class=cls,
+                pose=np.array([0.4 + 0.05 * i, -0.2 + 0.1 * i, 0, 0, 0, 0, 1.0]),
+                size=np.array([0.1, 0.1, 0.1]),
+                confidence=0.9,
+            )
+        )
     return out
 
 
@@ -50,8 +58,12 @@ def judge(item: dict[str, Any], plan: Plan) -> tuple[bool, str]:
     if kind == "skill":
         return calls == [(item["skill"], item["objects"])], got
     if kind == "combination":
-        return (plan.outcome == "combination" and len(calls) == 1 and calls[0][0] == "CombineSkills"
-                and list(calls[0][1]["combination_dict"].items()) == list(item["combine"].items())), got
+        return (
+            plan.outcome == "combination"
+            and len(calls) == 1
+            and calls[0][0] == "CombineSkills"
+            and list(calls[0][1]["combination_dict"].items()) == list(item["combine"].items())
+        ), got
     if kind == "control":
         return calls == [(item["call"], {})], got
     motion = any(n.startswith("Skill") or n == "CombineSkills" for n, _ in calls)
@@ -111,23 +123,38 @@ def main() -> int:
     correct = sum(sum(v) for v in per_kind.values())
     lat_ms = np.array(latencies) * 1000.0
     print(f"\nprompts: {n}  correct: {correct}  accuracy: {correct / n:.1%}")
-    print(f"  main set {sum(tuned)}/{len(tuned)} {sum(tuned) / max(1, len(tuned)):.1%}; held out (never used to "
-          f"tune the planner) {sum(held_out)}/{len(held_out)} {sum(held_out) / max(1, len(held_out)):.1%}")
+    print(
+        f"  main set {sum(tuned)}/{len(tuned)} {sum(tuned) / max(1, len(tuned)):.1%}; "
+        f"held out (never used to tune the planner) {sum(held_out)}/{len(held_out)} "
+        f"{sum(held_out) / max(1, len(held_out)):.1%}"
+    )
     for kind, oks in per_kind.items():
         print(f"  {kind:14s} {sum(oks):3d}/{len(oks):<3d} {sum(oks) / len(oks):.0%}")
-    print(f"latency per request (median of {args.repeat} runs each): median {np.median(lat_ms):.1f} ms, "
-          f"p95 {np.percentile(lat_ms, 95):.1f} ms, max {lat_ms.max():.1f} ms; first call incl. model load "
-          f"{load_s:.2f} s")
-    print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores "
-          "(shared with other work: figures are noisy)")
+    print(
+        f"latency per request (median of {args.repeat} runs each): median {np.median(lat_ms):.1f} ms, "
+        f"p95 {np.percentile(lat_ms, 95):.1f} ms, max {lat_ms.max():.1f} ms; first call incl. model load "
+        f"{load_s:.2f} s"
+    )
+    print(
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores "
+        "(shared with other work: figures are noisy)"
+    )
     summary = {
-        "benchmark": "agent_offline_planner", "prompts": n, "correct": correct, "accuracy": round(correct / n, 4),
+        "benchmark": "agent_offline_planner",
+        "prompts": n,
+        "correct": correct,
+        "accuracy": round(correct / n, 4),
         "main_accuracy": round(sum(tuned) / max(1, len(tuned)), 4),
-        "held_out_accuracy": round(sum(held_out) / max(1, len(held_out)), 4), "held_out": len(held_out),
+        "held_out_accuracy": round(sum(held_out) / max(1, len(held_out)), 4),
+        "held_out": len(held_out),
         "per_kind": {k: {"correct": sum(v), "total": len(v)} for k, v in per_kind.items()},
-        "latency_ms": {"median": round(float(np.median(lat_ms)), 2), "p95": round(float(np.percentile(lat_ms, 95)), 2),
-                       "max": round(float(lat_ms.max()), 2)},
-        "model_load_s": round(load_s, 2), "wrong": [w["text"] for w in wrong],
+        "latency_ms": {
+            "median": round(float(np.median(lat_ms)), 2),
+            "p95": round(float(np.percentile(lat_ms, 95)), 2),
+            "max": round(float(lat_ms.max()), 2),
+        },
+        "model_load_s": round(load_s, 2),
+        "wrong": [w["text"] for w in wrong],
     }
     print(json.dumps(summary))
     return 0

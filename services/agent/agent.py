@@ -44,16 +44,29 @@ class TurnResult:
     rejected: list[str] = field(default_factory=list)  # validation errors of rejected attempts
 
     def to_json(self) -> dict[str, Any]:
-        return {"tool_calls": [c.model_dump() for c in self.tool_calls], "messages": self.messages,
-                "outcome": self.outcome, "executed": self.executed, "attempts": self.attempts,
-                "rejected": self.rejected}
+        return {
+            "tool_calls": [c.model_dump() for c in self.tool_calls],
+            "messages": self.messages,
+            "outcome": self.outcome,
+            "executed": self.executed,
+            "attempts": self.attempts,
+            "rejected": self.rejected,
+        }
 
 
 class Agent:
-    def __init__(self, backend: Backend, registry: ToolRegistry, port: RobotPort | None = None,
-                 compat: CompatCheck | None = None, schema_generator: SchemaGenerator | None = None,
-                 max_attempts: int = 3, confirm: Confirm | None = None, events: EventSink | None = None,
-                 session: str = "default") -> None:
+    def __init__(
+        self,
+        backend: Backend,
+        registry: ToolRegistry,
+        port: RobotPort | None = None,
+        compat: CompatCheck | None = None,
+        schema_generator: SchemaGenerator | None = None,
+        max_attempts: int = 3,
+        confirm: Confirm | None = None,
+        events: EventSink | None = None,
+        session: str = "default",
+    ) -> None:
         self.backend = backend
         self.registry = registry
         self.port = port
@@ -66,8 +79,13 @@ class Agent:
         self.history: list[tuple[str, TurnResult]] = []
 
     # -- one request ------------------------------------------------------------------------
-    def say(self, text: str, scene: Sequence[SceneObject] | None = None, image: bytes | None = None,
-            dry_run: bool = False) -> TurnResult:
+    def say(
+        self,
+        text: str,
+        scene: Sequence[SceneObject] | None = None,
+        image: bytes | None = None,
+        dry_run: bool = False,
+    ) -> TurnResult:
         self._emit("CommandReceived", {"text": text, "session": self.session})
         result = TurnResult()
         if scene is None:
@@ -80,8 +98,13 @@ class Agent:
                     result.messages.append(f"I cannot see the table right now: {exc}")
                     result.outcome = "failed"
                     return self._done(text, result)
-        ctx = TurnContext(text=text, scene=list(scene), registry=self.registry,
-                          image_data_url=image_data_url(image) if image else None, max_attempts=self.max_attempts)
+        ctx = TurnContext(
+            text=text,
+            scene=list(scene),
+            registry=self.registry,
+            image_data_url=image_data_url(image) if image else None,
+            max_attempts=self.max_attempts,
+        )
         self._turn(ctx, result, dry_run)
         return self._done(text, result)
 
@@ -107,14 +130,25 @@ class Agent:
             if call.name == "CombineSkills" and outcome.startswith("created "):
                 combined = outcome.split()[1]
         self.backend.record(records)
-        if combined and not ctx.continuation and (proposal.replan_after_combine or self.backend.name != "offline"):
-            again = TurnContext(text=ctx.text, scene=ctx.scene, registry=self.registry,
-                                image_data_url=ctx.image_data_url, max_attempts=self.max_attempts, continuation=True)
+        if (
+            combined
+            and not ctx.continuation
+            and (proposal.replan_after_combine or self.backend.name != "offline")
+        ):
+            again = TurnContext(
+                text=ctx.text,
+                scene=ctx.scene,
+                registry=self.registry,
+                image_data_url=ctx.image_data_url,
+                max_attempts=self.max_attempts,
+                continuation=True,
+            )
             if not any(c.name == combined for _, c in valid):
                 self._turn(again, result, dry_run)
 
-    def _propose_valid(self, ctx: TurnContext,
-                       result: TurnResult) -> tuple[Proposal, list[tuple[RawToolCall, ValidatedCall]]] | None:
+    def _propose_valid(
+        self, ctx: TurnContext, result: TurnResult
+    ) -> tuple[Proposal, list[tuple[RawToolCall, ValidatedCall]]] | None:
         last_error = ""
         for attempt in range(self.max_attempts):
             ctx.attempt = attempt
@@ -128,25 +162,40 @@ class Agent:
             errors: list[tuple[RawToolCall, str]] = []
             valid: list[tuple[RawToolCall, ValidatedCall]] = []
             if not proposal.calls:
-                errors.append((RawToolCall(name="", arguments=None), "the answer contained no tool call; "
-                               "answer only with tool calls"))
+                errors.append(
+                    (
+                        RawToolCall(name="", arguments=None),
+                        "the answer contained no tool call; answer only with tool calls",
+                    )
+                )
             for raw in proposal.calls:
                 try:
                     vc = validate_call(raw.name, raw.arguments, self.registry, ctx.scene, self.compat)
                     valid.append((raw, vc))
-                    self._emit("ToolCallMade", {"call": vc.call.model_dump(), "attempt": attempt + 1, "valid": True})
+                    self._emit(
+                        "ToolCallMade", {"call": vc.call.model_dump(), "attempt": attempt + 1, "valid": True}
+                    )
                 except ToolValidationError as exc:
                     errors.append((raw, str(exc)))
-                    self._emit("ToolCallMade", {"call": {"name": raw.name or "?", "arguments": _jsonable(raw.arguments)},
-                                                "attempt": attempt + 1, "valid": False, "error": str(exc)})
+                    self._emit(
+                        "ToolCallMade",
+                        {
+                            "call": {"name": raw.name or "?", "arguments": _jsonable(raw.arguments)},
+                            "attempt": attempt + 1,
+                            "valid": False,
+                            "error": str(exc),
+                        },
+                    )
             if not errors:
                 return proposal, valid
             last_error = "; ".join(e for _, e in errors)
             result.rejected.append(last_error)
             log.info("attempt %d rejected: %s", attempt + 1, last_error)
             ctx.feedback = errors
-        result.messages.append(f"Sorry, I could not work out a valid action after {self.max_attempts} attempts. "
-                               f"The last problem was: {last_error}")
+        result.messages.append(
+            f"Sorry, I could not work out a valid action after {self.max_attempts} attempts. "
+            f"The last problem was: {last_error}"
+        )
         result.outcome = "failed"
         return None
 
@@ -172,9 +221,16 @@ class Agent:
         if not dry_run and not self._confirmed(f"run {call.name} with {objects}", result):
             return "the person declined"
         if self.port is None:
-            result.executed.append({"skill": call.name, "frames": [o.name for o in call.frames],
-                                    "status": "not executed (no robot connection)"})
-            result.messages.append(f"I would run {call.name} with {objects}; no robot is connected, so nothing moved.")
+            result.executed.append(
+                {
+                    "skill": call.name,
+                    "frames": [o.name for o in call.frames],
+                    "status": "not executed (no robot connection)",
+                }
+            )
+            result.messages.append(
+                f"I would run {call.name} with {objects}; no robot is connected, so nothing moved."
+            )
             return f"{call.name} chosen; no robot connected"
         try:
             record = run_skill(self.port, call.name, call.frames, dry_run)
@@ -194,7 +250,9 @@ class Agent:
         result.messages.append("Okay, I will not do that.")
         return False
 
-    def _port_call(self, result: TurnResult, verb: str, fn: Callable[[RobotPort], dict[str, Any]], done: str) -> str:
+    def _port_call(
+        self, result: TurnResult, verb: str, fn: Callable[[RobotPort], dict[str, Any]], done: str
+    ) -> str:
         if self.port is None:
             result.executed.append({"action": verb, "status": "not sent (no robot connection)"})
             return f"{done} (no robot connected)"
@@ -214,8 +272,15 @@ class Agent:
             result.messages.append(f"I could not describe the combined skill: {exc}")
             return f"failed: {exc}"
         schema = generated.schema
-        self._emit("SchemaGenerated", {"skill": schema.action_name, "schema_yaml": schema.to_yaml(),
-                                       "attempts": generated.attempts, "backend": generated.backend})
+        self._emit(
+            "SchemaGenerated",
+            {
+                "skill": schema.action_name,
+                "schema_yaml": schema.to_yaml(),
+                "attempts": generated.attempts,
+                "backend": generated.backend,
+            },
+        )
         if self.port is not None:
             try:
                 reply = self.port.combine(call.sources, schema.action_name, schema.to_yaml())
@@ -230,16 +295,23 @@ class Agent:
             result.executed.append({"action": "combine", "skill": schema.action_name, **reply})
             note = ""
         else:
-            result.executed.append({"action": "combine", "skill": schema.action_name,
-                                    "status": "schema only (no skill engine connected)"})
+            result.executed.append(
+                {
+                    "action": "combine",
+                    "skill": schema.action_name,
+                    "status": "schema only (no skill engine connected)",
+                }
+            )
             note = " (only as a tool here: no skill engine is connected to train it)"
         if call.compat is not None:
             result.executed[-1]["compatibility"] = {k: call.compat.get(k) for k in ("verdict", "reasons")}
         self.registry.add(schema)
         parts = " and ".join(f"{f} of {s}" for s, f in call.sources)
-        result.messages.append(f"None of my skills did this on its own, so I combined {parts} into "
-                               f"{schema.action_name}{note}.")
-        return f"created {schema.action_name} with fields {', '.join(schema.field_names)}; call it now to do the task"
+        result.messages.append(
+            f"None of my skills did this on its own, so I combined {parts} into {schema.action_name}{note}."
+        )
+        fields = ", ".join(schema.field_names)
+        return f"created {schema.action_name} with fields {fields}; call it now to do the task"
 
     def _emit(self, kind: str, payload: dict[str, Any]) -> None:
         if self.events is not None:

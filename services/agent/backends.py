@@ -66,8 +66,9 @@ class OfflineBackend:
 
     def propose(self, ctx: TurnContext) -> Proposal:
         pending = None if ctx.continuation else self.pending
-        plan = self.planner.plan(ctx.text, ctx.registry.skills, ctx.scene, pending=pending,
-                                 allow_combine=not ctx.continuation)
+        plan = self.planner.plan(
+            ctx.text, ctx.registry.skills, ctx.scene, pending=pending, allow_combine=not ctx.continuation
+        )
         if not ctx.continuation:
             self.pending = plan.pending
         calls = [RawToolCall(name=c.name, arguments=dict(c.arguments), source="offline") for c in plan.calls]
@@ -85,8 +86,13 @@ class OpenAIBackend:
 
     name = "openai"
 
-    def __init__(self, config: ClientConfig | None = None, client: ChatClient | None = None,
-                 system_prompt: str = prompts.SYSTEM_PROMPT, max_history: int = 40) -> None:
+    def __init__(
+        self,
+        config: ClientConfig | None = None,
+        client: ChatClient | None = None,
+        system_prompt: str = prompts.SYSTEM_PROMPT,
+        max_history: int = 40,
+    ) -> None:
         self.client = client or ChatClient(config or ClientConfig.from_env())
         self.system_prompt = system_prompt
         self.max_history = max_history
@@ -94,14 +100,16 @@ class OpenAIBackend:
         self._last_assistant: dict[str, Any] | None = None
 
     def _messages(self) -> list[dict[str, Any]]:
-        return [{"role": "system", "content": self.system_prompt}] + self.history[-self.max_history:]
+        return [{"role": "system", "content": self.system_prompt}] + self.history[-self.max_history :]
 
     def propose(self, ctx: TurnContext) -> Proposal:
         if ctx.attempt == 0 and not ctx.continuation:
             text = f"{ctx.text}\n\n{prompts.scene_text(ctx.scene)}"
             if ctx.image_data_url:
-                content: Any = [{"type": "text", "text": text},
-                                {"type": "image_url", "image_url": {"url": ctx.image_data_url}}]
+                content: Any = [
+                    {"type": "text", "text": text},
+                    {"type": "image_url", "image_url": {"url": ctx.image_data_url}},
+                ]
             else:
                 content = text
             self.history.append({"role": "user", "content": content})
@@ -115,9 +123,16 @@ class OpenAIBackend:
         self._last_assistant = {"role": "assistant", "content": result.content or None}
         if calls:
             self._last_assistant["tool_calls"] = [
-                {"id": c.id, "type": "function",
-                 "function": {"name": c.name, "arguments": c.arguments if isinstance(c.arguments, str)
-                              else _json(c.arguments)}} for c in calls]
+                {
+                    "id": c.id,
+                    "type": "function",
+                    "function": {
+                        "name": c.name,
+                        "arguments": c.arguments if isinstance(c.arguments, str) else _json(c.arguments),
+                    },
+                }
+                for c in calls
+            ]
         return Proposal(calls=calls, text=result.content)
 
     def _add_feedback(self, ctx: TurnContext) -> None:
@@ -129,12 +144,18 @@ class OpenAIBackend:
         if last.get("tool_calls"):
             for tc in last["tool_calls"]:
                 err = rejected.get(tc["id"], "not run because another call of this answer was rejected")
-                self.history.append({"role": "tool", "tool_call_id": tc["id"],
-                                     "content": prompts.retry_text(err, ctx.attempt - 1, ctx.max_attempts)})
+                self.history.append(
+                    {
+                        "role": "tool",
+                        "tool_call_id": tc["id"],
+                        "content": prompts.retry_text(err, ctx.attempt - 1, ctx.max_attempts),
+                    }
+                )
         else:
             err = "; ".join(e for _, e in ctx.feedback)
-            self.history.append({"role": "user", "content": prompts.retry_text(err, ctx.attempt - 1,
-                                                                               ctx.max_attempts)})
+            self.history.append(
+                {"role": "user", "content": prompts.retry_text(err, ctx.attempt - 1, ctx.max_attempts)}
+            )
 
     def record(self, results: list[tuple[RawToolCall, str]]) -> None:
         if self._last_assistant is not None:

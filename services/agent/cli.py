@@ -16,26 +16,40 @@ from typing import Any
 
 
 def _backend_args(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--backend", choices=("offline", "openai"), default="offline",
-                   help="offline: the embedded planner (default, no server); openai: an OpenAI-compatible server")
-    p.add_argument("--base-url", help="chat-completions base URL, e.g. http://127.0.0.1:8000/v1 "
-                                      "(env SKILLWEAVE_LLM_BASE_URL)")
+    p.add_argument(
+        "--backend",
+        choices=("offline", "openai"),
+        default="offline",
+        help="offline: the embedded planner (default, no server); openai: an OpenAI-compatible server",
+    )
+    p.add_argument(
+        "--base-url",
+        help="chat-completions base URL, e.g. http://127.0.0.1:8000/v1 (env SKILLWEAVE_LLM_BASE_URL)",
+    )
     p.add_argument("--model", help="model name on that server (env SKILLWEAVE_LLM_MODEL)")
-    p.add_argument("--api-key-env", default="SKILLWEAVE_LLM_API_KEY",
-                   help="name of the environment variable holding the API key (never pass keys as arguments)")
+    p.add_argument(
+        "--api-key-env",
+        default="SKILLWEAVE_LLM_API_KEY",
+        help="name of the environment variable holding the API key (never pass keys as arguments)",
+    )
     p.add_argument("--timeout", type=float, default=60.0, help="seconds per model request (default 60)")
 
 
 def _skills_arg(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--skills", metavar="DIR", help="skill library folder (env SKILLWEAVE_SKILLS, default ./skills)")
+    p.add_argument(
+        "--skills", metavar="DIR", help="skill library folder (env SKILLWEAVE_SKILLS, default ./skills)"
+    )
 
 
 def register(subparsers: Any) -> None:
     say = subparsers.add_parser("say", help="tell the robot what to do, once")
     say.add_argument("text", help="the request in plain language")
     say.add_argument("--json", action="store_true", help="print the result as JSON")
-    say.add_argument("--scene", metavar="SCENE.json",
-                     help="detected objects (a Scene message's 'objects', or the Scene itself); runs without the bus")
+    say.add_argument(
+        "--scene",
+        metavar="SCENE.json",
+        help="detected objects (a Scene message's 'objects', or the Scene itself); runs without the bus",
+    )
     _skills_arg(say)
     say.add_argument("--dry-run", action="store_true", help="predict but do not move the robot")
     say.add_argument("--confirm", action="store_true", help="ask before any motion")
@@ -60,11 +74,22 @@ def register(subparsers: Any) -> None:
     gen = ssub.add_parser("generate", help="write a validated schema (up to three attempts with a model)")
     gen.add_argument("--name", help="new skill's name, e.g. SkillInsertPeg or 'insert peg'")
     gen.add_argument("--description", help="what the new skill does (offline)")
-    gen.add_argument("--field", action="append", default=[], metavar="NAME:DESCRIPTION",
-                     help="an object field of the new skill, in object order (repeat)")
-    gen.add_argument("--images", nargs="+", metavar="IMAGE", help="demonstration images (needs --backend openai)")
-    gen.add_argument("--combine", nargs="+", metavar="SKILL:self.FIELD",
-                     help="sources of a combined skill in frame order, e.g. SkillGraspAndPlace:self.object_to_grasp")
+    gen.add_argument(
+        "--field",
+        action="append",
+        default=[],
+        metavar="NAME:DESCRIPTION",
+        help="an object field of the new skill, in object order (repeat)",
+    )
+    gen.add_argument(
+        "--images", nargs="+", metavar="IMAGE", help="demonstration images (needs --backend openai)"
+    )
+    gen.add_argument(
+        "--combine",
+        nargs="+",
+        metavar="SKILL:self.FIELD",
+        help="sources of a combined skill in frame order, e.g. SkillGraspAndPlace:self.object_to_grasp",
+    )
     gen.add_argument("--out", metavar="FILE", help="write the YAML here (default: print it)")
     _skills_arg(gen)
     _backend_args(gen)
@@ -73,6 +98,7 @@ def register(subparsers: Any) -> None:
 
 
 # -- helpers -------------------------------------------------------------------------------------
+
 
 def _err(msg: str) -> int:
     print(f"skillweave: {msg}", file=sys.stderr)
@@ -92,8 +118,9 @@ def load_scene_file(path: str) -> list[Any]:
     except json.JSONDecodeError as exc:
         raise ValueError(f"scene file {path} is not valid JSON: {exc.msg} (line {exc.lineno})") from None
     if isinstance(data, dict):
-        data = data.get("objects", data.get("scene", {}).get("objects") if isinstance(data.get("scene"), dict)
-                        else None)
+        data = data.get(
+            "objects", data.get("scene", {}).get("objects") if isinstance(data.get("scene"), dict) else None
+        )
     if not isinstance(data, list):
         raise ValueError(f"scene file {path} must hold a list of objects or an object with 'objects'")
     try:
@@ -105,7 +132,9 @@ def load_scene_file(path: str) -> list[Any]:
     names = [o.name for o in objs]
     dup = {n for n in names if names.count(n) > 1}
     if dup:
-        raise ValueError(f"scene file {path}: object names must be unique, repeated: {', '.join(sorted(dup))}")
+        raise ValueError(
+            f"scene file {path}: object names must be unique, repeated: {', '.join(sorted(dup))}"
+        )
     return objs
 
 
@@ -123,16 +152,27 @@ def build_agent(args: argparse.Namespace, port: Any = None, confirm: Any = None,
     registry = ToolRegistry(skills.values())
     generator: SchemaGenerator
     if args.backend == "openai":
-        config = ClientConfig.from_env(base_url=args.base_url, model=args.model,
-                                       api_key=os.environ.get(args.api_key_env), timeout_s=args.timeout)
+        config = ClientConfig.from_env(
+            base_url=args.base_url,
+            model=args.model,
+            api_key=os.environ.get(args.api_key_env),
+            timeout_s=args.timeout,
+        )
         backend: Any = OpenAIBackend(config)
         generator = SchemaGenerator(ChatClient(config))  # its own connection and history
     else:
         backend = OfflineBackend()
         generator = SchemaGenerator()
     compat = None if port is not None else local_compat(skills_dir(getattr(args, "skills", None)))
-    return Agent(backend, registry, port=port, compat=compat, schema_generator=generator, confirm=confirm,
-                 events=events)
+    return Agent(
+        backend,
+        registry,
+        port=port,
+        compat=compat,
+        schema_generator=generator,
+        confirm=confirm,
+        events=events,
+    )
 
 
 def local_compat(directory: Path) -> Any:
@@ -176,6 +216,7 @@ def _print_result(result: Any, as_json: bool) -> None:
 
 
 # -- handlers ------------------------------------------------------------------------------------
+
 
 def cmd_say(args: argparse.Namespace) -> int:
     from services.skills.schema import SchemaError
@@ -228,7 +269,8 @@ def _repl(agent: Any, scene: Any, dry_run: bool) -> int:
             return 0
         if line == "/history":
             for text, res in agent.history:
-                print(f"  you: {text}\n  robot: {' | '.join(res.messages) or ', '.join(c.name for c in res.tool_calls)}")
+                said = " | ".join(res.messages) or ", ".join(c.name for c in res.tool_calls)
+                print(f"  you: {text}\n  robot: {said}")
             continue
         if line == "/reset":
             agent.backend.reset()
@@ -254,8 +296,14 @@ def cmd_schema_generate(args: argparse.Namespace) -> int:
 
     client = None
     if args.backend == "openai":
-        client = ChatClient(ClientConfig.from_env(base_url=args.base_url, model=args.model,
-                                                  api_key=os.environ.get(args.api_key_env), timeout_s=args.timeout))
+        client = ChatClient(
+            ClientConfig.from_env(
+                base_url=args.base_url,
+                model=args.model,
+                api_key=os.environ.get(args.api_key_env),
+                timeout_s=args.timeout,
+            )
+        )
     gen = SchemaGenerator(client)
     try:
         if args.combine:
@@ -264,8 +312,10 @@ def cmd_schema_generate(args: argparse.Namespace) -> int:
             for item in args.combine:
                 skill, sep, fld = item.partition(":")
                 if not sep or skill not in library:
-                    raise SchemaError(f"--combine {item!r}: expected SKILL:self.FIELD with a skill of the library "
-                                      f"({', '.join(library) or 'empty'})")
+                    raise SchemaError(
+                        f"--combine {item!r}: expected SKILL:self.FIELD with a skill of the library "
+                        f"({', '.join(library) or 'empty'})"
+                    )
                 library[skill].field(fld)  # raises naming the fields
                 sources.append((library[skill], fld))
             result = gen.combine(sources, taken=list(library))

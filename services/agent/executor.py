@@ -43,8 +43,11 @@ def run_skill(port: RobotPort, skill: str, objects: Sequence[SceneObject], dry_r
     """Predict the motion from the objects' poses and, unless ``dry_run``, execute it."""
     frames = frames_of(objects)
     prediction = port.predict(skill, frames)
-    record: dict[str, Any] = {"skill": skill, "frames": [f.name for f in frames],
-                              "predicted_points": prediction.get("n_points")}
+    record: dict[str, Any] = {
+        "skill": skill,
+        "frames": [f.name for f in frames],
+        "predicted_points": prediction.get("n_points"),
+    }
     if dry_run:
         record["status"] = "predicted (dry run, not executed)"
         return record

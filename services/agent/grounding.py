@@ -78,8 +78,13 @@ def object_words(obj: SceneObject) -> ObjectWords:
         phrases |= _phrases_of(entry.words)
         attrs |= {singular(a) for a in entry.attributes}
     heads = {t for p in phrases if len(p) > 1 for t in p if t not in STOPWORDS and not t.isdigit()}
-    return ObjectWords(name=obj.name, object_class=obj.object_class, phrases=frozenset(phrases),
-                       heads=frozenset(heads), attributes=frozenset(attrs))
+    return ObjectWords(
+        name=obj.name,
+        object_class=obj.object_class,
+        phrases=frozenset(phrases),
+        heads=frozenset(heads),
+        attributes=frozenset(attrs),
+    )
 
 
 def catalogue_words() -> dict[str, ObjectWords]:
@@ -88,8 +93,13 @@ def catalogue_words() -> dict[str, ObjectWords]:
     for entry in catalogue.CATALOGUE.values():
         phrases = _phrases_of(entry.words)
         heads = {t for p in phrases if len(p) > 1 for t in p if t not in STOPWORDS}
-        out[entry.name] = ObjectWords(entry.name, entry.object_class, frozenset(phrases), frozenset(heads),
-                                      frozenset(singular(a) for a in entry.attributes))
+        out[entry.name] = ObjectWords(
+            entry.name,
+            entry.object_class,
+            frozenset(phrases),
+            frozenset(heads),
+            frozenset(singular(a) for a in entry.attributes),
+        )
     return out
 
 
@@ -169,8 +179,16 @@ class Grounder:
                 k = _ORDINALS[ordinal]
                 scene_hits = [sorted(scene_hits)[k]] if k < len(scene_hits) else scene_hits
             text = " ".join(raw[start : i + n])
-            out.append(Mention(text=text, start=start, end=i + n, candidates=tuple(scene_hits),
-                               catalogue_names=tuple(cat_hits), exact=exact))
+            out.append(
+                Mention(
+                    text=text,
+                    start=start,
+                    end=i + n,
+                    candidates=tuple(scene_hits),
+                    catalogue_names=tuple(cat_hits),
+                    exact=exact,
+                )
+            )
             i += n
         return out
 
@@ -178,12 +196,15 @@ class Grounder:
         if not adjectives:
             return names
         by_name = {ow.name: ow for ow in self._scene_words}
-        kept = [n for n in names if all(a in by_name[n].attributes or any(a in p for p in by_name[n].phrases)
-                                        for a in adjectives)]
+        kept = [
+            n
+            for n in names
+            if all(a in by_name[n].attributes or any(a in p for p in by_name[n].phrases) for a in adjectives)
+        ]
         return kept or names
 
     def attribute_mentions(self, tokens: Sequence[Token]) -> list[Mention]:
-        """"The red one", "the blue thing": an attribute followed by a placeholder noun."""
+        """ "The red one", "the blue thing": an attribute followed by a placeholder noun."""
         toks = [singular(t.text) for t in tokens]
         out = []
         for i, t in enumerate(toks[:-1]):

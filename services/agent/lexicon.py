@@ -10,18 +10,28 @@ from __future__ import annotations
 
 #: Verb-like concepts: what is done.
 ACTIONS: dict[str, frozenset[str]] = {
-    "grasp": frozenset("grasp grasps grasped grasping grab grabs grabbed pick picks picked picking take takes "
-                       "taking lift lifts lifted lifting fetch collect seize".split()),
-    "place": frozenset("place places placed placing put puts putting set sets stack stacks stacked stacking "
-                       "lay lays deposit drop drops rest stand".split()),
-    "pour": frozenset("pour pours poured pouring fill fills filled filling empty empties emptied emptying tip "
-                      "tips tilt tilts tilting decant dump dumps spill".split()),
+    "grasp": frozenset(
+        "grasp grasps grasped grasping grab grabs grabbed pick picks picked picking take takes "
+        "taking lift lifts lifted lifting fetch collect seize".split()
+    ),
+    "place": frozenset(
+        "place places placed placing put puts putting set sets stack stacks stacked stacking "
+        "lay lays deposit drop drops rest stand".split()
+    ),
+    "pour": frozenset(
+        "pour pours poured pouring fill fills filled filling empty empties emptied emptying tip "
+        "tips tilt tilts tilting decant dump dumps spill".split()
+    ),
     "insert": frozenset("insert inserts inserted inserting insertion slot plug mount".split()),
-    "check": frozenset("check checks checked checking measure measures measured measuring measurement inspect "
-                       "inspects inspection test tests testing quality gauge verify examine".split()),
+    "check": frozenset(
+        "check checks checked checking measure measures measured measuring measurement inspect "
+        "inspects inspection test tests testing quality gauge verify examine".split()
+    ),
     "side": frozenset("side sideways sides lateral laterally".split()),
     "handover": frozenset("hand give gives pass deliver handover".split()),
-    "move": frozenset("move moves moving carry carries carried bring brings transport relocate shift".split()),
+    "move": frozenset(
+        "move moves moving carry carries carried bring brings transport relocate shift".split()
+    ),
     "rotate": frozenset("rotate rotates rotation twist flip spin".split()),
     "push": frozenset("push pushes slide shove".split()),
     "open": frozenset("open opens unscrew unlock close".split()),
@@ -35,12 +45,36 @@ RELATIONS: dict[str, frozenset[str]] = {
 }
 
 #: Tokens that end the moved-object part of a request and start the target part.
-RELATION_TOKENS = frozenset({"on", "onto", "atop", "upon", "into", "in", "inside", "over", "to", "top",
-                             "next", "beside", "under", "near", "with"})
+RELATION_TOKENS = frozenset(
+    {
+        "on",
+        "onto",
+        "atop",
+        "upon",
+        "into",
+        "in",
+        "inside",
+        "over",
+        "to",
+        "top",
+        "next",
+        "beside",
+        "under",
+        "near",
+        "with",
+    }
+)
 
 #: A skill whose explanation says the robot must already hold something needs a grasp before it.
-HELD_PRECONDITION = ("already hold", "already holding", "already holds", "already grasped", "is holding",
-                     "assumes that the robot is holding", "assumes the robot holds")
+HELD_PRECONDITION = (
+    "already hold",
+    "already holding",
+    "already holds",
+    "already grasped",
+    "is holding",
+    "assumes that the robot is holding",
+    "assumes the robot holds",
+)
 
 GREETINGS = frozenset("hi hello hey hallo howdy greetings yo servus moin".split())
 QUESTION_WORDS = frozenset("what which who whom whose why how where when".split())

@@ -42,8 +42,9 @@ def load_library(directory: str | os.PathLike[str], strict: bool = False) -> dic
         try:
             schema = load_schema(path)
             if schema.action_name != path.parent.name:
-                raise SchemaError(f"{path}: action_name {schema.action_name!r} differs from its folder "
-                                  f"{path.parent.name!r}")
+                raise SchemaError(
+                    f"{path}: action_name {schema.action_name!r} differs from its folder {path.parent.name!r}"
+                )
         except SchemaError as exc:
             if strict:
                 raise

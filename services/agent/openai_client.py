@@ -62,11 +62,15 @@ class ClientConfig:
     temperature: float = 0.0
 
     @classmethod
-    def from_env(cls, base_url: str | None = None, model: str | None = None, api_key: str | None = None,
-                 **kw: Any) -> ClientConfig:
-        return cls(base_url=base_url or os.environ.get(ENV_BASE_URL) or cls.base_url,
-                   model=model or os.environ.get(ENV_MODEL) or cls.model,
-                   api_key=api_key or os.environ.get(ENV_API_KEY) or os.environ.get("OPENAI_API_KEY"), **kw)
+    def from_env(
+        cls, base_url: str | None = None, model: str | None = None, api_key: str | None = None, **kw: Any
+    ) -> ClientConfig:
+        return cls(
+            base_url=base_url or os.environ.get(ENV_BASE_URL) or cls.base_url,
+            model=model or os.environ.get(ENV_MODEL) or cls.model,
+            api_key=api_key or os.environ.get(ENV_API_KEY) or os.environ.get("OPENAI_API_KEY"),
+            **kw,
+        )
 
 
 def parse_content_tool_calls(content: str) -> list[RawToolCall]:
@@ -104,7 +108,9 @@ def parse_chat_response(data: Any) -> ChatResult:
     calls = []
     for tc in message.get("tool_calls") or []:
         fn = tc.get("function") or {}
-        calls.append(RawToolCall(name=str(fn.get("name", "")), arguments=fn.get("arguments"), id=tc.get("id")))
+        calls.append(
+            RawToolCall(name=str(fn.get("name", "")), arguments=fn.get("arguments"), id=tc.get("id"))
+        )
     if not calls and content:
         calls = parse_content_tool_calls(content)
     return ChatResult(content=content, tool_calls=calls, raw=data)
@@ -118,16 +124,27 @@ class ChatClient:
         headers = {"Content-Type": "application/json"}
         if config.api_key:
             headers["Authorization"] = f"Bearer {config.api_key}"
-        self._http = httpx.Client(base_url=config.base_url.rstrip("/"), headers=headers,
-                                  timeout=httpx.Timeout(config.timeout_s), transport=transport)
+        self._http = httpx.Client(
+            base_url=config.base_url.rstrip("/"),
+            headers=headers,
+            timeout=httpx.Timeout(config.timeout_s),
+            transport=transport,
+        )
 
     def close(self) -> None:
         self._http.close()
 
-    def chat(self, messages: list[dict[str, Any]], tools: list[dict[str, Any]] | None = None,
-             tool_choice: str | None = None) -> ChatResult:
-        body: dict[str, Any] = {"model": self.config.model, "messages": messages,
-                                "temperature": self.config.temperature}
+    def chat(
+        self,
+        messages: list[dict[str, Any]],
+        tools: list[dict[str, Any]] | None = None,
+        tool_choice: str | None = None,
+    ) -> ChatResult:
+        body: dict[str, Any] = {
+            "model": self.config.model,
+            "messages": messages,
+            "temperature": self.config.temperature,
+        }
         if tools:
             body["tools"] = tools
             body["tool_choice"] = tool_choice or "auto"

@@ -79,10 +79,43 @@ class SkillProfile:
     requires_held: bool
 
 
-_MOVED_WORDS = {"grasp", "grasped", "pick", "picked", "stack", "stacked", "lift", "lifted", "carry", "carried",
-                "move", "moved", "hand", "held", "insert", "inserted", "pour", "poured"}
-_TARGET_WORDS = {"target", "place", "base", "container", "destination", "location", "unit", "where", "into",
-                 "onto", "station", "receiver", "bin", "tray", "goal"}
+_MOVED_WORDS = {
+    "grasp",
+    "grasped",
+    "pick",
+    "picked",
+    "stack",
+    "stacked",
+    "lift",
+    "lifted",
+    "carry",
+    "carried",
+    "move",
+    "moved",
+    "hand",
+    "held",
+    "insert",
+    "inserted",
+    "pour",
+    "poured",
+}
+_TARGET_WORDS = {
+    "target",
+    "place",
+    "base",
+    "container",
+    "destination",
+    "location",
+    "unit",
+    "where",
+    "into",
+    "onto",
+    "station",
+    "receiver",
+    "bin",
+    "tray",
+    "goal",
+}
 
 
 def _sentences(text: str) -> list[str]:
@@ -95,10 +128,17 @@ def skill_profile(schema: SkillSchema) -> SkillProfile:
     expl = schema.explanation.lower()
     requires_held = any(p in expl for p in lexicon.HELD_PRECONDITION)
     # gripper handling is part of every motion, not what the skill is about
-    explanation = re.sub(r"\b(open|opens|opening|close|closes|closing)\s+(the\s+|its\s+)?gripper\b", "releases",
-                         schema.explanation, flags=re.IGNORECASE)
-    body = [s for s in _sentences(explanation)
-            if not any(p in s.lower() for p in lexicon.HELD_PRECONDITION + ("assume",))]
+    explanation = re.sub(
+        r"\b(open|opens|opening|close|closes|closing)\s+(the\s+|its\s+)?gripper\b",
+        "releases",
+        schema.explanation,
+        flags=re.IGNORECASE,
+    )
+    body = [
+        s
+        for s in _sentences(explanation)
+        if not any(p in s.lower() for p in lexicon.HELD_PRECONDITION + ("assume",))
+    ]
     verb_tokens = [singular(w) for w in name_words] + name_words + words(" ".join(body))
     for f in schema.fields:
         verb_tokens += words(f.name)
@@ -135,8 +175,11 @@ def field_roles(schema: SkillSchema, grounder: Grounder) -> list[FieldRole]:
 
 def _best_fitting(grounder: Grounder, text: str) -> list[str]:
     """Detected objects that the words of a field most specifically describe."""
-    want = {singular(w) for w in words(text)} - STOPWORDS - {"object", "name", "detected", "list", "choose",
-                                                               "robot", "grasped", "used", "should", "thing"}
+    want = (
+        {singular(w) for w in words(text)}
+        - STOPWORDS
+        - {"object", "name", "detected", "list", "choose", "robot", "grasped", "used", "should", "thing"}
+    )
     best: list[str] = []
     top = 0
     for ow in grounder._scene_words:  # noqa: SLF001 - same package
@@ -169,8 +212,13 @@ class OfflinePlanner:
 
     name = "offline"
 
-    def __init__(self, embedder: Embedder | None = None, margin: float = 0.12, min_semantic: float = 0.42,
-                 semantic_weight: float = 0.6) -> None:
+    def __init__(
+        self,
+        embedder: Embedder | None = None,
+        margin: float = 0.12,
+        min_semantic: float = 0.42,
+        semantic_weight: float = 0.6,
+    ) -> None:
         self.margin = margin
         self.min_semantic = min_semantic
         self.semantic_weight = semantic_weight
@@ -194,8 +242,14 @@ class OfflinePlanner:
         return cached[1], cached[2]
 
     # -- entry point ------------------------------------------------------------------------
-    def plan(self, text: str, skills: dict[str, SkillSchema], scene: Sequence[SceneObject],
-             pending: Pending | None = None, allow_combine: bool = True) -> Plan:
+    def plan(
+        self,
+        text: str,
+        skills: dict[str, SkillSchema],
+        scene: Sequence[SceneObject],
+        pending: Pending | None = None,
+        allow_combine: bool = True,
+    ) -> Plan:
         grounder = Grounder(scene)
         vocab = vocabulary(scene) | lexicon.all_words()
         for s in skills.values():
@@ -234,8 +288,17 @@ class OfflinePlanner:
         if chat is not None:
             return chat
         if not skills:
-            return Plan([_call("NoToolsAvailable", why_cannot_do_anything=(
-                "I have not learned any skill yet. Teach me one with a few demonstrations first."))], "no_skill")
+            return Plan(
+                [
+                    _call(
+                        "NoToolsAvailable",
+                        why_cannot_do_anything=(
+                            "I have not learned any skill yet. Teach me one with a few demonstrations first."
+                        ),
+                    )
+                ],
+                "no_skill",
+            )
 
         mentions = grounder.find_mentions(tokens) + grounder.attribute_mentions(tokens)
         mentions.sort(key=lambda m: m.start)
@@ -248,10 +311,16 @@ class OfflinePlanner:
 
         # nothing covers the request
         best_concepts = self._profile(skills[best_name])[0].concepts
-        if ((best_cov <= 0.0 and best_sim < self.min_semantic) or best_score < 0.35
-                or (action_concepts and not action_concepts & best_concepts)):
-            return Plan([_call("NoToolsAvailable", why_cannot_do_anything=self._no_skill_text(skills))],
-                        "no_skill", scores=scores)
+        if (
+            (best_cov <= 0.0 and best_sim < self.min_semantic)
+            or best_score < 0.35
+            or (action_concepts and not action_concepts & best_concepts)
+        ):
+            return Plan(
+                [_call("NoToolsAvailable", why_cannot_do_anything=self._no_skill_text(skills))],
+                "no_skill",
+                scores=scores,
+            )
 
         if allow_combine:
             combo = self._implicit_combination(text, tokens, concepts, skills, grounder, mentions, ranked)
@@ -263,11 +332,16 @@ class OfflinePlanner:
         if len(ranked) > 1:
             second_name, (second_score, second_cov, _, _) = ranked[1]
             if best_score - second_score < self.margin and second_cov > 0:
-                question = (f"Do you want me to {_describe(skills[best_name])} or to "
-                            f"{_describe(skills[second_name])}?")
-                return Plan([_call("TellUserAMessage", message=question)], "clarification",
-                            pending=Pending("skill", candidates=(best_name, second_name), text=text),
-                            scores=scores)
+                question = (
+                    f"Do you want me to {_describe(skills[best_name])} or to "
+                    f"{_describe(skills[second_name])}?"
+                )
+                return Plan(
+                    [_call("TellUserAMessage", message=question)],
+                    "clarification",
+                    pending=Pending("skill", candidates=(best_name, second_name), text=text),
+                    scores=scores,
+                )
         plan = self._finish(best_name, best_assign, skills, grounder, text)
         plan.scores = scores
         return plan
@@ -281,18 +355,32 @@ class OfflinePlanner:
             return Plan([_call("StartRobot")], "control")
         return None
 
-    def _conversation(self, toks: list[str], action_concepts: set[str], skills: dict[str, SkillSchema],
-                      grounder: Grounder) -> Plan | None:
+    def _conversation(
+        self, toks: list[str], action_concepts: set[str], skills: dict[str, SkillSchema], grounder: Grounder
+    ) -> Plan | None:
         first = toks[0]
         polite_request = first in ("can", "could", "would", "will") and len(toks) > 1 and toks[1] == "you"
-        asks_info = (first in lexicon.QUESTION_WORDS or first in lexicon.INFO_VERBS
-                     or (first in ("are", "do", "does", "is") and len(toks) > 1
-                         and toks[1] in ("you", "it", "i", "we", "they", "this", "that", "there"))
-                     or (polite_request and len(toks) > 2 and toks[2] in lexicon.INFO_VERBS))
-        if first in lexicon.GREETINGS or toks[:2] in (["good", "morning"], ["good", "evening"],
-                                                       ["good", "afternoon"]):
-            rest = [t for t in toks[1:] if t not in STOPWORDS and t not in ("there", "robot", "sara", "morning",
-                                                                              "evening", "afternoon")]
+        asks_info = (
+            first in lexicon.QUESTION_WORDS
+            or first in lexicon.INFO_VERBS
+            or (
+                first in ("are", "do", "does", "is")
+                and len(toks) > 1
+                and toks[1] in ("you", "it", "i", "we", "they", "this", "that", "there")
+            )
+            or (polite_request and len(toks) > 2 and toks[2] in lexicon.INFO_VERBS)
+        )
+        if first in lexicon.GREETINGS or toks[:2] in (
+            ["good", "morning"],
+            ["good", "evening"],
+            ["good", "afternoon"],
+        ):
+            rest = [
+                t
+                for t in toks[1:]
+                if t not in STOPWORDS
+                and t not in ("there", "robot", "sara", "morning", "evening", "afternoon")
+            ]
             if not rest or not action_concepts:
                 return _say("Hello! I am the robot arm. " + self._capabilities(skills), "message")
         if first in ("thanks", "thank", "cheers") or toks[:2] == ["thank", "you"]:
@@ -300,16 +388,22 @@ class OfflinePlanner:
         if not asks_info:
             return None
         joined = " ".join(toks)
-        if any(w in toks for w in ("see", "detect", "detected", "visible", "table", "object", "objects")) \
-                and not any(s.lower() in joined for s in skills):
+        if any(
+            w in toks for w in ("see", "detect", "detected", "visible", "table", "object", "objects")
+        ) and not any(s.lower() in joined for s in skills):
             seen = ", ".join(grounder.names) or "nothing"
             return _say(f"I can see: {seen}.", "message")
         for name, schema in skills.items():
             if name.lower() in joined.replace(" ", "") or " ".join(split_camel(name)[1:]) in joined:
-                return _say(f"{name}: {schema.explanation} It needs: {', '.join(schema.field_names)}.", "message")
+                return _say(
+                    f"{name}: {schema.explanation} It needs: {', '.join(schema.field_names)}.", "message"
+                )
         if "you" in toks or "yourself" in toks or not action_concepts:
-            return _say("I am a robot arm that learns skills from a few demonstrations. "
-                        + self._capabilities(skills), "message")
+            return _say(
+                "I am a robot arm that learns skills from a few demonstrations. "
+                + self._capabilities(skills),
+                "message",
+            )
         return _say(self._capabilities(skills) + " Tell me what to do, and with which objects.", "message")
 
     def _capabilities(self, skills: dict[str, SkillSchema]) -> str:
@@ -318,17 +412,29 @@ class OfflinePlanner:
         return "I can " + "; ".join(_describe(s) for s in skills.values()) + "."
 
     def _no_skill_text(self, skills: dict[str, SkillSchema]) -> str:
-        return ("None of my skills does that, and I am not sure what exactly you would like me to do. "
-                + self._capabilities(skills) + " Which of these do you mean, and with which objects?")
+        return (
+            "None of my skills does that, and I am not sure what exactly you would like me to do. "
+            + self._capabilities(skills)
+            + " Which of these do you mean, and with which objects?"
+        )
 
-    def _score(self, sentence: str, toks: list[str], concepts: set[str], skills: dict[str, SkillSchema],
-               grounder: Grounder, tokens: Sequence[Token],
-               mentions: list[Mention]) -> dict[str, tuple[float, float, float, Assignment]]:
+    def _score(
+        self,
+        sentence: str,
+        toks: list[str],
+        concepts: set[str],
+        skills: dict[str, SkillSchema],
+        grounder: Grounder,
+        tokens: Sequence[Token],
+        mentions: list[Mention],
+    ) -> dict[str, tuple[float, float, float, Assignment]]:
         profiles = {n: self._profile(s) for n, s in skills.items()}
         n_skills = len(skills)
         df = {c: sum(c in p.concepts for p, _ in profiles.values()) for c in concepts}
-        weight = {c: math.log((n_skills + 1) / (df[c] + 0.5)) * (0.5 if c in lexicon.RELATIONS else 1.0)
-                  for c in concepts}
+        weight = {
+            c: math.log((n_skills + 1) / (df[c] + 0.5)) * (0.5 if c in lexicon.RELATIONS else 1.0)
+            for c in concepts
+        }
         total_w = sum(weight.values())
         query = self.embedder.encode([sentence])[0]
         out = {}
@@ -337,14 +443,23 @@ class OfflinePlanner:
             sim = float(np.max(vecs @ query)) if len(vecs) else 0.0
             assign = self._assign(skills[name], grounder, tokens, mentions, prof)
             fit = -0.25 * len(assign.missing) - 0.2 * len(assign.unused)
-            fit -= 0.5 * sum(1 for f in field_roles(skills[name], grounder)
-                             if f.name in assign.missing and not f.fits and _typed(skills[name], f.name))
+            fit -= 0.5 * sum(
+                1
+                for f in field_roles(skills[name], grounder)
+                if f.name in assign.missing and not f.fits and _typed(skills[name], f.name)
+            )
             score = cov + self.semantic_weight * sim + fit
             out[name] = (score, cov, sim, assign)
         return out
 
-    def _assign(self, schema: SkillSchema, grounder: Grounder, tokens: Sequence[Token], mentions: list[Mention],
-                prof: SkillProfile | None = None) -> Assignment:
+    def _assign(
+        self,
+        schema: SkillSchema,
+        grounder: Grounder,
+        tokens: Sequence[Token],
+        mentions: list[Mention],
+        prof: SkillProfile | None = None,
+    ) -> Assignment:
         """Fill the skill's fields from the mentions (moved part, target part) and the scene."""
         roles = field_roles(schema, grounder)
         moved, target, loose = _split_roles(tokens, mentions)
@@ -376,57 +491,106 @@ class OfflinePlanner:
         for role in roles:
             pools = {"moved": [moved, loose], "target": [target, loose]}[role.role]
             if not any(take(role, [m for m in p if m in usable]) for p in pools):
-                rest = [m for m in usable if m not in used and m not in (target if role.role == "moved" else moved)]
+                rest = [
+                    m
+                    for m in usable
+                    if m not in used and m not in (target if role.role == "moved" else moved)
+                ]
                 take(role, rest)
         missing = []
         for role in roles:
             if role.name in values:
                 continue
-            free = [c for c in role.fits if c not in values.values()
-                    and not any(c in m.candidates for m in used)]
+            free = [
+                c for c in role.fits if c not in values.values() and not any(c in m.candidates for m in used)
+            ]
             if len(free) == 1 and _typed(schema, role.name):
                 values[role.name] = free[0]
             else:
                 missing.append(role.name)
-        unused = [m for m in usable if m not in used and not any(m.candidates and set(m.candidates) <= {v}
-                                                                  for v in values.values())]
+        unused = [
+            m
+            for m in usable
+            if m not in used and not any(m.candidates and set(m.candidates) <= {v} for v in values.values())
+        ]
         values = {k: v for k, v in values.items() if v}
         return Assignment(schema.action_name, values, missing, ambiguous, unused, undetected)
 
-    def _finish(self, name: str, assign: Assignment, skills: dict[str, SkillSchema], grounder: Grounder,
-                text: str) -> Plan:
+    def _finish(
+        self, name: str, assign: Assignment, skills: dict[str, SkillSchema], grounder: Grounder, text: str
+    ) -> Plan:
         schema = skills[name]
         if assign.undetected:
             m = assign.undetected[0]
             what = m.text if not m.catalogue_names else m.catalogue_names[0].replace("_", " ")
             seen = ", ".join(grounder.names) or "no objects at all"
-            return _say(f"I cannot see the {what} on the table, so I will not move. I can see: {seen}.", "message")
+            return _say(
+                f"I cannot see the {what} on the table, so I will not move. I can see: {seen}.", "message"
+            )
         if assign.ambiguous:
             fname, m, cands = assign.ambiguous[0]
             options = " or ".join(cands)
-            return Plan([_call("TellUserAMessage", message=(
-                f"There is more than one {m.text} here. Which one do you mean for {fname.replace('_', ' ')}: "
-                f"{options}?"))], "clarification",
-                pending=Pending("object", skill=name, assignment=assign.values, field_name=fname,
-                                candidates=cands, text=text))
+            return Plan(
+                [
+                    _call(
+                        "TellUserAMessage",
+                        message=(
+                            f"There is more than one {m.text} here. Which one do you mean for "
+                            f"{fname.replace('_', ' ')}: {options}?"
+                        ),
+                    )
+                ],
+                "clarification",
+                pending=Pending(
+                    "object",
+                    skill=name,
+                    assignment=assign.values,
+                    field_name=fname,
+                    candidates=cands,
+                    text=text,
+                ),
+            )
         unknown = _unknown_object_words(text, grounder)
         if assign.missing and unknown:
             seen = ", ".join(grounder.names) or "no objects at all"
-            return _say(f"I cannot see any {unknown} on the table, so I will not move. I can see: {seen}.",
-                        "message")
+            return _say(
+                f"I cannot see any {unknown} on the table, so I will not move. I can see: {seen}.", "message"
+            )
         if assign.missing:
             fname = assign.missing[0]
             desc = schema.field(fname).description
-            return Plan([_call("TellUserAMessage", message=(
-                f"For {_describe(schema)} I need to know the {fname.replace('_', ' ')} ({desc.rstrip('.')}). "
-                f"Which object is it? I can see: {', '.join(grounder.names) or 'nothing'}."))], "clarification",
-                pending=Pending("object", skill=name, assignment=assign.values, field_name=fname,
-                                candidates=tuple(grounder.names), text=text))
+            return Plan(
+                [
+                    _call(
+                        "TellUserAMessage",
+                        message=(
+                            f"For {_describe(schema)} I need to know the {fname.replace('_', ' ')} "
+                            f"({desc.rstrip('.')}). "
+                            f"Which object is it? I can see: {', '.join(grounder.names) or 'nothing'}."
+                        ),
+                    )
+                ],
+                "clarification",
+                pending=Pending(
+                    "object",
+                    skill=name,
+                    assignment=assign.values,
+                    field_name=fname,
+                    candidates=tuple(grounder.names),
+                    text=text,
+                ),
+            )
         args = {f.name: assign.values[f.name] for f in schema.fields}
         return Plan([_call(name, **args)], "motion")
 
-    def _resolve_pending(self, pending: Pending, tokens: list[Token], grounder: Grounder,
-                         skills: dict[str, SkillSchema], scene: Sequence[SceneObject]) -> Plan | None:
+    def _resolve_pending(
+        self,
+        pending: Pending,
+        tokens: list[Token],
+        grounder: Grounder,
+        skills: dict[str, SkillSchema],
+        scene: Sequence[SceneObject],
+    ) -> Plan | None:
         toks = [t.text for t in tokens]
         if pending.kind == "object" and pending.skill in skills and pending.field_name:
             chosen: list[str] = []
@@ -449,7 +613,9 @@ class OfflinePlanner:
             values[pending.field_name] = chosen[0]
             schema = skills[pending.skill]
             if all(values.get(f.name) for f in schema.fields):
-                return Plan([_call(pending.skill, **{f.name: values[f.name] for f in schema.fields})], "motion")
+                return Plan(
+                    [_call(pending.skill, **{f.name: values[f.name] for f in schema.fields})], "motion"
+                )
             return None
         if pending.kind == "skill":
             best = None
@@ -457,8 +623,11 @@ class OfflinePlanner:
                 if c not in skills:
                     continue
                 prof, _ = self._profile(skills[c])
-                if lexicon.concepts_of(toks) & prof.concepts - set(lexicon.RELATIONS) \
-                        or c.lower() in "".join(toks) or " ".join(split_camel(c)[1:]) in " ".join(toks):
+                if (
+                    lexicon.concepts_of(toks) & prof.concepts - set(lexicon.RELATIONS)
+                    or c.lower() in "".join(toks)
+                    or " ".join(split_camel(c)[1:]) in " ".join(toks)
+                ):
                     best = c if best is None else "two"
             if best and best != "two":
                 sub = self.plan(pending.text, {best: skills[best]}, scene, allow_combine=False)
@@ -466,8 +635,9 @@ class OfflinePlanner:
         return None
 
     # -- combination ------------------------------------------------------------------------
-    def _explicit_combination(self, text: str, toks: list[str], skills: dict[str, SkillSchema],
-                              grounder: Grounder) -> Plan | None:
+    def _explicit_combination(
+        self, text: str, toks: list[str], skills: dict[str, SkillSchema], grounder: Grounder
+    ) -> Plan | None:
         if not any(t in lexicon.COMBINE_WORDS for t in toks):
             return None
         lowered = text.lower()
@@ -488,8 +658,11 @@ class OfflinePlanner:
         named.sort()
         order = list(dict.fromkeys(n for _, n in named))
         if unknown and len(order) < 2:
-            return _say(f"I do not have a skill called {unknown[0]}. My skills are: {', '.join(skills)}. "
-                        "Which ones should I combine?", "clarification")
+            return _say(
+                f"I do not have a skill called {unknown[0]}. My skills are: {', '.join(skills)}. "
+                "Which ones should I combine?",
+                "clarification",
+            )
         if len(order) < 2:
             return None  # "combine fitting ones": let the implicit path decide
         order = order[:2]
@@ -523,17 +696,26 @@ class OfflinePlanner:
         combo = {s: f"self.{chosen[s]}" for s in sorted(chosen, key=lambda s: pos[s])}
         return Plan([_call("CombineSkills", combination_dict=combo)], "combination")
 
-    def _implicit_combination(self, text: str, tokens: list[Token], concepts: set[str],
-                              skills: dict[str, SkillSchema], grounder: Grounder, mentions: list[Mention],
-                              ranked: list[tuple[str, tuple[float, float, float, Assignment]]]) -> Plan | None:
+    def _implicit_combination(
+        self,
+        text: str,
+        tokens: list[Token],
+        concepts: set[str],
+        skills: dict[str, SkillSchema],
+        grounder: Grounder,
+        mentions: list[Mention],
+        ranked: list[tuple[str, tuple[float, float, float, Assignment]]],
+    ) -> Plan | None:
         if len(skills) < 2:
             return None
         best_name, (_, best_cov, _, best_assign) = ranked[0]
         best_prof, _ = self._profile(skills[best_name])
         # (a) the best skill assumes the robot holds an object the person names but no field takes
         toks = [t.text for t in tokens]
-        already_held = any(w in toks for w in ("holding", "already", "gripper", "hand", "hands", "have")) \
+        already_held = (
+            any(w in toks for w in ("holding", "already", "gripper", "hand", "hands", "have"))
             or " ".join(toks).find("you have") >= 0
+        )
         if best_prof.requires_held and best_assign.unused and not best_assign.missing and not already_held:
             held = best_assign.unused[0]
             grasp = self._grasp_provider(skills, concepts, exclude=best_name)
@@ -574,8 +756,9 @@ class OfflinePlanner:
             return None
         return self._combination_plan(skills, picks[:2], None)
 
-    def _grasp_provider(self, skills: dict[str, SkillSchema], concepts: set[str],
-                        exclude: str | None) -> tuple[str, str] | None:
+    def _grasp_provider(
+        self, skills: dict[str, SkillSchema], concepts: set[str], exclude: str | None
+    ) -> tuple[str, str] | None:
         """The skill (and its moved field) that best provides "grasp the object"; from the top by default."""
         best: tuple[float, str, str] | None = None
         for name, schema in skills.items():
@@ -595,13 +778,17 @@ class OfflinePlanner:
                 best = (score, name, moved[0])
         return (best[1], best[2]) if best else None
 
-    def _combination_plan(self, skills: dict[str, SkillSchema], picks: list[tuple[str, str]],
-                          held: Mention | None) -> Plan:
+    def _combination_plan(
+        self, skills: dict[str, SkillSchema], picks: list[tuple[str, str]], held: Mention | None
+    ) -> Plan:
         combo = {s: f"self.{f}" for s, f in picks}
-        return Plan([_call("CombineSkills", combination_dict=combo)], "combination", replan_after_combine=True)
+        return Plan(
+            [_call("CombineSkills", combination_dict=combo)], "combination", replan_after_combine=True
+        )
 
 
 # -- helpers -------------------------------------------------------------------------------------
+
 
 def _call(name: str, **arguments: Any) -> ToolCall:
     return ToolCall(name=name, arguments=arguments)
@@ -619,8 +806,24 @@ def _describe(schema: SkillSchema) -> str:
 def _typed(schema: SkillSchema, fname: str) -> bool:
     """A field whose description names a kind of object (not just "an object")."""
     desc = set(words(fname + " " + schema.field(fname).description)) - STOPWORDS
-    return bool(desc & {"container", "unit", "measurement", "ring", "bowl", "box", "can", "mug", "cup", "station",
-                        "tray", "bin", "plate"})
+    return bool(
+        desc
+        & {
+            "container",
+            "unit",
+            "measurement",
+            "ring",
+            "bowl",
+            "box",
+            "can",
+            "mug",
+            "cup",
+            "station",
+            "tray",
+            "bin",
+            "plate",
+        }
+    )
 
 
 def _dedupe(mentions: list[Mention]) -> list[Mention]:
@@ -632,15 +835,22 @@ def _dedupe(mentions: list[Mention]) -> list[Mention]:
     return out
 
 
-def _split_roles(tokens: Sequence[Token], mentions: list[Mention]) -> tuple[list[Mention], list[Mention],
-                                                                           list[Mention]]:
+def _split_roles(
+    tokens: Sequence[Token], mentions: list[Mention]
+) -> tuple[list[Mention], list[Mention], list[Mention]]:
     """Mentions before the first relation word (moved), after it (target); ``fill Y with X`` reversed."""
     toks = [t.text for t in tokens]
     if not mentions:
         return [], [], []
     first = mentions[0].start
-    rel = next((i for i in range(first, len(toks)) if toks[i] in lexicon.RELATION_TOKENS
-                and not any(m.start <= i < m.end for m in mentions)), None)
+    rel = next(
+        (
+            i
+            for i in range(first, len(toks))
+            if toks[i] in lexicon.RELATION_TOKENS and not any(m.start <= i < m.end for m in mentions)
+        ),
+        None,
+    )
     if rel is None:
         return [], [], list(mentions)
     before = [m for m in mentions if m.start < rel]

@@ -41,8 +41,10 @@ def scene_text(scene: Sequence[SceneObject]) -> str:
 
 
 def retry_text(error: str, attempt: int, max_attempts: int) -> str:
-    return (f"That tool call was rejected: {error}. Fix it and call a tool again "
-            f"(attempt {attempt + 1} of {max_attempts}).")
+    return (
+        f"That tool call was rejected: {error}. Fix it and call a tool again "
+        f"(attempt {attempt + 1} of {max_attempts})."
+    )
 
 
 EXAMPLE_SCHEMAS = """\
@@ -103,5 +105,7 @@ SCHEMA_FROM_COMBINATION = (
     "fields (keep their names unless two collide), its object_order lists them in the given order, its "
     "action_name names the combined motion, and its explanation describes the combined motion: what "
     "happens with each object, taken from the source skill that field comes from.\n\n"
-    + SCHEMA_RULES + "\n" + EXAMPLE_SCHEMAS
+    + SCHEMA_RULES
+    + "\n"
+    + EXAMPLE_SCHEMAS
 )

@@ -51,6 +51,7 @@ def _camel(text: str) -> str:
 
 # -- offline ----------------------------------------------------------------------------------
 
+
 def schema_from_description(name: str, description: str, fields: Sequence[tuple[str, str]]) -> SkillSchema:
     """A new skill's schema from what the person typed; the same rules as any generated schema.
 
@@ -80,20 +81,22 @@ def combined_name(sources: Sequence[tuple[SkillSchema, str]], taken: Sequence[st
     for i, (schema, _) in enumerate(sources):
         w = [x for x in split_camel(schema.action_name) if x != "skill"]
         if "and" in w:
-            w = w[: w.index("and")] if i == 0 else w[len(w) - w[::-1].index("and"):]
+            w = w[: w.index("and")] if i == 0 else w[len(w) - w[::-1].index("and") :]
         parts.append("".join(x.capitalize() for x in w))
     name = "Skill" + "And".join(parts)
     if name in taken:
-        name = "Skill" + "Then".join("".join(x.capitalize() for x in split_camel(s.action_name)[1:])
-                                     for s, _ in sources)
+        name = "Skill" + "Then".join(
+            "".join(x.capitalize() for x in split_camel(s.action_name)[1:]) for s, _ in sources
+        )
     base, k = name, 2
     while name in taken:
         name, k = f"{base}{k}", k + 1
     return name[:64]
 
 
-def combine_schemas(sources: Sequence[tuple[SkillSchema, str]], name: str | None = None,
-                    taken: Sequence[str] = ()) -> SkillSchema:
+def combine_schemas(
+    sources: Sequence[tuple[SkillSchema, str]], name: str | None = None, taken: Sequence[str] = ()
+) -> SkillSchema:
     """The combined skill's schema, deterministically: the chosen fields in order, merged texts."""
     if len(sources) < 2:
         raise SchemaError("a combination needs at least two (skill, field) sources")
@@ -106,10 +109,17 @@ def combine_schemas(sources: Sequence[tuple[SkillSchema, str]], name: str | None
         while key in fields:
             key, k = f"{spec.name}_{k}", k + 1
         fields[key] = {"type": "str", "description": spec.description}
-        steps.append(f"the {key.replace('_', ' ')} is handled as in {schema.action_name} "
-                     f"({_first_sentence(schema.explanation).lower()})")
-    explanation = ("A skill combined from " + " and ".join(s.action_name for s, _ in sources) + ": first "
-                   + "; then ".join(steps) + ".")
+        steps.append(
+            f"the {key.replace('_', ' ')} is handled as in {schema.action_name} "
+            f"({_first_sentence(schema.explanation).lower()})"
+        )
+    explanation = (
+        "A skill combined from "
+        + " and ".join(s.action_name for s, _ in sources)
+        + ": first "
+        + "; then ".join(steps)
+        + "."
+    )
     data: dict[str, Any] = {
         "action_name": name or combined_name(sources, taken),
         "explanation": explanation,
@@ -120,6 +130,7 @@ def combine_schemas(sources: Sequence[tuple[SkillSchema, str]], name: str | None
 
 
 # -- with a model -------------------------------------------------------------------------------
+
 
 class SchemaGenerator:
     """Schema drafts from a model on a connection of their own, checked and retried.
@@ -135,27 +146,38 @@ class SchemaGenerator:
     def backend(self) -> str:
         return "openai" if self.client is not None else "offline"
 
-    def from_images(self, images: Sequence[bytes], hint: str = "", mime: str = "image/png") -> GeneratedSchema:
+    def from_images(
+        self, images: Sequence[bytes], hint: str = "", mime: str = "image/png"
+    ) -> GeneratedSchema:
         if self.client is None:
-            raise SchemaGenerationError("a schema from images needs a vision-language model "
-                                        "(--backend openai --base-url ... --model ...)")
+            raise SchemaGenerationError(
+                "a schema from images needs a vision-language model "
+                "(--backend openai --base-url ... --model ...)"
+            )
         if not images:
             raise SchemaGenerationError("no images given")
         content: list[dict[str, Any]] = [{"type": "text", "text": hint or "Write the schema of this skill."}]
         content += [{"type": "image_url", "image_url": {"url": image_data_url(b, mime)}} for b in images]
         return self._draft(prompts.SCHEMA_FROM_IMAGES, content)
 
-    def combine(self, sources: Sequence[tuple[SkillSchema, str]], taken: Sequence[str] = ()) -> GeneratedSchema:
+    def combine(
+        self, sources: Sequence[tuple[SkillSchema, str]], taken: Sequence[str] = ()
+    ) -> GeneratedSchema:
         if self.client is None:
             return GeneratedSchema(combine_schemas(sources, taken=taken), attempts=1, backend="offline")
         lines = []
         for i, (schema, fld) in enumerate(sources, 1):
-            lines.append(f"Source skill {i} (use its field self.{schema.field(fld).name}):\n{schema.to_yaml()}")
+            lines.append(
+                f"Source skill {i} (use its field self.{schema.field(fld).name}):\n{schema.to_yaml()}"
+            )
         return self._draft(prompts.SCHEMA_FROM_COMBINATION, "\n".join(lines), taken=taken)
 
     def _draft(self, system: str, content: Any, taken: Sequence[str] = ()) -> GeneratedSchema:
         assert self.client is not None
-        messages: list[dict[str, Any]] = [{"role": "system", "content": system}, {"role": "user", "content": content}]
+        messages: list[dict[str, Any]] = [
+            {"role": "system", "content": system},
+            {"role": "user", "content": content},
+        ]
         problems: list[str] = []
         for attempt in range(1, self.max_attempts + 1):
             try:
@@ -166,12 +188,19 @@ class SchemaGenerator:
             try:
                 schema = parse_schema(text)
                 if schema.action_name in taken:
-                    raise SchemaError(f"a skill called {schema.action_name} exists already; choose another name")
+                    raise SchemaError(
+                        f"a skill called {schema.action_name} exists already; choose another name"
+                    )
                 return GeneratedSchema(schema, attempts=attempt, backend="openai")
             except SchemaError as exc:
                 problems.append(str(exc))
-                messages += [{"role": "assistant", "content": reply.content},
-                             {"role": "user", "content": f"That YAML is not valid: {exc}. Answer with the corrected "
-                                                         "YAML only."}]
-        raise SchemaGenerationError(f"no valid schema after {self.max_attempts} attempts; last problem: "
-                                    f"{problems[-1]}", problems)
+                messages += [
+                    {"role": "assistant", "content": reply.content},
+                    {
+                        "role": "user",
+                        "content": f"That YAML is not valid: {exc}. Answer with the corrected YAML only.",
+                    },
+                ]
+        raise SchemaGenerationError(
+            f"no valid schema after {self.max_attempts} attempts; last problem: {problems[-1]}", problems
+        )

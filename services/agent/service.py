@@ -77,7 +77,9 @@ class BusPort:
             raise PortError(str(exc)) from None
 
     def capture_scene(self, include_image: bool = False) -> tuple[list[SceneObject], bytes | None]:
-        reply = self._get(self.keys.perception_capture, CaptureRequest(include_image=include_image), SceneReply)
+        reply = self._get(
+            self.keys.perception_capture, CaptureRequest(include_image=include_image), SceneReply
+        )
         if reply.scene is None:
             raise PortError("perception answered without a scene")
         image = _png(reply.image.rgb) if include_image and reply.image is not None else None
@@ -95,7 +97,9 @@ class BusPort:
         return {"status": "accepted by the robot", "execution_id": reply.execution_id}
 
     def stop(self) -> dict[str, Any]:
-        self._get(self.keys.robot_stop, StopRequest(source=self.bus.service, reason="asked in conversation"), Reply)
+        self._get(
+            self.keys.robot_stop, StopRequest(source=self.bus.service, reason="asked in conversation"), Reply
+        )
         return {"status": "stopped"}
 
     def start(self) -> dict[str, Any]:
@@ -103,8 +107,11 @@ class BusPort:
         return {"status": "holding, ready"}
 
     def combine(self, sources: list[tuple[str, str]], name: str, schema_yaml: str) -> dict[str, Any]:
-        reply = self._get(self.keys.skills_combine,
-                          CombineRequest(sources=sources, name=name, schema_yaml=schema_yaml), Reply)
+        reply = self._get(
+            self.keys.skills_combine,
+            CombineRequest(sources=sources, name=name, schema_yaml=schema_yaml),
+            Reply,
+        )
         out: dict[str, Any] = {"status": "combined"}
         if isinstance(reply, DataReply):
             out.update({k: v for k, v in reply.data.items() if k in ("name", "schema_yaml", "verdict")})
@@ -135,9 +142,19 @@ def _event_sink(bus: Any) -> Any:
             bus.emit(CommandReceived(text=payload["text"], session=payload.get("session", "default")))
         elif kind == "ToolCallMade":
             call = payload["call"]
-            args = call.get("arguments") if isinstance(call.get("arguments"), dict) else {"raw": str(call.get("arguments"))}
-            bus.emit(ToolCallMade(call=ToolCall(name=call.get("name") or "?", arguments=args),
-                                  attempt=payload["attempt"], valid=payload["valid"], error=payload.get("error")))
+            args = (
+                call.get("arguments")
+                if isinstance(call.get("arguments"), dict)
+                else {"raw": str(call.get("arguments"))}
+            )
+            bus.emit(
+                ToolCallMade(
+                    call=ToolCall(name=call.get("name") or "?", arguments=args),
+                    attempt=payload["attempt"],
+                    valid=payload["valid"],
+                    error=payload.get("error"),
+                )
+            )
         elif kind == "SchemaGenerated":
             bus.emit(SchemaGenerated(**payload))
 
@@ -191,14 +208,23 @@ def run_service(args: argparse.Namespace) -> int:
                     agent = agents[req.session] = build_agent(args, port=port, events=_event_sink(bus))
                     agent.session = req.session
                 _refresh(agent, port)
-                bus.publish(bus.keys.agent_messages, AgentMessage(role="user", text=req.text, session=req.session))
+                bus.publish(
+                    bus.keys.agent_messages, AgentMessage(role="user", text=req.text, session=req.session)
+                )
                 result = agent.say(req.text, dry_run=req.dry_run)
                 for msg in result.messages:
-                    bus.publish(bus.keys.agent_messages, AgentMessage(role="robot", text=msg, session=req.session))
-            return SayReply(ok=result.outcome != "failed", error=None if result.outcome != "failed"
-                            else (result.messages[-1] if result.messages else "failed"),
-                            tool_calls=result.tool_calls, messages=result.messages,
-                            executed=[{k: v for k, v in e.items() if k != "trajectory"} for e in result.executed])
+                    bus.publish(
+                        bus.keys.agent_messages, AgentMessage(role="robot", text=msg, session=req.session)
+                    )
+            return SayReply(
+                ok=result.outcome != "failed",
+                error=None
+                if result.outcome != "failed"
+                else (result.messages[-1] if result.messages else "failed"),
+                tool_calls=result.tool_calls,
+                messages=result.messages,
+                executed=[{k: v for k, v in e.items() if k != "trajectory"} for e in result.executed],
+            )
 
         bus.queryable(bus.keys.agent_say, SayRequest, say)
         log.info("agent ready on %s (backend %s)", bus.keys.agent_say, args.backend)

@@ -25,14 +25,21 @@ class StaticTool(BaseModel):
 class NoToolsAvailable(StaticTool):
     """Use this when none of the other tools can do what the person asks. Say why, speaking as the robot."""
 
-    why_cannot_do_anything: str = Field(min_length=1, description=(
-        "Why nothing can be done, in the robot's own voice; ask what the person means if the request was vague."))
+    why_cannot_do_anything: str = Field(
+        min_length=1,
+        description=(
+            "Why nothing can be done, in the robot's own voice; ask what the person means "
+            "if the request was vague."
+        ),
+    )
 
 
 class TellUserAMessage(StaticTool):
     """Use this to say something to the person: answers, greetings, questions back, explanations."""
 
-    message: str = Field(min_length=1, description="What the robot says to the person, in the robot's own voice.")
+    message: str = Field(
+        min_length=1, description="What the robot says to the person, in the robot's own voice."
+    )
 
 
 class StartRobot(StaticTool):
@@ -52,9 +59,14 @@ class CombineSkills(StaticTool):
     becomes a tool right away; call it next to carry the task out.
     """
 
-    combination_dict: dict[str, str] = Field(min_length=2, description=(
-        "Skill action_name -> field of that skill with 'self.' prefix, in the order the objects are used, "
-        "e.g. {\"SkillGraspAndPlace\": \"self.object_to_grasp\", \"SkillInsertRing\": \"self.measurement_unit\"}."))
+    combination_dict: dict[str, str] = Field(
+        min_length=2,
+        description=(
+            "Skill action_name -> field of that skill with 'self.' prefix, in the order the objects "
+            "are used, "
+            'e.g. {"SkillGraspAndPlace": "self.object_to_grasp", "SkillInsertRing": "self.measurement_unit"}.'
+        ),
+    )
 
 
 STATIC_TOOLS: dict[str, type[StaticTool]] = {
@@ -151,5 +163,9 @@ class ToolRegistry:
         for name, model in self._models.items():
             schema = self._skills[name]
             order = ", ".join(schema.field_names)
-            out.append(openai_tool(model, f"{schema.explanation} (Objects, in the order the robot uses them: {order}.)"))
+            out.append(
+                openai_tool(
+                    model, f"{schema.explanation} (Objects, in the order the robot uses them: {order}.)"
+                )
+            )
         return out

@@ -67,23 +67,30 @@ def parse_arguments(raw: Any) -> dict[str, Any]:
         try:
             value = json.loads(raw)
         except json.JSONDecodeError as exc:
-            raise ToolValidationError(f"the arguments are not valid JSON ({exc.msg} at character {exc.pos}): "
-                                      f"{raw[:200]!r}") from None
+            raise ToolValidationError(
+                f"the arguments are not valid JSON ({exc.msg} at character {exc.pos}): {raw[:200]!r}"
+            ) from None
         if not isinstance(value, dict):
             raise ToolValidationError(f"the arguments must be a JSON object, got {type(value).__name__}")
         return value
     raise ToolValidationError(f"the arguments must be a JSON object, got {type(raw).__name__}")
 
 
-def validate_call(name: str, arguments: Any, registry: ToolRegistry, scene: Sequence[SceneObject],
-                  compat: CompatCheck | None = None) -> ValidatedCall:
+def validate_call(
+    name: str,
+    arguments: Any,
+    registry: ToolRegistry,
+    scene: Sequence[SceneObject],
+    compat: CompatCheck | None = None,
+) -> ValidatedCall:
     """Check one call; raises :class:`ToolValidationError` saying why it cannot run."""
     args = parse_arguments(arguments)
     try:
         model = registry.model(name)
     except KeyError:
-        raise ToolValidationError(f"there is no tool {name!r}; available tools: {', '.join(registry.names())}") \
-            from None
+        raise ToolValidationError(
+            f"there is no tool {name!r}; available tools: {', '.join(registry.names())}"
+        ) from None
     try:
         parsed = model.model_validate(args)
     except ValidationError as exc:
@@ -102,27 +109,37 @@ def validate_call(name: str, arguments: Any, registry: ToolRegistry, scene: Sequ
         value = getattr(parsed, f.name)
         hits = grounder.resolve_name(value)
         if not hits:
-            raise ToolValidationError(f"{f.name}={value!r} is not a detected object; detected objects: {detected}")
+            raise ToolValidationError(
+                f"{f.name}={value!r} is not a detected object; detected objects: {detected}"
+            )
         if len(hits) > 1:
-            raise ToolValidationError(f"{f.name}={value!r} could mean {' or '.join(hits)}; name one of them exactly")
+            raise ToolValidationError(
+                f"{f.name}={value!r} could mean {' or '.join(hits)}; name one of them exactly"
+            )
         resolved[f.name] = hits[0]
     seen: dict[str, str] = {}
     for fname, obj in resolved.items():
         if obj in seen:
-            raise ToolValidationError(f"{fname} and {seen[obj]} are both {obj}; each role needs its own object")
+            raise ToolValidationError(
+                f"{fname} and {seen[obj]} are both {obj}; each role needs its own object"
+            )
         seen[obj] = fname
     by_name = {o.name: o for o in scene}
     frames = [by_name[resolved[f.name]] for f in schema.fields]  # object_order = frame order
     return ValidatedCall(ToolCall(name=name, arguments=resolved), frames=frames)
 
 
-def _validate_combine(args: dict[str, Any], registry: ToolRegistry, compat: CompatCheck | None) -> ValidatedCall:
+def _validate_combine(
+    args: dict[str, Any], registry: ToolRegistry, compat: CompatCheck | None
+) -> ValidatedCall:
     combo: dict[str, str] = args["combination_dict"]
     skills = registry.skills
     sources: list[tuple[str, str]] = []
     for skill, fld in combo.items():
         if skill not in skills:
-            raise ToolValidationError(f"CombineSkills: there is no skill {skill!r}; skills: {', '.join(skills) or 'none'}")
+            raise ToolValidationError(
+                f"CombineSkills: there is no skill {skill!r}; skills: {', '.join(skills) or 'none'}"
+            )
         bare = fld[5:] if fld.startswith("self.") else fld
         if bare not in skills[skill].field_names:
             options = ", ".join(skills[skill].object_order)
@@ -134,7 +151,14 @@ def _validate_combine(args: dict[str, Any], registry: ToolRegistry, compat: Comp
         verdict = report.get("verdict")
         ok = report.get("compatible", verdict != "incompatible" if verdict is not None else False)
         if not ok:
-            reasons = report.get("reasons") or [report.get("error") or "the skill engine reports them incompatible"]
-            raise ToolValidationError("CombineSkills: these frames cannot be combined: " + "; ".join(map(str, reasons)))
-    return ValidatedCall(ToolCall(name="CombineSkills", arguments={"combination_dict": dict(sources)}),
-                         sources=sources, compat=report)
+            reasons = report.get("reasons") or [
+                report.get("error") or "the skill engine reports them incompatible"
+            ]
+            raise ToolValidationError(
+                "CombineSkills: these frames cannot be combined: " + "; ".join(map(str, reasons))
+            )
+    return ValidatedCall(
+        ToolCall(name="CombineSkills", arguments={"combination_dict": dict(sources)}),
+        sources=sources,
+        compat=report,
+    )

@@ -19,8 +19,13 @@ SKILLS_DIR = Path(__file__).parent / "skills"
 
 
 def scene_object(name: str, object_class: str | None = None, x: float = 0.5, y: float = 0.0) -> SceneObject:
-    return SceneObject(name=name, object_class=object_class or name, pose=np.array([x, y, 0.0, 0, 0, 0, 1.0]),
-                       size=np.array([0.1, 0.1, 0.1]), confidence=0.9)
+    return SceneObject(
+        name=name,
+        object_class=object_class or name,
+        pose=np.array([x, y, 0.0, 0, 0, 0, 1.0]),
+        size=np.array([0.1, 0.1, 0.1]),
+        confidence=0.9,
+    )
 
 
 def make_scene(*names: str) -> list[SceneObject]:

@@ -29,18 +29,41 @@ def tool_calls_answer(*calls: tuple[str, Any], content: str | None = None) -> Sc
     """An answer with ``message.tool_calls``; arguments given as dict (encoded) or str (sent verbatim)."""
     tcs = []
     for i, (name, args) in enumerate(calls):
-        tcs.append({"id": f"call_{i}_{name}", "type": "function",
-                    "function": {"name": name, "arguments": args if isinstance(args, str) else json.dumps(args)}})
-    return Scripted(body={"id": "chatcmpl-standin", "object": "chat.completion", "model": "standin",
-                          "choices": [{"index": 0, "finish_reason": "tool_calls",
-                                       "message": {"role": "assistant", "content": content, "tool_calls": tcs}}]})
+        tcs.append(
+            {
+                "id": f"call_{i}_{name}",
+                "type": "function",
+                "function": {"name": name, "arguments": args if isinstance(args, str) else json.dumps(args)},
+            }
+        )
+    return Scripted(
+        body={
+            "id": "chatcmpl-standin",
+            "object": "chat.completion",
+            "model": "standin",
+            "choices": [
+                {
+                    "index": 0,
+                    "finish_reason": "tool_calls",
+                    "message": {"role": "assistant", "content": content, "tool_calls": tcs},
+                }
+            ],
+        }
+    )
 
 
 def content_answer(content: str) -> Scripted:
     """An answer whose tool call (if any) is text in ``content`` (hermes style)."""
-    return Scripted(body={"id": "chatcmpl-standin", "object": "chat.completion", "model": "standin",
-                          "choices": [{"index": 0, "finish_reason": "stop",
-                                       "message": {"role": "assistant", "content": content}}]})
+    return Scripted(
+        body={
+            "id": "chatcmpl-standin",
+            "object": "chat.completion",
+            "model": "standin",
+            "choices": [
+                {"index": 0, "finish_reason": "stop", "message": {"role": "assistant", "content": content}}
+            ],
+        }
+    )
 
 
 def hermes(name: str, args: dict[str, Any]) -> str:
@@ -78,8 +101,11 @@ class StandInServer:
                 if self.path != "/v1/chat/completions":
                     self._send(404, {"error": {"message": f"no route {self.path}"}})
                     return
-                item = server.script.pop(0) if server.script else Scripted(
-                    500, {"error": {"message": "stand-in server: script exhausted"}})
+                item = (
+                    server.script.pop(0)
+                    if server.script
+                    else Scripted(500, {"error": {"message": "stand-in server: script exhausted"}})
+                )
                 if item.delay_s:
                     time.sleep(item.delay_s)
                 self._send(item.status, item.body)

@@ -66,8 +66,11 @@ def offline_agent(planner, skills, port=None, **kw) -> Agent:  # type: ignore[no
 def test_a_request_captures_predicts_and_executes_in_frame_order(planner, skills):
     port = MemoryPort(BOX_TWO_CANS)
     res = offline_agent(planner, skills, port).say("pour the crackers into the coffee can")
-    assert port.log == [("capture", False), ("predict", ("SkillGraspAndPour", ["cracker_box", "master_chef_can"])),
-                        ("execute", "SkillGraspAndPour")]
+    assert port.log == [
+        ("capture", False),
+        ("predict", ("SkillGraspAndPour", ["cracker_box", "master_chef_can"])),
+        ("execute", "SkillGraspAndPour"),
+    ]
     assert res.outcome == "motion" and res.executed[0]["status"] == "executed"
 
 
@@ -91,7 +94,13 @@ def test_confirm_declined_means_no_motion(planner, skills):
 def test_talk_and_clarification_never_reach_the_robot(planner, skills):
     port = MemoryPort(BOX_TWO_CANS)
     agent = offline_agent(planner, skills, port)
-    for text in ["hello", "what can you do?", "put the box on the can", "put the mug on the box", "prepare breakfast"]:
+    for text in [
+        "hello",
+        "what can you do?",
+        "put the box on the can",
+        "put the mug on the box",
+        "prepare breakfast",
+    ]:
         agent.say(text)
     assert set(port.verbs()) == {"capture"}
 
@@ -102,8 +111,9 @@ def test_clarification_answer_in_the_next_turn_runs_the_skill(planner, skills):
     first = agent.say("put the box on the can")
     assert first.outcome == "clarification"
     second = agent.say("the small one")
-    assert [c.arguments for c in second.tool_calls] == [{"object_to_grasp": "cracker_box",
-                                                         "object_to_place": "potted_meat_can"}]
+    assert [c.arguments for c in second.tool_calls] == [
+        {"object_to_grasp": "cracker_box", "object_to_place": "potted_meat_can"}
+    ]
     assert port.verbs().count("execute") == 1
 
 
@@ -115,9 +125,14 @@ def test_implicit_combination_creates_the_skill_and_runs_it(planner, skills):
     assert names[0] == "CombineSkills" and len(names) == 2
     new = names[1]
     assert agent.registry.is_skill(new)  # a tool at once
-    assert res.tool_calls[1].arguments == {"object_to_grasp": "bearing_ring", "measurement_unit": "ring_measurement_unit"}
-    assert ("compat", [("SkillGraspAndPlace", "self.object_to_grasp"), ("SkillInsertRing", "self.measurement_unit")]) \
-        in port.log
+    assert res.tool_calls[1].arguments == {
+        "object_to_grasp": "bearing_ring",
+        "measurement_unit": "ring_measurement_unit",
+    }
+    assert (
+        "compat",
+        [("SkillGraspAndPlace", "self.object_to_grasp"), ("SkillInsertRing", "self.measurement_unit")],
+    ) in port.log
     assert port.verbs()[-3:] == ["combine", "predict", "execute"]
     again = agent.say("measure the ring")  # next time: the combined skill directly
     assert [c.name for c in again.tool_calls] == [new]
@@ -162,7 +177,9 @@ def test_three_invalid_attempts_are_reported_and_nothing_moves(skills):
     events: list[tuple[str, dict]] = []
     bad = [("SkillGraspAndPlace", {"object_to_grasp": "banana", "object_to_place": "cracker_box"})]
     backend = ScriptedBackend([bad])
-    agent = Agent(backend, ToolRegistry(skills.values()), port=port, events=lambda k, p: events.append((k, p)))
+    agent = Agent(
+        backend, ToolRegistry(skills.values()), port=port, events=lambda k, p: events.append((k, p))
+    )
     res = agent.say("put the banana on the box")
     assert res.outcome == "failed" and res.attempts == 3
     assert "3 attempts" in res.messages[-1] and "banana" in res.messages[-1]
@@ -173,9 +190,17 @@ def test_three_invalid_attempts_are_reported_and_nothing_moves(skills):
 
 def test_second_attempt_fixes_the_call(skills):
     port = MemoryPort(BOX_TWO_CANS)
-    backend = ScriptedBackend([[("SkillGraspAndPlace", '{"object_to_grasp": "cracker_box"')],
-                               [("SkillGraspAndPlace", {"object_to_grasp": "cracker_box",
-                                                        "object_to_place": "potted_meat_can"})]])
+    backend = ScriptedBackend(
+        [
+            [("SkillGraspAndPlace", '{"object_to_grasp": "cracker_box"')],
+            [
+                (
+                    "SkillGraspAndPlace",
+                    {"object_to_grasp": "cracker_box", "object_to_place": "potted_meat_can"},
+                )
+            ],
+        ]
+    )
     res = Agent(backend, ToolRegistry(skills.values()), port=port).say("box on the spam")
     assert res.attempts == 2 and res.outcome == "motion"
     assert "not valid JSON" in res.rejected[0]

@@ -23,18 +23,30 @@ GOOD = {"object_to_grasp": "cracker_box", "target_container": "master_chef_can"}
 
 
 def make_agent(server, skills, **cfg):  # type: ignore[no-untyped-def]
-    config = ClientConfig(base_url=server.base_url, model="standin-vlm", api_key="sk-test", timeout_s=cfg.pop("timeout", 5.0),
-                          retries=cfg.pop("retries", 2), backoff_s=0.01)
+    config = ClientConfig(
+        base_url=server.base_url,
+        model="standin-vlm",
+        api_key="sk-test",
+        timeout_s=cfg.pop("timeout", 5.0),
+        retries=cfg.pop("retries", 2),
+        backoff_s=0.01,
+    )
     return Agent(OpenAIBackend(config), ToolRegistry(skills.values()))
 
 
 def test_tool_calls_field_is_read_and_the_request_carries_tools_scene_and_image(standin, skills):
     standin.script = [tool_calls_answer(("SkillGraspAndPour", GOOD))]
-    res = make_agent(standin, skills).say("pour the crackers into the coffee", scene=SCENE, image=b"\x89PNG fake")
+    res = make_agent(standin, skills).say(
+        "pour the crackers into the coffee", scene=SCENE, image=b"\x89PNG fake"
+    )
     assert [c.name for c in res.tool_calls] == ["SkillGraspAndPour"] and res.attempts == 1
     body = standin.requests[0]
     assert body["model"] == "standin-vlm"
-    assert {t["function"]["name"] for t in body["tools"]} >= {"SkillGraspAndPour", "CombineSkills", "TellUserAMessage"}
+    assert {t["function"]["name"] for t in body["tools"]} >= {
+        "SkillGraspAndPour",
+        "CombineSkills",
+        "TellUserAMessage",
+    }
     assert body["messages"][0]["role"] == "system" and "tool call" in body["messages"][0]["content"]
     user = body["messages"][1]["content"]
     assert "master_chef_can" in user[0]["text"]
@@ -49,16 +61,21 @@ def test_hermes_style_tool_call_in_content_is_read(standin, skills):
 
 
 def test_malformed_arguments_are_retried_with_the_validation_error(standin, skills):
-    standin.script = [tool_calls_answer(("SkillGraspAndPour", '{"object_to_grasp": "cracker_box", "target_conta')),
-                      tool_calls_answer(("SkillGraspAndPour", {"object_to_grasp": "cracker_box",
-                                                               "target_container": "can"})),
-                      tool_calls_answer(("SkillGraspAndPour", GOOD))]
+    standin.script = [
+        tool_calls_answer(("SkillGraspAndPour", '{"object_to_grasp": "cracker_box", "target_conta')),
+        tool_calls_answer(
+            ("SkillGraspAndPour", {"object_to_grasp": "cracker_box", "target_container": "can"})
+        ),
+        tool_calls_answer(("SkillGraspAndPour", GOOD)),
+    ]
     res = make_agent(standin, skills).say("pour the crackers into the can", scene=SCENE)
     assert res.attempts == 3 and res.outcome == "motion"
     assert len(standin.requests) == 3
     # the second request carries the first answer and the reason it was rejected, as a tool message
     second = standin.requests[1]["messages"]
-    assert second[-2]["role"] == "assistant" and second[-2]["tool_calls"][0]["id"] == "call_0_SkillGraspAndPour"
+    assert (
+        second[-2]["role"] == "assistant" and second[-2]["tool_calls"][0]["id"] == "call_0_SkillGraspAndPour"
+    )
     assert second[-1]["role"] == "tool" and "not valid JSON" in second[-1]["content"]
     assert second[-1]["tool_call_id"] == "call_0_SkillGraspAndPour"
     third = standin.requests[2]["messages"]
@@ -66,7 +83,9 @@ def test_malformed_arguments_are_retried_with_the_validation_error(standin, skil
 
 
 def test_three_invalid_answers_are_reported_to_the_person(standin, skills):
-    bad = tool_calls_answer(("SkillGraspAndPour", {"object_to_grasp": "mug", "target_container": "master_chef_can"}))
+    bad = tool_calls_answer(
+        ("SkillGraspAndPour", {"object_to_grasp": "mug", "target_container": "master_chef_can"})
+    )
     standin.script = [bad, bad, bad, bad]
     res = make_agent(standin, skills).say("pour the mug", scene=SCENE)
     assert res.outcome == "failed" and res.attempts == 3 and len(standin.requests) == 3
@@ -75,16 +94,21 @@ def test_three_invalid_answers_are_reported_to_the_person(standin, skills):
 
 
 def test_plain_text_without_a_tool_call_is_sent_back(standin, skills):
-    standin.script = [content_answer("Sure, I can pour that!"),
-                      content_answer(hermes("TellUserAMessage", {"message": "Which container?"}))]
+    standin.script = [
+        content_answer("Sure, I can pour that!"),
+        content_answer(hermes("TellUserAMessage", {"message": "Which container?"})),
+    ]
     res = make_agent(standin, skills).say("pour", scene=SCENE)
     assert res.messages == ["Which container?"] and res.attempts == 2
     assert "no tool call" in standin.requests[1]["messages"][-1]["content"]
 
 
 def test_5xx_is_retried_then_succeeds(standin, skills):
-    standin.script = [Scripted(503, {"error": {"message": "model loading"}}), Scripted(502, "bad gateway"),
-                      tool_calls_answer(("SkillGraspAndPour", GOOD))]
+    standin.script = [
+        Scripted(503, {"error": {"message": "model loading"}}),
+        Scripted(502, "bad gateway"),
+        tool_calls_answer(("SkillGraspAndPour", GOOD)),
+    ]
     res = make_agent(standin, skills, retries=2).say("pour", scene=SCENE)
     assert res.outcome == "motion" and len(standin.requests) == 3
 
@@ -98,14 +122,19 @@ def test_persistent_5xx_gives_a_clear_message(standin, skills):
 
 
 def test_4xx_is_not_retried(standin, skills):
-    standin.script = [Scripted(401, {"error": {"message": "invalid api key"}}), tool_calls_answer(("StopRobot", {}))]
+    standin.script = [
+        Scripted(401, {"error": {"message": "invalid api key"}}),
+        tool_calls_answer(("StopRobot", {})),
+    ]
     res = make_agent(standin, skills).say("pour", scene=SCENE)
     assert len(standin.requests) == 1 and "401" in res.messages[0] and "invalid api key" in res.messages[0]
 
 
 def test_a_slow_server_times_out_and_is_retried(standin, skills):
-    standin.script = [Scripted(body=tool_calls_answer(("StopRobot", {})).body, delay_s=1.5),
-                      tool_calls_answer(("StopRobot", {}))]
+    standin.script = [
+        Scripted(body=tool_calls_answer(("StopRobot", {})).body, delay_s=1.5),
+        tool_calls_answer(("StopRobot", {})),
+    ]
     t0 = time.monotonic()
     res = make_agent(standin, skills, timeout=0.4, retries=1).say("stop", scene=SCENE)
     assert [c.name for c in res.tool_calls] == ["StopRobot"]
@@ -113,7 +142,9 @@ def test_a_slow_server_times_out_and_is_retried(standin, skills):
 
 
 def test_a_dead_server_is_a_clear_error():
-    client = ChatClient(ClientConfig(base_url="http://127.0.0.1:9/v1", timeout_s=0.5, retries=1, backoff_s=0.01))
+    client = ChatClient(
+        ClientConfig(base_url="http://127.0.0.1:9/v1", timeout_s=0.5, retries=1, backoff_s=0.01)
+    )
     with pytest.raises(BackendError, match=r"cannot reach http://127.0.0.1:9/v1.*2 tries"):
         client.chat([{"role": "user", "content": "hi"}])
 
@@ -139,8 +170,10 @@ def test_content_parsing_variants():
 
 
 def test_history_keeps_the_conversation_across_turns(standin, skills):
-    standin.script = [tool_calls_answer(("TellUserAMessage", {"message": "Hello!"})),
-                      tool_calls_answer(("SkillGraspAndPour", GOOD))]
+    standin.script = [
+        tool_calls_answer(("TellUserAMessage", {"message": "Hello!"})),
+        tool_calls_answer(("SkillGraspAndPour", GOOD)),
+    ]
     agent = make_agent(standin, skills)
     agent.say("hi", scene=SCENE)
     agent.say("now pour the crackers into the coffee", scene=SCENE)

@@ -28,13 +28,19 @@ def calls(plan):  # type: ignore[no-untyped-def]
 
 # Table 5.1 ----------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize(("prompt", "scene", "expected"), [
-    ("Grasp and place the box on the can", BOX_COFFEE, PLACE),
-    ("Pour the crackers into the can", BOX_TWO_CANS, POUR),
-    ("I want cracker on the coffee", BOX_COFFEE, PLACE),
-    ("I want some cracker in the can", BOX_TWO_CANS, POUR),
-])
-def test_table_5_1_task_prompts_choose_the_desired_skill_and_objects(planner, skills, prompt, scene, expected):
+
+@pytest.mark.parametrize(
+    ("prompt", "scene", "expected"),
+    [
+        ("Grasp and place the box on the can", BOX_COFFEE, PLACE),
+        ("Pour the crackers into the can", BOX_TWO_CANS, POUR),
+        ("I want cracker on the coffee", BOX_COFFEE, PLACE),
+        ("I want some cracker in the can", BOX_TWO_CANS, POUR),
+    ],
+)
+def test_table_5_1_task_prompts_choose_the_desired_skill_and_objects(
+    planner, skills, prompt, scene, expected
+):
     plan = planner.plan(prompt, skills, scene)
     assert plan.outcome == "motion"
     assert calls(plan) == [expected]
@@ -50,11 +56,16 @@ def test_table_5_1_goal_prompts_get_no_skill_and_a_question(planner, skills, pro
 
 # Table 5.2 ----------------------------------------------------------------------------------------
 
-@pytest.mark.parametrize("prompt", [
-    "Combine the SkillGraspAndPlace and SkillInsertRing, using the 'object to grasp' and the 'measurement unit'.",
-    "Pick up the ring and do a quality check. If no matching skill exists combine fitting ones.",
-    "Measure the ring",
-])
+
+@pytest.mark.parametrize(
+    "prompt",
+    [
+        "Combine the SkillGraspAndPlace and SkillInsertRing, using the 'object to grasp' and the "
+        "'measurement unit'.",
+        "Pick up the ring and do a quality check. If no matching skill exists combine fitting ones.",
+        "Measure the ring",
+    ],
+)
 def test_table_5_2_prompts_combine_grasp_with_ring_insertion(planner, skills, prompt):
     plan = planner.plan(prompt, skills, RING)
     assert plan.outcome == "combination"
@@ -63,16 +74,31 @@ def test_table_5_2_prompts_combine_grasp_with_ring_insertion(planner, skills, pr
 
 
 def test_combination_with_the_frames_named_in_reverse_order_keeps_the_persons_order(planner, skills):
-    plan = planner.plan("combine SkillInsertRing and SkillGraspAndPlace using the measurement unit and then "
-                        "the object to grasp", skills, RING)
+    plan = planner.plan(
+        "combine SkillInsertRing and SkillGraspAndPlace using the measurement unit and then "
+        "the object to grasp",
+        skills,
+        RING,
+    )
     assert list(plan.calls[0].arguments["combination_dict"].items()) == [
-        ("SkillInsertRing", "self.measurement_unit"), ("SkillGraspAndPlace", "self.object_to_grasp")]
+        ("SkillInsertRing", "self.measurement_unit"),
+        ("SkillGraspAndPlace", "self.object_to_grasp"),
+    ]
 
 
 def test_side_grasp_then_place_combines_pour_grasp_with_place_target(planner, skills):
     plan = planner.plan("Grasp the box from the side and then place it on the bowl", skills, KITCHEN)
-    assert calls(plan) == [("CombineSkills", {"combination_dict": {
-        "SkillGraspAndPour": "self.object_to_grasp", "SkillGraspAndPlace": "self.object_to_place"}})]
+    assert calls(plan) == [
+        (
+            "CombineSkills",
+            {
+                "combination_dict": {
+                    "SkillGraspAndPour": "self.object_to_grasp",
+                    "SkillGraspAndPlace": "self.object_to_place",
+                }
+            },
+        )
+    ]
 
 
 def test_an_unknown_skill_name_in_a_combination_request_is_questioned(planner, skills):
@@ -126,16 +152,21 @@ def test_pour_paraphrases_misspellings_and_fillers(planner, skills):
 
 def test_object_roles_follow_the_wording_not_the_mention_order(planner, skills):
     plan = planner.plan("put the can on the box", skills, BOX_COFFEE)
-    assert calls(plan) == [("SkillGraspAndPlace", {"object_to_grasp": "master_chef_can",
-                                                   "object_to_place": "cracker_box"})]
+    assert calls(plan) == [
+        ("SkillGraspAndPlace", {"object_to_grasp": "master_chef_can", "object_to_place": "cracker_box"})
+    ]
     plan = planner.plan("fill the bowl with the crackers", skills, KITCHEN)
-    assert calls(plan) == [("SkillGraspAndPour", {"object_to_grasp": "cracker_box", "target_container": "bowl"})]
+    assert calls(plan) == [
+        ("SkillGraspAndPour", {"object_to_grasp": "cracker_box", "target_container": "bowl"})
+    ]
 
 
 # ambiguity and missing objects ------------------------------------------------------------------
 
-@pytest.mark.parametrize("prompt", ["Put the box on the can", "I want cracker on the can",
-                                    "stack the crackers on a can"])
+
+@pytest.mark.parametrize(
+    "prompt", ["Put the box on the can", "I want cracker on the can", "stack the crackers on a can"]
+)
 def test_an_ambiguous_object_gets_a_question_not_a_guess(planner, skills, prompt):
     plan = planner.plan(prompt, skills, BOX_TWO_CANS)
     assert plan.outcome == "clarification"
@@ -149,25 +180,30 @@ def test_two_instances_of_one_object_are_ambiguous_until_named(planner, skills):
     scene = make_scene("cracker_box", "master_chef_can", "master_chef_can_2")
     assert planner.plan("put the box on the coffee can", skills, scene).outcome == "clarification"
     plan = planner.plan("put the box on master_chef_can_2", skills, scene)
-    assert calls(plan) == [("SkillGraspAndPlace", {"object_to_grasp": "cracker_box",
-                                                   "object_to_place": "master_chef_can_2"})]
+    assert calls(plan) == [
+        ("SkillGraspAndPlace", {"object_to_grasp": "cracker_box", "object_to_place": "master_chef_can_2"})
+    ]
 
 
 def test_an_adjective_or_synonym_resolves_the_ambiguity(planner, skills):
-    for prompt, target in [("put the box on the small can", "potted_meat_can"),
-                           ("put the box on the big can", "master_chef_can"),
-                           ("put the box on the spam", "potted_meat_can"),
-                           ("put the box on the coffee", "master_chef_can")]:
+    for prompt, target in [
+        ("put the box on the small can", "potted_meat_can"),
+        ("put the box on the big can", "master_chef_can"),
+        ("put the box on the spam", "potted_meat_can"),
+        ("put the box on the coffee", "master_chef_can"),
+    ]:
         plan = planner.plan(prompt, skills, BOX_TWO_CANS)
-        assert calls(plan) == [("SkillGraspAndPlace", {"object_to_grasp": "cracker_box",
-                                                       "object_to_place": target})], prompt
+        assert calls(plan) == [
+            ("SkillGraspAndPlace", {"object_to_grasp": "cracker_box", "object_to_place": target})
+        ], prompt
 
 
 def test_the_answer_to_a_clarification_completes_the_plan(planner, skills):
     first = planner.plan("Put the box on the can", skills, BOX_TWO_CANS)
     answer = planner.plan("the spam one", skills, BOX_TWO_CANS, pending=first.pending)
-    assert calls(answer) == [("SkillGraspAndPlace", {"object_to_grasp": "cracker_box",
-                                                     "object_to_place": "potted_meat_can"})]
+    assert calls(answer) == [
+        ("SkillGraspAndPlace", {"object_to_grasp": "cracker_box", "object_to_place": "potted_meat_can"})
+    ]
 
 
 def test_an_ambiguous_skill_gets_a_question(planner, skills):
@@ -176,9 +212,14 @@ def test_an_ambiguous_skill_gets_a_question(planner, skills):
     assert not any(c.name.startswith("Skill") for c in plan.calls)
 
 
-@pytest.mark.parametrize(("prompt", "missing"), [("Put the mug on the box", "mug"),
-                                                 ("pour the crackers into the bowl", "bowl"),
-                                                 ("put the box on the banana", "banana")])
+@pytest.mark.parametrize(
+    ("prompt", "missing"),
+    [
+        ("Put the mug on the box", "mug"),
+        ("pour the crackers into the bowl", "bowl"),
+        ("put the box on the banana", "banana"),
+    ],
+)
 def test_an_undetected_object_gives_a_clear_message_and_no_motion(planner, skills, prompt, missing):
     plan = planner.plan(prompt, skills, BOX_TWO_CANS)
     assert not any(c.name.startswith("Skill") for c in plan.calls)
@@ -188,15 +229,26 @@ def test_an_undetected_object_gives_a_clear_message_and_no_motion(planner, skill
 
 # no motion for talk ------------------------------------------------------------------------------
 
-TALK = ["hi", "Hello there!", "good morning robot", "what can you do?", "tell me about yourself",
-        "who are you?", "what do you see?", "which objects are on the table?", "thanks!",
-        "How does the pour skill work?", "What is SkillInsertRing?"]
+TALK = [
+    "hi",
+    "Hello there!",
+    "good morning robot",
+    "what can you do?",
+    "tell me about yourself",
+    "who are you?",
+    "what do you see?",
+    "which objects are on the table?",
+    "thanks!",
+    "How does the pour skill work?",
+    "What is SkillInsertRing?",
+]
 
 
 def test_greetings_and_questions_never_call_a_motion_tool(planner, skills):
     plans = [planner.plan(t, skills, BOX_TWO_CANS) for t in TALK]
-    assert all(p.calls and p.calls[0].name == "TellUserAMessage" for p in plans), \
-        [(t, calls(p)) for t, p in zip(TALK, plans, strict=True)]
+    assert all(p.calls and p.calls[0].name == "TellUserAMessage" for p in plans), [
+        (t, calls(p)) for t, p in zip(TALK, plans, strict=True)
+    ]
     assert all(not c.name.startswith("Skill") and c.name != "CombineSkills" for p in plans for c in p.calls)
     seen = planner.plan("what do you see?", skills, BOX_TWO_CANS).calls[0].arguments["message"]
     assert all(n in seen for n in ("cracker_box", "master_chef_can", "potted_meat_can"))
@@ -217,9 +269,12 @@ def test_no_skill_covers_a_request_for_a_motion_never_taught(planner, skills):
 def test_a_new_skill_is_understood_as_soon_as_its_schema_exists(planner, skills):
     from services.agent.schema_gen import schema_from_description
 
-    handover = schema_from_description("hand over", "The robot picks up an object and hands it over to the "
-                                       "person, holding it out until the person takes it.",
-                                       [("object_to_hand_over", "the object to give to the person")])
+    handover = schema_from_description(
+        "hand over",
+        "The robot picks up an object and hands it over to the "
+        "person, holding it out until the person takes it.",
+        [("object_to_hand_over", "the object to give to the person")],
+    )
     assert planner.plan("hand me the mug", skills, KITCHEN).outcome == "no_skill"
     plan = planner.plan("hand me the mug", {**skills, handover.action_name: handover}, KITCHEN)
     assert calls(plan) == [("SkillHandOver", {"object_to_hand_over": "mug"})]
@@ -228,12 +283,20 @@ def test_a_new_skill_is_understood_as_soon_as_its_schema_exists(planner, skills)
 def test_after_combination_the_combined_skill_is_used_directly(planner, skills):
     from services.agent.schema_gen import combine_schemas
 
-    combined = combine_schemas([(skills["SkillGraspAndPlace"], "self.object_to_grasp"),
-                                (skills["SkillInsertRing"], "self.measurement_unit")])
+    combined = combine_schemas(
+        [
+            (skills["SkillGraspAndPlace"], "self.object_to_grasp"),
+            (skills["SkillInsertRing"], "self.measurement_unit"),
+        ]
+    )
     library = {**skills, combined.action_name: combined}
     plan = planner.plan("Measure the ring", library, RING)
-    assert calls(plan) == [(combined.action_name, {"object_to_grasp": "bearing_ring",
-                                                   "measurement_unit": "ring_measurement_unit"})]
+    assert calls(plan) == [
+        (
+            combined.action_name,
+            {"object_to_grasp": "bearing_ring", "measurement_unit": "ring_measurement_unit"},
+        )
+    ]
 
 
 def test_ring_quality_check_alone_uses_the_insert_skill(planner, skills):

@@ -53,8 +53,11 @@ class StandInServices:
 
     def capture(self, req: CaptureRequest) -> SceneReply:
         self.log.append(("capture", req.include_image))
-        return SceneReply(scene=Scene(stamp=time.time(), objects=make_scene("cracker_box", "master_chef_can",
-                                                                            "potted_meat_can")))
+        return SceneReply(
+            scene=Scene(
+                stamp=time.time(), objects=make_scene("cracker_box", "master_chef_can", "potted_meat_can")
+            )
+        )
 
     def predict(self, req: PredictRequest) -> PredictReply:
         self.log.append(("predict", (req.skill, [f.name for f in req.frames])))
@@ -83,29 +86,42 @@ def bus_env(monkeypatch: pytest.MonkeyPatch) -> Iterator[tuple[Bus, StandInServi
 
 def test_agent_service_answers_say_and_drives_the_other_services(bus_env):
     bus, services, env, robot_id = bus_env
-    proc = subprocess.Popen([sys.executable, "-m", "shared.cli", "--robot-id", robot_id, "agent", "--skills",
-                             str(SKILLS_DIR)], cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                            text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "shared.cli", "--robot-id", robot_id, "agent", "--skills", str(SKILLS_DIR)],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     try:
         assert bus.wait_alive("agent", timeout=60), "agent service did not come up"
         reply = None
         deadline = time.time() + 20
         while reply is None:  # the token is up a moment before the queryable is routed
             try:
-                reply = bus.get(bus.keys.agent_say, SayRequest(text="pour the crackers into the coffee can"),
-                                SayReply, timeout=90)
+                reply = bus.get(
+                    bus.keys.agent_say,
+                    SayRequest(text="pour the crackers into the coffee can"),
+                    SayReply,
+                    timeout=90,
+                )
             except NoResponder:
                 if time.time() > deadline:
                     raise
                 time.sleep(0.2)
         assert [(c.name, c.arguments) for c in reply.tool_calls] == [
-            ("SkillGraspAndPour", {"object_to_grasp": "cracker_box", "target_container": "master_chef_can"})]
-        assert services.log == [("capture", False),
-                                ("predict", ("SkillGraspAndPour", ["cracker_box", "master_chef_can"])),
-                                ("execute", ("SkillGraspAndPour", 50, "agent"))]
+            ("SkillGraspAndPour", {"object_to_grasp": "cracker_box", "target_container": "master_chef_can"})
+        ]
+        assert services.log == [
+            ("capture", False),
+            ("predict", ("SkillGraspAndPour", ["cracker_box", "master_chef_can"])),
+            ("execute", ("SkillGraspAndPour", 50, "agent")),
+        ]
         services.log.clear()
-        dry = bus.get(bus.keys.agent_say, SayRequest(text="put the box on the spam", dry_run=True), SayReply,
-                      timeout=30)
+        dry = bus.get(
+            bus.keys.agent_say, SayRequest(text="put the box on the spam", dry_run=True), SayReply, timeout=30
+        )
         assert dry.ok and "dry run" in dry.executed[0]["status"]
         assert services.verbs() == ["capture", "predict"]  # never executed
         services.log.clear()
@@ -134,9 +150,26 @@ def test_agent_service_answers_say_and_drives_the_other_services(bus_env):
 
 def test_say_without_scene_asks_perception_and_dry_run_stops_before_motion(bus_env):
     bus, services, env, robot_id = bus_env
-    r = subprocess.run([sys.executable, "-m", "shared.cli", "--robot-id", robot_id, "say",
-                        "put the crackers on the small can", "--skills", str(SKILLS_DIR), "--dry-run", "--json"],
-                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "shared.cli",
+            "--robot-id",
+            robot_id,
+            "say",
+            "put the crackers on the small can",
+            "--skills",
+            str(SKILLS_DIR),
+            "--dry-run",
+            "--json",
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 0, r.stderr[-2000:]
     assert services.verbs() == ["capture", "predict"]
     assert services.log[1] == ("predict", ("SkillGraspAndPlace", ["cracker_box", "potted_meat_can"]))
@@ -145,9 +178,24 @@ def test_say_without_scene_asks_perception_and_dry_run_stops_before_motion(bus_e
 def test_say_reports_a_missing_perception_service(monkeypatch):
     port = str(free_port())
     env = {**os.environ, ENV_PORT: port, "PYTHONPATH": str(ROOT), "HF_HUB_OFFLINE": "1"}
-    r = subprocess.run([sys.executable, "-m", "shared.cli", "--robot-id", "t" + uuid.uuid4().hex[:8], "say",
-                        "put the box on the can", "--skills", str(SKILLS_DIR), "--json"],
-                       cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    r = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "shared.cli",
+            "--robot-id",
+            "t" + uuid.uuid4().hex[:8],
+            "say",
+            "put the box on the can",
+            "--skills",
+            str(SKILLS_DIR),
+            "--json",
+        ],
+        cwd=ROOT,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert r.returncode == 1
     assert "cannot see the table" in r.stdout and "perception/capture" in r.stdout
-
