@@ -289,7 +289,9 @@ class Robot:
             raise ExecutionRejected(rejection)
         ex_id = execution_id or uuid.uuid4().hex[:12]
         self._stream = None
-        self._execution = _Execution(ex_id, TrajectorySampler(full), self.driver.state().t, commander)
+        self._execution = _Execution(
+            ex_id, TrajectorySampler(full, dt=self.driver.dt), self.driver.state().t, commander
+        )
         self._set_mode("executing", f"execution {ex_id}")
         self.events.append(
             RobotEvent(

@@ -15,7 +15,7 @@ Cartesian impedance (thesis 4.1.3 uses 750 N/m on SARA)::
   velocity: without them the arm lags ``D v / K`` (≈ 60 mm at 0.2 m/s); with them a 0.5 m line at
   0.2 m/s tracks within a millimetre (see tests/robot/test_control.py).
 - Dry friction feed-forward ``f_c tanh(q̇_plan / 0.02)`` along the planned joint velocity
-  ``q̇_plan = J⁺ ẋ_d`` (the joints' 0.1 Nm friction alone costs ~1 mm of lag).
+  ``q̇_plan = J̄ ẋ_d`` (the joints' 0.1 Nm friction alone costs ~1 mm of lag).
 - Null space: joint posture spring (10 Nm/rad, damping 2√10 ≈ 6.3 Nms/rad) towards the home
   posture through the dynamically consistent projector, which keeps the elbow from wandering
   without disturbing the end-effector.
@@ -91,6 +91,7 @@ class CartesianImpedanceController:
     def __init__(self, gains: ImpedanceGains | None = None, posture: ArrayLike = HOME_Q) -> None:
         self.gains = gains or ImpedanceGains()
         self.posture = np.asarray(posture, dtype=np.float64).copy()
+        self._K = self.stiffness
 
     @property
     def stiffness(self) -> FloatArray:
@@ -103,9 +104,9 @@ class CartesianImpedanceController:
         J, M = dyn.jacobian, dyn.mass_matrix
         Minv_JT = np.linalg.solve(M, J.T)  # (7, 6)
         Lam = np.linalg.inv(J @ Minv_JT + 1e-6 * np.eye(6))
-        K = self.stiffness
+        K = self._K
         D = 2.0 * self.gains.damping_ratio * np.sqrt(K * np.clip(np.diag(Lam), 1e-6, None))
-        e = np.r_[target.position - dyn.ee_pos, orientation_error(target.rotation, dyn.ee_rot)]
+        e = np.concatenate([target.position - dyn.ee_pos, orientation_error(target.rotation, dyn.ee_rot)])
         twist = J @ dq
         if self.gains.feedforward:
             e_dot = target.velocity - twist
@@ -118,9 +119,10 @@ class CartesianImpedanceController:
         J_bar = Minv_JT @ Lam  # (7, 6) dynamically consistent generalised inverse
         tau_null = tau0 - J.T @ (J_bar.T @ tau0)
         tau = tau_task + tau_null + dyn.coriolis
-        if self.gains.feedforward:
-            # dry-friction feed-forward along the planned joint motion (smoothed sign)
-            dq_plan = np.linalg.lstsq(J, target.velocity, rcond=1e-4)[0]
+        if self.gains.feedforward and np.any(target.velocity):
+            # dry-friction feed-forward along the planned joint motion (smoothed sign);
+            # the dynamically consistent inverse maps the planned twist to joint velocities
+            dq_plan = J_bar @ target.velocity
             tau += dyn.coulomb_friction * np.tanh(dq_plan / FRICTION_SMOOTHING)
         return np.asarray(tau, dtype=np.float64)
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -43,6 +44,7 @@ class ArmState:
     dq: FloatArray  # (7,) rad/s
     tau: FloatArray  # (7,) Nm commanded (excluding gravity)
     ee_pose: FloatArray  # (7,) [x y z qx qy qz qw]
+    ee_rot: FloatArray  # (3, 3) rotation of the end-effector (same as ee_pose's quaternion)
     ee_twist: FloatArray  # (6,) [v, ω] m/s, rad/s
     gripper_width: float  # m between the fingers
     gripper_command: float  # commanded opening 0 (closed) .. 1 (open)
@@ -122,22 +124,31 @@ class MuJoCoDriver(RobotDriver):
         self._solimp_free = self.model.dof_solimp[self._dof].copy()
         self._ee_body = world.ee_body
         self._hand_body = world.ee_body
+        self._state_cache: tuple[tuple[Any, ...], ArmState] | None = None
 
     # -- RobotDriver ---------------------------------------------------------------------------
     def state(self) -> ArmState:
         d = self.data
+        key = (float(d.time), d.qpos.tobytes(), d.qvel.tobytes(), self._gripper, self._brakes)
+        if self._state_cache is not None and self._state_cache[0] == key:
+            s = self._state_cache[1]
+            s.tau = self._tau.copy()
+            return s
         J = self._jacobian(self.data)
-        return ArmState(
+        s = ArmState(
             t=float(d.time),
             q=self.world.q(),
             dq=self.world.dq(),
             tau=self._tau.copy(),
             ee_pose=self.world.ee_pose(),
+            ee_rot=d.site_xmat[self.world.ee_site].reshape(3, 3).copy(),
             ee_twist=J @ d.qvel[self._dof],
             gripper_width=self.world.gripper_width(),
             gripper_command=self._gripper,
             brakes=self._brakes,
         )
+        self._state_cache = (key, s)
+        return s
 
     def _jacobian(self, d: mujoco.MjData) -> FloatArray:
         mujoco.mj_jacSite(self.model, d, self._jp, self._jr, self.world.ee_site)
@@ -211,7 +222,9 @@ class MuJoCoDriver(RobotDriver):
         p_site = self.data.site_xpos[self.world.ee_site]
         p_com = self.data.xipos[self._hand_body]
         self.data.xfrc_applied[self._hand_body, :3] = f
-        self.data.xfrc_applied[self._hand_body, 3:] = tq + np.cross(p_site - p_com, f)
+        r = p_site - p_com
+        moment = np.array([r[1] * f[2] - r[2] * f[1], r[2] * f[0] - r[0] * f[2], r[0] * f[1] - r[1] * f[0]])
+        self.data.xfrc_applied[self._hand_body, 3:] = tq + moment
 
     def clear_hand_wrench(self) -> None:
         self.data.xfrc_applied[self._hand_body] = 0.0

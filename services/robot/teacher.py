@@ -278,7 +278,7 @@ class SimulatedTeacher:
         nf = float(np.linalg.norm(F))
         if nf > g.max_force:
             F *= g.max_force / nf
-        er = orientation_error(R_ref, quat_to_matrix(s.ee_pose[3:]))
+        er = orientation_error(R_ref, s.ee_rot)
         T = g.rot_stiffness * er + g.rot_damping * (w_ref - s.ee_twist[3:])
         nt = float(np.linalg.norm(T))
         if nt > g.max_torque:
@@ -308,6 +308,12 @@ class SimulatedTeacher:
             T = max(wp.duration * scale, 0.3)
             r0 = Rotation.from_quat(current[3:])
             rel = (r0.inv() * Rotation.from_quat(wp.pose[3:])).as_rotvec()
+            R0 = r0.as_matrix()
+            angle = float(np.linalg.norm(rel))
+            axis = rel / angle if angle > 1e-12 else np.array([0.0, 0.0, 1.0])
+            Kx = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+            Kx2 = Kx @ Kx
+            w_dir = R0 @ rel  # world-frame angular velocity direction × angle
             n = int(round(T / dt))
             for i in range(1, n + 1):
                 s = i / n
@@ -316,8 +322,9 @@ class SimulatedTeacher:
                 hump, hump_d = np.sin(np.pi * s), np.pi * np.cos(np.pi * s) / T
                 p_ref = current[:3] + b * (wp.pose[:3] - current[:3]) + hump * wp.bulge
                 v_ref = bd * (wp.pose[:3] - current[:3]) + hump_d * wp.bulge
-                R_ref = (r0 * Rotation.from_rotvec(b * rel)).as_matrix()
-                w_ref = r0.apply(rel) * bd
+                th = b * angle
+                R_ref = R0 @ (np.eye(3) + np.sin(th) * Kx + (1.0 - np.cos(th)) * Kx2)
+                w_ref = w_dir * bd
                 e, f = self._push(p_ref, v_ref, R_ref, w_ref)
                 errors.append(e)
                 peak = max(peak, f)
@@ -330,7 +337,7 @@ class SimulatedTeacher:
                     self.robot.step()
                     waited += dt
                     st = self.robot.driver.state()
-                    ang = np.linalg.norm(orientation_error(target_R, quat_to_matrix(st.ee_pose[3:])))
+                    ang = np.linalg.norm(orientation_error(target_R, st.ee_rot))
                     if e < 0.003 and ang < np.deg2rad(2.0) and np.linalg.norm(st.ee_twist[:3]) < 0.01:
                         break
                 else:

@@ -88,25 +88,41 @@ class Trajectory:
 
 
 class TrajectorySampler:
-    """Smooth reference (pose, twist, its rate, gripper) at any time of a :class:`Trajectory`."""
+    """Smooth reference (pose, twist, its rate, gripper) at any time of a :class:`Trajectory`.
 
-    def __init__(self, traj: Trajectory) -> None:
+    With ``dt`` the reference is tabulated once on that grid (the control period), so each
+    control cycle is a table look-up instead of two spline evaluations.
+    """
+
+    def __init__(self, traj: Trajectory, dt: float | None = None) -> None:
         self.traj = traj
+        self._table: tuple[float, FloatArray, FloatArray, FloatArray, FloatArray] | None = None
         self._pos = CubicSpline(traj.t, traj.poses[:, :3], bc_type="clamped", axis=0)
         rots = Rotation.from_quat(traj.poses[:, 3:])
-        # keep successive quaternions in one hemisphere so the spline takes the short way
-        self._rot = RotationSpline(traj.t, rots) if len(traj.t) >= 2 else None
+        self._rot = RotationSpline(traj.t, rots)  # relative rotations: quaternion signs do not matter
         self._vel = self._pos.derivative(1)
         self._acc = self._pos.derivative(2)
+        if dt is not None:
+            ts = np.arange(0.0, self.duration + 0.5 * dt, dt)
+            vel = np.hstack([self._vel(ts), self._rot(ts, 1)])
+            acc = np.hstack([self._acc(ts), self._rot(ts, 2)])
+            vel[0] = vel[-1] = 0.0
+            acc[0] = acc[-1] = 0.0
+            self._table = (dt, self._pos(ts), self._rot(ts).as_matrix(), vel, acc)
 
     @property
     def duration(self) -> float:
         return self.traj.duration
 
     def target(self, t: float) -> CartesianTarget:
+        if self._table is not None:
+            dt, pos, rot, vel, acc = self._table
+            i = min(max(int(round(t / dt)), 0), len(pos) - 1)
+            if t >= self.duration:
+                return CartesianTarget(position=pos[-1], rotation=rot[-1])
+            return CartesianTarget(position=pos[i], rotation=rot[i], velocity=vel[i], acceleration=acc[i])
         tc = float(np.clip(t, 0.0, self.duration))
         p = self._pos(tc)
-        assert self._rot is not None
         R = self._rot(tc).as_matrix()
         if t >= self.duration or t <= 0.0:
             v = np.zeros(6)
@@ -132,7 +148,6 @@ class TrajectorySampler:
     def angular(self, dt: float) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Rotations (n, 4 quats), angular velocity (n, 3) and acceleration (n, 3) every ``dt``."""
         ts = np.arange(0.0, self.duration + 1e-9, dt)
-        assert self._rot is not None
         return self._rot(ts).as_quat(), self._rot(ts, 1), self._rot(ts, 2)
 
 

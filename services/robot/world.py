@@ -476,8 +476,11 @@ class World:
 
     def ee_pose(self) -> FloatArray:
         d = self.data
-        R = d.site_xmat[self.ee_site].reshape(3, 3)
-        return np.concatenate([d.site_xpos[self.ee_site], matrix_to_quat(R)])
+        q = np.empty(4)
+        mujoco.mju_mat2Quat(q, d.site_xmat[self.ee_site])
+        if q[0] < 0:
+            q = -q
+        return np.array([*d.site_xpos[self.ee_site], q[1], q[2], q[3], q[0]])
 
     def settle(self, seconds: float, hold_q: ArrayLike | None = None) -> None:
         """Step physics with a stiff joint PD holding the arm (at ``hold_q`` or where it is)."""
