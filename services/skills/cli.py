@@ -127,6 +127,12 @@ def register(subparsers: Any) -> None:
     cc.set_defaults(func=_check_compat)
 
     sv = sub.add_parser("serve", parents=[common], help="run the skills service on the bus")
+    sv.add_argument(
+        "--recordings",
+        metavar="DIR",
+        default=None,
+        help="where train requests naming episode ids look (default: $SKILLWEAVE_RECORDINGS or ./recordings)",
+    )
     sv.set_defaults(func=_serve)
 
 
