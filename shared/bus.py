@@ -145,6 +145,9 @@ def make_zenoh_config(
     conf.insert_json5("connect/timeout_ms", "0")
     conf.insert_json5("scouting/multicast/enabled", "false")
     conf.insert_json5("scouting/gossip/enabled", "true")
+    # open() waits this long for scouting when it has no connection; the first process has
+    # nobody to find (joiners connect to the well-known port inside open() either way)
+    conf.insert_json5("scouting/delay", "0")
     return conf
 
 
