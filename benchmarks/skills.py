@@ -34,7 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import numpy as np  # noqa: E402
 
 from services.skills.synthetic import make_skill_demos, random_object_pose  # noqa: E402
-from services.skills.tpkmp import TPKMP, Demonstration, fuse_in_base, frame_maps  # noqa: E402
+from services.skills.tpkmp import TPKMP, Demonstration, frame_maps, fuse_in_base  # noqa: E402
 from shared.geometry import matrix_to_pose  # noqa: E402
 
 

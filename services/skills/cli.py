@@ -220,7 +220,8 @@ def _predict(args: argparse.Namespace) -> int:
             f"{', '.join(f'{f}={n}' for f, n in zip(skill.schema.object_order, names, strict=False))}"
         )
         print(
-            f"  start [{p0[0]:.3f}, {p0[1]:.3f}, {p0[2]:.3f}]  end [{p1[0]:.3f}, {p1[1]:.3f}, {p1[2]:.3f}] m; "
+            f"  start [{p0[0]:.3f}, {p0[1]:.3f}, {p0[2]:.3f}]  "
+            f"end [{p1[0]:.3f}, {p1[1]:.3f}, {p1[2]:.3f}] m; "
             f"gripper {pred.gripper.min():.2f}..{pred.gripper.max():.2f}"
         )
     return 0

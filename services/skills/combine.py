@@ -18,8 +18,9 @@ retrained on the manipulated database.
 Compatibility (beyond the thesis, its future work 8.5) is measured from the frames' own
 predicted variances: a frame *owns* a time step when its variance is lower than every
 other frame's by a factor of at least ``ratio`` (and by more than ``tau``) in every pose
-output, and two frames *conflict* where both are confident and neither dominates. Gripper opening is reported but not used: it is the same data in every frame, so
-frames of one skill are always equally sure of it.
+output, and two frames *conflict* where both are confident and neither dominates.
+Gripper opening is reported but not used: it is the same data in every frame, so frames of
+one skill are always equally sure of it.
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ from .kmp import KMP
 from .tpkmp import GRIPPER, OUTPUT_LABELS, FrameModel, shrink_covariances
 
 FloatArray = NDArray[np.float64]
+IntArray = NDArray[np.int64]
 
 POSE_DIMS = tuple(range(GRIPPER))  # 0..8: position and 6D rotation
 
@@ -206,8 +208,8 @@ def _intervals(mask: NDArray[np.bool_], s: FloatArray) -> list[tuple[float, floa
     return out
 
 
-def owners(var: FloatArray, ratio: float, tau: float) -> FloatArray:
-    """Owning frame per time step from variances (P, N, D): the one below all others by ``ratio`` and ``tau``."""
+def owners(var: FloatArray, ratio: float, tau: float) -> IntArray:
+    """Owning frame per time step from variances (P, N, D): below all others by ``ratio`` and ``tau``."""
     P, N, _ = var.shape
     own = np.full(N, -1, dtype=np.int64)
     if P == 1:
@@ -222,7 +224,7 @@ def owners(var: FloatArray, ratio: float, tau: float) -> FloatArray:
     return own
 
 
-def _ordered_runs(own: FloatArray, frames: Sequence[int]) -> bool:
+def _ordered_runs(own: IntArray, frames: Sequence[int]) -> bool:
     """Owned steps (ignoring unowned) read frames[0]…, frames[1]… in order, each present."""
     seq = [int(x) for x in own if x >= 0]
     runs: list[int] = []
@@ -315,13 +317,13 @@ def analyze_compatibility(
         raise SkillError(f"{len(labels)} labels for {P} frames")
     N = int(n_points or max(f.kmp.n_points_ for f in frames))
     s = np.linspace(0.0, 1.0, N)
-    var_all = np.stack([np.einsum("nii->ni", f.kmp.predict(s)[1]) for f in frames])  # (P, N, 10)
+    var_all = np.stack([np.einsum("nii->ni", f.kmp.predict(s)[1]) for f in frames])  # type: ignore[arg-type]
     var = var_all[:, :, list(POSE_DIMS)]
     conf = confident_mask(var)
 
     own = owners(var, ratio, tau)
     clash = conflicts(var, conf, ratio)  # (N, 9)
-    clash_any = clash.any(axis=1)
+    clash_any = np.asarray(clash.any(axis=1), dtype=bool)
     regions = region_bounds(N, P)
 
     def index_of(x: float) -> int:

@@ -30,7 +30,7 @@ def cholesky_with_jitter(cov: FloatArray, floor: float) -> FloatArray:
     jitter = 0.0
     for _ in range(8):
         try:
-            return np.linalg.cholesky(cov + jitter * np.eye(cov.shape[0]))
+            return np.asarray(np.linalg.cholesky(cov + jitter * np.eye(cov.shape[0])), dtype=np.float64)
         except np.linalg.LinAlgError:
             jitter = floor if jitter == 0.0 else jitter * 10.0
     raise SkillError("a mixture component's covariance is not positive definite even with jitter")
@@ -47,7 +47,7 @@ def logsumexp(a: FloatArray, axis: int = -1, keepdims: bool = False) -> FloatArr
 def batched_cholesky(covs: FloatArray, floor: float) -> FloatArray:
     """Lower Cholesky factors of a stack of covariances; a failing one is retried with jitter."""
     try:
-        return np.linalg.cholesky(covs)
+        return np.asarray(np.linalg.cholesky(covs), dtype=np.float64)
     except np.linalg.LinAlgError:
         return np.stack([cholesky_with_jitter(c, floor) for c in covs])
 
@@ -259,9 +259,9 @@ def _kmeans_labels(X: FloatArray, k: int, seed: int, n_iter: int = 50) -> NDArra
                 centres[i] = members.mean(axis=0)
     # every component must own at least one sample: give empty ones the farthest points
     counts = np.bincount(labels, minlength=k)
-    for i in np.flatnonzero(counts == 0):
+    for empty in np.flatnonzero(counts == 0):
         dist = np.min(np.sum((Z[:, None, :] - centres[None]) ** 2, axis=2), axis=1)
         j = int(np.argmax(dist))
-        labels[j] = i
-        centres[i] = Z[j]
+        labels[j] = empty
+        centres[empty] = Z[j]
     return labels

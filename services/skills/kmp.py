@@ -19,7 +19,7 @@ predictions at the reference inputs are computed once at training time and cache
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 import scipy.linalg
@@ -91,6 +91,7 @@ class KMP:
         self.lam = lam
         self.lam_c = lam_c
         self.jitter = jitter
+        self._linv_c: FloatArray | None = None
 
     # -- helpers --------------------------------------------------------------------------
     @property
@@ -133,13 +134,14 @@ class KMP:
 
     def _inverse_factor(self) -> FloatArray:
         """``L_c⁻¹`` for the covariance term, computed on first use after loading."""
-        if getattr(self, "_linv_c", None) is None:
+        linv_c = getattr(self, "_linv_c", None)
+        if linv_c is None:
             L = self._factor(self.lam_c_)
-            linv, info = scipy.linalg.lapack.dtrtri(L, lower=1)
+            linv, info = scipy.linalg.lapack.dtrtri(L, lower=1, overwrite_c=1)
             if info != 0:
                 raise NumericalError(f"triangular inverse failed (LAPACK info {info})")
-            self._linv_c = np.asarray(linv)
-        return self._linv_c
+            linv_c = self._linv_c = np.asarray(linv)
+        return linv_c
 
     # -- training -------------------------------------------------------------------------
     def fit(self, s: ArrayLike, mu: ArrayLike, sigma: ArrayLike) -> KMP:
@@ -303,7 +305,7 @@ class KMP:
             if code not in KERNEL_NAMES or hyper.shape != (6,):
                 raise SkillError(f"unknown kernel code {code}")
             kmp = cls(
-                KERNEL_NAMES[code],
+                cast(KernelName, KERNEL_NAMES[code]),
                 float(hyper[2]),
                 float(hyper[3]),
                 float(hyper[0]),

@@ -279,7 +279,7 @@ class SkillLibrary:
 
     def list(self) -> list[dict[str, Any]]:
         """Summaries (name, schema, n_frames, combined_from, created) without loading models."""
-        out = []
+        out: list[dict[str, Any]] = []
         for name in self.names():
             d = self.path / name
             try:
@@ -366,7 +366,8 @@ class SkillLibrary:
         tmp.mkdir()
         try:
             buf = io.BytesIO()
-            np.savez(buf, **model_to_arrays(skill.model))
+            savez: Any = np.savez
+            savez(buf, **model_to_arrays(skill.model))
             raw = buf.getvalue()
             (tmp / "model.npz").write_bytes(raw)
             (tmp / "schema.yaml").write_text(skill.schema.to_yaml(), encoding="utf-8")
@@ -467,7 +468,7 @@ def _camel_stem(name: str) -> str:
 
 
 def combined_name(sources: Sequence[tuple[str, str]]) -> str:
-    stems = []
+    stems: list[str] = []
     for skill, _ in sources:
         st = _camel_stem(skill)
         if not stems or stems[-1] != st:
@@ -611,7 +612,7 @@ def _resolve_sources(lib: SkillLibrary, sources: Sequence[tuple[str, str]]) -> l
 
 def _source_frames(resolved: Sequence[tuple[Skill, str, int]]) -> tuple[list[FrameModel], list[str]]:
     frames, labels = [], []
-    for skill, fld, idx in resolved:
+    for skill, _field, idx in resolved:
         fm = skill.model.frames_[idx]
         canon = f"self.{skill.schema.fields[idx].name}"
         frames.append(
@@ -628,7 +629,10 @@ def check_compatibility(
     sources: Sequence[tuple[str, str]],
     **kwargs: Any,
 ) -> CompatibilityReport:
-    """Compatibility of frames taken from skills, in order: ``[("SkillA", "self.x"), ("SkillB", "self.y")]``."""
+    """Compatibility of frames taken from skills, in order ``[("SkillA", "self.x"), ("SkillB", "self.y")]``.
+
+    ``kwargs`` go to :func:`~services.skills.combine.analyze_compatibility` (ratio, tau, max_conflict).
+    """
     lib = _as_library(library)
     frames, labels = _source_frames(_resolve_sources(lib, sources))
     return analyze_compatibility(frames, labels, **kwargs)

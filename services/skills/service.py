@@ -185,7 +185,7 @@ class SkillsService:
             with self._write_lock:
                 skill, report = combine_skills(
                     self.library,
-                    [tuple(s) for s in req.sources],
+                    [(str(s[0]), str(s[1])) for s in req.sources],
                     name=req.name,
                     manipulate=req.manipulate,
                     schema=schema,
@@ -208,7 +208,7 @@ class SkillsService:
 
     def _check_compat(self, req: CompatRequest) -> Reply:
         try:
-            report = check_compatibility(self.library, [tuple(s) for s in req.sources])
+            report = check_compatibility(self.library, [(str(s[0]), str(s[1])) for s in req.sources])
         except (SkillError, SchemaError) as exc:
             return DataReply(ok=False, error=str(exc))
         return DataReply(data=report.to_dict())

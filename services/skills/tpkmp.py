@@ -504,6 +504,7 @@ class TPKMP:
         means, covs = [], []
         for f in self.frames_:
             m, c = f.kmp.predict(s_arr)
+            assert c is not None
             means.append(m)
             covs.append(c)
         return s_arr, np.stack(means), np.stack(covs)
