@@ -70,7 +70,7 @@ class Agent:
         self.backend = backend
         self.registry = registry
         self.port = port
-        self.compat = compat if compat is not None else (port.check_compat if port is not None else None)
+        self.compat = compat if compat is not None else (_port_compat(port) if port is not None else None)
         self.schema_generator = schema_generator or SchemaGenerator()
         self.max_attempts = max_attempts
         self.confirm = confirm
@@ -319,6 +319,19 @@ class Agent:
                 self.events(kind, payload)
             except Exception:  # noqa: BLE001 - the event log must never break a conversation
                 log.exception("event sink failed for %s", kind)
+
+
+def _port_compat(port: RobotPort) -> CompatCheck:
+    """The skill engine's compatibility check; an engine that cannot analyse the frames rejects them."""
+
+    def check(sources: list[tuple[str, str]]) -> dict[str, Any]:
+        try:
+            return port.check_compat(sources)
+        except PortError as exc:
+            reasons = [f"the skill engine says: {exc}"]
+            return {"verdict": "incompatible", "compatible": False, "reasons": reasons}
+
+    return check
 
 
 def _outcome_of(valid: list[tuple[RawToolCall, ValidatedCall]]) -> str:

@@ -18,7 +18,7 @@ import threading
 from collections.abc import Iterator
 from typing import Any
 
-from services.skills.schema import SchemaError, parse_schema
+from services.skills.schema import SchemaError, validate_schema
 from shared.messages import (
     AgentMessage,
     CaptureRequest,
@@ -107,14 +107,18 @@ class BusPort:
         return {"status": "holding, ready"}
 
     def combine(self, sources: list[tuple[str, str]], name: str, schema_yaml: str) -> dict[str, Any]:
-        reply = self._get(
-            self.keys.skills_combine,
-            CombineRequest(sources=sources, name=name, schema_yaml=schema_yaml),
-            Reply,
-        )
-        out: dict[str, Any] = {"status": "combined"}
-        if isinstance(reply, DataReply):
-            out.update({k: v for k, v in reply.data.items() if k in ("name", "schema_yaml", "verdict")})
+        req = CombineRequest(sources=sources, name=name, schema_yaml=schema_yaml)
+        reply = self._get(self.keys.skills_combine, req, DataReply)
+        out: dict[str, Any] = {
+            "status": "combined",
+            "name": reply.data.get("name", name),
+            "manipulated": reply.data.get("manipulated"),
+        }
+        if isinstance(reply.data.get("schema"), dict):
+            try:
+                out["schema_yaml"] = validate_schema(reply.data["schema"]).to_yaml()
+            except SchemaError as exc:
+                log.warning("the skill engine's combined schema is invalid: %s", exc)
         return out
 
     def check_compat(self, sources: list[tuple[str, str]]) -> dict[str, Any]:
@@ -126,9 +130,7 @@ class BusPort:
         out = {}
         for info in reply.skills:
             try:
-                import yaml
-
-                schema = parse_schema(yaml.safe_dump(info.schema_))
+                schema = validate_schema(info.schema_)
             except SchemaError as exc:
                 log.warning("skill %s has an invalid schema: %s", info.name, exc)
                 continue
