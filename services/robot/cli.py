@@ -114,7 +114,7 @@ def cmd_teach(args: argparse.Namespace) -> int:
     import time
 
     from services.robot.service import RobotService
-    from shared.bus import Bus, BusError
+    from shared.bus import Bus
     from shared.messages import DemonstrationRecorded, EpisodeStopped, TeachRequest
 
     if not 1 <= args.demos <= 20:
@@ -172,13 +172,9 @@ def cmd_teach(args: argparse.Namespace) -> int:
             bus.subscribe(bus.keys.event("EpisodeStopped"), EpisodeStopped, on_stop)
             time.sleep(0.3)  # let the subscriptions reach the robot before it starts
             t0 = time.monotonic()
-            try:
-                bus.get(
-                    bus.keys.robot_teach,
-                    TeachRequest(verb="run", task=args.task, demos=args.demos, seed=args.seed),
-                )
-            except BusError as exc:
-                print(f"error: {exc}", file=sys.stderr)
+            bus.wait_alive("robot", timeout=3.0)
+            req = TeachRequest(verb="run", task=args.task, demos=args.demos, seed=args.seed)
+            if _ask(bus, bus.keys.robot_teach, req) is None:
                 return 1
             print(
                 f"teach: {args.demos} demonstration(s) of {args.task} (seed {args.seed}) running", flush=True
@@ -206,12 +202,34 @@ def cmd_teach(args: argparse.Namespace) -> int:
 
 
 def _verb(args: argparse.Namespace, key_attr: str, request: Any, reply_type: Any = None) -> Any:
-    from shared.bus import Bus, BusError
+    """Ask the robot service; a fresh session first waits (≤ 3 s) until it sees the robot."""
+    with _connected(args) as bus:
+        return _ask(bus, getattr(bus.keys, key_attr), request, reply_type)
+
+
+def _connected(args: argparse.Namespace) -> Any:
+    from shared.bus import Bus
+
+    bus = Bus.from_args("cli", args)
+    bus.wait_alive("robot", timeout=3.0)
+    return bus
+
+
+def _ask(bus: Any, key: str, request: Any, reply_type: Any = None, patience: float = 3.0) -> Any:
+    import time
+
+    from shared.bus import BusError, NoResponder
     from shared.messages import Reply
 
-    with Bus.from_args("cli", args) as bus:
+    deadline = time.monotonic() + patience
+    while True:
         try:
-            return bus.get(getattr(bus.keys, key_attr), request, reply_type or Reply)
+            return bus.get(key, request, reply_type or Reply)
+        except NoResponder as exc:  # routes to the queryable may still be forming
+            if time.monotonic() > deadline:
+                print(f"error: {exc} (is `skillweave robot` running?)", file=sys.stderr)
+                return None
+            time.sleep(0.1)
         except BusError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return None
@@ -305,7 +323,6 @@ def load_trajectory_file(path: str) -> dict[str, Any]:
 def cmd_execute(args: argparse.Namespace) -> int:
     import threading
 
-    from shared.bus import Bus, BusError
     from shared.messages import ExecuteReply, ExecuteRequest, ExecutionAborted, ExecutionFinished, Trajectory
 
     try:
@@ -315,7 +332,7 @@ def cmd_execute(args: argparse.Namespace) -> int:
         return 2
     done = threading.Event()
     result: list[str] = []
-    with Bus.from_args("cli", args) as bus:
+    with _connected(args) as bus:
         req = ExecuteRequest(trajectory=tr, commander="cli")
 
         def fin(ev: ExecutionFinished) -> None:
@@ -330,10 +347,8 @@ def cmd_execute(args: argparse.Namespace) -> int:
 
         bus.subscribe(bus.keys.event("ExecutionFinished"), ExecutionFinished, fin)
         bus.subscribe(bus.keys.event("ExecutionAborted"), ExecutionAborted, abort)
-        try:
-            reply = bus.get(bus.keys.robot_execute, req, ExecuteReply)
-        except BusError as exc:
-            print(f"rejected: {exc}", file=sys.stderr)
+        reply = _ask(bus, bus.keys.robot_execute, req, ExecuteReply)
+        if reply is None:
             return 1
         print(f"executing {reply.execution_id}")
         if args.wait:
