@@ -126,6 +126,19 @@ def register(subparsers: Any) -> None:
     cc.add_argument("--json", action="store_true")
     cc.set_defaults(func=_check_compat)
 
+    sy = sub.add_parser(
+        "synth",
+        help="write scripted demonstrations (DEMOS.json) and a novel scene (FRAMES.json)",
+        description="Scripted demonstrations with known frame-relative key poses, for trying "
+        "the engine without a robot (services/skills/synthetic.py).",
+    )
+    sy.add_argument("skill", choices=("grasp_and_place", "grasp_and_pour", "insert"))
+    sy.add_argument("--demos", type=int, default=4, help="number of demonstrations (4)")
+    sy.add_argument("--seed", type=int, default=0)
+    sy.add_argument("--out", default="demos.json", help="DEMOS.json to write")
+    sy.add_argument("--frames-out", default=None, help="also write FRAMES.json for a new random scene")
+    sy.set_defaults(func=_synth)
+
     sv = sub.add_parser("serve", parents=[common], help="run the skills service on the bus")
     sv.add_argument(
         "--recordings",
@@ -352,6 +365,30 @@ def _check_compat(args: argparse.Namespace) -> int:
         print(json.dumps(report.to_dict()))
     else:
         _print_report(report.to_dict())
+    return 0
+
+
+def _synth(args: argparse.Namespace) -> int:
+    from pathlib import Path
+
+    import numpy as np
+
+    from shared.geometry import matrix_to_pose
+
+    from .demos import demos_to_data
+    from .synthetic import make_skill_demos
+
+    demos, _ = make_skill_demos(args.skill, args.demos, seed=args.seed)
+    Path(args.out).write_text(json.dumps(demos_to_data(demos)))
+    print(f"wrote {len(demos)} {args.skill} demonstration(s) to {args.out}")
+    if args.frames_out:
+        _, scenes = make_skill_demos(args.skill, 1, seed=args.seed + 1000)
+        frames = [
+            {"name": n, "pose": np.round(matrix_to_pose(F), 6).tolist()}
+            for n, F in zip(demos[0].frame_names, scenes[0], strict=True)
+        ]
+        Path(args.frames_out).write_text(json.dumps({"frames": frames}, indent=1))
+        print(f"wrote a new scene with {len(frames)} frame(s) to {args.frames_out}")
     return 0
 
 
