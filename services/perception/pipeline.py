@@ -92,7 +92,10 @@ class ScenePerceiver:
     def candidates(self, cluster: Cluster) -> list[ObjectModel]:
         """Models whose height and colour are compatible with the cluster."""
         h = cluster.height
-        chroma = chromaticity(np.median(cluster.colors, axis=0))
+        # colour of the top: it belongs to the tallest thing, whose height is being matched
+        # (a cluster of two touching objects has a mixed colour overall)
+        top = cluster.points[:, 2] > h - 0.015
+        chroma = chromaticity(np.median(cluster.colors[top] if top.sum() >= 5 else cluster.colors, axis=0))
         out = []
         for m in self.library:
             if not (m.height - self.height_below <= h <= m.height + self.height_above):
@@ -118,7 +121,8 @@ class ScenePerceiver:
             # out into empty space is wrong, the more so the less of the object is seen
             conf *= max(0.0, 1.0 - 3.0 * vis.violation / max(vis.support, 0.3))
             conf *= 0.6 + 0.4 * min(1.0, vis.support / 0.6)
-        chroma = chromaticity(np.median(cluster.colors, axis=0))
+        own = cluster.colors[fit.explained] if fit.explained.sum() >= 5 else cluster.colors
+        chroma = chromaticity(np.median(own, axis=0))
         dc = float(np.linalg.norm(chroma - chromaticity(fit.model.color)))
         conf *= max(0.0, 1.0 - (dc / self.color_tolerance) ** 2 * 0.3)
         if not fit.upright:
@@ -198,14 +202,23 @@ class ScenePerceiver:
         n_left = int((~fit.explained).sum())
         min_pts = self.segmenter.min_cluster_points
         if depth < self.max_split_depth and n_left >= max(min_pts, 0.12 * len(cl.points)):
-            # more than one thing in this cluster: keep what the model explains, explain the rest
+            # more than one thing in this cluster? keep what the model explains, explain the rest
+            rest_pts, rest_cols = cl.points[~fit.explained], cl.colors[~fit.explained]
+            sub_fits: list[tuple[PoseFit, Cluster, float]] = []
+            sub_unknown: list[Cluster] = []
+            for sub in self._recluster(rest_pts, rest_cols):
+                self._explain(sub, view, sub_fits, sub_unknown, depth + 1)
+            if not any(c >= self.confidence_threshold for _, _, c in sub_fits):
+                # the rest is no known object: rather than a model squeezed into part of an
+                # unknown thing, the whole cluster is reported as unknown (never a wrong name)
+                unknown.append(cl)
+                return
             mine = Cluster(cl.points[fit.explained], cl.colors[fit.explained])
             if len(mine.points) >= min_pts:
-                refit = self.estimator.fit(fit.model, mine.points, view, seed_points=mine.top())
+                refit = self.estimator.fit(fit.model, mine.points, view, init=fit.transform)
                 fits.append((refit, mine, self.confidence(refit, mine)))
-            rest_pts, rest_cols = cl.points[~fit.explained], cl.colors[~fit.explained]
-            for sub in self._recluster(rest_pts, rest_cols):
-                self._explain(sub, view, fits, unknown, depth + 1)
+            fits.extend(sub_fits)
+            unknown.extend(sub_unknown)
             return
         fits.append((fit, cl, conf))
 
