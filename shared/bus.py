@@ -299,6 +299,8 @@ class Bus:
         self._started = time.time()
         conf = make_zenoh_config(config_file, mode=mode, listen=listen, connect=connect)
         self.session = zenoh.open(conf)
+        self._opened = time.monotonic()
+        self._settle()
         alive_key = self.keys.alive(service)
         self._token = self.session.liveliness().declare_token(alive_key) if liveliness else None
         self._status_stop = threading.Event()
@@ -308,6 +310,29 @@ class Bus:
                 target=self._status_loop, args=(status_period,), name="bus-status", daemon=True
             )
             self._status_thread.start()
+
+    #: A session younger than this retries a get that found nobody (the mesh may still be forming).
+    YOUNG_SECONDS = 0.5
+
+    def _settle(self, quiet: float = 0.05, limit: float = 1.0) -> None:
+        """Wait until the set of connected peers has been stable for ``quiet`` seconds (at most ``limit``).
+
+        open() returns once connected to the well-known port; gossip then connects this
+        process to every other peer (measured: ~25 ms for 5 peers). A command that asks
+        something right after opening would otherwise miss the peers not yet connected.
+        """
+        start = last_change = time.monotonic()
+        try:
+            count = len(list(self.session.info.peers_zid()))
+        except Exception:  # noqa: BLE001 - client mode / no info: nothing to wait for
+            return
+        while time.monotonic() - start < limit:
+            time.sleep(0.005)
+            n = len(list(self.session.info.peers_zid()))
+            if n != count:
+                count, last_change = n, time.monotonic()
+            elif time.monotonic() - last_change >= quiet:
+                return
 
     @classmethod
     def from_args(cls, service: str, args: Any, **kwargs: Any) -> Bus:
@@ -493,12 +518,17 @@ class Bus:
         if payload is not None:
             kwargs["payload"] = payload
             kwargs["encoding"] = zenoh.Encoding(codec.ENCODING)
-        replies = self.session.get(key, **kwargs)
         first: zenoh.Reply | None = None
-        for r in replies:
-            first = r
-            break
-        elapsed = time.monotonic() - t0
+        while True:
+            for r in self.session.get(key, **kwargs):
+                first = r
+                break
+            elapsed = time.monotonic() - t0
+            young = time.monotonic() - self._opened < self.YOUNG_SECONDS
+            if first is not None or not young or elapsed + 0.05 >= timeout:
+                break
+            time.sleep(0.05)  # nobody yet, but this session is new: the mesh may still be forming
+            kwargs["timeout"] = max(0.01, float(timeout) - (time.monotonic() - t0))
         if first is None:
             if elapsed < timeout * 0.9:
                 raise NoResponder(f"nobody answers {key} (no queryable replied after {elapsed:.2f} s)")

@@ -89,6 +89,7 @@ class Supervisor:
     def start(self, name: str, argv: list[str]) -> Child:
         cmd = [sys.executable, "-u", "-m", "shared.cli", *self.global_args, *argv]
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        env.setdefault("MUJOCO_GL", "egl")  # no display here: MuJoCo renders offscreen
         proc = subprocess.Popen(
             cmd,
             stdout=subprocess.PIPE,

@@ -174,3 +174,23 @@ def test_in_process_subscriber_callback_errors_are_reported(robot_id: str) -> No
         assert [e.kind for e in errors] == ["handler", "handler"]
         assert "callback bug" in errors[0].error
         assert bus.counters.handler_errors == 2
+
+
+def test_a_fresh_session_reaches_a_peer_that_does_not_hold_the_well_known_port(robot_id: str) -> None:
+    """What a one-shot command does: open, ask at once. The server is reachable only via gossip."""
+    holder = spawn("subscriber", robot_id, "1")  # first process: takes the well-known port
+    wait_line(holder, "ready")
+    server = spawn("server", robot_id)
+    wait_line(server, "ready")
+    time.sleep(0.5)
+    try:
+        for _ in range(3):
+            with Bus("cli", robot_id, status_period=None) as bus:
+                t0 = time.monotonic()
+                assert bus.get(bus.keys.robot_mode, ModeRequest(mode="hold"), Reply, timeout=5.0).ok
+                assert time.monotonic() - t0 < 1.0
+                assert {"robot", "agent"} <= bus.alive_services()
+    finally:
+        for p in (holder, server):
+            p.kill()
+            p.wait()
