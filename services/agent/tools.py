@@ -73,9 +73,6 @@ STATIC_TOOLS: dict[str, type[StaticTool]] = {
     t.__name__: t for t in (NoToolsAvailable, TellUserAMessage, StartRobot, StopRobot, CombineSkills)
 }
 
-#: Static tools that move the robot or change the library (``--confirm`` asks before these).
-MOTION_STATIC = frozenset({"StartRobot", "CombineSkills"})
-
 
 class SkillToolBase(BaseModel):
     """Base of every generated skill tool."""

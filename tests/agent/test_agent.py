@@ -205,3 +205,16 @@ def test_second_attempt_fixes_the_call(skills):
     assert res.attempts == 2 and res.outcome == "motion"
     assert "not valid JSON" in res.rejected[0]
     assert port.verbs()[-1] == "execute"
+
+
+def test_a_skill_question_is_answered_in_the_next_turn(planner, skills):
+    port = MemoryPort(make_scene("cracker_box", "master_chef_can", "bowl"))
+    agent = offline_agent(planner, skills, port)
+    first = agent.say("move the box to the bowl")
+    assert first.outcome == "clarification"
+    assert "grasp and place" in first.messages[0] and "grasp and pour" in first.messages[0]
+    second = agent.say("pour it")
+    assert [(c.name, c.arguments) for c in second.tool_calls] == [
+        ("SkillGraspAndPour", {"object_to_grasp": "cracker_box", "target_container": "bowl"})
+    ]
+    assert port.verbs().count("execute") == 1
