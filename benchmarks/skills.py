@@ -11,7 +11,9 @@ N = 150, 500, 1000 for P = 2.
   product of Gaussians alone (no pose conversion).
 
 Each figure is the median of repeated runs (train: 3–5, predict: 200), wall clock, on
-whatever else the machine is doing; the last line is one JSON object.
+whatever else the machine is doing (``min s`` is the fastest training run, ``cpu s`` this
+process's CPU time over all its threads: both less sensitive to other load); the last line
+is one JSON object.
 
     .venv/bin/python benchmarks/skills.py [--quick]   # --quick skips N = 1000
 """
@@ -47,6 +49,17 @@ def timed(fn: Callable[[], Any], repeat: int) -> tuple[float, Any]:
     return statistics.median(times), out
 
 
+def cpu_timed(fn: Callable[[], Any], repeat: int) -> tuple[float, float, float, Any]:
+    """Median wall, minimum wall and median CPU seconds of this process (all threads)."""
+    wall, cpu, out = [], [], None
+    for _ in range(repeat):
+        t0, c0 = time.perf_counter(), time.process_time()
+        out = fn()
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    return statistics.median(wall), min(wall), statistics.median(cpu), out
+
+
 def demos_with_frames(n_demos: int, duration: float, n_frames: int, seed: int) -> list[Demonstration]:
     demos, _ = make_skill_demos("grasp_and_place", n_demos, seed=seed, duration=duration)
     rng = np.random.default_rng(seed + 100)
@@ -73,7 +86,7 @@ def bench(
     n_demos: int, duration: float, n_frames: int, n_points: int, train_repeat: int, predict_repeat: int
 ) -> dict[str, Any]:
     demos = demos_with_frames(n_demos, duration, n_frames, seed=n_demos * 10 + n_frames)
-    t_train, model = timed(lambda: TPKMP(n_points=n_points).fit(demos), train_repeat)
+    t_train, t_min, c_train, model = cpu_timed(lambda: TPKMP(n_points=n_points).fit(demos), train_repeat)
     frames = test_frames(n_frames)
     model.predict(frames)  # first call caches the local precisions
     t_pred, _ = timed(lambda: model.predict(frames), predict_repeat)
@@ -89,6 +102,8 @@ def bench(
         "N": n_points,
         "C": 26,
         "train_s": round(t_train, 4),
+        "train_min_s": round(t_min, 4),
+        "train_cpu_s": round(c_train, 4),
         "predict_fuse_ms": round(1e3 * t_pred, 3),
         "fuse_only_ms": round(1e3 * t_fuse, 3),
     }
@@ -111,6 +126,7 @@ def main() -> int:
         rows.append(r)
         print(
             f"{r['demos']:>5} {r['samples_per_demo']:>7} {r['P']:>2} {r['N']:>5} {r['train_s']:>9.3f} "
+            f"{r['train_min_s']:>7.3f} {r['train_cpu_s']:>7.3f} "
             f"{r['predict_fuse_ms']:>16.3f} {r['fuse_only_ms']:>8.3f}",
             flush=True,
         )
@@ -125,6 +141,8 @@ def main() -> int:
     summary = {
         "benchmark": "skills",
         "train_2frame_s": base["train_s"],
+        "train_2frame_min_s": base["train_min_s"],
+        "train_2frame_cpu_s": base["train_cpu_s"],
         "predict_fuse_N150_P2_ms": base["predict_fuse_ms"],
         "fuse_only_N150_P2_ms": base["fuse_only_ms"],
         "target_train_s": 0.3,

@@ -16,7 +16,9 @@ only in the returned poses.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -362,6 +364,7 @@ class TPKMP:
         scenes): worst grasp/place position error 31/160 mm at β = 0, 2.8/8.0 mm at 0.1,
         0.7/2.5 mm at 0.5.
     reg_covar, max_iter, tol, gmm_init, seed: the mixture's EM settings.
+    n_jobs: threads fitting frames in parallel (default: one per core, at most P).
     """
 
     def __init__(
@@ -380,6 +383,7 @@ class TPKMP:
         tol: float = 1e-3,
         gmm_init: str = "time_bins",
         seed: int = 0,
+        n_jobs: int | None = None,
     ) -> None:
         self.n_components = n_components
         self.n_points = n_points
@@ -395,6 +399,7 @@ class TPKMP:
         self.tol = tol
         self.gmm_init = gmm_init
         self.seed = seed
+        self.n_jobs = n_jobs
 
     def hyperparameters(self) -> dict[str, Any]:
         return {
@@ -453,8 +458,8 @@ class TPKMP:
             per_demo.append((s, zeta, M, b))
 
         s_ref = np.linspace(0.0, 1.0, N)
-        frames: list[FrameModel] = []
-        for p in range(P):
+
+        def fit_frame(p: int) -> FrameModel:
             X = np.concatenate([np.column_stack([s, to_local(z, M[p], b[p])]) for s, z, M, b in per_demo])
             gmm = GaussianMixture(
                 self.n_components,
@@ -468,7 +473,16 @@ class TPKMP:
             kmp = KMP(self.kernel, self.length_scale, self.kernel_variance, self.lam, self.lam_c).fit(
                 s_ref, mu, sigma
             )
-            frames.append(FrameModel(kmp=kmp, gmm=gmm, name=demos[0].frame_names[p]))
+            return FrameModel(kmp=kmp, gmm=gmm, name=demos[0].frame_names[p])
+
+        # Frames are independent: fit them in parallel threads (LAPACK releases the GIL), each
+        # on one BLAS thread; the result does not depend on the number of workers.
+        workers = min(P, self.n_jobs if self.n_jobs else (os.cpu_count() or 1))
+        if workers > 1:
+            with ThreadPoolExecutor(max_workers=workers, thread_name_prefix="tpkmp-frame") as pool:
+                frames = list(pool.map(fit_frame, range(P)))
+        else:
+            frames = [fit_frame(p) for p in range(P)]
         self.frames_ = frames
         self.duration_ = float(np.mean([d.duration for d in demos]))
         self.n_demos_ = len(demos)

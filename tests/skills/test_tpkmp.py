@@ -198,3 +198,12 @@ def test_frame_errors_name_the_problem(grasp_place):
         grasp_place.predict(nan)
     with pytest.raises(FrameError, match="7 numbers"):
         grasp_place.predict(good[:, :6])
+
+
+def test_parallel_frame_fitting_is_deterministic(grasp_place_demos):
+    demos, _ = grasp_place_demos
+    a = TPKMP(n_jobs=1).fit(demos)
+    b = TPKMP(n_jobs=2).fit(demos)
+    for fa, fb in zip(a.frames_, b.frames_, strict=True):
+        assert np.array_equal(fa.kmp.ref_mean_, fb.kmp.ref_mean_)
+        assert np.array_equal(fa.kmp.ref_cov_, fb.kmp.ref_cov_)
