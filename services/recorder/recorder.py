@@ -160,8 +160,14 @@ class Recorder:
     def episodes(self) -> list[EpisodeInfo]:
         """Every recording in the directory (including ones being written and crashed ones)."""
         self.flush()
+        with self._lock:
+            open_writers = {w.path: w for w in (self.episode, self.session) if w is not None}
+            live = {path: info_from_writer(w) for path, w in open_writers.items()}
         out = []
         for path in sorted(self.directory.glob("*.mcap")):
+            if path in live:  # being written: no need to read the file back
+                out.append(live[path])
+                continue
             try:
                 s = self._summary(path)
             except (OSError, ValueError) as exc:
@@ -193,6 +199,20 @@ class Recorder:
                 }
             )
         return ReadEpisodeReply(messages=messages, truncated=truncated)
+
+
+def info_from_writer(w: EpisodeWriter) -> EpisodeInfo:
+    ep = w.episode
+    return EpisodeInfo(
+        episode_id=ep.get("episode_id", w.path.stem),
+        path=str(w.path),
+        kind=ep.get("kind", "unknown"),
+        task=ep.get("task"),
+        start=w.first_log_time,
+        end=w.last_log_time,
+        messages=w.count,
+        complete=False,
+    )
 
 
 def info_from_summary(path: Path, s: dict[str, Any]) -> EpisodeInfo:

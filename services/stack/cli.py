@@ -195,6 +195,7 @@ def cmd_up(args: argparse.Namespace) -> int:
         sup.log("up", f"{name}: no command registered yet, skipped")
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    crashed: list[str] = []  # exited on their own before we asked them to stop
     try:
         if args.router:
             sup.start("router", ["router"])
@@ -210,7 +211,7 @@ def cmd_up(args: argparse.Namespace) -> int:
             for name, argv in services.items():
                 sup.start(name, argv)
             while not stop.wait(0.5):
-                sup.poll()
+                sup.poll(on_exit=lambda child: crashed.append(child.name))
                 if not sup.running():
                     sup.log("up", "every service has exited")
                     break
@@ -221,4 +222,4 @@ def cmd_up(args: argparse.Namespace) -> int:
         sup.stop()
     failed = [c.name for c in sup.children.values() if c.exit_code not in (0, 130, -2)]
     sup.log("up", "stopped" + (f"; non-zero exit: {', '.join(failed)}" if failed else ""))
-    return 0
+    return 1 if crashed else 0
