@@ -33,8 +33,8 @@ COPY services/ services/
 COPY config/ config/
 RUN pip install --no-deps -e . \
     && useradd --create-home --uid 1000 skillweave \
-    && mkdir -p /app/skills /app/recordings \
-    && chown skillweave:skillweave /app/skills /app/recordings
+    && mkdir -p /app/skills /app/recordings /app/calibration \
+    && chown skillweave:skillweave /app/skills /app/recordings /app/calibration
 
 USER skillweave
 # The skill library and the recordings are volumes (see compose.yaml).

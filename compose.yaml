@@ -60,7 +60,7 @@ services:
 
   robot:
     <<: *skillweave
-    command: ["robot"]
+    command: ["robot", "serve"]
     environment: *env
     volumes:
       - ./config/zenoh/clients/robot.json5:/etc/skillweave/zenoh.json5:ro
@@ -78,6 +78,7 @@ services:
       - ./config/zenoh/clients/perception.json5:/etc/skillweave/zenoh.json5:ro
       - ./skills:/app/skills
       - ./recordings:/app/recordings
+      - calibration:/app/calibration   # hand-eye calibration survives restarts (made on first start)
     healthcheck:
       <<: *health
       test: ["CMD", "skillweave", "health", "perception", "--timeout", "3"]
@@ -135,3 +136,6 @@ services:
 
 networks:
   bus: {}
+
+volumes:
+  calibration: {}

@@ -98,6 +98,9 @@ def test_skills_and_recordings_are_volumes(compose: dict[str, Any]) -> None:
         assert m.get("/app/skills") == "./skills", name
         assert m.get("/app/recordings") == "./recordings", name
     assert (REPO / "skills").is_dir() and (REPO / "recordings").is_dir()
+    # perception's hand-eye calibration is a named volume, so it is made once, not on every start
+    assert mounts(compose["services"]["perception"]).get("/app/calibration") == "calibration"
+    assert "calibration" in compose.get("volumes", {})
 
 
 def test_viewer_serves_the_web_viewer_on_published_ports(compose: dict[str, Any]) -> None:
