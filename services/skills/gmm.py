@@ -72,7 +72,8 @@ class GaussianMixture:
         improves by less than ``tol`` (1e-3). Demonstrations lie on smooth curves, so the
         likelihood keeps creeping up as components shrink onto them (down to the floor);
         stopping at 50 iterations cost nothing in accuracy on the synthetic grasp-and-place
-        (worst novel-scene error 1.1 / 3.1 mm at 15 and 30 iterations, 0.8 / 4.5 mm at 100).
+        (200 samples per demonstration; worst novel-scene error 1.1 / 3.1 mm at 15 and 30
+        iterations, 0.8 / 4.5 mm at 100).
     reg_covar:
         Added to every covariance diagonal after each M-step: the floor (≥ 1e-6·I by
         default) that keeps components of near-identical demonstrations from collapsing.

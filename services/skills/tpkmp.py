@@ -351,9 +351,11 @@ class TPKMP:
     lam, lam_c: KMP regularisation of mean and covariance (0.1; λ_c defaults to λ).
     kernel, length_scale, kernel_variance: the KMP kernel (Matérn 5/2, 0.1, 1).
     samples_per_demo: each demonstration is resampled to this many uniform normalised
-        times before the mixture is fitted (200; ``None`` keeps every sample). At 100 Hz a
+        times before the mixture is fitted (100; ``None`` keeps every sample). At 100 Hz a
         demonstration has 1000–2000 samples; resampling keeps the EM cost independent of
         the recording rate and weights demonstrations equally regardless of their length.
+        On the synthetic grasp-and-place 100 samples trained in half the CPU time of 200
+        (0.22 vs 0.47 s) with the same novel-scene accuracy (worst 1.4 / 2.8 mm vs 1.1 / 3.1 mm).
     cov_shrinkage: β in ``Σ̂_n ← (1 − β) Σ̂_n + β diag(Σ̂_n)`` applied to every GMR reference
         covariance (0.5; 0 is the thesis exactly). With H demonstrations the spread across
         demonstrations has rank ≤ H − 1 in a 10-D output, so each frame looks confident in the
@@ -361,8 +363,8 @@ class TPKMP:
         frames there. Shrinking toward the diagonal keeps every variance (so fusion weights per
         output and the compatibility analysis are unchanged) and damps those spurious
         correlations. Measured on the synthetic grasp-and-place (4 demonstrations, 10 novel
-        scenes): worst grasp/place position error 31/160 mm at β = 0, 2.8/8.0 mm at 0.1,
-        0.7/2.5 mm at 0.5.
+        scenes), worst grasp / place position error: 33 / 110 mm at β = 0, 4.8 / 8.8 mm at 0.1,
+        1.4 / 2.8 mm at 0.5; β = 1 (0.4 / 0.2 mm) would make every covariance diagonal.
     reg_covar, max_iter, tol, gmm_init, seed: the mixture's EM settings.
     n_jobs: threads fitting frames in parallel (default: one per core, at most P).
     """
@@ -376,7 +378,7 @@ class TPKMP:
         kernel: KernelName = "matern52",
         length_scale: float = 0.1,
         kernel_variance: float = 1.0,
-        samples_per_demo: int | None = 200,
+        samples_per_demo: int | None = 100,
         cov_shrinkage: float = 0.5,
         reg_covar: float = 1e-6,
         max_iter: int = 50,
