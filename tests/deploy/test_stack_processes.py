@@ -54,6 +54,13 @@ def test_every_compose_service_runs_and_turns_healthy_under_the_acl(tmp_path: Pa
         env.update(SKILLWEAVE_ROBOT_ID=rid, ZENOH_CONFIG=str(configs[name]), PYTHONPATH=str(REPO))
         return env
 
+    # the viewer's fixed ports could be taken on a shared machine: same command, free ports
+    if "viewer" in apps:
+        cmd = list(apps["viewer"]["command"])
+        for flag in ("--web-port", "--grpc-port"):
+            if flag in cmd:
+                cmd[cmd.index(flag) + 1] = str(free_port())
+        apps["viewer"] = {**apps["viewer"], "command": cmd}
     missing = [name for name, svc in apps.items() if not command_available(svc["command"])]
     procs: dict[str, subprocess.Popen[bytes]] = {}
     logs: dict[str, Path] = {}
