@@ -119,7 +119,8 @@ def main() -> int:
         f"load {os.getloadavg()[0]:.2f})"
     )
     print(
-        f"{'demos':>5} {'samples':>7} {'P':>2} {'N':>5} {'train s':>9} {'min s':>7} {'cpu s':>7} {'predict+fuse ms':>16} {'fuse ms':>8}"
+        f"{'demos':>5} {'samples':>7} {'P':>2} {'N':>5} {'train s':>9} {'min s':>7} {'cpu s':>7} "
+        f"{'predict+fuse ms':>16} {'fuse ms':>8}"
     )
 
     def show(r: dict[str, Any]) -> None:
