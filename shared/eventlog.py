@@ -9,7 +9,8 @@ Layout of a file written here:
   of the envelope with the pydantic model as payload (``jsonschema``), message encoding
   ``msgpack``; every record's data is the envelope exactly as it travelled on the bus (so
   replay republishes the original bytes);
-- Foxglove well-known schema channels (JSON): ``.../foxglove/ee_pose`` (``foxglove.PoseInFrame``),
+- Foxglove well-known schema channels (protobuf, so Foxglove *and* rerun decode them):
+  ``.../foxglove/ee_pose`` (``foxglove.PoseInFrame``),
   ``.../foxglove/tf`` (``foxglove.FrameTransforms``: base→ee, base→objects),
   ``.../foxglove/objects`` (``foxglove.SceneUpdate``: object boxes with labels),
   ``.../foxglove/trajectory`` and ``.../foxglove/demonstration`` (``foxglove.PosesInFrame``);
@@ -69,7 +70,6 @@ from shared.messages import (
 log = logging.getLogger(__name__)
 
 MESSAGE_ENCODING = "msgpack"
-FOXGLOVE_ENCODING = "json"
 EPISODE_METADATA = "skillweave.episode"
 EPISODE_END_METADATA = "skillweave.episode_end"
 BASE_FRAME = "base"
@@ -180,6 +180,78 @@ FOXGLOVE_SCHEMAS: dict[str, dict[str, Any]] = {
         },
     },
 }
+
+# Foxglove views are protobuf (the official foxglove-schemas-protobuf), which both Foxglove
+# and rerun (`rerun mcap convert`, `rerun file.mcap`) decode into poses and transforms; rerun
+# only shows JSON-encoded Foxglove channels as raw bytes. Without the package, JSON is the
+# fallback (Foxglove still decodes it).
+try:
+    from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms as _PbFrameTransforms
+    from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame as _PbPoseInFrame
+    from foxglove_schemas_protobuf.PosesInFrame_pb2 import PosesInFrame as _PbPosesInFrame
+    from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate as _PbSceneUpdate
+    from google.protobuf import descriptor_pb2, json_format
+    from google.protobuf.timestamp_pb2 import Timestamp as _PbTimestamp
+
+    _PROTO: dict[str, Any] = {
+        "foxglove.PoseInFrame": _PbPoseInFrame,
+        "foxglove.PosesInFrame": _PbPosesInFrame,
+        "foxglove.FrameTransforms": _PbFrameTransforms,
+        "foxglove.SceneUpdate": _PbSceneUpdate,
+    }
+except ImportError:  # pragma: no cover - the package is a declared dependency
+    _PROTO = {}
+
+FOXGLOVE_ENCODING = "protobuf" if _PROTO else "json"
+
+
+def foxglove_schema(name: str) -> tuple[str, bytes]:
+    """(schema encoding, schema data) of a Foxglove view channel."""
+    if _PROTO:
+        fds = descriptor_pb2.FileDescriptorSet()
+        seen: set[str] = set()
+
+        def add(fd: Any) -> None:
+            for dep in fd.dependencies:
+                if dep.name not in seen:
+                    seen.add(dep.name)
+                    add(dep)
+            fd.CopyToProto(fds.file.add())
+
+        add(_PROTO[name].DESCRIPTOR.file)
+        return "protobuf", fds.SerializeToString()
+    return "jsonschema", json.dumps(FOXGLOVE_SCHEMAS[name]).encode()
+
+
+def _proto_json(value: Any, key: str = "") -> Any:
+    if isinstance(value, dict):
+        if key == "timestamp" and set(value) == {"sec", "nsec"}:
+            return _PbTimestamp(seconds=value["sec"], nanos=value["nsec"]).ToJsonString()
+        if key == "lifetime" and set(value) == {"sec", "nsec"}:
+            return f"{value['sec']}.{value['nsec']:09d}s"
+        return {k: _proto_json(v, k) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_proto_json(v, key) for v in value]
+    return value
+
+
+def encode_view(name: str, doc: dict[str, Any]) -> bytes:
+    """Serialise a Foxglove view document (JSON layout) in the view channels' encoding."""
+    if _PROTO:
+        msg = _PROTO[name]()
+        json_format.ParseDict(_proto_json(doc), msg)
+        return bytes(msg.SerializeToString())
+    return json.dumps(doc).encode()
+
+
+def decode_view(name: str, data: bytes) -> dict[str, Any]:
+    """A view record back as a dict (protobuf field names; timestamps as RFC 3339 strings)."""
+    if _PROTO:
+        msg = _PROTO[name]()
+        msg.ParseFromString(data)
+        return dict(json_format.MessageToDict(msg, preserving_proto_field_name=True))
+    return dict(json.loads(data))
+
 
 # ---------------------------------------------------------------------------------------
 # Foxglove views of skillweave messages
@@ -370,9 +442,8 @@ class EpisodeWriter:
                 cls = MESSAGE_TYPES.get(type_name)
                 meta = {"type": type_name, "version": str(cls.VERSION if cls else "")}
             else:
-                sid = self._schema_id(
-                    type_name, "jsonschema", json.dumps(FOXGLOVE_SCHEMAS[type_name]).encode()
-                )
+                schema_encoding, schema_data = foxglove_schema(type_name)
+                sid = self._schema_id(type_name, schema_encoding, schema_data)
                 meta = {"view": "foxglove"}
             cid = self._writer.register_channel(
                 topic=topic, message_encoding=encoding, schema_id=sid, metadata=meta
@@ -420,7 +491,7 @@ class EpisodeWriter:
             for topic, schema_name, doc in views:
                 vid = self._channel_id(topic, schema_name, FOXGLOVE_ENCODING)
                 self._writer.add_message(
-                    channel_id=vid, log_time=log_ns, data=json.dumps(doc).encode(), publish_time=pub_ns
+                    channel_id=vid, log_time=log_ns, data=encode_view(schema_name, doc), publish_time=pub_ns
                 )
             self.count += 1
             if self.first_log_time is None:

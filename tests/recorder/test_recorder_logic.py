@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from google.protobuf import descriptor_pb2
 from mcap.reader import make_reader
 
 from services.recorder.recorder import Recorder
@@ -16,7 +17,7 @@ from services.recorder.replay import remap_key, replay
 from services.recorder.service import RecorderService
 from shared import codec
 from shared.bus import Bus, RemoteError
-from shared.eventlog import EpisodeWriter, load_demonstrations, read_envelopes, summarize
+from shared.eventlog import EpisodeWriter, decode_view, load_demonstrations, read_envelopes, summarize
 from shared.keys import Keys
 from shared.messages import (
     DemonstrationRecorded,
@@ -132,19 +133,27 @@ def test_every_channel_has_a_schema_and_foxglove_views_carry_the_poses(tmp_path:
         assert summary is not None
         for ch in summary.channels.values():
             schema = summary.schemas[ch.schema_id]
-            assert schema.encoding == "jsonschema" and json.loads(schema.data)["title"] == schema.name
+            assert schema.data
+            if ch.message_encoding == "msgpack":  # envelopes: JSON schema of envelope + model
+                assert schema.encoding == "jsonschema" and json.loads(schema.data)["title"] == schema.name
+            else:  # Foxglove views: protobuf with a FileDescriptorSet
+                assert (ch.message_encoding, schema.encoding) == ("protobuf", "protobuf")
+                fds = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
+                assert any(schema.name.split(".")[1] == m.name for fd in fds.file for m in fd.message_type)
         by_topic = {c.topic: summary.schemas[c.schema_id].name for c in summary.channels.values()}
         assert by_topic["sw/arm0/foxglove/ee_pose"] == "foxglove.PoseInFrame"
         assert by_topic["sw/arm0/foxglove/tf"] == "foxglove.FrameTransforms"
         assert by_topic["sw/arm0/foxglove/objects"] == "foxglove.SceneUpdate"
         assert by_topic["sw/arm0/foxglove/demonstration"] == "foxglove.PosesInFrame"
         views: dict[str, list[dict]] = {}
-        for _s, ch, msg in reader.iter_messages():
-            if ch.message_encoding == "json":
-                views.setdefault(ch.topic, []).append(json.loads(msg.data))
+        for schema_rec, ch, msg in reader.iter_messages():
+            if ch.message_encoding == "protobuf":
+                assert schema_rec is not None
+                views.setdefault(ch.topic, []).append(decode_view(schema_rec.name, msg.data))
     ee = views["sw/arm0/foxglove/ee_pose"]
     assert len(ee) == 5  # 1 kHz thinned to 100 Hz for the views (the 50 envelopes are all kept)
     assert ee[0]["pose"]["position"] == {"x": 0.5, "y": 0.1, "z": 0.4} and ee[0]["frame_id"] == "base"
+    assert ee[0]["timestamp"] == "1970-01-01T00:01:40Z" and ee[1]["timestamp"] == "1970-01-01T00:01:40.010Z"
     obj_tf = [
         t
         for v in views["sw/arm0/foxglove/tf"]
@@ -152,8 +161,11 @@ def test_every_channel_has_a_schema_and_foxglove_views_carry_the_poses(tmp_path:
         if t["child_frame_id"] == "cracker_box"
     ]
     assert len(obj_tf) == 1 and obj_tf[0]["rotation"]["z"] == pytest.approx(0.3826834)
-    cube = views["sw/arm0/foxglove/objects"][0]["entities"][0]["cubes"][0]
-    assert cube["size"] == {"x": 0.07, "y": 0.16, "z": 0.21}
+    entity = views["sw/arm0/foxglove/objects"][0]["entities"][0]
+    assert (
+        entity["cubes"][0]["size"] == {"x": 0.07, "y": 0.16, "z": 0.21}
+        and entity["texts"][0]["text"] == "cracker_box"
+    )
     assert len(views["sw/arm0/foxglove/demonstration"][0]["poses"]) == 20
     assert sum(1 for m in read_envelopes(path) if m.type == "RobotState") == 50
 
@@ -264,3 +276,31 @@ def test_recorder_queryables_list_and_read_episodes(tmp_path: Path, robot_id: st
                 bus.keys.recorder_read, ReadEpisodeRequest(episode_id="nope"), ReadEpisodeReply, timeout=5
             )
         service.close()
+
+
+def test_rerun_decodes_the_foxglove_views_into_poses_and_transforms(tmp_path: Path) -> None:
+    """`rerun mcap convert` turns the views into rerun archetypes, not raw bytes."""
+    import shutil
+    import subprocess
+    import sys
+
+    rerun = shutil.which("rerun") or str(Path(sys.executable).with_name("rerun"))
+    path, rrd = tmp_path / "v.mcap", tmp_path / "v.rrd"
+    with EpisodeWriter(path) as w:
+        for i in range(20):
+            w.write_message(K.robot_state, state(i), log_time=10.0 + 0.01 * i)
+        w.write_message(K.event("DemonstrationRecorded"), demo("v"), log_time=10.5)
+    subprocess.run(
+        [rerun, "mcap", "convert", str(path), "-o", str(rrd)], check=True, capture_output=True, timeout=60
+    )
+    printed = subprocess.run(
+        [rerun, "rrd", "print", str(rrd)], check=True, capture_output=True, text=True, timeout=60
+    ).stdout
+    columns = {
+        ln.split(" - ")[1]: ln.split("data columns: ")[1]
+        for ln in printed.splitlines()
+        if " - data columns: " in ln and "McapChannel" not in ln
+    }
+    assert "Transform3D:translation" in columns["/sw/arm0/foxglove/tf"]
+    assert "InstancePoses3D:translations" in columns["/sw/arm0/foxglove/ee_pose"]
+    assert "InstancePoses3D:translations" in columns["/sw/arm0/foxglove/demonstration"]
