@@ -39,6 +39,12 @@ def register(sub: Any) -> None:
         action="store_true",
         help="publish under the recording's robot id instead of --robot-id",
     )
+    pl.add_argument(
+        "--wait",
+        type=float,
+        default=1.0,
+        help="seconds to wait for a subscriber of the first message's key before starting (default 1)",
+    )
     pl.set_defaults(func=cmd_replay)
 
 
@@ -154,8 +160,9 @@ def cmd_repair(args: argparse.Namespace) -> int:
 def cmd_replay(args: argparse.Namespace) -> int:
     import threading
 
-    from services.recorder.replay import replay
+    from services.recorder.replay import remap_key, replay
     from shared.bus import Bus
+    from shared.eventlog import read_envelopes
 
     path = Path(args.file)
     if not path.exists():
@@ -164,6 +171,15 @@ def cmd_replay(args: argparse.Namespace) -> int:
     stop = threading.Event()
     with Bus.from_args("replay", args) as bus:
         robot_id = None if args.keep_robot_id else bus.keys.robot_id
+        first = next(iter(read_envelopes(path)), None)
+        if first is None:
+            print(f"replay: {path} holds no messages")
+            return 1
+        if args.wait > 0 and not bus.wait_matching(remap_key(first.key, robot_id), timeout=args.wait):
+            print(
+                f"replay: nobody subscribes to {remap_key(first.key, robot_id)} yet; replaying anyway",
+                flush=True,
+            )
         try:
             stats = replay(
                 path,

@@ -109,3 +109,34 @@ def test_sigkilled_recorder_is_repaired_with_all_but_the_last_second(tmp_path: P
     print(f"recovered {len(t_sims)} of {len(must_have)} required; lost the last {lost_window:.3f} s")
     assert lost_window < 1.0, f"lost the last {lost_window:.2f} s"
     assert summarize(repaired)["episode"]["episode_id"] == "ep-kill"
+
+
+def test_replay_command_republishes_a_recording_on_the_bus(tmp_path: Path, robot_id: str) -> None:
+    from shared.eventlog import EpisodeWriter
+    from shared.keys import Keys
+
+    path = tmp_path / "orig.mcap"
+    orig = Keys("recorded_arm")
+    with EpisodeWriter(path) as w:
+        for i in range(100):  # 1 s of states at 100 Hz
+            s = RobotState(
+                t_sim=float(i),
+                q=[0.0] * 7,
+                dq=[0.0] * 7,
+                tau=[0.0] * 7,
+                ee_pose=[0.5, 0, 0.4, 0, 0, 0, 1.0],
+                gripper=1.0,
+                mode="idle",
+            )
+            w.write_message(orig.robot_state, s, log_time=1000.0 + 0.01 * i)
+    got: list[tuple[float, float]] = []
+    with Bus("cli", robot_id, status_period=None) as bus:
+        bus.subscribe(bus.keys.robot_state, RobotState, lambda m: got.append((time.monotonic(), m.t_sim)))
+        proc = spawn_cli("--robot-id", robot_id, "replay", str(path), "--speed", "2")
+        out = wait_line(proc, "replay: published", timeout=60)
+        assert proc.wait(timeout=20) == 0
+        time.sleep(0.3)
+    assert "published 100 messages" in out
+    assert [t for _, t in got] == [float(i) for i in range(100)]  # remapped onto our robot id, in order
+    span = got[-1][0] - got[0][0]
+    assert 0.45 < span < 0.6, span  # 0.99 s of recording at speed 2
