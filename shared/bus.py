@@ -43,6 +43,7 @@ from __future__ import annotations
 import logging
 import os
 import queue
+import re
 import socket
 import threading
 import time
@@ -66,6 +67,8 @@ ENV_CONFIG = "ZENOH_CONFIG"
 
 #: At most this many ErrorEvents per second per process; the rest are only counted.
 ERROR_EVENTS_PER_SECOND = 20
+
+_NAME = re.compile(r"[A-Za-z0-9_-]+")
 
 M = TypeVar("M", bound=Message)
 R = TypeVar("R", bound=Reply)
@@ -284,6 +287,9 @@ class Bus:
         status_period: float | None = 1.0,
         error_events: bool = True,
     ) -> None:
+        for what, value in (("service", service), ("robot id", robot_id)):
+            if not _NAME.fullmatch(value):
+                raise ValueError(f"{what} {value!r} is not usable in a key expression (letters, digits, _ -)")
         self.service = service
         self.keys = Keys(robot_id)
         self.counters = Counters()
@@ -297,8 +303,12 @@ class Bus:
         self._executors: list[ThreadPoolExecutor] = []
         self._closed = False
         self._started = time.time()
-        conf = make_zenoh_config(config_file, mode=mode, listen=listen, connect=connect)
-        self.session = zenoh.open(conf)
+        try:
+            conf = make_zenoh_config(config_file, mode=mode, listen=listen, connect=connect)
+            self.session = zenoh.open(conf)
+        except Exception as exc:  # noqa: BLE001 - zenoh raises ZError for every configuration problem
+            source = config_file or os.environ.get(ENV_CONFIG) or f"default peer on port {bus_port()}"
+            raise BusError(f"cannot open a Zenoh session ({source}): {exc}") from None
         self._opened = time.monotonic()
         self._settle()
         alive_key = self.keys.alive(service)

@@ -194,3 +194,18 @@ def test_a_fresh_session_reaches_a_peer_that_does_not_hold_the_well_known_port(r
         for p in (holder, server):
             p.kill()
             p.wait()
+
+
+def test_bad_configuration_and_names_are_clear_errors(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    from shared.bus import BusError
+
+    broken = tmp_path / "broken.json5"
+    broken.write_text("{ mode: 'peer', listen: { endpoints: [")
+    with pytest.raises(BusError, match="cannot open a Zenoh session .*broken.json5"):
+        Bus("cli", "arm0", config_file=str(broken))
+    with pytest.raises(BusError, match="cannot open a Zenoh session"):
+        Bus("cli", "arm0", config_file=str(tmp_path / "missing.json5"))
+    with pytest.raises(ValueError, match="robot id 'arm/0' is not usable"):
+        Bus("cli", "arm/0")
+    with pytest.raises(ValueError, match="service 'a b' is not usable"):
+        Bus("a b", "arm0")
