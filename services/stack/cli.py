@@ -29,6 +29,11 @@ def register(sub: Any) -> None:
         "(robot/state, events/*, **)",
     )
     e.add_argument("--json", action="store_true", help="print each message as one JSON object")
+    e.add_argument(
+        "--full",
+        action="store_true",
+        help="print arrays in full (default: arrays over 32 elements as <dtype shape>)",
+    )
     e.add_argument("--count", type=int, default=0, help="exit after this many messages (0: run until Ctrl-C)")
     e.add_argument("--timeout", type=float, default=0.0, help="exit after this many seconds (0: never)")
     e.set_defaults(func=cmd_echo)
@@ -78,7 +83,22 @@ def resolve_key(key: str, robot_id: str) -> str:
     return f"{ROOT}/{robot_id}/{key.lstrip('/')}"
 
 
-def format_message(key: str, raw: bytes, as_json: bool) -> str:
+def _brief_arrays(value: Any, limit: int = 32) -> Any:
+    """Arrays as lists, or as ``<float32 (480, 640)>`` when over ``limit`` elements (images, point sets)."""
+    import numpy as np
+
+    if isinstance(value, np.ndarray):
+        if value.size > limit:
+            return f"<{value.dtype} {tuple(value.shape)}>"
+        return value.tolist()
+    if isinstance(value, dict):
+        return {k: _brief_arrays(v, limit) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_brief_arrays(v, limit) for v in value]
+    return value
+
+
+def format_message(key: str, raw: bytes, as_json: bool, full: bool = False) -> str:
     """One line for a payload: decoded message, or why it is invalid."""
     import json
     import time
@@ -93,7 +113,9 @@ def format_message(key: str, raw: bytes, as_json: bool) -> str:
         if as_json:
             return json.dumps({"key": key, "invalid": exc.kind, "error": str(exc)})
         return f"INVALID {key} ({exc.kind}): {exc}"
-    body = msg.model_dump(mode="json", by_alias=True)
+    body = (
+        msg.model_dump(mode="json", by_alias=True) if full else _brief_arrays(msg.model_dump(by_alias=True))
+    )
     if as_json:
         return json.dumps(
             {
@@ -146,7 +168,7 @@ def cmd_echo(args: argparse.Namespace) -> int:
                     continue
                 if not k:
                     break
-                print(format_message(k, raw, args.json), flush=True)
+                print(format_message(k, raw, args.json, args.full), flush=True)
                 n += 1
         except KeyboardInterrupt:
             pass
