@@ -44,6 +44,7 @@ def workdir(tmp_path_factory) -> Path:
     return d
 
 
+@pytest.mark.slow  # ~12 subprocess starts: over 20 s on a busy 2-core machine
 def test_train_predict_list_show_combine_delete(workdir):
     lib = str(workdir / "lib")
     r = sw(
@@ -145,6 +146,7 @@ def test_train_predict_list_show_combine_delete(workdir):
     assert "SkillGraspAndInsert " not in r.stdout and "SkillGraspAndInsertForced" in r.stdout
 
 
+@pytest.mark.slow
 def test_errors_are_clear_and_exit_nonzero(workdir):
     lib = str(workdir / "lib_err")
     r = sw("predict", "SkillNothing", "--frames", "frames.json", "--library", lib, cwd=workdir)
