@@ -83,10 +83,21 @@ def main() -> int:
     ap.add_argument("--prompts", type=Path, default=DEFAULT_PROMPTS)
     ap.add_argument("--repeat", type=int, default=3, help="timed runs per prompt (default 3)")
     ap.add_argument("--verbose", action="store_true", help="print every prompt's result")
+    ap.add_argument(
+        "--skills",
+        type=Path,
+        default=None,
+        help="use the schemas of this skill library instead of the set's own (same skill and field "
+        "names expected), to see how the planner copes with other wording",
+    )
     args = ap.parse_args()
 
     data = yaml.safe_load(args.prompts.read_text(encoding="utf-8"))
     skills = {s.action_name: s for s in (validate_schema(d) for d in data["skills"])}
+    if args.skills is not None:
+        from services.agent.library import load_library
+
+        skills = {n: s for n, s in load_library(args.skills, strict=True).items() if n in skills}
     scenes = {k: _scene(v) for k, v in data["scenes"].items()}
     prompts = data["prompts"]
 

@@ -35,8 +35,14 @@ class RobotPort(Protocol):
 
 
 def frames_of(objects: Sequence[SceneObject]) -> list[NamedFrame]:
-    """The skill's frames: the objects' poses in object order."""
-    return [NamedFrame(name=o.name, pose=o.pose) for o in objects]
+    """The skill's frames, in object order: each object's task frame (top centre, canonical yaw;
+    :func:`shared.objects.task_frame`), the same frames the demonstrations were recorded in."""
+    from shared.objects import CATALOGUE, task_frame
+
+    return [
+        NamedFrame(name=o.name, pose=task_frame(o.object_class, o.pose) if o.object_class in CATALOGUE else o.pose)
+        for o in objects
+    ]
 
 
 def run_skill(port: RobotPort, skill: str, objects: Sequence[SceneObject], dry_run: bool) -> dict[str, Any]:

@@ -126,7 +126,7 @@ def skill_profile(schema: SkillSchema) -> SkillProfile:
     """What the planner reads out of a schema: concepts, texts to embed, preconditions."""
     name_words = [w for w in split_camel(schema.action_name) if w != "skill"]
     expl = schema.explanation.lower()
-    requires_held = any(p in expl for p in lexicon.HELD_PRECONDITION)
+    requires_held = _requires_held(expl)
     # gripper handling is part of every motion, not what the skill is about
     explanation = re.sub(
         r"\b(open|opens|opening|close|closes|closing)\s+(the\s+|its\s+)?gripper\b",
@@ -137,7 +137,7 @@ def skill_profile(schema: SkillSchema) -> SkillProfile:
     body = [
         s
         for s in _sentences(explanation)
-        if not any(p in s.lower() for p in lexicon.HELD_PRECONDITION + ("assume",))
+        if not ("assum" in s.lower() or "already" in s.lower())  # a precondition, not the motion
     ]
     verb_tokens = [singular(w) for w in name_words] + name_words + words(" ".join(body))
     for f in schema.fields:
@@ -147,10 +147,23 @@ def skill_profile(schema: SkillSchema) -> SkillProfile:
     concepts |= {c for c in lexicon.concepts_of(rel_tokens) if c in lexicon.RELATIONS}
     if requires_held:
         concepts.discard("grasp")
+    if "grasp" in concepts:
+        concepts.add("move")  # what is grasped is carried somewhere
     for syn in schema.synonyms:
         concepts |= lexicon.concepts_of(words(syn))
     texts = tuple([" ".join(name_words)] + body + list(schema.synonyms))
     return SkillProfile(schema=schema, concepts=frozenset(concepts), texts=texts, requires_held=requires_held)
+
+
+_HELD = re.compile(
+    r"\b(already|assumes?|assuming)\b[^.]*\b(hold|holds|holding|held|grasped|in (its|the) gripper)\b"
+    r"|\b(held|holding)\b[^.]*\b(in|by) (its|the) gripper\b"
+)
+
+
+def _requires_held(text: str) -> bool:
+    """Whether a skill's text says the robot must already hold the object when it starts."""
+    return bool(_HELD.search(text)) or any(p in text for p in lexicon.HELD_PRECONDITION)
 
 
 def field_roles(schema: SkillSchema, grounder: Grounder) -> list[FieldRole]:

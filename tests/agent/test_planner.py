@@ -6,8 +6,11 @@ correct outcomes over whole prompt families are asserted, not single lucky cases
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
+from services.agent.library import load_library
 from services.agent.planner import OfflinePlanner
 
 from .conftest import make_scene
@@ -28,6 +31,14 @@ def calls(plan):  # type: ignore[no-untyped-def]
 
 # Table 5.1 ----------------------------------------------------------------------------------------
 
+TERSE = load_library(Path(__file__).parent / "skills_terse", strict=True)
+
+
+@pytest.fixture(params=["worded", "terse"])
+def any_skills(request, skills):  # type: ignore[no-untyped-def]
+    """The thesis skills with two different wordings of their schemas."""
+    return skills if request.param == "worded" else TERSE
+
 
 @pytest.mark.parametrize(
     ("prompt", "scene", "expected"),
@@ -47,8 +58,8 @@ def test_table_5_1_task_prompts_choose_the_desired_skill_and_objects(
 
 
 @pytest.mark.parametrize("prompt", ["Prepare breakfast", "Organize the workspace"])
-def test_table_5_1_goal_prompts_get_no_skill_and_a_question(planner, skills, prompt):
-    plan = planner.plan(prompt, skills, BOX_TWO_CANS)
+def test_table_5_1_goal_prompts_get_no_skill_and_a_question(planner, any_skills, prompt):
+    plan = planner.plan(prompt, any_skills, BOX_TWO_CANS)
     assert plan.outcome == "no_skill"
     assert [c.name for c in plan.calls] == ["NoToolsAvailable"]
     assert "?" in plan.calls[0].arguments["why_cannot_do_anything"]  # it asks what is meant
@@ -66,8 +77,8 @@ def test_table_5_1_goal_prompts_get_no_skill_and_a_question(planner, skills, pro
         "Measure the ring",
     ],
 )
-def test_table_5_2_prompts_combine_grasp_with_ring_insertion(planner, skills, prompt):
-    plan = planner.plan(prompt, skills, RING)
+def test_table_5_2_prompts_combine_grasp_with_ring_insertion(planner, any_skills, prompt):
+    plan = planner.plan(prompt, any_skills, RING)
     assert plan.outcome == "combination"
     assert calls(plan) == [("CombineSkills", {"combination_dict": RING_COMBO})]
     assert list(plan.calls[0].arguments["combination_dict"]) == list(RING_COMBO)  # frame order
@@ -138,14 +149,14 @@ POUR_VARIANTS = [
 ]
 
 
-def test_place_paraphrases_misspellings_and_fillers(planner, skills):
-    got = [calls(planner.plan(p, skills, BOX_COFFEE)) for p in PLACE_VARIANTS]
+def test_place_paraphrases_misspellings_and_fillers(planner, any_skills):
+    got = [calls(planner.plan(p, any_skills, BOX_COFFEE)) for p in PLACE_VARIANTS]
     wrong = [(p, g) for p, g in zip(PLACE_VARIANTS, got, strict=True) if g != [PLACE]]
     assert len(wrong) <= 1, wrong  # at least 13 of 14
 
 
-def test_pour_paraphrases_misspellings_and_fillers(planner, skills):
-    got = [calls(planner.plan(p, skills, BOX_TWO_CANS)) for p in POUR_VARIANTS]
+def test_pour_paraphrases_misspellings_and_fillers(planner, any_skills):
+    got = [calls(planner.plan(p, any_skills, BOX_TWO_CANS)) for p in POUR_VARIANTS]
     wrong = [(p, g) for p, g in zip(POUR_VARIANTS, got, strict=True) if g != [POUR]]
     assert len(wrong) <= 1, wrong
 
