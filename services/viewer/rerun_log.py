@@ -149,6 +149,8 @@ class _Path:
     execution_id: str | None = None
     points: list[np.ndarray] = field(default_factory=list)
     last_logged_t: float = -math.inf
+    #: the latest position seen (drawn as the path's end, even when closer than a step)
+    last: np.ndarray | None = None
 
 
 class RerunLogger:
@@ -365,6 +367,7 @@ class RerunLogger:
         if msg.execution_id != path.execution_id:
             self._path = path = _Path(execution_id=msg.execution_id)
         p = np.asarray(msg.ee_pose, dtype=np.float64)[:3]
+        path.last = p
         if path.points and float(np.linalg.norm(p - path.points[-1])) < self.path_step_m:
             return drew
         path.points.append(p)
@@ -381,10 +384,13 @@ class RerunLogger:
             self._log_path()
 
     def _log_path(self) -> None:
-        if len(self._path.points) >= 2:
+        points = list(self._path.points)
+        last = self._path.last
+        if points and last is not None and not np.array_equal(points[-1], last):
+            points.append(last)
+        if len(points) >= 2:
             self.rec.log(
-                "world/robot/path",
-                rr.LineStrips3D([np.asarray(self._path.points)], colors=[PATH_COLOR], radii=[0.002]),
+                "world/robot/path", rr.LineStrips3D([np.asarray(points)], colors=[PATH_COLOR], radii=[0.002])
             )
 
     def _progress(self, msg: ExecutionProgress) -> bool:

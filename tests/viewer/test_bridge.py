@@ -104,7 +104,7 @@ def test_bridge_draws_the_bus_and_survives_malformed_messages(tmp_path: Path, ro
     assert s["/world/plan/covariance"].instances["Ellipsoids3D:centers"] == [30]
     assert s["/world/camera/image"].rows == 1
     path = s["/world/robot/path"].values["LineStrips3D:strips"][-1][0]
-    assert len(path) == 150  # 300 states over 0.3 m are 1.003 mm apart: every 2nd state (>= 2 mm)
+    assert len(path) == 151  # 300 states 1.003 mm apart: every 2nd state (>= 2 mm), and the last one
     texts = [t for row in s["/log/events"].values["TextLog:text"] for t in row]
     errors = [t for t in texts if "error on" in t]  # the ErrorEvents the bus emitted for the invalid ones
     assert len(errors) >= 4, texts
@@ -162,9 +162,9 @@ def test_view_a_recording_saves_an_rrd_beside_it(tmp_path: Path, capsys: pytest.
     assert s["/world/plan/covariance"].instances["Ellipsoids3D:centers"] == [30]
     assert "/world/objects/master_chef_can" in s
     # no ExecutionFinished in this episode: the end of the file draws the path's final shape, 0.3 m in
-    # 200 states 1.5 mm apart -> every 2nd state
+    # 200 states 1.5 mm apart -> every 2nd state, and the last one
     final = np.asarray(s["/world/robot/path"].values["LineStrips3D:strips"][-1][0])
-    assert len(final) == 100 and final[-1][0] == pytest.approx(0.6, abs=0.002)
+    assert len(final) == 101 and final[-1][0] == pytest.approx(0.6, abs=1e-6)
     assert main(["view", "--summary", str(rrd)]) == 0
     assert "/world/plan/covariance" in capsys.readouterr().out
 

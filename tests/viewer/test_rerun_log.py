@@ -87,12 +87,13 @@ def test_every_entity_is_in_the_saved_file(tmp_path: Path) -> None:
     # the end-effector frame every 50 ms of simulated time at 100 Hz: 100 of 500 states
     assert s["/world/robot/ee"].rows == 100
     # the executed path: a point every >= 2 mm; 500 states over 0.3 m are 0.6 mm apart -> every 4th
+    # (125 points) and the final position itself
     last = s["/world/robot/path"].values["LineStrips3D:strips"][-1][0]
-    assert len(last) == 125
+    assert len(last) == 126
     steps = np.linalg.norm(np.diff(np.asarray(last), axis=0), axis=1)
-    assert steps.min() >= 0.002 - 1e-9 and steps.max() < 0.0025
+    assert steps[:-1].min() >= 0.002 - 1e-9 and steps[:-1].max() < 0.0025 and steps[-1] < 0.002
     np.testing.assert_allclose(last[0], [0.3, 0.0, 0.4], atol=1e-9)
-    assert np.linalg.norm(np.asarray(last[-1]) - [0.6, 0.0, 0.4]) < 0.0025
+    np.testing.assert_allclose(last[-1], [0.6, 0.0, 0.4], atol=1e-6)
     # time series and the event log
     assert s["/plots/tracking_error_mm"].rows == 10
     np.testing.assert_allclose(
