@@ -13,7 +13,8 @@ Layout of a file written here:
   ``.../foxglove/ee_pose`` (``foxglove.PoseInFrame``),
   ``.../foxglove/tf`` (``foxglove.FrameTransforms``: base→ee, base→objects),
   ``.../foxglove/objects`` (``foxglove.SceneUpdate``: object boxes with labels),
-  ``.../foxglove/trajectory`` and ``.../foxglove/demonstration`` (``foxglove.PosesInFrame``);
+  ``.../foxglove/trajectory`` and ``.../foxglove/demonstration`` (``foxglove.PosesInFrame``),
+  ``.../foxglove/camera/rgb|depth`` (``foxglove.RawImage``), ``.../foxglove/log`` (``foxglove.Log``);
 - metadata record ``skillweave.episode`` (episode id, kind, task, start) when given.
 
 Chunks are closed and flushed to the OS at least every ``flush_period`` (0.5 s), so a writer
@@ -57,9 +58,12 @@ from shared import codec
 from shared.keys import Keys
 from shared.messages import (
     MESSAGE_TYPES,
+    AgentMessage,
+    CameraImage,
     DemonstrationRecorded,
     Envelope,
     EpisodeStarted,
+    ErrorEvent,
     Message,
     PlanComputed,
     RobotState,
@@ -74,6 +78,7 @@ EPISODE_METADATA = "skillweave.episode"
 EPISODE_END_METADATA = "skillweave.episode_end"
 BASE_FRAME = "base"
 EE_FRAME = "ee"
+CAMERA_FRAME = "camera"  # OpenCV convention (x right, y down, z forward), as CameraImage.camera_pose
 PROFILE = "skillweave"
 
 # ---------------------------------------------------------------------------------------
@@ -146,6 +151,18 @@ FOXGLOVE_SCHEMAS: dict[str, dict[str, Any]] = {
         },
     },
     "foxglove.FrameTransform": _FRAME_TRANSFORM,
+    "foxglove.Log": {
+        "title": "foxglove.Log",
+        "type": "object",
+        "properties": {
+            "timestamp": _TIME,
+            "level": {"type": "string"},
+            "message": {"type": "string"},
+            "name": {"type": "string"},
+            "file": {"type": "string"},
+            "line": {"type": "integer"},
+        },
+    },
     "foxglove.FrameTransforms": {
         "title": "foxglove.FrameTransforms",
         "type": "object",
@@ -187,8 +204,10 @@ FOXGLOVE_SCHEMAS: dict[str, dict[str, Any]] = {
 # fallback (Foxglove still decodes it).
 try:
     from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms as _PbFrameTransforms
+    from foxglove_schemas_protobuf.Log_pb2 import Log as _PbLog
     from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame as _PbPoseInFrame
     from foxglove_schemas_protobuf.PosesInFrame_pb2 import PosesInFrame as _PbPosesInFrame
+    from foxglove_schemas_protobuf.RawImage_pb2 import RawImage as _PbRawImage
     from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate as _PbSceneUpdate
     from google.protobuf import descriptor_pb2, json_format
     from google.protobuf.timestamp_pb2 import Timestamp as _PbTimestamp
@@ -198,6 +217,8 @@ try:
         "foxglove.PosesInFrame": _PbPosesInFrame,
         "foxglove.FrameTransforms": _PbFrameTransforms,
         "foxglove.SceneUpdate": _PbSceneUpdate,
+        "foxglove.RawImage": _PbRawImage,
+        "foxglove.Log": _PbLog,
     }
 except ImportError:  # pragma: no cover - the package is a declared dependency
     _PROTO = {}
@@ -235,8 +256,10 @@ def _proto_json(value: Any, key: str = "") -> Any:
     return value
 
 
-def encode_view(name: str, doc: dict[str, Any]) -> bytes:
-    """Serialise a Foxglove view document (JSON layout) in the view channels' encoding."""
+def encode_view(name: str, doc: Any) -> bytes:
+    """Serialise a Foxglove view document (JSON layout, or a ready protobuf message) for its channel."""
+    if hasattr(doc, "SerializeToString"):
+        return bytes(doc.SerializeToString())
     if _PROTO:
         msg = _PROTO[name]()
         json_format.ParseDict(_proto_json(doc), msg)
@@ -334,8 +357,35 @@ def _path(t: float, poses: np.ndarray, max_poses: int = 500) -> dict[str, Any]:
     return {"timestamp": _ts(t), "frame_id": BASE_FRAME, "poses": [_pose(p) for p in picked]}
 
 
-def foxglove_views(key: str, message: Message, t: float) -> list[tuple[str, str, dict[str, Any]]]:
-    """(topic, well-known schema name, JSON document) views of a message for Foxglove/rerun."""
+def _image_views(keys: Keys, t: float, image: CameraImage) -> list[tuple[str, str, Any]]:
+    """Camera frames as foxglove.RawImage (protobuf only: no base64 megabytes in JSON) plus base→camera."""
+    views: list[tuple[str, str, Any]] = [
+        (
+            keys.foxglove("tf"),
+            "foxglove.FrameTransforms",
+            {"transforms": [_transform(t, CAMERA_FRAME, image.camera_pose)]},
+        )
+    ]
+    if not _PROTO:
+        return views
+    planes = [("rgb", image.rgb, "rgb8")]
+    if image.depth is not None:
+        planes.append(("depth", image.depth, "32FC1"))
+    for name, arr, encoding in planes:
+        arr = np.ascontiguousarray(arr)
+        msg = _PROTO["foxglove.RawImage"]()
+        msg.timestamp.FromNanoseconds(int(t * 1e9))
+        msg.frame_id = CAMERA_FRAME
+        msg.height, msg.width = int(arr.shape[0]), int(arr.shape[1])
+        msg.encoding = encoding
+        msg.step = int(arr.strides[0])
+        msg.data = arr.tobytes()
+        views.append((keys.foxglove(f"camera/{name}"), "foxglove.RawImage", msg))
+    return views
+
+
+def foxglove_views(key: str, message: Message, t: float) -> list[tuple[str, str, Any]]:
+    """(topic, well-known schema name, JSON-layout document or protobuf message) views for Foxglove/rerun."""
     parts = key.split("/")
     keys = Keys(parts[1] if len(parts) > 1 else "arm0")
     if isinstance(message, RobotState):
@@ -360,6 +410,38 @@ def foxglove_views(key: str, message: Message, t: float) -> list[tuple[str, str,
         if message.scene is not None:
             views += _scene_views(keys, t, message.scene.objects)
         return views
+    if isinstance(message, CameraImage):
+        return _image_views(keys, t, message)
+    if isinstance(message, ErrorEvent):
+        return [
+            (
+                keys.foxglove("log"),
+                "foxglove.Log",
+                {
+                    "timestamp": _ts(t),
+                    "level": "ERROR",
+                    "name": message.source,
+                    "message": f"{message.kind} on {message.key}: {message.error}",
+                    "file": "",
+                    "line": 0,
+                },
+            )
+        ]
+    if isinstance(message, AgentMessage):
+        return [
+            (
+                keys.foxglove("log"),
+                "foxglove.Log",
+                {
+                    "timestamp": _ts(t),
+                    "level": "INFO",
+                    "name": f"agent.{message.role}",
+                    "message": message.text,
+                    "file": "",
+                    "line": 0,
+                },
+            )
+        ]
     if isinstance(message, PlanComputed):
         tf = {"transforms": [_transform(t, f.name, f.pose) for f in message.frames]}
         return [
@@ -472,7 +554,7 @@ class EpisodeWriter:
         t = time.time() if log_time is None else log_time
         log_ns = int(t * 1e9)
         pub_ns = int(envelope.created * 1e9)
-        views: list[tuple[str, str, dict[str, Any]]] = []
+        views: list[tuple[str, str, Any]] = []
         throttle = f"{key}|{envelope.type}"  # views are thinned per source stream
         if self._foxglove and message is not None:
             if t - self._view_last.get(throttle, -math.inf) >= self._view_period:

@@ -20,11 +20,13 @@ from shared.bus import Bus, RemoteError
 from shared.eventlog import EpisodeWriter, decode_view, load_demonstrations, read_envelopes, summarize
 from shared.keys import Keys
 from shared.messages import (
+    CameraImage,
     DemonstrationRecorded,
     Empty,
     EpisodeListReply,
     EpisodeStarted,
     EpisodeStopped,
+    ErrorEvent,
     NamedFrame,
     ReadEpisodeReply,
     ReadEpisodeRequest,
@@ -290,6 +292,23 @@ def test_rerun_decodes_the_foxglove_views_into_poses_and_transforms(tmp_path: Pa
         for i in range(20):
             w.write_message(K.robot_state, state(i), log_time=10.0 + 0.01 * i)
         w.write_message(K.event("DemonstrationRecorded"), demo("v"), log_time=10.5)
+        rgb = np.random.default_rng(0).integers(0, 255, size=(48, 64, 3), dtype=np.uint8)
+        w.write_message(
+            K.perception_image,
+            CameraImage(
+                stamp=10.6,
+                rgb=rgb,
+                depth=np.ones((48, 64), np.float32),
+                intrinsics=np.eye(3),
+                camera_pose=np.array([0, 0, 1, 1, 0, 0, 0.0]),
+            ),
+            log_time=10.6,
+        )
+        w.write_message(
+            K.event("ErrorEvent"),
+            ErrorEvent(source="robot", key="k", kind="decode", error="garbage"),
+            log_time=10.7,
+        )
     subprocess.run(
         [rerun, "mcap", "convert", str(path), "-o", str(rrd)], check=True, capture_output=True, timeout=60
     )
@@ -304,3 +323,6 @@ def test_rerun_decodes_the_foxglove_views_into_poses_and_transforms(tmp_path: Pa
     assert "Transform3D:translation" in columns["/sw/arm0/foxglove/tf"]
     assert "InstancePoses3D:translations" in columns["/sw/arm0/foxglove/ee_pose"]
     assert "InstancePoses3D:translations" in columns["/sw/arm0/foxglove/demonstration"]
+    assert "Image:buffer" in columns["/sw/arm0/foxglove/camera/rgb"]
+    assert "Image:buffer" in columns["/sw/arm0/foxglove/camera/depth"]
+    assert "TextLog:text" in columns["/sw/arm0/foxglove/log"]
