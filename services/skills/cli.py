@@ -117,6 +117,11 @@ def register(subparsers: Any) -> None:
     )
     co.add_argument("--schema", metavar="FILE", help="schema YAML for the new skill (default: merged)")
     co.add_argument("--rho-max", type=float, default=30.0, help="manipulation scale ρ_max (30)")
+    co.add_argument(
+        "--no-gripper-arbitration",
+        action="store_true",
+        help="fuse the gripper like the pose instead of giving it to the frame that owns the pose",
+    )
     co.add_argument("--overwrite", action="store_true")
     co.add_argument("--json", action="store_true")
     co.set_defaults(func=_combine)
@@ -321,6 +326,7 @@ def _combine(args: argparse.Namespace) -> int:
             schema=schema,
             overwrite=args.overwrite,
             rho_max=args.rho_max,
+            gripper_follows_pose=not args.no_gripper_arbitration,
         )
     except CompatibilityError as exc:
         if args.json:

@@ -127,22 +127,57 @@ def frame_on_grid(frame: FrameModel, n_points: int, cov_shrinkage: float = 0.0) 
     )
 
 
+def _refit(frame: FrameModel, sigma: FloatArray, manipulated: bool) -> FrameModel:
+    k = frame.kmp
+    kmp = KMP(k.kernel, k.length_scale, k.kernel_variance, k.lam, k.lam_c, k.jitter).fit(k.s_, k.mu_, sigma)
+    return FrameModel(kmp=kmp, gmm=frame.gmm, name=frame.name, source=frame.source, manipulated=manipulated)
+
+
+def _common_grid(frames: Sequence[FrameModel]) -> int:
+    N = frames[0].kmp.n_points_
+    if any(f.kmp.n_points_ != N or not np.array_equal(f.kmp.s_, frames[0].kmp.s_) for f in frames):
+        raise SkillError("frames must share their reference inputs (put them on one grid first)")
+    return N
+
+
 def manipulate_frames(
     frames: Sequence[FrameModel], rho_max: float = 30.0, buffer: float = 0.05
 ) -> list[FrameModel]:
     """Each frame retrained on its reference database with covariances scaled by the manipulation."""
     frames = list(frames)
-    N = frames[0].kmp.n_points_
-    if any(f.kmp.n_points_ != N for f in frames):
-        raise SkillError("frames must share the number of reference points before manipulation")
+    N = _common_grid(frames)
     factors = manipulation_factors(N, len(frames), rho_max, buffer)
+    return [_refit(f, f.kmp.sigma_ * factors[p][:, None, None], True) for p, f in enumerate(frames)]
+
+
+#: Largest factor by which gripper arbitration inflates a frame's gripper variance.
+GRIPPER_MAX_FACTOR = 1e6
+
+
+def gripper_arbitration(sigmas: Sequence[FloatArray]) -> list[FloatArray]:
+    """Reference covariances whose gripper follows the frame most certain of the pose.
+
+    Beyond the thesis (its TP-KMP has no gripper output). The gripper opening is the same
+    data in every frame of a skill, so in a combination every frame is equally sure of *its
+    own* gripper profile and the product of Gaussians would average, e.g., an insertion
+    skill's "closed from the start" into a grasp that must arrive open. Here each frame's
+    gripper variance at point n is multiplied by ``v_p(n) / min_q v_q(n)``, where ``v`` is
+    the geometric mean of the frame's pose variances there (capped at 1e6): the frame that
+    owns the pose owns the gripper. The gripper–pose cross-covariances are removed (they
+    describe one skill's timing, which a combination re-times); the blocks stay positive
+    definite.
+    """
+    S = np.stack(sigmas)  # (P, N, O, O)
+    pose = np.einsum("pnii->pni", S)[:, :, list(POSE_DIMS)]
+    v = np.exp(np.mean(np.log(np.maximum(pose, 1e-300)), axis=2))  # (P, N)
+    factor = np.minimum(v / v.min(axis=0, keepdims=True), GRIPPER_MAX_FACTOR)
     out = []
-    for p, f in enumerate(frames):
-        k = f.kmp
-        kmp = KMP(k.kernel, k.length_scale, k.kernel_variance, k.lam, k.lam_c, k.jitter).fit(
-            k.s_, k.mu_, k.sigma_ * factors[p][:, None, None]
-        )
-        out.append(FrameModel(kmp=kmp, gmm=f.gmm, name=f.name, source=f.source, manipulated=True))
+    for p in range(S.shape[0]):
+        sig = S[p].copy()
+        sig[:, GRIPPER, :GRIPPER] = 0.0
+        sig[:, :GRIPPER, GRIPPER] = 0.0
+        sig[:, GRIPPER, GRIPPER] *= factor[p]
+        out.append(sig)
     return out
 
 
@@ -487,11 +522,26 @@ def combine_frames(
     rho_max: float = 30.0,
     buffer: float = 0.05,
     cov_shrinkage: float = 0.0,
+    gripper_follows_pose: bool = True,
 ) -> list[FrameModel]:
-    """Frames for a combined TP-KMP: on one grid, manipulated if asked."""
+    """Frames for a combined TP-KMP: on one grid, manipulated if asked, gripper arbitrated.
+
+    With ``manipulate=False`` and ``gripper_follows_pose=False`` the frames are taken exactly
+    as they are. Otherwise each frame is retrained once on its modified reference database.
+    """
     frames = list(frames)
     if not frames:
         raise SkillError("a combination needs at least one frame")
     N = int(n_points or max(f.kmp.n_points_ for f in frames))
     on_grid = [frame_on_grid(f, N, cov_shrinkage) for f in frames]
-    return manipulate_frames(on_grid, rho_max, buffer) if manipulate and len(on_grid) > 1 else on_grid
+    P = len(on_grid)
+    if P < 2 or not (manipulate or gripper_follows_pose):
+        return on_grid
+    _common_grid(on_grid)
+    sigmas = [f.kmp.sigma_ for f in on_grid]
+    if manipulate:
+        factors = manipulation_factors(N, P, rho_max, buffer)
+        sigmas = [sig * factors[p][:, None, None] for p, sig in enumerate(sigmas)]
+    if gripper_follows_pose:
+        sigmas = gripper_arbitration(sigmas)
+    return [_refit(f, sig, manipulate or f.manipulated) for f, sig in zip(on_grid, sigmas, strict=True)]

@@ -648,13 +648,16 @@ def combine_skills(
     rho_max: float = 30.0,
     buffer: float = 0.05,
     n_points: int | None = None,
+    gripper_follows_pose: bool = True,
 ) -> tuple[Skill, CompatibilityReport]:
     """Build and store a skill from frames of other skills, in order.
 
     ``manipulate="auto"`` runs the compatibility analysis: compatible frames combine as
     they are, ``needs_manipulation`` applies covariance manipulation, ``incompatible``
     raises :class:`CompatibilityError` (with the report). ``"on"``/``"off"`` force the
-    choice (the report is still computed and stored).
+    choice (the report is still computed and stored). ``gripper_follows_pose`` gives the
+    gripper to the frame most certain of the pose at each time (see
+    :func:`~services.skills.combine.gripper_arbitration`).
     """
     if manipulate not in ("auto", "on", "off"):
         raise SkillError(f"manipulate must be 'auto', 'on' or 'off', got {manipulate!r}")
@@ -694,7 +697,13 @@ def combine_skills(
             )
     shrink = float(resolved[0][0].model.cov_shrinkage)
     new_frames = combine_frames(
-        frames, apply, n_points=n_points, rho_max=rho_max, buffer=buffer, cov_shrinkage=shrink
+        frames,
+        apply,
+        n_points=n_points,
+        rho_max=rho_max,
+        buffer=buffer,
+        cov_shrinkage=shrink,
+        gripper_follows_pose=gripper_follows_pose,
     )
     duration = float(np.mean([s.model.duration_ for s, _, _ in resolved]))
     params = resolved[0][0].model.get_params()
@@ -709,6 +718,7 @@ def combine_skills(
             "applied": bool(apply),
             "rho_max": rho_max,
             "buffer": buffer,
+            "gripper_follows_pose": bool(gripper_follows_pose),
         },
         "compatibility": report.to_dict(),
         "demonstrations": [],

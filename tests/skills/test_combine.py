@@ -76,8 +76,8 @@ def test_fig_5_5_orientation_follows_each_frame_only_with_manipulation(grasp_pou
             own2 = sixd_to_matrix(pred.frame_means[1][:, 3:9])
             a1 = np.rad2deg(rotation_angle(pred.rotation[r1], own1[r1])).max()
             a2 = np.rad2deg(rotation_angle(pred.rotation[r2], own2[r2])).max()
-            # position until the release (during it the pour frame's closed gripper couples in, see docs)
-            r2p = (pred.s > 0.70) & (pred.s < 0.80)
+            # position from the approach through the release
+            r2p = (pred.s > 0.70) & (pred.s < 0.86)
             d2 = 1e3 * np.linalg.norm(pred.position[r2p] - pred.frame_means[1][r2p, :3], axis=1).max()
             worst[manip] = [max(worst[manip][0], a1), max(worst[manip][1], a2), max(worst[manip][2], d2)]
             if manip:
@@ -131,3 +131,26 @@ def _demos_small():
     from services.skills.synthetic import make_skill_demos
 
     return make_skill_demos("grasp_and_place", 3, seed=9)[0]
+
+
+def test_gripper_follows_the_frame_that_owns_the_pose(grasp_place, insert):
+    """Grasp (gripper open → closed) + insert (closed from the start, opens after inserting)."""
+    rng = np.random.default_rng(5)
+    F1 = random_object_pose(rng, (0.55, 0.25, 0.05))
+    F2 = random_object_pose(rng, (0.60, 0.0, 0.05), tilt_deg=0.0)
+    frames = np.stack([matrix_to_pose(F1), matrix_to_pose(F2)])
+
+    def gripper(follow: bool) -> np.ndarray:
+        combined = TPKMP.from_frames(
+            combine_frames([grasp_place.frames_[0], insert.frames_[0]], False, gripper_follows_pose=follow),
+            10.0,
+        )
+        pred = combined.predict(frames)
+        return np.interp([0.28, 0.5, 0.7, 0.86, 0.95], pred.s, pred.gripper)
+
+    g = gripper(True)
+    assert g[0] > 0.8  # open when arriving at the object to grasp (the grasp frame owns the pose)
+    assert np.all(g[1:4] < 0.1)  # closed while carrying, until the insertion is done
+    assert g[4] > 0.9  # released after inserting (the insert frame owns the pose)
+    plain = gripper(False)
+    assert plain[0] < 0.1  # without: the insert skill's "closed from the start" wins at the grasp

@@ -179,9 +179,11 @@ def test_combine_auto_manipulates_the_fig_5_5_pair_and_not_a_compatible_one(libr
     assert ok.name == "SkillGraspAndPlaceThenInsertRing"
     assert rep2.verdict == "compatible" and ok.info["manipulation"]["applied"] is False
     assert ok.schema.field_names == ["object_to_grasp", "measurement_unit"]
-    # frames taken as they are: the combined frame predicts exactly like its source
+    # frames taken as they are (only the gripper is re-arbitrated): the pose barely moves
     src = library.load("SkillGraspAndPlace").model.frames_[0].kmp
-    assert np.array_equal(library.load(ok.name).model.frames_[0].kmp.ref_mean_, src.ref_mean_)
+    got = library.load(ok.name).model.frames_[0].kmp
+    assert np.max(np.abs(got.ref_mean_[:, :3] - src.ref_mean_[:, :3])) < 0.002
+    assert not any(f["manipulated"] for f in ok.info["frames"])
 
 
 def test_combine_refuses_an_incompatible_pair_in_auto(library):

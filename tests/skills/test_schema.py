@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import copy
+from typing import Any
 
 import pytest
 
@@ -19,9 +20,9 @@ GOOD = {
 }
 
 
-def _with(path: list[str], value: object) -> dict:
-    d = copy.deepcopy(GOOD)
-    node = d
+def _with(path: list[str], value: object) -> dict[str, Any]:
+    d: dict[str, Any] = copy.deepcopy(GOOD)
+    node: Any = d
     for k in path[:-1]:
         node = node[k]
     if value is KeyError:
