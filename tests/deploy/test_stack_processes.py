@@ -21,8 +21,8 @@ import yaml
 import zenoh
 
 from services.stack.up import command_available
-from shared.bus import Bus, free_port
-from shared.messages import Reply
+from shared.bus import Bus, NoResponder, free_port
+from shared.messages import Reply, StopRequest
 
 REPO = Path(__file__).resolve().parents[2]
 ZENOH_DIR = REPO / "config" / "zenoh"
@@ -104,6 +104,15 @@ def test_every_compose_service_runs_and_turns_healthy_under_the_acl(tmp_path: Pa
                 reply = cli.get(cli.keys.skills_list, None, Reply, timeout=10.0)
                 assert reply.ok
             assert set(procs) <= cli.alive_services(timeout=2.0)
+            if "robot" in procs:
+                # the real robot: the person may move it; the viewer's user may stop it, not move it
+                assert cli.get(cli.keys.robot_home, None, Reply, timeout=30.0).ok
+                with Bus("viewer", rid, config_file=str(configs["viewer"]), liveliness=False) as viewer:
+                    with pytest.raises(NoResponder):
+                        viewer.get(viewer.keys.robot_home, None, Reply, timeout=5.0)
+                    assert viewer.get(
+                        viewer.keys.robot_stop, StopRequest(source="viewer"), Reply, timeout=5.0
+                    ).ok
     finally:
         for p in procs.values():
             if p.poll() is None:
