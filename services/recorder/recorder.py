@@ -3,12 +3,15 @@
 An ``EpisodeStarted`` event opens ``<dir>/<UTC stamp>_<kind>_<episode_id>.mcap`` and the
 matching ``EpisodeStopped`` closes it; a new ``EpisodeStarted`` while one is open closes the
 old one as ``interrupted``. Everything outside an episode goes to a session file
-``<dir>/<UTC stamp>_session.mcap`` opened on first use. The service (``service.py``) feeds
-this from the bus; tests and tools can feed it directly.
+``<dir>/<UTC stamp>_session.mcap`` opened on first use. A recorder restarted mid-episode
+learns of the running episode from ``RobotState.episode_id`` and records the rest of it into
+``<stamp>_resumed_<episode_id>.mcap`` (reads of the episode merge its files).
+The service (``service.py``) feeds this from the bus; tests and tools can feed it directly.
 """
 
 from __future__ import annotations
 
+import heapq
 import logging
 import os
 import re
@@ -27,6 +30,7 @@ from shared.messages import (
     Message,
     ReadEpisodeReply,
     ReadEpisodeRequest,
+    RobotState,
 )
 
 log = logging.getLogger(__name__)
@@ -58,6 +62,7 @@ class Recorder:
         self.episode_id: str | None = None
         self.session: EpisodeWriter | None = None
         self.written = 0
+        self._stopped: dict[str, None] = {}  # episode ids seen stopping (ordered: oldest dropped first)
         self._summaries: dict[Path, tuple[float, int, dict[str, Any]]] = {}
 
     # -- writing ----------------------------------------------------------------------------
@@ -112,9 +117,30 @@ class Recorder:
                 self.episode.write_raw(key, raw, log_time=t, envelope=envelope, message=message)
                 self._close_episode({"outcome": message.outcome, "reason": message.reason, "end": f"{t:.6f}"})
             else:
+                if (
+                    self.episode is None
+                    and isinstance(message, RobotState)
+                    and message.episode_id
+                    and message.episode_id not in self._stopped
+                ):
+                    self._resume(message.episode_id, t)
                 writer = self.episode if self.episode is not None else self._session()
                 writer.write_raw(key, raw, log_time=t, envelope=envelope, message=message)
+            if isinstance(message, EpisodeStopped):
+                self._stopped[message.episode_id] = None
+                while len(self._stopped) > 10_000:
+                    del self._stopped[next(iter(self._stopped))]
             self.written += 1
+
+    def _resume(self, episode_id: str, t: float) -> None:
+        """The robot says an episode is running that this recorder never saw start (it was
+        restarted mid-episode): record the rest into a continuation file of that episode."""
+        log.warning("episode %s is running but its start was not seen: recording the rest of it", episode_id)
+        self.episode = self._open(
+            f"{_stamp(t)}_resumed_{safe_name(episode_id)}.mcap",
+            {"episode_id": episode_id, "kind": "resumed", "resumed": "true", "start": f"{t:.6f}"},
+        )
+        self.episode_id = episode_id
 
     def _session(self) -> EpisodeWriter:
         if self.session is None:
@@ -176,17 +202,24 @@ class Recorder:
             out.append(info_from_summary(path, s))
         return out
 
-    def find(self, episode_id: str) -> Path:
-        for info in self.episodes():
-            if info.episode_id == episode_id or Path(info.path).stem == episode_id:
-                return Path(info.path)
-        raise KeyError(f"no recording of episode {episode_id!r} in {self.directory}")
+    def find(self, episode_id: str) -> list[Path]:
+        """Every file of an episode (a recorder restarted mid-episode leaves two), oldest first."""
+        paths = [
+            Path(info.path)
+            for info in self.episodes()
+            if info.episode_id == episode_id or Path(info.path).stem == episode_id
+        ]
+        if not paths:
+            raise KeyError(f"no recording of episode {episode_id!r} in {self.directory}")
+        return paths
 
     def read(self, request: ReadEpisodeRequest) -> ReadEpisodeReply:
-        path = self.find(request.episode_id)
+        """The episode's messages in log-time order, across all its files."""
+        paths = self.find(request.episode_id)
         messages: list[dict[str, Any]] = []
         truncated = False
-        for logged in read_messages(path, types=request.types or None):
+        streams = [read_messages(p, types=request.types or None) for p in paths]
+        for logged in heapq.merge(*streams, key=lambda m: m.log_time):
             if len(messages) >= request.limit:
                 truncated = True
                 break

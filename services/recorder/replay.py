@@ -47,11 +47,17 @@ def replay(
     stop: threading.Event | None = None,
     skip_types: Iterable[str] = SKIPPED_TYPES,
     clock: Callable[[], float] = time.monotonic,
+    wait: Callable[[float], bool] | None = None,
 ) -> ReplayStats:
-    """Publish every envelope of ``path`` through ``publish(key, raw)`` at ``speed`` × real time."""
+    """Publish every envelope of ``path`` through ``publish(key, raw)`` at ``speed`` × real time.
+
+    ``clock`` and ``wait(seconds) -> stopped`` default to the monotonic clock and ``stop.wait``
+    (tests pass a simulated clock).
+    """
     if not speed > 0:
         raise ValueError(f"speed must be positive, got {speed}")
     stop = stop or threading.Event()
+    wait = wait or stop.wait
     skip = set(skip_types)
     published = skipped = 0
     max_late = 0.0
@@ -59,8 +65,9 @@ def replay(
     last = 0.0
     start = clock()
     for logged in read_envelopes(path):
-        if first is None:
+        if first is None:  # deadlines count from when the first message is ready, not from opening the file
             first = logged.log_time
+            start = clock()
         last = logged.log_time
         if logged.type in skip:
             skipped += 1
@@ -68,7 +75,7 @@ def replay(
         deadline = start + (logged.log_time - first) / speed
         delay = deadline - clock()
         if delay > 0:
-            if stop.wait(delay):
+            if wait(delay):
                 break
         else:
             max_late = max(max_late, -delay)

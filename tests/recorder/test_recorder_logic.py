@@ -217,26 +217,42 @@ def test_replay_keeps_the_original_timing_with_absolute_deadlines(tmp_path: Path
     with EpisodeWriter(path) as w:
         for i in range(40):
             w.write_message(K.robot_state, state(i), log_time=50.0 + 0.02 * i)  # 20 ms apart, 0.78 s
+    now = [100.0]  # a simulated clock: deterministic whatever the machine's load
+
+    def wait(seconds: float) -> bool:
+        now[0] += seconds
+        return False
+
     got: list[tuple[float, str, float]] = []
-    t0 = time.monotonic()
 
     def publish(key: str, raw: bytes) -> None:
-        got.append((time.monotonic() - t0, key, codec.decode(raw).t_sim))  # type: ignore[attr-defined]
-        time.sleep(0.005)  # slow publishing must not accumulate into drift
+        got.append((now[0], key, codec.decode(raw).t_sim))  # type: ignore[attr-defined]
+        now[0] += 0.005  # each publish costs 5 ms: relative sleeps would drift 39 x 5 ms = 195 ms
 
-    stats = replay(path, publish, speed=2.0, robot_id="other")
-    assert stats.published == 40 and not stats.stopped
+    stats = replay(path, publish, speed=2.0, robot_id="other", clock=lambda: now[0], wait=wait)
+    assert stats.published == 40 and not stats.stopped and stats.max_lateness == 0.0
     assert [g[2] for g in got] == [float(i) for i in range(40)]
     assert all(g[1] == "sw/other/robot/state" for g in got)
-    errors = [abs(g[0] - 0.01 * i) for i, g in enumerate(got)]
-    assert max(errors) < 0.03, max(errors)  # per message within 30 ms of its deadline, no drift
-    assert abs(got[-1][0] - 0.39) < 0.03
+    np.testing.assert_allclose(
+        [g[0] - got[0][0] for g in got], 0.01 * np.arange(40), atol=1e-9
+    )  # on deadline
 
-    stop_event = threading.Event()
+    # slower than the recording allows (30 ms per publish at 10 ms spacing): late messages go at once
     got.clear()
+
+    def slow_publish(key: str, raw: bytes) -> None:
+        got.append((now[0], key, 0.0))
+        now[0] += 0.03
+
+    stats = replay(path, slow_publish, speed=2.0, clock=lambda: now[0], wait=wait)
+    assert stats.published == 40 and stats.max_lateness == pytest.approx(39 * 0.02, abs=1e-6)
+    assert np.allclose(np.diff([g[0] for g in got]), 0.03)
+
+    # real time: a stop event ends it early
+    stop_event = threading.Event()
     threading.Timer(0.2, stop_event.set).start()
-    stats = replay(path, publish, speed=1.0, stop=stop_event)
-    assert stats.stopped and 5 <= stats.published <= 15
+    stats = replay(path, lambda _k, _r: None, speed=1.0, stop=stop_event)
+    assert stats.stopped and 3 <= stats.published <= 25
 
 
 def test_remap_key() -> None:
@@ -326,3 +342,28 @@ def test_rerun_decodes_the_foxglove_views_into_poses_and_transforms(tmp_path: Pa
     assert "Image:buffer" in columns["/sw/arm0/foxglove/camera/rgb"]
     assert "Image:buffer" in columns["/sw/arm0/foxglove/camera/depth"]
     assert "TextLog:text" in columns["/sw/arm0/foxglove/log"]
+
+
+def test_a_recorder_restarted_mid_episode_resumes_it_from_the_robot_state(tmp_path: Path) -> None:
+    first = Recorder(tmp_path)
+    feed(first, K.event("EpisodeStarted"), EpisodeStarted(episode_id="r1", kind="demonstration"), 10.0)
+    for i in range(5):
+        feed(first, K.robot_state, state(i).model_copy(update={"episode_id": "r1"}), 10.1 + 0.01 * i)
+    first.flush()  # ... and then the recorder process dies (its writer never closes the file)
+
+    second = Recorder(tmp_path)  # restarted: never saw EpisodeStarted r1
+    for i in range(5, 10):
+        feed(second, K.robot_state, state(i).model_copy(update={"episode_id": "r1"}), 10.1 + 0.01 * i)
+    feed(second, K.event("EpisodeStopped"), EpisodeStopped(episode_id="r1", outcome="completed"), 11.0)
+    feed(
+        second, K.robot_state, state(10).model_copy(update={"episode_id": "r1"}), 11.1
+    )  # stale id after stop
+    second.close()
+
+    files = second.find("r1")
+    assert len(files) == 2 and "_resumed_r1" in files[1].name
+    assert summarize(files[1])["end"]["outcome"] == "completed"
+    reply = second.read(ReadEpisodeRequest(episode_id="r1", types=["RobotState"]))
+    assert [m["payload"]["t_sim"] for m in reply.messages] == [float(i) for i in range(10)]  # merged, ordered
+    session = next(e for e in second.episodes() if e.kind == "session")
+    assert [m.message.t_sim for m in read_envelopes(session.path)] == [10.0]  # type: ignore[attr-defined]
