@@ -474,6 +474,7 @@ class SkillTrained(Event):
     n_demos: int
     episodes: list[str] = Field(default_factory=list)
     hyper: dict[str, float | int | str] = Field(default_factory=dict)
+    schema_yaml: str | None = None  # the schema stored with it (lets a rebuild from the log reproduce it)
 
 
 class SkillCombined(Event):
@@ -481,6 +482,7 @@ class SkillCombined(Event):
     name: str
     sources: list[tuple[str, str]]
     manipulated: bool
+    schema_yaml: str | None = None
 
 
 class SkillDeleted(Event):
