@@ -94,6 +94,11 @@ class Keys:
         """Queryable: the simulator's ground-truth object poses (simulation only)."""
         return self.key("robot", "sim_scene")
 
+    @property
+    def robot_sim_layout(self) -> str:
+        """Queryable (simulation only): lay out a new random scene, arm at home (SimLayoutRequest)."""
+        return self.key("robot", "sim_layout")
+
     # -- perception -----------------------------------------------------------------------
     @property
     def perception_scene(self) -> str:
@@ -161,6 +166,7 @@ TIMEOUTS: dict[str, float] = {
     "robot.estop": 1.0,
     "robot.teach": 10.0,
     "robot.home": 30.0,
+    "robot.sim_layout": 30.0,
     "perception.capture": 10.0,
     "skills.list": 5.0,
     "skills.predict": 10.0,

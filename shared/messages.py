@@ -257,6 +257,20 @@ class SimSceneReply(Reply):
     objects: list[SceneObject] = Field(default_factory=list)
 
 
+class SimLayoutRequest(Message):
+    """Lay out a new random scene in the simulator (simulation only; the demo and tests use it).
+
+    ``layout`` names a scene family: ``box_cans`` (cracker box, coffee can, meat can),
+    ``box_can`` (cracker box and coffee can), ``ring`` (bearing ring in its holder and the
+    measurement unit), ``ring_in_gripper`` (the unit, the ring already held). Objects are placed
+    upright at random inside the workspace with every yaw; the arm goes home first.
+    """
+
+    TYPE: ClassVar[str] = "SimLayoutRequest"
+    layout: Literal["box_cans", "box_can", "ring", "ring_in_gripper"] = "box_cans"
+    seed: int = 0
+
+
 # ---------------------------------------------------------------------------------------
 # Perception
 # ---------------------------------------------------------------------------------------

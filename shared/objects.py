@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 
 class UnknownObjectError(KeyError):
@@ -89,58 +89,106 @@ CATALOGUE: dict[str, SceneObject] = {
     o.name: o
     for o in (
         SceneObject(
-            name="cracker_box", object_class="box", ycb_id="003_cracker_box", mass=0.411,
-            size=(0.0718, 0.1640, 0.2134), symmetry="box", color=(0.85, 0.20, 0.15, 1.0),
+            name="cracker_box",
+            object_class="box",
+            ycb_id="003_cracker_box",
+            mass=0.411,
+            size=(0.0718, 0.1640, 0.2134),
+            symmetry="box",
+            color=(0.85, 0.20, 0.15, 1.0),
             synonyms=("box", "crackers", "cracker box", "cheez-it", "cereal", "cereal box", "red box"),
-            attributes=("red", "tall", "cardboard", "food"), detectable=True,
+            attributes=("red", "tall", "cardboard", "food"),
+            detectable=True,
             description="YCB 003 cracker box, a tall red cardboard box",
         ),
         SceneObject(
-            name="master_chef_can", object_class="can", ycb_id="002_master_chef_can", mass=0.414,
-            size=(0.1025, 0.1024, 0.1402), symmetry="cylindrical", color=(0.20, 0.35, 0.75, 1.0),
+            name="master_chef_can",
+            object_class="can",
+            ycb_id="002_master_chef_can",
+            mass=0.414,
+            size=(0.1025, 0.1024, 0.1402),
+            symmetry="cylindrical",
+            color=(0.20, 0.35, 0.75, 1.0),
             synonyms=("coffee", "coffee can", "big can", "large can", "chef can", "master chef", "can"),
-            attributes=("blue", "metal", "cylinder", "large", "container"), detectable=True,
+            attributes=("blue", "metal", "cylinder", "large", "container"),
+            detectable=True,
             description="YCB 002 master chef coffee can, a large blue cylinder",
         ),
         SceneObject(
-            name="potted_meat_can", object_class="can", ycb_id="010_potted_meat_can", mass=0.370,
-            size=(0.1021, 0.0601, 0.0835), symmetry="none", color=(0.25, 0.45, 0.85, 1.0),
+            name="potted_meat_can",
+            object_class="can",
+            ycb_id="010_potted_meat_can",
+            mass=0.370,
+            size=(0.1021, 0.0601, 0.0835),
+            symmetry="none",
+            color=(0.25, 0.45, 0.85, 1.0),
             synonyms=("spam", "meat can", "small can", "potted meat", "meat", "tin"),
-            attributes=("blue", "metal", "small", "rectangular", "food"), detectable=True,
+            attributes=("blue", "metal", "small", "rectangular", "food"),
+            detectable=True,
             description="YCB 010 potted meat can, a small rounded rectangular tin",
         ),
         SceneObject(
-            name="bowl", object_class="bowl", ycb_id="024_bowl", mass=0.147,
-            size=(0.1615, 0.1612, 0.0550), symmetry="cylindrical", color=(0.80, 0.15, 0.15, 1.0),
+            name="bowl",
+            object_class="bowl",
+            ycb_id="024_bowl",
+            mass=0.147,
+            size=(0.1615, 0.1612, 0.0550),
+            symmetry="cylindrical",
+            color=(0.80, 0.15, 0.15, 1.0),
             synonyms=("bowl", "dish", "red bowl"),
-            attributes=("red", "plastic", "container", "open"), detectable=True,
+            attributes=("red", "plastic", "container", "open"),
+            detectable=True,
             description="YCB 024 bowl, a wide shallow red plastic bowl",
         ),
         SceneObject(
-            name="mug", object_class="mug", ycb_id="025_mug", mass=0.118,
-            size=(0.1170, 0.0931, 0.0813), symmetry="none", color=(0.75, 0.15, 0.15, 1.0),
+            name="mug",
+            object_class="mug",
+            ycb_id="025_mug",
+            mass=0.118,
+            size=(0.1170, 0.0931, 0.0813),
+            symmetry="none",
+            color=(0.75, 0.15, 0.15, 1.0),
             synonyms=("mug", "cup", "coffee mug", "red mug"),
-            attributes=("red", "plastic", "handle", "container"), detectable=True,
+            attributes=("red", "plastic", "handle", "container"),
+            detectable=True,
             description="YCB 025 mug, a red plastic mug with a handle",
         ),
         SceneObject(
-            name="bearing_ring", object_class="ring", ycb_id=None,
+            name="bearing_ring",
+            object_class="ring",
+            ycb_id=None,
             mass=float(np.pi * (RING_OUTER_RADIUS**2 - RING_INNER_RADIUS**2) * RING_WIDTH * 7850.0),
-            size=(2 * RING_OUTER_RADIUS, 2 * RING_OUTER_RADIUS, RING_WIDTH), symmetry="cylindrical",
+            size=(2 * RING_OUTER_RADIUS, 2 * RING_OUTER_RADIUS, RING_WIDTH),
+            symmetry="cylindrical",
             color=(0.70, 0.72, 0.75, 1.0),
             synonyms=("ring", "bearing ring", "bearing", "steel ring", "workpiece"),
-            attributes=("steel", "metal", "round", "small", "silver"), detectable=True,
+            attributes=("steel", "metal", "round", "small", "silver"),
+            detectable=True,
             description="steel bearing ring, outer diameter 60 mm, inner 44 mm, width 20 mm (lying flat)",
             extra={"outer_radius": RING_OUTER_RADIUS, "inner_radius": RING_INNER_RADIUS, "width": RING_WIDTH},
         ),
         SceneObject(
-            name="ring_measurement_unit", object_class="measurement_unit", ycb_id=None, mass=5.0,
-            size=(0.12, 0.14, 0.16), symmetry="none", color=(0.30, 0.30, 0.32, 1.0),
-            synonyms=("measurement unit", "tester", "quality check station", "quality check",
-                      "measuring station", "gauge", "ring tester", "measurement station"),
-            attributes=("grey", "metal", "fixed", "industrial"), detectable=False,
+            name="ring_measurement_unit",
+            object_class="measurement_unit",
+            ycb_id=None,
+            mass=5.0,
+            size=(0.12, 0.14, 0.175),
+            symmetry="none",
+            color=(0.30, 0.30, 0.32, 1.0),
+            synonyms=(
+                "measurement unit",
+                "tester",
+                "quality check station",
+                "quality check",
+                "measuring station",
+                "gauge",
+                "ring tester",
+                "measurement station",
+            ),
+            attributes=("grey", "metal", "fixed", "industrial"),
+            detectable=False,
             description="ring measurement unit: measurement plate facing -x, a spring-loaded pin at the "
-                        "bottom and two contact pins at the top; placed by declaration, never detected",
+            "bottom and two contact pins at the top; placed by declaration, never detected",
         ),
     )
 }
@@ -191,15 +239,19 @@ def _read_stl(path: Path) -> NDArray[np.float64]:
             rec = np.dtype([("n", "<f4", 3), ("v", "<f4", (3, 3)), ("a", "<u2")])
             return np.frombuffer(raw, dtype=rec, count=n, offset=84)["v"].astype(np.float64)
     text = raw.decode("ascii", errors="replace").split()
-    verts = [[float(text[i + 1]), float(text[i + 2]), float(text[i + 3])]
-             for i, tok in enumerate(text) if tok == "vertex"]
+    verts = [
+        [float(text[i + 1]), float(text[i + 2]), float(text[i + 3])]
+        for i, tok in enumerate(text)
+        if tok == "vertex"
+    ]
     if not verts or len(verts) % 3:
         raise ValueError(f"{path} is not a readable STL file")
     return np.asarray(verts, dtype=np.float64).reshape(-1, 3, 3)
 
 
-def merge_vertices(triangles: NDArray[np.float64], decimals: int = 6) -> tuple[NDArray[np.float64],
-                                                                                NDArray[np.int32]]:
+def merge_vertices(
+    triangles: NDArray[np.float64], decimals: int = 6
+) -> tuple[NDArray[np.float64], NDArray[np.int32]]:
     """Indexed mesh from triangle soup: equal vertices (to ``decimals``) merged, degenerate faces dropped."""
     flat = triangles.reshape(-1, 3)
     uniq, inverse = np.unique(np.round(flat, decimals), axis=0, return_inverse=True)
@@ -215,17 +267,20 @@ def recentre(vertices: NDArray[np.float64]) -> NDArray[np.float64]:
     return vertices - shift
 
 
-def _annulus_mesh(r_out: float, r_in: float, height: float, n: int = 48) -> tuple[NDArray[np.float64],
-                                                                                   NDArray[np.int32]]:
+def _annulus_mesh(
+    r_out: float, r_in: float, height: float, n: int = 48
+) -> tuple[NDArray[np.float64], NDArray[np.int32]]:
     """A closed ring (axis z, bottom at z = 0)."""
     a = np.linspace(0, 2 * np.pi, n, endpoint=False)
     c, s = np.cos(a), np.sin(a)
-    verts = np.concatenate([
-        np.stack([r_out * c, r_out * s, np.zeros(n)], 1),
-        np.stack([r_out * c, r_out * s, np.full(n, height)], 1),
-        np.stack([r_in * c, r_in * s, np.zeros(n)], 1),
-        np.stack([r_in * c, r_in * s, np.full(n, height)], 1),
-    ])
+    verts = np.concatenate(
+        [
+            np.stack([r_out * c, r_out * s, np.zeros(n)], 1),
+            np.stack([r_out * c, r_out * s, np.full(n, height)], 1),
+            np.stack([r_in * c, r_in * s, np.zeros(n)], 1),
+            np.stack([r_in * c, r_in * s, np.full(n, height)], 1),
+        ]
+    )
     faces = []
     for i in range(n):
         j = (i + 1) % n
@@ -238,23 +293,50 @@ def _annulus_mesh(r_out: float, r_in: float, height: float, n: int = 48) -> tupl
     return verts, np.asarray(faces, dtype=np.int32)
 
 
-def _box_mesh(lo: tuple[float, float, float], hi: tuple[float, float, float]) -> tuple[NDArray[np.float64],
-                                                                                      NDArray[np.int32]]:
+def _box_mesh(
+    lo: tuple[float, float, float], hi: tuple[float, float, float]
+) -> tuple[NDArray[np.float64], NDArray[np.int32]]:
     x0, y0, z0 = lo
     x1, y1, z1 = hi
-    v = np.array([[x0, y0, z0], [x1, y0, z0], [x1, y1, z0], [x0, y1, z0],
-                  [x0, y0, z1], [x1, y0, z1], [x1, y1, z1], [x0, y1, z1]], dtype=np.float64)
-    f = np.array([[0, 2, 1], [0, 3, 2], [4, 5, 6], [4, 6, 7], [0, 1, 5], [0, 5, 4],
-                  [1, 2, 6], [1, 6, 5], [2, 3, 7], [2, 7, 6], [3, 0, 4], [3, 4, 7]], dtype=np.int32)
+    v = np.array(
+        [
+            [x0, y0, z0],
+            [x1, y0, z0],
+            [x1, y1, z0],
+            [x0, y1, z0],
+            [x0, y0, z1],
+            [x1, y0, z1],
+            [x1, y1, z1],
+            [x0, y1, z1],
+        ],
+        dtype=np.float64,
+    )
+    f = np.array(
+        [
+            [0, 2, 1],
+            [0, 3, 2],
+            [4, 5, 6],
+            [4, 6, 7],
+            [0, 1, 5],
+            [0, 5, 4],
+            [1, 2, 6],
+            [1, 6, 5],
+            [2, 3, 7],
+            [2, 7, 6],
+            [3, 0, 4],
+            [3, 4, 7],
+        ],
+        dtype=np.int32,
+    )
     return v, f
 
 
 def measurement_unit_boxes() -> list[tuple[tuple[float, float, float], tuple[float, float, float]]]:
     """The fixed boxes (lo, hi corners in the unit's frame) of the measurement unit's body.
 
-    Base plate and the vertical measurement plate; the pins are added by the simulator.
+    A 6 cm pedestal and the vertical measurement plate; the pins are added by the simulator.
     """
-    return [((-0.06, -0.07, 0.0), (0.04, 0.07, 0.02)), ((0.04, -0.07, 0.0), (0.06, 0.07, 0.16))]
+    return [((-0.06, -0.07, 0.0), (0.04, 0.07, 0.06)), ((0.04, -0.07, 0.0), (0.06, 0.07, 0.175))]
 
 
 @functools.cache
@@ -286,3 +368,63 @@ def load_mesh(name: str) -> tuple[NDArray[np.float64], NDArray[np.int32]]:
     Arrays are read-only and shared (cached); copy before modifying.
     """
     return _load_mesh_cached(name)
+
+
+# ---------------------------------------------------------------------------------------
+# Task frames: where skills are learned relative to (the scene keeps the physical poses)
+# ---------------------------------------------------------------------------------------
+
+
+def task_frame(name: str, pose: ArrayLike) -> NDArray[np.float64]:
+    """The frame a skill is taught and predicted in for object ``name`` at ``pose``.
+
+    Why not the object frame itself: the object frame is the bottom centre of the bounding box,
+    so a top grasp taught on the 213 mm cracker box happens ~0.19 m above that frame and grasps
+    air when the frame belongs to a 60 mm ring. A task frame sits where hands act: the **top
+    centre of the object's bounding box as it stands** (highest of its 8 corners, centre of the
+    box in x, y), with z up and x horizontal along the axis the fingers close across — the
+    object's own x for an upright object, for an object whose axis lies horizontal (a ring on its
+    edge) the horizontal direction across its diameter. Its yaw is made canonical for symmetric
+    objects so that equal-looking poses give one frame: π-periodic for boxes and rings on edge,
+    0 for upright cylinders (perception cannot see their yaw).
+
+    ``name`` may be a scene name with a numeric suffix (``master_chef_can_2``).
+    """
+    obj = _catalogue_entry(name)
+    p = np.asarray(pose, dtype=np.float64).reshape(-1)
+    if p.shape != (7,) or not np.all(np.isfinite(p)):
+        raise ValueError(f"pose of {name!r} must be 7 finite numbers, got {pose!r}")
+    q = p[3:] / np.linalg.norm(p[3:])
+    x, y, z, w = q
+    R = np.array(
+        [
+            [1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+            [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+            [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)],
+        ]
+    )
+    sx, sy, sz = obj.size
+    corners = np.array([[a, b, c] for a in (-sx / 2, sx / 2) for b in (-sy / 2, sy / 2) for c in (0.0, sz)])
+    world = p[:3] + corners @ R.T
+    centre = p[:3] + R @ np.array([0.0, 0.0, sz / 2])
+    top = np.array([centre[0], centre[1], float(world[:, 2].max())])
+    upright = abs(R[2, 2]) > np.cos(np.deg2rad(45.0))
+    if upright:
+        axis = R[:, 0]
+    else:  # lying axis: across it, horizontally
+        axis = np.cross([0.0, 0.0, 1.0], R[:, 2])
+    yaw = float(np.arctan2(axis[1], axis[0])) if np.hypot(axis[0], axis[1]) > 1e-9 else 0.0
+    if obj.symmetry == "cylindrical" and upright:
+        yaw = 0.0
+    elif obj.symmetry in ("box", "cylindrical"):
+        yaw = float(np.mod(yaw, np.pi))
+    return np.array([top[0], top[1], top[2], 0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)])
+
+
+def _catalogue_entry(name: str) -> SceneObject:
+    if name in CATALOGUE:
+        return CATALOGUE[name]
+    base, _, suffix = name.rpartition("_")
+    if base in CATALOGUE and suffix.isdigit():
+        return CATALOGUE[base]
+    return get(name)  # raises UnknownObjectError naming the known objects

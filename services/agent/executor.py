@@ -39,10 +39,11 @@ def frames_of(objects: Sequence[SceneObject]) -> list[NamedFrame]:
     :func:`shared.objects.task_frame`), the same frames the demonstrations were recorded in."""
     from shared.objects import CATALOGUE, task_frame
 
-    return [
-        NamedFrame(name=o.name, pose=task_frame(o.object_class, o.pose) if o.object_class in CATALOGUE else o.pose)
-        for o in objects
-    ]
+    out = []
+    for o in objects:
+        pose = task_frame(o.object_class, o.pose) if o.object_class in CATALOGUE else o.pose
+        out.append(NamedFrame(name=o.name, pose=pose))
+    return out
 
 
 def run_skill(port: RobotPort, skill: str, objects: Sequence[SceneObject], dry_run: bool) -> dict[str, Any]:
