@@ -1,0 +1,143 @@
+"""``skillweave eval``: teach a skill, then run it on novel randomised scenes and count what happened.
+
+Each run teaches the skill from scratch by simulated kinesthetic demonstration (perception posing
+the scene at each demonstration's start), trains the TP-KMP, and then executes it on new scenes
+(wider placements and every yaw, inside the workspace) with perception in the loop. The physics
+judges every episode; failures are counted by reason.
+"""
+
+from __future__ import annotations
+
+import json
+import tempfile
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from services.demo import inproc
+
+#: what ``--skill`` accepts → the teaching task (or the combination)
+SKILL_ALIASES: dict[str, str] = {
+    "grasp_and_place": "grasp_and_place",
+    "graspandplace": "grasp_and_place",
+    "skillgraspandplace": "grasp_and_place",
+    "grasp_and_pour": "grasp_and_pour",
+    "graspandpour": "grasp_and_pour",
+    "skillgraspandpour": "grasp_and_pour",
+    "insert_ring": "insert_ring",
+    "insertring": "insert_ring",
+    "skillinsertring": "insert_ring",
+}
+
+
+def resolve_skill(name: str) -> str:
+    key = name.strip().lower().replace("-", "_")
+    if key in SKILL_ALIASES:
+        return SKILL_ALIASES[key]
+    if key.replace("_", "") in SKILL_ALIASES:
+        return SKILL_ALIASES[key.replace("_", "")]
+    raise inproc.EvalError(
+        f"unknown skill {name!r}; evaluable: {', '.join(sorted(set(SKILL_ALIASES.values())))}"
+    )
+
+
+@dataclass
+class EvalReport:
+    skill: str
+    task: str
+    episodes: int
+    demos: int
+    seed: int
+    perception: bool
+    successes: int = 0
+    failures: dict[str, int] = field(default_factory=dict)
+    results: list[inproc.EpisodeResult] = field(default_factory=list)
+    teach_s: float = 0.0
+    train_s: float = 0.0
+    eval_s: float = 0.0
+
+    @property
+    def success_rate(self) -> float:
+        return self.successes / self.episodes if self.episodes else 0.0
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "skill": self.skill,
+            "task": self.task,
+            "episodes": self.episodes,
+            "demos": self.demos,
+            "seed": self.seed,
+            "perception": self.perception,
+            "successes": self.successes,
+            "success_rate": self.success_rate,
+            "failures": self.failures,
+            "teach_s": round(self.teach_s, 1),
+            "train_s": round(self.train_s, 1),
+            "eval_s": round(self.eval_s, 1),
+            "results": [r.to_json() for r in self.results],
+        }
+
+
+def evaluate(
+    skill: str,
+    episodes: int,
+    seed: int = 0,
+    demos: int | None = None,
+    perception: bool = True,
+    library: Path | None = None,
+    progress: Callable[[str], None] | None = None,
+) -> EvalReport:
+    """Teach, train and evaluate ``skill`` on ``episodes`` novel scenes (see the module docstring)."""
+    if episodes < 1:
+        raise inproc.EvalError(f"--episodes must be at least 1, got {episodes}")
+    task = resolve_skill(skill)
+    n_demos = demos if demos is not None else inproc.DEFAULT_DEMOS[task]
+    if n_demos < 1:
+        raise inproc.EvalError(f"--demos must be at least 1, got {n_demos}")
+    say = progress or (lambda _m: None)
+    report = EvalReport(inproc.SKILL_OF_TASK[task], task, episodes, n_demos, seed, perception)
+    bench = inproc.SimBench(inproc.WORLD_OBJECTS[task], perception=perception)
+    t0 = time.perf_counter()
+    say(f"teaching {task} with {n_demos} simulated demonstrations (seed {seed})")
+    runs = bench.teach(task, n_demos, seed, progress=say)
+    t1 = time.perf_counter()
+    report.teach_s = t1 - t0
+    lib = library or Path(tempfile.mkdtemp(prefix="skillweave-eval-"))
+    model = inproc.train(task, inproc.demonstrations_from_runs(task, runs), lib)
+    t2 = time.perf_counter()
+    report.train_s = t2 - t1
+    say(f"trained {model.name} in {report.train_s:.1f} s; evaluating on {episodes} new scenes")
+    failures: Counter[str] = Counter()
+    for i in range(episodes):
+        r = inproc.run_episode(bench, task, model, i, seed)
+        report.results.append(r)
+        if r.success:
+            report.successes += 1
+        else:
+            failures[r.reason] += 1
+        say(
+            f"  episode {i + 1}/{episodes}: {'success' if r.success else 'FAILED'} — {r.detail} "
+            f"({r.seconds:.1f} s)"
+        )
+    report.failures = dict(failures)
+    report.eval_s = time.perf_counter() - t2
+    return report
+
+
+def format_report(rep: EvalReport) -> str:
+    lines = [
+        f"{rep.skill} ({rep.task}): {rep.successes}/{rep.episodes} successful "
+        f"= {100 * rep.success_rate:.0f} % with {rep.demos} demonstrations "
+        f"(seed {rep.seed}, perception {'on' if rep.perception else 'off'})",
+    ]
+    if rep.failures:
+        lines.append("failures: " + ", ".join(f"{k}: {v}" for k, v in sorted(rep.failures.items())))
+    lines.append(f"time: teach {rep.teach_s:.0f} s, train {rep.train_s:.1f} s, evaluate {rep.eval_s:.0f} s")
+    return "\n".join(lines)
+
+
+def report_json(rep: EvalReport) -> str:
+    return json.dumps(rep.to_json())

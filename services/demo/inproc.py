@@ -1,0 +1,392 @@
+"""The whole loop in one process: simulated world, perception, teaching, skills, execution, judging.
+
+Why in-process: ``skillweave eval`` runs dozens of episodes, and every bus hop would only add
+latency to what is the same code path — the plain modules the services are thin nodes over:
+:class:`~services.robot.world.World` + :class:`~services.robot.arm.Robot` (impedance control,
+safety checks before motion), :class:`~services.perception.system.PerceptionSystem` (the real
+RGB-D pipeline on an image rendered from a synchronised copy of the world), the skill library
+(TP-KMP fit/predict) and the simulated teacher. The physics is the referee: success is judged
+from the simulator's true object poses and contacts (:func:`services.robot.teacher.task_success`),
+never from what the program believes it did.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shared import objects as catalogue
+
+os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering for the camera (no display here)
+
+log = logging.getLogger("skillweave.demo")
+
+FloatArray = NDArray[np.float64]
+
+#: Skill name of each teaching task, the frames (object order) it is learned relative to.
+SKILL_OF_TASK: dict[str, str] = {
+    "grasp_and_place": "SkillGraspAndPlace",
+    "grasp_and_pour": "SkillGraspAndPour",
+    "insert_ring": "SkillInsertRing",
+}
+TASK_FRAMES: dict[str, tuple[str, ...]] = {
+    "grasp_and_place": ("cracker_box", "master_chef_can"),
+    "grasp_and_pour": ("cracker_box", "master_chef_can"),
+    "insert_ring": ("ring_measurement_unit",),
+}
+#: Objects present in the simulated world of each task (the rest of the catalogue is not built).
+WORLD_OBJECTS: dict[str, tuple[str, ...]] = {
+    "grasp_and_place": ("cracker_box", "master_chef_can", "potted_meat_can"),
+    "grasp_and_pour": ("cracker_box", "master_chef_can", "potted_meat_can"),
+    "insert_ring": ("bearing_ring", "ring_measurement_unit"),
+}
+#: Demonstrations per task (thesis chapter 5).
+DEFAULT_DEMOS: dict[str, int] = {"grasp_and_place": 4, "grasp_and_pour": 4, "insert_ring": 6}
+
+
+class EvalError(RuntimeError):
+    """The evaluation cannot run as asked (unknown skill, nothing taught...)."""
+
+
+@dataclass
+class EpisodeResult:
+    index: int
+    success: bool
+    reason: str  # "success" or a short failure category
+    detail: str
+    scene: dict[str, list[float]] = field(default_factory=dict)
+    perceived: dict[str, list[float]] = field(default_factory=dict)
+    seconds: float = 0.0
+
+    def to_json(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+class SimBench:
+    """A world, an arm, a camera and perception on one process (see the module docstring)."""
+
+    def __init__(
+        self, objects: Sequence[str], perception: bool = True, calibration: Path | None = None
+    ) -> None:
+        from services.robot.arm import Robot
+        from services.robot.driver import MuJoCoDriver
+        from services.robot.world import World
+
+        self.world = World(tuple(objects))
+        self.driver = MuJoCoDriver(self.world)
+        self.robot = Robot(self.driver)
+        self.use_perception = perception
+        self._system: Any = None
+        self._calibration_path = calibration
+        self.pour_tilt = 0.0  # degrees, the box's largest tilt over the container in the last execution
+
+    # -- perception ----------------------------------------------------------------------
+    def _perception(self) -> Any:
+        if self._system is None:
+            from services.perception.source import SimulatedCamera
+            from services.perception.system import PerceptionSystem, obtain_calibration
+
+            cam = SimulatedCamera(objects=self.world.object_names)
+            cal = obtain_calibration(self._calibration_path)
+            self._system = PerceptionSystem(cam, cal, [])
+        return self._system
+
+    def perceive(self) -> dict[str, FloatArray]:
+        """Object poses as the robot would know them: detected by the RGB-D pipeline, the
+        measurement unit declared (its pose is configuration, not perception)."""
+        truth = self.world.object_poses()
+        if not self.use_perception:
+            return truth
+        from services.perception.declared import DeclaredObject
+        from services.perception.segmentation import Workspace
+        from services.perception.source import declared_exclusions
+
+        system = self._perception()
+        declared = [
+            DeclaredObject(n, n, np.asarray(p, float))
+            for n, p in truth.items()
+            if not catalogue.get(n).detectable
+        ]
+        system.declared = declared
+        ws = system.perceiver.segmenter.workspace
+        system.perceiver.segmenter.workspace = Workspace(
+            ws.x, ws.y, ws.z, ws.max_height, tuple(declared_exclusions(declared))
+        )
+        cam = system.camera
+        cam.sync(q=self.world.q(), gripper=self.world.gripper_width() / 0.08, objects=truth)
+        scene = system.capture().scene
+        poses: dict[str, FloatArray] = {}
+        for o in scene.objects:
+            if o.object_class in catalogue.CATALOGUE and o.object_class not in poses:
+                poses[o.object_class] = np.asarray(o.pose, float)
+        return poses
+
+    # -- teaching ------------------------------------------------------------------------
+    def teach(self, task: str, n: int, seed: int, progress: Callable[[str], None] | None = None) -> list[Any]:
+        """``n`` simulated kinesthetic demonstrations of ``task``, perception posing the scene."""
+        from services.robot.teacher import TASK_OBJECTS, random_task_scene, run_simulated_demonstration
+
+        runs = []
+        k = 0
+        attempts = 0
+        while len(runs) < n:
+            if attempts >= 3 * n:
+                raise EvalError(f"only {len(runs)} of {n} demonstrations of {task} succeeded")
+            rng = np.random.default_rng([seed, k])
+            k += 1
+            attempts += 1
+            random_task_scene(self.world, task, rng)
+            self.robot.set_mode("hold")
+            perceived = self.perceive()
+            missing = [o for o in TASK_FRAMES[task] if o not in perceived]
+            if missing:
+                if progress:
+                    progress(f"  demonstration scene {k}: perception did not find {missing}; new scene")
+                continue
+            scene = {o: perceived[o] for o in TASK_OBJECTS[task] if o in perceived}
+            run = run_simulated_demonstration(
+                self.world, self.driver, self.robot, task, rng, scene=scene, scene_ground_truth=False
+            )
+            if progress:
+                progress(
+                    f"  demonstration {len(runs) + 1}/{n} of {task}: "
+                    f"{'ok' if run.success else 'FAILED'} ({run.detail})"
+                )
+            if run.success:
+                runs.append(run)
+        return runs
+
+
+def demonstrations_from_runs(task: str, runs: Sequence[Any]) -> list[Any]:
+    """TP-KMP demonstrations (frames = the task's objects as perceived at the start)."""
+    from services.skills.tpkmp import Demonstration
+
+    out = []
+    for r in runs:
+        d = r.demo
+        out.append(
+            Demonstration.create(
+                d.t,
+                d.poses,
+                [catalogue.task_frame(o, r.scene[o]) for o in TASK_FRAMES[task]],
+                d.gripper,
+                frame_names=TASK_FRAMES[task],
+                episode_id=d.demo_id,
+                task=task,
+            )
+        )
+    return out
+
+
+def execute_prediction(
+    bench: SimBench,
+    t: FloatArray,
+    poses: FloatArray,
+    gripper: FloatArray,
+    watched: str | None = None,
+    timeout: float = 60.0,
+    pour_over: str | None = None,
+) -> tuple[str, float]:
+    """Run a predicted trajectory through the robot's safety checks and controller.
+
+    Returns ``(reason, max_height_of_watched)``: ``"completed"``, ``"rejected: ..."`` or the
+    abort reason.
+    """
+    from services.robot.arm import ExecutionRejected
+
+    robot, world = bench.robot, bench.world
+    max_z = [world.object_pose(watched)[2] if watched else 0.0]
+    bid = world.model.body(watched).id if watched else -1
+
+    over = world.object_pose(pour_over)[:2] if pour_over else None
+    bench.pour_tilt = 0.0
+
+    def cycle(_r: Any) -> None:
+        if bid >= 0:
+            max_z[0] = max(max_z[0], float(world.data.xpos[bid][2]))
+            if over is not None:
+                # tilt of the box's up axis, counted while its centre is over the container
+                R = world.data.xmat[bid].reshape(3, 3)
+                c = world.data.xipos[bid]
+                if np.hypot(*(c[:2] - over)) < 0.12:
+                    tilt = float(np.degrees(np.arccos(np.clip(R[2, 2], -1.0, 1.0))))
+                    bench.pour_tilt = max(bench.pour_tilt, tilt)
+
+    try:
+        robot.execute(t, poses, gripper, commander=None)
+    except ExecutionRejected as exc:
+        return f"rejected: {exc.rejection}", max_z[0]
+    previous = robot.on_cycle
+    robot.on_cycle = cycle
+    t_end = bench.driver.time + timeout
+    try:
+        while robot.mode == "executing" and bench.driver.time < t_end:
+            robot.step()
+        robot.run_for(0.5)
+    finally:
+        robot.on_cycle = previous
+    res = robot.last_result
+    if res is None:
+        return "timeout", max_z[0]
+    return ("completed" if res.ok else f"aborted: {res.reason}"), max_z[0]
+
+
+#: Speeds a predicted trajectory is slowed to before execution (the safety limits are 0.5 m/s and
+#: 1.5 rad/s; a skill generalised to objects farther apart than in the demonstrations covers
+#: more distance in the demonstrations' mean duration).
+RETIME_SPEED = 0.30  # m/s
+RETIME_ANGULAR = 0.9  # rad/s
+RETIME_ACCELERATION = 0.8  # m/s² (limit 2.0)
+
+
+def retime(
+    t: FloatArray,
+    poses: FloatArray,
+    max_speed: float = RETIME_SPEED,
+    max_angular: float = RETIME_ANGULAR,
+    max_acceleration: float = RETIME_ACCELERATION,
+) -> FloatArray:
+    """Times ``t`` stretched uniformly so the path's peak speeds stay under the limits.
+
+    The path (and its gripper timing along it) is unchanged; only slower when needed.
+    """
+    t = np.asarray(t, float)
+    p = np.asarray(poses, float)
+    dt = np.diff(t)
+    v = np.linalg.norm(np.diff(p[:, :3], axis=0), axis=1) / dt
+    dots = np.abs(np.sum(p[1:, 3:] * p[:-1, 3:], axis=1)) / (
+        np.linalg.norm(p[1:, 3:], axis=1) * np.linalg.norm(p[:-1, 3:], axis=1)
+    )
+    w = 2 * np.arccos(np.clip(dots, -1.0, 1.0)) / dt
+    # accelerations, with the start and end reached from and brought to rest in one interval
+    # (the robot's spline starts and ends at rest, so a trajectory ending in motion brakes there)
+    vel = np.diff(p[:, :3], axis=0) / dt[:, None]
+    vel = np.vstack([np.zeros(3), vel, np.zeros(3)])
+    dts = np.r_[dt[0], 0.5 * (dt[1:] + dt[:-1]), dt[-1]]
+    acc = float(np.max(np.linalg.norm(np.diff(vel, axis=0), axis=1) / dts))
+    factor = max(
+        1.0, float(v.max()) / max_speed, float(w.max()) / max_angular, float(np.sqrt(acc / max_acceleration))
+    )
+    return (t - t[0]) * factor
+
+
+def come_to_rest(
+    t: FloatArray, poses: FloatArray, gripper: FloatArray, deceleration: float = 0.4
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Append a braking tail when a trajectory ends in motion (a demonstration recording stops
+    while the hand still retreats): the last velocity ramps down to zero at ``deceleration``,
+    so the robot's spline does not have to stop within one sample interval."""
+    t = np.asarray(t, float)
+    p = np.asarray(poses, float)
+    g = np.asarray(gripper, float)
+    v_end = (p[-1, :3] - p[-2, :3]) / (t[-1] - t[-2])
+    speed = float(np.linalg.norm(v_end))
+    if speed < 1e-3:
+        return t, p, g
+    tau = max(0.3, speed / deceleration)
+    s = np.linspace(0.0, 1.0, 12)[1:]
+    tail = np.repeat(p[-1:], len(s), axis=0)
+    tail[:, :3] = p[-1, :3] + np.outer(s - s**2 / 2, v_end * tau)
+    return np.r_[t, t[-1] + s * tau], np.vstack([p, tail]), np.r_[g, np.full(len(s), g[-1])]
+
+
+def prepare_execution(
+    t: FloatArray, poses: FloatArray, gripper: FloatArray
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """A predicted trajectory as it is sent to the robot: brought to rest, then slowed if needed."""
+    t2, p2, g2 = come_to_rest(t, poses, gripper)
+    return retime(t2, p2), p2, g2
+
+
+def random_eval_scene(bench: SimBench, task: str, rng: np.random.Generator) -> dict[str, FloatArray]:
+    """A novel scene: wider placements and yaws than the demonstrations, inside the workspace."""
+    from services.demo.scenes import lay_out
+
+    layout = {"insert_ring": "ring_in_gripper", "grasp_and_place": "box_cans", "grasp_and_pour": "box_cans"}[
+        task
+    ]
+    return lay_out(bench.world, bench.robot if task == "insert_ring" else None, layout, rng)
+
+
+def classify(reason: str, ok: bool, detail: str) -> str:
+    if ok:
+        return "success"
+    if reason.startswith("rejected"):
+        return "rejected by safety checks"
+    if reason.startswith("aborted"):
+        return "aborted (" + reason.split(":", 1)[1].strip().split(" ")[0] + " ...)"
+    if reason != "completed":
+        return reason
+    return "task not achieved"
+
+
+def run_episode(bench: SimBench, task: str, skill: Any, index: int, seed: int) -> EpisodeResult:
+    """One evaluation episode of a single-task skill on a new scene."""
+    from services.robot.teacher import task_success
+
+    t0 = time.perf_counter()
+    rng = np.random.default_rng([seed, 10_000 + index])
+    truth = random_eval_scene(bench, task, rng)
+    bench.robot.set_mode("hold")
+    perceived = bench.perceive()
+    scene_json = {k: np.round(v, 4).tolist() for k, v in truth.items()}
+    missing = [o for o in TASK_FRAMES[task] if o not in perceived]
+    if missing:
+        return EpisodeResult(
+            index,
+            False,
+            "perception missed an object",
+            f"not detected: {missing}",
+            scene_json,
+            {},
+            time.perf_counter() - t0,
+        )
+    frames = [catalogue.task_frame(o, perceived[o]) for o in TASK_FRAMES[task]]
+    pred = skill.predict(frames)
+    watched = {"insert_ring": "bearing_ring"}.get(task, "cracker_box")
+    t_exec, p_exec, g_exec = prepare_execution(pred.t, pred.poses, pred.gripper)
+    reason, max_z = execute_prediction(
+        bench,
+        t_exec,
+        p_exec,
+        g_exec,
+        watched,
+        pour_over="master_chef_can" if task == "grasp_and_pour" else None,
+    )
+    ok, detail = task_success(bench.world, task, truth, max_z)
+    if task == "grasp_and_pour":
+        ok, detail = pour_success(bench, truth, ok, detail, pred)
+    ok = ok and reason == "completed"
+    return EpisodeResult(
+        index,
+        ok,
+        classify(reason, ok, detail),
+        f"{reason}; {detail}",
+        scene_json,
+        {k: np.round(v, 4).tolist() for k, v in perceived.items()},
+        time.perf_counter() - t0,
+    )
+
+
+def pour_success(
+    bench: SimBench, truth: Mapping[str, FloatArray], ok: bool, detail: str, pred: Any
+) -> tuple[bool, str]:
+    """Poured: the box was tilted past 90° while over the can (tracked during execution)."""
+    tilt = bench.pour_tilt
+    return ok and tilt > 90.0, f"{detail}; max tilt over the can {tilt:.0f}°"
+
+
+def train(task: str, demos: Sequence[Any], library: Path, name: str | None = None, **hyper: Any) -> Any:
+    from services.skills.library import train_skill
+
+    return train_skill(
+        library, name or SKILL_OF_TASK[task], demos, overwrite=True, provenance={"task": task}, **hyper
+    )

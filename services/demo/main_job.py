@@ -1,0 +1,597 @@
+"""``skillweave demo``: the main job — the real stack as processes, taught, then talked to.
+
+What happens, in order (each step printed as it goes):
+
+1. Start the services as child processes over Zenoh on a private port and robot id (so a
+   demo never talks to another stack on the same machine): recorder (MCAP episodes into
+   ``WORKDIR/recordings``), robot (the MuJoCo simulation), perception (RGB-D pipeline on the
+   simulated camera), skills (TP-KMP library in ``WORKDIR/skills``), agent (offline planner),
+   and the viewer bridge saving ``WORKDIR/demo.rrd``.
+2. Teach each skill by simulated kinesthetic demonstration through the robot's ``teach`` verb
+   (perception poses the scene at each start); only demonstrations the physics judged
+   successful are used.
+3. Generate each schema (offline: from the task's description, as a person would type it),
+   publish it as a ``SchemaGenerated`` event, and train through the skills service.
+4. The conversation: for each turn the robot lays out a new random scene (sim-only verb), the
+   request goes to the agent's ``say`` verb, the robot executes what the agent chose, and the
+   outcome is judged from the simulator's true poses (``robot/sim_scene``), never from what the
+   agent or the robot report.
+5. Print the table and where the recordings and the ``.rrd`` are; stop every process.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from shared import objects as catalogue
+
+
+class DemoError(RuntimeError):
+    """The demo could not run (a service did not start, teaching failed...)."""
+
+
+#: The skills taught, with the description a person would give (their schemas are made from it).
+TEACH_PLAN: dict[str, dict[str, Any]] = {
+    "grasp_and_place": {
+        "skill": "SkillGraspAndPlace",
+        "demos": 4,
+        "explanation": "The robot takes hold of an object from above, lifts it, carries it over another "
+        "object and sets it down on top of that object, then opens the gripper and retreats.",
+        "fields": [
+            ("object_to_grasp", "The detected object the robot picks up from above."),
+            ("object_to_place", "The detected object where the grasped object is put down on top."),
+        ],
+    },
+    "grasp_and_pour": {
+        "skill": "SkillGraspAndPour",
+        "demos": 4,
+        "explanation": "The robot grasps an object from the side, brings it above a container and tilts it "
+        "so that its contents pour into the container, then turns it upright again and puts it back.",
+        "fields": [
+            (
+                "object_to_grasp",
+                "The detected object whose contents are poured; it is grasped from the side.",
+            ),
+            ("target_container", "The detected container the contents are poured into."),
+        ],
+    },
+    "insert_ring": {
+        "skill": "SkillInsertRing",
+        "demos": 6,
+        "explanation": "Quality inspection of a bearing ring. The skill assumes the robot is already holding "
+        "the ring in its gripper. The robot approaches the ring measurement unit, pushes the ring into its "
+        "measurement slot so the unit can measure it, lets go and moves away, leaving the ring inside.",
+        "fields": [("measurement_unit", "The ring measurement unit that performs the quality check.")],
+    },
+}
+
+
+@dataclass
+class Turn:
+    prompt: str
+    layout: str  # which scene the robot lays out first: box_cans | ring
+    expect: str  # motion | clarification | no_skill | combination
+    judge: str | None = None  # grasp_and_place | grasp_and_pour | insert_ring (judged by physics)
+
+
+FULL_TURNS = [
+    Turn("place the cracker box on the coffee can", "box_cans", "motion", "grasp_and_place"),
+    Turn("pour the crackers into the coffee can", "box_cans", "motion", "grasp_and_pour"),
+    Turn("put the crackers on the can", "box_cans", "clarification"),
+    Turn("water the plants", "box_cans", "no_skill"),
+    Turn(
+        "Merge SkillGraspAndPlace and SkillInsertRing using the object to grasp and the measurement unit",
+        "ring",
+        "combination",
+        "insert_ring",
+    ),
+]
+QUICK_TURNS = [FULL_TURNS[0], FULL_TURNS[2], FULL_TURNS[3]]
+
+
+@dataclass
+class TurnRecord:
+    prompt: str
+    tool_calls: list[str] = field(default_factory=list)
+    executed: str = ""
+    expected: str = ""
+    success: bool | None = None  # None: nothing to judge by physics
+    judged: str = ""
+    seconds: float = 0.0
+
+    def to_json(self) -> dict[str, Any]:
+        return dict(self.__dict__)
+
+
+# ---------------------------------------------------------------------------------------
+# processes
+# ---------------------------------------------------------------------------------------
+
+
+@dataclass
+class Child:
+    name: str
+    proc: subprocess.Popen[bytes]
+    log: IO[bytes]
+
+
+class Stack:
+    """The service processes of one demo, on a private bus port and robot id."""
+
+    SERVICES = ("recorder", "robot", "perception", "skills", "agent")
+
+    def __init__(self, workdir: Path, robot_id: str, port: int, speed: float) -> None:
+        self.workdir = workdir
+        self.robot_id = robot_id
+        self.port = port
+        self.speed = speed
+        self.children: list[Child] = []
+        self.env = dict(os.environ)
+        self.env.update(
+            {
+                "SKILLWEAVE_BUS_PORT": str(port),
+                "SKILLWEAVE_ROBOT_ID": robot_id,
+                "SKILLWEAVE_SKILLS": str(workdir / "skills"),
+                "SKILLWEAVE_RECORDINGS": str(workdir / "recordings"),
+                "MUJOCO_GL": self.env.get("MUJOCO_GL", "egl"),
+                "PYTHONUNBUFFERED": "1",
+            }
+        )
+        self.env.pop("ZENOH_CONFIG", None)
+
+    def command(self, name: str) -> list[str]:
+        wd = self.workdir
+        table: dict[str, list[str]] = {
+            "recorder": ["recorder", "--dir", str(wd / "recordings")],
+            "robot": ["robot", "serve", "--speed", str(self.speed)],
+            "perception": ["perception"],
+            "skills": ["skills", "serve", "--library", str(wd / "skills")],
+            "agent": ["agent", "--skills", str(wd / "skills")],
+            "viewer": ["view", "--save", str(wd / "demo.rrd")],
+        }
+        return table[name]
+
+    def start(self, name: str) -> None:
+        (self.workdir / "logs").mkdir(parents=True, exist_ok=True)
+        log = open(self.workdir / "logs" / f"{name}.log", "wb")  # noqa: SIM115 - closed in stop()
+        argv = [sys.executable, "-m", "shared.cli", "--robot-id", self.robot_id, *self.command(name)]
+        proc = subprocess.Popen(
+            argv,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            env=self.env,
+            cwd=str(Path.cwd()),
+            start_new_session=True,
+        )
+        self.children.append(Child(name, proc, log))
+
+    def dead(self) -> list[str]:
+        return [c.name for c in self.children if c.proc.poll() is not None]
+
+    def log_tail(self, name: str, lines: int = 15) -> str:
+        p = self.workdir / "logs" / f"{name}.log"
+        if not p.exists():
+            return ""
+        return "\n".join(p.read_text(errors="replace").splitlines()[-lines:])
+
+    def stop(self, timeout: float = 20.0) -> dict[str, int | None]:
+        """Stop in reverse start order (the recorder last, so it writes everything)."""
+        codes: dict[str, int | None] = {}
+        for c in reversed(self.children):
+            if c.proc.poll() is None:
+                try:
+                    os.kill(c.proc.pid, signal.SIGINT)
+                except ProcessLookupError:
+                    pass
+                try:
+                    c.proc.wait(timeout=timeout)
+                except subprocess.TimeoutExpired:
+                    c.proc.terminate()
+                    try:
+                        c.proc.wait(timeout=5)
+                    except subprocess.TimeoutExpired:
+                        c.proc.kill()
+                        c.proc.wait()
+            codes[c.name] = c.proc.returncode
+            c.log.close()
+        self.children = []
+        return codes
+
+
+# ---------------------------------------------------------------------------------------
+# physics judges (from the simulator's true poses)
+# ---------------------------------------------------------------------------------------
+
+
+def _tilt_deg(pose: np.ndarray) -> float:
+    from shared.geometry import quat_to_matrix
+
+    return float(np.degrees(np.arccos(np.clip(quat_to_matrix(pose[3:])[2, 2], -1.0, 1.0))))
+
+
+def judge_placed(truth: dict[str, np.ndarray]) -> tuple[bool, str]:
+    box, can = truth["cracker_box"], truth["master_chef_can"]
+    dz = float(box[2] - (can[2] + catalogue.get("master_chef_can").size[2]))
+    dxy = float(np.hypot(*(box[:2] - can[:2])))
+    tilt = _tilt_deg(box)
+    ok = abs(dz) < 0.01 and dxy < 0.03 and tilt < 10.0
+    return ok, f"box on the can: dz {dz * 1000:.1f} mm, dxy {dxy * 1000:.0f} mm, tilt {tilt:.0f}°"
+
+
+def box_tilt_over(box: np.ndarray, container: np.ndarray) -> float:
+    """The box's tilt (degrees) when its centre is within 12 cm of the container's axis, else 0."""
+    from shared.geometry import quat_to_matrix
+
+    R = quat_to_matrix(box[3:])
+    centre = box[:3] + R @ np.array([0.0, 0.0, catalogue.get("cracker_box").size[2] / 2])
+    if np.hypot(*(centre[:2] - container[:2])) > 0.12:
+        return 0.0
+    return _tilt_deg(box)
+
+
+def judge_poured(max_tilt: float, truth: dict[str, np.ndarray]) -> tuple[bool, str]:
+    tilt = _tilt_deg(truth["cracker_box"])
+    ok = max_tilt > 90.0
+    return ok, f"box tilted {max_tilt:.0f}° over the can (now {tilt:.0f}° upright)"
+
+
+def judge_seated(truth: dict[str, np.ndarray]) -> tuple[bool, str]:
+    from services.robot.world import RING_SEAT
+    from shared.geometry import quat_to_matrix
+
+    ring, unit = truth["bearing_ring"], truth["ring_measurement_unit"]
+    R_u = quat_to_matrix(unit[3:])
+    seat = unit[:3] + R_u @ RING_SEAT
+    R_r = quat_to_matrix(ring[3:])
+    centre = ring[:3] + R_r[:, 2] * catalogue.RING_WIDTH / 2
+    off = float(np.linalg.norm(centre - seat))
+    axis = float(np.degrees(np.arccos(np.clip(abs(R_r[:, 2] @ R_u[:, 0]), -1.0, 1.0))))
+    ok = off < 0.006 and axis < 10.0
+    return ok, f"ring centre {off * 1000:.1f} mm from the seat, axis {axis:.0f}° off the unit's"
+
+
+# ---------------------------------------------------------------------------------------
+# the job
+# ---------------------------------------------------------------------------------------
+
+
+class DemoRun:
+    def __init__(self, workdir: Path, seed: int, quick: bool, out: Callable[[str], None]) -> None:
+        from shared.bus import free_port
+
+        self.workdir = workdir
+        self.seed = seed
+        self.quick = quick
+        self.say = out
+        self.robot_id = f"demo{uuid.uuid4().hex[:6]}"
+        self.port = free_port()
+        self.stack = Stack(workdir, self.robot_id, self.port, speed=0.0)
+        self.bus: Any = None
+        self._events: list[Any] = []
+        self._cond = threading.Condition()
+        self.rows: list[TurnRecord] = []
+        self.timings: dict[str, float] = {}
+
+    # -- bus helpers ---------------------------------------------------------------------
+    def _on_event(self, msg: Any) -> None:
+        with self._cond:
+            self._events.append(msg)
+            self._cond.notify_all()
+
+    def wait_for(self, pred: Callable[[Any], bool], timeout: float, what: str) -> Any:
+        deadline = time.monotonic() + timeout
+        with self._cond:
+            while True:
+                for ev in self._events:
+                    if pred(ev):
+                        return ev
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    raise DemoError(f"timed out after {timeout:.0f} s waiting for {what}")
+                self._cond.wait(min(left, 1.0))
+                dead = self.stack.dead()
+                if dead:
+                    raise DemoError(
+                        f"service(s) {', '.join(dead)} exited:\n"
+                        + "\n".join(self.stack.log_tail(d) for d in dead)
+                    )
+
+    def truth(self) -> dict[str, np.ndarray]:
+        from shared.messages import Empty, SimSceneReply
+
+        reply = self.bus.get(self.bus.keys.robot_scene, Empty(), SimSceneReply, timeout=5.0)
+        return {o.name: np.asarray(o.pose, float) for o in reply.objects}
+
+    # -- steps ---------------------------------------------------------------------------
+    def start(self) -> None:
+        from shared.bus import Bus
+        from shared.messages import Event
+
+        os.environ["SKILLWEAVE_BUS_PORT"] = str(self.port)
+        (self.workdir / "skills").mkdir(parents=True, exist_ok=True)
+        (self.workdir / "recordings").mkdir(parents=True, exist_ok=True)
+        self.bus = Bus("cli", self.robot_id)
+        self.bus.subscribe(self.bus.keys.events_all, Event, self._on_event)
+        t0 = time.monotonic()
+        for name in (*Stack.SERVICES, "viewer"):
+            self.stack.start(name)
+        for name in (*Stack.SERVICES, "viewer"):
+            if not self.bus.wait_alive(name, timeout=180.0):
+                raise DemoError(f"{name} did not come up within 180 s:\n{self.stack.log_tail(name)}")
+            self.say(f"  {name} is up ({time.monotonic() - t0:.0f} s)")
+        self.timings["start_s"] = time.monotonic() - t0
+
+    def teach(self, task: str, n: int) -> list[Any]:
+        """``n`` successful demonstrations of ``task`` through the robot's teach verb."""
+        from shared.messages import DemonstrationRecorded, EpisodeStopped, Reply, TeachRequest
+
+        good: list[Any] = []
+        batch = 0
+        while len(good) < n:
+            if batch >= 3:
+                raise DemoError(f"only {len(good)} of {n} demonstrations of {task} succeeded")
+            want = n - len(good)
+            with self._cond:
+                start = len(self._events)
+            self.bus.get(
+                self.bus.keys.robot_teach,
+                TeachRequest(verb="run", task=task, demos=want, seed=self.seed * 100 + batch),
+                Reply,
+                timeout=10.0,
+            )
+            batch += 1
+            seen: set[str] = set()
+            for _ in range(want):
+
+                def new_stop(ev: Any, s: int = start, done: frozenset[str] = frozenset(seen)) -> bool:
+                    return (
+                        isinstance(ev, EpisodeStopped)
+                        and ev.episode_id.startswith(f"demo_{task}")
+                        and ev.episode_id not in done
+                        and self._events.index(ev) >= s
+                    )
+
+                stopped = self.wait_for(new_stop, timeout=300.0, what=f"a demonstration of {task}")
+                seen.add(stopped.episode_id)
+                with self._cond:
+                    rec = next(
+                        (
+                            e
+                            for e in self._events
+                            if isinstance(e, DemonstrationRecorded) and e.episode_id == stopped.episode_id
+                        ),
+                        None,
+                    )
+                if rec is None and stopped.outcome == "completed":
+                    rec = self.wait_for(
+                        lambda e, i=stopped.episode_id: (
+                            isinstance(e, DemonstrationRecorded) and e.episode_id == i
+                        ),
+                        timeout=10.0,
+                        what=f"the recording of {stopped.episode_id}",
+                    )
+                ok = stopped.outcome == "completed" and rec is not None
+                self.say(
+                    f"  demonstration {len(good) + 1 if ok else '-'} of {task}: "
+                    f"{'ok' if ok else 'FAILED'} ({stopped.reason})"
+                )
+                if ok:
+                    good.append(rec)
+        return good
+
+    def train(self, task: str, demos: list[Any]) -> None:
+        from services.agent.schema_gen import schema_from_description
+        from shared.messages import DataReply, DemonstrationData, SchemaGenerated, TrainRequest
+
+        plan = TEACH_PLAN[task]
+        schema = schema_from_description(plan["skill"], plan["explanation"], plan["fields"])
+        self.bus.emit(
+            SchemaGenerated(
+                skill=schema.action_name, schema_yaml=schema.to_yaml(), attempts=1, backend="offline"
+            )
+        )
+        data = [
+            DemonstrationData(t=d.t, pose=d.pose, gripper=d.gripper, frames=d.frames, episode_id=d.episode_id)
+            for d in demos
+        ]
+        reply = self.bus.get(
+            self.bus.keys.skills_train,
+            TrainRequest(
+                name=plan["skill"], demos=data, schema_yaml=schema.to_yaml(), hyper={"overwrite": 1}
+            ),
+            DataReply,
+            timeout=300.0,
+        )
+        self.say(f"  trained {reply.data.get('name')} from {reply.data.get('n_demos')} demonstrations")
+
+    def layout(self, kind: str, index: int) -> dict[str, np.ndarray]:
+        from shared.messages import SimLayoutRequest, SimSceneReply
+
+        req = SimLayoutRequest(layout=kind, seed=self.seed * 1000 + index)
+        reply = self.bus.get(self.bus.keys.robot_sim_layout, req, SimSceneReply, timeout=30.0)
+        return {o.name: np.asarray(o.pose, float) for o in reply.objects}
+
+    def turn(self, k: int, turn: Turn) -> TurnRecord:
+        from shared.messages import (
+            ExecutionAborted,
+            ExecutionFinished,
+            ExecutionRejected,
+            SayReply,
+            SayRequest,
+        )
+
+        rec = TurnRecord(turn.prompt, expected=turn.expect)
+        t0 = time.monotonic()
+        self.layout(turn.layout, k)
+        time.sleep(0.3)  # the perception copy syncs from the robot's state stream
+        reply = self.bus.get(
+            self.bus.keys.agent_say,
+            SayRequest(text=turn.prompt, session=f"demo{k}"),
+            SayReply,
+            timeout=240.0,
+            raise_on_error=False,
+        )
+        rec.tool_calls = [
+            f"{c.name}({', '.join(f'{a}={v}' for a, v in c.arguments.items())})" for c in reply.tool_calls
+        ]
+        ids = [e.get("execution_id") for e in reply.executed if e.get("execution_id")]
+        notes = [str(e.get("status", e.get("action", ""))) for e in reply.executed]
+        max_tilt = 0.0
+        outcome = []
+        for ex_id in ids:
+            deadline = time.monotonic() + 300.0
+            done = None
+            while done is None and time.monotonic() < deadline:
+                with self._cond:
+                    done = next(
+                        (
+                            e
+                            for e in self._events
+                            if isinstance(e, (ExecutionFinished, ExecutionAborted, ExecutionRejected))
+                            and e.execution_id == ex_id
+                        ),
+                        None,
+                    )
+                if done is None:
+                    if turn.judge == "grasp_and_pour":
+                        t = self.truth()
+                        max_tilt = max(max_tilt, box_tilt_over(t["cracker_box"], t["master_chef_can"]))
+                    time.sleep(0.05)
+            if done is None:
+                raise DemoError(f"execution {ex_id} did not finish within 300 s")
+            outcome.append(
+                "finished"
+                if isinstance(done, ExecutionFinished)
+                else f"{type(done).__name__}: {getattr(done, 'reason', getattr(done, 'reasons', ''))}"
+            )
+        time.sleep(1.0)  # let the objects come to rest
+        rec.executed = (
+            "; ".join(outcome)
+            if outcome
+            else ("; ".join(n for n in notes if n) or (reply.messages[0][:80] if reply.messages else ""))
+        )
+        if turn.judge is not None:
+            truth = self.truth()
+            if turn.judge == "grasp_and_place":
+                rec.success, rec.judged = judge_placed(truth)
+            elif turn.judge == "grasp_and_pour":
+                rec.success, rec.judged = judge_poured(max_tilt, truth)
+            else:
+                rec.success, rec.judged = judge_seated(truth)
+            if not ids:
+                rec.success = False
+                rec.judged = "nothing was executed; " + rec.judged
+        else:
+            rec.judged = reply.messages[0][:100] if reply.messages else ""
+        rec.seconds = time.monotonic() - t0
+        return rec
+
+    def run(self, turns: Sequence[Turn], tasks: Sequence[str]) -> None:
+        t0 = time.monotonic()
+        self.say(
+            f"starting the stack (robot id {self.robot_id}, bus port {self.port}, workdir {self.workdir})"
+        )
+        self.start()
+        for task in tasks:
+            n = TEACH_PLAN[task]["demos"]
+            self.say(f"teaching {task}: {n} simulated kinesthetic demonstrations with perception")
+            t1 = time.monotonic()
+            demos = self.teach(task, n)
+            self.train(task, demos)
+            self.timings[f"teach_{task}_s"] = time.monotonic() - t1
+        for k, turn in enumerate(turns):
+            self.say(f"turn {k + 1}/{len(turns)}: {turn.prompt!r}")
+            row = self.turn(k, turn)
+            self.rows.append(row)
+            verdict = "" if row.success is None else (" -> SUCCESS" if row.success else " -> FAILED")
+            self.say(
+                f"  {', '.join(row.tool_calls) or '(no tool call)'}: {row.executed}{verdict} {row.judged}"
+            )
+        self.timings["total_s"] = time.monotonic() - t0
+
+    def close(self) -> dict[str, int | None]:
+        if self.bus is not None:
+            try:
+                self.bus.close()
+            except Exception:  # noqa: BLE001
+                pass
+        return self.stack.stop()
+
+
+def format_table(rows: Sequence[TurnRecord]) -> str:
+    head = ["prompt", "tool call", "executed", "success (physics)"]
+    body = []
+    for r in rows:
+        verdict = "-" if r.success is None else ("yes" if r.success else "NO")
+        body.append(
+            [
+                r.prompt[:48],
+                "; ".join(r.tool_calls)[:70] or "-",
+                r.executed[:40] or "-",
+                f"{verdict} {r.judged}"[:70],
+            ]
+        )
+    widths = [max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)]
+    line = " | ".join(h.ljust(w) for h, w in zip(head, widths, strict=True))
+    sep = "-+-".join("-" * w for w in widths)
+    return "\n".join(
+        [line, sep] + [" | ".join(c.ljust(w) for c, w in zip(b, widths, strict=True)) for b in body]
+    )
+
+
+def run_demo(args: argparse.Namespace) -> int:
+    workdir = Path(args.workdir or "demo-run").resolve()
+    workdir.mkdir(parents=True, exist_ok=True)
+    quick = bool(args.quick)
+    tasks = ["grasp_and_place"] if quick else ["grasp_and_place", "grasp_and_pour", "insert_ring"]
+    turns = QUICK_TURNS if quick else FULL_TURNS
+
+    def out(msg: str) -> None:
+        print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
+
+    run = DemoRun(workdir, args.seed, quick, out)
+    failed: str | None = None
+    try:
+        run.run(turns, tasks)
+    except (DemoError, Exception) as exc:  # noqa: BLE001 - report, then stop every process
+        failed = f"{type(exc).__name__}: {exc}"
+        out(f"demo stopped: {failed}")
+    finally:
+        codes = run.close()
+    print()
+    print(format_table(run.rows))
+    print()
+    print(f"recordings: {workdir / 'recordings'} (MCAP, one file per episode)")
+    print(f"rerun view: {workdir / 'demo.rrd'} (open with: rerun {workdir / 'demo.rrd'})")
+    print(f"skills:     {workdir / 'skills'}")
+    print(f"logs:       {workdir / 'logs'}")
+    total = run.timings.get("total_s")
+    if total is not None:
+        print(f"wall time:  {total:.0f} s")
+    summary = {
+        "ok": failed is None,
+        "error": failed,
+        "workdir": str(workdir),
+        "robot_id": run.robot_id,
+        "rows": [r.to_json() for r in run.rows],
+        "timings": {k: round(v, 1) for k, v in run.timings.items()},
+        "exit_codes": codes,
+    }
+    (workdir / "demo.json").write_text(json.dumps(summary, indent=2))
+    if getattr(args, "json", False):
+        print(json.dumps(summary))
+    return 0 if failed is None else 1

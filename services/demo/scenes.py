@@ -1,0 +1,77 @@
+"""New randomised scenes for evaluation and the demo's conversation (simulation only).
+
+Placements go beyond what the demonstrations saw: the teacher's scenes use x 0.42–0.68 m,
+y ±0.30 m for the box tasks and the measurement unit at x 0.50–0.62, y ±0.20, yaw ±20°; these
+use the whole reachable placement area and every yaw for the objects, and a wider range for the
+unit. :func:`lay_out` is what the robot's ``sim_layout`` verb runs in its control thread.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+FloatArray = NDArray[np.float64]
+
+EVAL_X = (0.38, 0.72)
+EVAL_Y = (-0.35, 0.35)
+EVAL_UNIT_X = (0.46, 0.66)
+EVAL_UNIT_Y = (-0.26, 0.26)
+EVAL_UNIT_YAW = (-0.5, 0.5)  # rad, ±29°
+
+LAYOUTS: dict[str, tuple[str, ...]] = {
+    "box_cans": ("cracker_box", "master_chef_can", "potted_meat_can"),
+    "box_can": ("cracker_box", "master_chef_can"),
+    "ring_in_gripper": ("ring_measurement_unit", "bearing_ring"),
+}
+
+
+class LayoutError(ValueError):
+    """A layout that this world cannot show (an object missing, an unknown layout)."""
+
+
+def random_unit_pose(rng: np.random.Generator) -> FloatArray:
+    from services.robot.world import TABLE_Z
+
+    yaw = float(rng.uniform(*EVAL_UNIT_YAW))
+    return np.r_[
+        rng.uniform(*EVAL_UNIT_X),
+        rng.uniform(*EVAL_UNIT_Y),
+        TABLE_Z,
+        0.0,
+        0.0,
+        np.sin(yaw / 2),
+        np.cos(yaw / 2),
+    ]
+
+
+def lay_out(world: Any, robot: Any | None, layout: str, rng: np.random.Generator) -> dict[str, FloatArray]:
+    """Put the arm home and lay out ``layout`` at random; returns the true object poses.
+
+    ``robot`` (a :class:`services.robot.arm.Robot`) is set to hold where the arm now is; for
+    ``ring_in_gripper`` it is needed to close the gripper on the ring.
+    """
+    if layout not in LAYOUTS:
+        raise LayoutError(f"unknown layout {layout!r}; known: {', '.join(LAYOUTS)}")
+    missing = [n for n in LAYOUTS[layout] if n not in world.object_names]
+    if missing:
+        raise LayoutError(f"layout {layout!r} needs {missing}, which this world does not hold")
+    world.reset_arm()
+    if robot is not None:
+        robot.set_mode("hold")
+    if layout == "ring_in_gripper":
+        from services.robot.teacher import place_ring_in_gripper
+
+        if robot is None:
+            raise LayoutError("the ring_in_gripper layout needs the robot (to close the gripper)")
+        unit = random_unit_pose(rng)
+        world.park([n for n in world.object_names if n != "ring_measurement_unit"])
+        world.place({"ring_measurement_unit": unit})
+        place_ring_in_gripper(world, robot, unit)
+        return world.object_poses()
+    poses = world.random_scene(rng, list(LAYOUTS[layout]), x_range=EVAL_X, y_range=EVAL_Y)
+    if robot is not None:
+        robot.set_mode("hold")
+    return dict(poses)
