@@ -142,10 +142,12 @@ def _open_sink(args: argparse.Namespace, rec: Any, default_save: Path | None) ->
 
 def run_view(args: argparse.Namespace) -> int:
     if args.summary:
-        from services.viewer.rrd import format_summary, summarize_rrd
+        from services.viewer.rrd import blueprint_views, format_summary, summarize_rrd
 
         try:
             print(format_summary(summarize_rrd(args.summary)))
+            for kind, name, origin in blueprint_views(args.summary):
+                print(f"blueprint view: {kind:10} {origin:16} {name}")
         except (FileNotFoundError, ValueError) as exc:
             print(f"skillweave view: {exc}", file=sys.stderr)
             return 1

@@ -68,6 +68,38 @@ def summarize_rrd(path: str | Path) -> dict[str, EntitySummary]:
     return out
 
 
+def blueprint_views(path: str | Path) -> list[tuple[str, str, str]]:
+    """The views of the file's blueprint: ``(kind, name, origin)``, e.g. ``("3D", "Workspace", "/world")``.
+
+    Empty when the file carries no blueprint.
+    """
+    from rerun.chunk import RrdReader
+
+    reader = RrdReader(Path(path))
+    views: list[tuple[str, str, str]] = []
+    for store in reader.blueprints():
+        for chunk in reader.stream(store=store):
+            batch = chunk.to_record_batch()
+            names = batch.schema.names
+            if "ViewBlueprint:class_identifier" not in names:
+                continue
+            cols = {n: batch.column(n).to_pylist() for n in names if n.startswith("ViewBlueprint:")}
+            for i in range(batch.num_rows):
+                views.append(
+                    tuple(
+                        _first(cols, f"ViewBlueprint:{c}", i)  # type: ignore[arg-type]
+                        for c in ("class_identifier", "display_name", "space_origin")
+                    )
+                )
+    return sorted(views)
+
+
+def _first(cols: dict[str, list[Any]], name: str, row: int) -> str:
+    values = cols.get(name)
+    value = values[row] if values is not None and row < len(values) else None
+    return str(value[0]) if value else ""
+
+
 def format_summary(summary: dict[str, EntitySummary]) -> str:
     """A table a person can read: entity, rows, archetypes, instances in the last row."""
     lines = [f"{'entity':48} {'rows':>6}  archetypes (instances in the last row)"]

@@ -16,7 +16,7 @@ from services.viewer.rerun_log import (
     new_recording,
     subsample_indices,
 )
-from services.viewer.rrd import summarize_rrd
+from services.viewer.rrd import blueprint_views, summarize_rrd
 from shared.geometry import quat_to_matrix
 from shared.messages import ExecutionFinished, ExecutionProgress, ServiceStatus
 
@@ -55,6 +55,12 @@ def test_every_entity_is_in_the_saved_file(tmp_path: Path) -> None:
     reader = RrdReader(out)
     assert len(reader.recordings()) == 1
     assert len(reader.blueprints()) == 1, "the default blueprint travels with the file"
+    assert blueprint_views(out) == [
+        ("2D", "Camera", "/world/camera"),
+        ("3D", "Workspace", "/world"),
+        ("TextLog", "Events", "/log"),
+        ("TimeSeries", "Tracking error (mm) and gripper", "/plots"),
+    ]
     s = summarize_rrd(out)
 
     # camera: pose + intrinsics, image and depth
