@@ -144,6 +144,17 @@ def register(subparsers: Any) -> None:
     sy.add_argument("--frames-out", default=None, help="also write FRAMES.json for a new random scene")
     sy.set_defaults(func=_synth)
 
+    rb = sub.add_parser(
+        "rebuild",
+        parents=[common],
+        help="rebuild the library from the event log (MCAP)",
+        description="Replay SkillTrained / SkillCombined / SchemaGenerated / SkillDeleted events "
+        "from recordings into the library (skills of the same name are replaced).",
+    )
+    rb.add_argument("--from", dest="recordings", metavar="DIR_OR_FILE", nargs="+", required=True)
+    rb.add_argument("--json", action="store_true")
+    rb.set_defaults(func=_rebuild)
+
     sv = sub.add_parser("serve", parents=[common], help="run the skills service on the bus")
     sv.add_argument(
         "--recordings",
@@ -396,6 +407,29 @@ def _synth(args: argparse.Namespace) -> int:
         Path(args.frames_out).write_text(json.dumps({"frames": frames}, indent=1))
         print(f"wrote a new scene with {len(frames)} frame(s) to {args.frames_out}")
     return 0
+
+
+def _rebuild(args: argparse.Namespace) -> int:
+    from .errors import SkillError
+    from .library import SkillLibrary
+    from .rebuild import rebuild_library
+
+    lib = SkillLibrary(args.library)
+    try:
+        report = rebuild_library(args.recordings, lib)
+    except SkillError as exc:
+        return _fail(exc)
+    if args.json:
+        print(json.dumps(report.to_dict()))
+    else:
+        print(
+            f"rebuilt into {lib.path}: trained {len(report.trained)}, combined {len(report.combined)}, "
+            f"deleted {len(report.deleted)}, schemas updated {len(report.schemas_updated)}, "
+            f"failed {len(report.failed)}"
+        )
+        for name, why in report.failed:
+            print(f"  {name}: {why}")
+    return 1 if report.failed else 0
 
 
 def _serve(args: argparse.Namespace) -> int:

@@ -168,6 +168,7 @@ class SkillsService:
                 n_demos=len(demos),
                 episodes=[d.episode_id for d in demos if d.episode_id],
                 hyper=hp,
+                schema_yaml=skill.schema.to_yaml(),
             )
         )
         return DataReply(
@@ -196,7 +197,11 @@ class SkillsService:
             return DataReply(ok=False, error=str(exc))
         applied = bool(skill.info["manipulation"]["applied"])
         sources = [(c["skill"], c["field"]) for c in skill.info["combined_from"]]
-        self.bus.emit(SkillCombined(name=skill.name, sources=sources, manipulated=applied))
+        self.bus.emit(
+            SkillCombined(
+                name=skill.name, sources=sources, manipulated=applied, schema_yaml=skill.schema.to_yaml()
+            )
+        )
         return DataReply(
             data={
                 "name": skill.name,
