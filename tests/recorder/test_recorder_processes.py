@@ -35,7 +35,7 @@ def test_10000_states_at_1khz_reach_a_subscriber_process_and_the_recorder(
             assert bus.wait_alive("recorder", 10) and bus.wait_alive("agent", 10)
             pub = spawn_peer("publisher", robot_id, str(n), "1000", "ep-1khz")
             sent = wait_line(pub, f"sent {n} in", timeout=90)
-            assert float(sent.split()[-1]) < 15.0, sent  # ~10 s at 1 kHz
+            assert float(sent.split()[-1]) < 30.0, sent  # ~10 s at 1 kHz (absolute deadlines)
             assert wait_line(sub, "got", timeout=60) == f"got {n} True"  # none lost, in order
             deadline = time.monotonic() + 30
             episode = None

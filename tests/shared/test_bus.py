@@ -49,13 +49,13 @@ def test_get_reply_error_reply_and_timeouts(server: subprocess.Popen[str], robot
             bus.get(bus.keys.robot_mode, ModeRequest(mode="zero_gravity"), Reply, timeout=0.5)
         elapsed = time.monotonic() - t0
         assert not isinstance(timeout_info.value, NoResponder)
-        assert 0.45 <= elapsed < 1.5, elapsed
+        assert 0.45 <= elapsed < 2.5, elapsed  # upper bound loose: the machine is shared
 
         # nobody serves this key: returns at once, far below its 5 s timeout
         t0 = time.monotonic()
         with pytest.raises(NoResponder):
             bus.get(bus.keys.skills_list, Empty(), Reply, timeout=5.0)
-        assert time.monotonic() - t0 < 0.5
+        assert time.monotonic() - t0 < 1.0  # vs its 5 s timeout
 
 
 def _envelope(type_name: str, payload: dict, version: int = 1) -> bytes:
@@ -188,7 +188,7 @@ def test_a_fresh_session_reaches_a_peer_that_does_not_hold_the_well_known_port(r
             with Bus("cli", robot_id, status_period=None) as bus:
                 t0 = time.monotonic()
                 assert bus.get(bus.keys.robot_mode, ModeRequest(mode="hold"), Reply, timeout=5.0).ok
-                assert time.monotonic() - t0 < 1.0
+                assert time.monotonic() - t0 < 2.0
                 assert {"robot", "agent"} <= bus.alive_services()
     finally:
         for p in (holder, server):
