@@ -85,12 +85,11 @@ def blueprint_views(path: str | Path) -> list[tuple[str, str, str]]:
                 continue
             cols = {n: batch.column(n).to_pylist() for n in names if n.startswith("ViewBlueprint:")}
             for i in range(batch.num_rows):
-                views.append(
-                    tuple(
-                        _first(cols, f"ViewBlueprint:{c}", i)  # type: ignore[arg-type]
-                        for c in ("class_identifier", "display_name", "space_origin")
-                    )
+                kind, name, origin = (
+                    _first(cols, f"ViewBlueprint:{c}", i)
+                    for c in ("class_identifier", "display_name", "space_origin")
                 )
+                views.append((kind, name, origin))
     return sorted(views)
 
 
