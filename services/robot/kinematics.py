@@ -37,11 +37,12 @@ def solve_ik(
     rot_tol: float = np.deg2rad(0.5),
     damping: float = 1e-3,
     max_step: float = 0.3,
+    respect_limits: bool = False,
 ) -> IKResult:
     """Joint configuration reaching ``pose`` ``[x y z qx qy qz qw]``, starting at ``q0``.
 
-    Joint limits are not enforced here (the caller checks them): a solution that leaves the
-    limits means the pose is not reachable from this branch.
+    By default joint limits are not enforced (the safety check wants to see a solution that
+    leaves them, to say which joint); ``respect_limits`` clamps every iterate into the limits.
     """
     p = np.asarray(pose, dtype=np.float64)
     target_pos, target_R = p[:3], quat_to_matrix(p[3:])
@@ -64,4 +65,8 @@ def solve_ik(
         if nrm > max_step:
             dq *= max_step / nrm
         q = q + dq
+        if respect_limits:
+            q = np.clip(q, driver.joint_limits[:, 0] + 1e-3, driver.joint_limits[:, 1] - 1e-3)
+        if respect_limits:
+            q = np.clip(q, driver.joint_limits[:, 0] + 1e-3, driver.joint_limits[:, 1] - 1e-3)
     return IKResult(q, ep_n, er_n, ep_n < pos_tol and er_n < rot_tol)

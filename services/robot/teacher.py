@@ -27,6 +27,7 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
+import mujoco
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
@@ -79,6 +80,7 @@ class TeachOutcome:
     tracking_rms: float  # m between the hand's reference and the end-effector
     peak_force: float  # N
     completed: bool  # every waypoint reached in time
+    unsettled: list[str] = field(default_factory=list)  # where the hand could not settle, and how far off
 
 
 @dataclass
@@ -152,6 +154,19 @@ def plan_grasp_and_place(scene: Mapping[str, FloatArray], start: FloatArray, v: 
     ]
 
 
+def pour_approach_direction(box: ArrayLike) -> FloatArray:
+    """Horizontal unit vector the hand moves along to grasp the box from its narrow side.
+
+    Along the box's long horizontal axis, away from the robot's centre line (y = 0): a
+    horizontal hand pointing sideways is what the iiwa reaches at table height.
+    """
+    b = np.asarray(box, float)
+    yaw = _yaw_of(b)
+    ay = np.array([-np.sin(yaw), np.cos(yaw)])
+    side = 1.0 if b[1] >= 0 else -1.0
+    return ay if ay[1] * side >= 0 else -ay
+
+
 def side_quat(approach_yaw: float) -> FloatArray:
     """Horizontal gripper (z along ``approach_yaw`` in the table plane), fingers closing horizontally."""
     z = np.array([np.cos(approach_yaw), np.sin(approach_yaw), 0.0])
@@ -164,15 +179,13 @@ def plan_grasp_and_pour(scene: Mapping[str, FloatArray], start: FloatArray, v: V
     box, can = scene["cracker_box"], scene["master_chef_can"]
     sx, sy, H = catalogue.get("cracker_box").size
     can_h = catalogue.get("master_chef_can").size[2]
-    byaw = _yaw_of(box)
-    # approach along the box's long horizontal axis (y), from the side facing the robot base
-    ay = np.array([-np.sin(byaw), np.cos(byaw)])
-    if np.dot(ay, box[:2]) < 0:
-        ay = -ay
+    ay = pour_approach_direction(box)
     approach_yaw = float(np.arctan2(ay[1], ay[0])) + v.yaw
     q_side = side_quat(approach_yaw)
     grasp_z = box[2] + 0.62 * H + v.grasp_height
-    depth = sy / 2 - 0.035  # pads 3.5 cm in from the box's edge
+    depth = sy / 2 - 0.025  # site 25 mm in from the box's edge: the palm (31 mm behind) stays clear
+    # the box's top tips towards ay × z when the wrist turns; keep the top over the can
+    top_dir = np.array([ay[1], -ay[0]])
     centre = box[:2]
     grasp_xy = centre - ay * depth
     pre_xy = centre - ay * (sy / 2 + 0.07 + v.approach_height * 0.3)
@@ -181,7 +194,7 @@ def plan_grasp_and_pour(scene: Mapping[str, FloatArray], start: FloatArray, v: V
     lift_z = TABLE_Z + can_h + 0.07 + H * 0.4 + v.approach_height * 0.5
     lift = _pose([grasp_xy[0], grasp_xy[1], lift_z], q_side)
     # over the can: box centre above the can rim, then tilt about the gripper approach axis
-    over_xy = can[:2] + np.asarray(v.place_offset) - ay * (depth + 0.02)
+    over_xy = can[:2] + np.asarray(v.place_offset) - top_dir * 0.3 * H - ay * depth
     over = _pose([over_xy[0], over_xy[1], lift_z], q_side)
     tilt_axis = np.array([ay[0], ay[1], 0.0])
     q_tilt = (Rotation.from_rotvec(tilt_axis * v.tilt) * Rotation.from_quat(q_side)).as_quat()
@@ -197,41 +210,49 @@ def plan_grasp_and_pour(scene: Mapping[str, FloatArray], start: FloatArray, v: V
         Waypoint(tilted, 1.8, dwell=0.6),
         Waypoint(back, 1.6),
         Waypoint(lift, 2.0),
-        Waypoint(down, 1.4, gripper=1.0, settle=True, dwell=0.5),
+        Waypoint(down, 1.4, dwell=0.4),  # lowered until the box stands (it may have slipped a little)
+        Waypoint(down, 0.3, gripper=1.0, dwell=0.5),
         Waypoint(retreat, 1.2),
     ]
 
 
 def ring_grip_pose(unit: ArrayLike, ring_centre_local: ArrayLike) -> FloatArray:
-    """End-effector pose holding the ring (axis along the unit's x) with its centre at a unit-frame point."""
+    """End-effector pose holding the ring with its centre at a unit-frame point.
+
+    The gripper points horizontally along the unit's +x (towards the measurement plate) and
+    pinches the ring across its horizontal diameter, so the palm stays behind the ring, clear of
+    the contacts above it and the pin below it.
+    """
     u = np.asarray(unit, float)
     R_u = quat_to_matrix(u[3:])
     c = u[:3] + R_u @ np.asarray(ring_centre_local, float)
     yaw_u = float(np.arctan2(R_u[1, 0], R_u[0, 0]))
-    # fingers close along the unit's y axis (across the ring's diameter, horizontally)
-    return _pose(c, top_down_quat(grasp_yaw(yaw_u + np.pi / 2)))
+    return _pose(c, side_quat(yaw_u))
 
 
 def plan_insert_ring(scene: Mapping[str, FloatArray], start: FloatArray, v: Variation) -> list[Waypoint]:
     unit = scene["ring_measurement_unit"]
     seat = RING_SEAT
-    front = seat + np.array([-0.045 - v.approach_height * 0.2, 0.0, 0.0])
-    pressed_z = seat[2] - 0.009
-    above_front = ring_grip_pose(unit, front + np.array([0.0, 0.0, 0.05 + v.approach_height * 0.5]))
-    hover = ring_grip_pose(unit, front + np.array([0.0, 0.0, 0.012]))
-    press = ring_grip_pose(unit, [front[0], front[1], pressed_z])
-    slip = ring_grip_pose(unit, [seat[0], seat[1], pressed_z])
-    seated = ring_grip_pose(unit, seat + np.array([0.0, 0.0, 0.001]))
-    up_clear = ring_grip_pose(unit, seat + np.array([0.0, 0.0, 0.07]))
-    back_off = ring_grip_pose(unit, seat + np.array([-0.10, 0.0, 0.12]))
+    # stage 1 in front of the contacts, over the pin's front part; then press, slip, rise
+    x1 = seat[0] - 0.022
+    press_z = seat[2] - 0.009
+    far = ring_grip_pose(
+        unit, [x1 - 0.07 - v.approach_height * 0.3, 0.0, seat[2] + 0.03 + v.approach_height * 0.2]
+    )
+    hover = ring_grip_pose(unit, [x1, 0.0, seat[2] + 0.013])
+    press = ring_grip_pose(unit, [x1, 0.0, press_z])
+    slip = ring_grip_pose(unit, [seat[0], 0.0, press_z])
+    seated = ring_grip_pose(unit, [seat[0], 0.0, seat[2] + 0.001])
+    back = ring_grip_pose(unit, [seat[0] - 0.08, 0.0, seat[2] + 0.001])
+    up = ring_grip_pose(unit, [seat[0] - 0.12, 0.0, seat[2] + 0.12])
     return [
-        Waypoint(above_front, 2.2, bulge=_bulge(start, above_front, v.bulge, v.bulge_dir)),
-        Waypoint(hover, 1.2, settle=True),
+        Waypoint(far, 2.4, bulge=_bulge(start, far, v.bulge, v.bulge_dir)),
+        Waypoint(hover, 1.4, settle=True),
         Waypoint(press, 1.2, settle=True),
         Waypoint(slip, 1.4, settle=True),
         Waypoint(seated, 0.8, gripper=1.0, settle=True, dwell=0.5),
-        Waypoint(up_clear, 1.2),
-        Waypoint(back_off, 1.2),
+        Waypoint(back, 1.2),
+        Waypoint(up, 1.2),
     ]
 
 
@@ -302,6 +323,7 @@ class SimulatedTeacher:
         errors: list[float] = []
         peak = 0.0
         completed = True
+        unsettled: list[str] = []
         current = self.robot.driver.state().ee_pose.copy()
         for k, wp in enumerate(waypoints):
             scale = (timing[k] if k < len(timing) else 1.0) / speed
@@ -342,6 +364,10 @@ class SimulatedTeacher:
                         break
                 else:
                     completed = False
+                    unsettled.append(
+                        f"waypoint {k}: {e * 1000:.1f} mm, {np.degrees(ang):.1f}°, "
+                        f"{np.linalg.norm(st.ee_twist[:3]) * 1000:.0f} mm/s after {settle_timeout:.0f} s"
+                    )
             if wp.gripper is not None:
                 self.robot.set_gripper(wp.gripper)
             for _ in range(int(round(wp.dwell / dt))):
@@ -350,21 +376,44 @@ class SimulatedTeacher:
             current = wp.pose.copy()
         self.driver.clear_hand_wrench()
         err = np.asarray(errors) if errors else np.zeros(1)
-        return TeachOutcome(self.driver.time - t_start, float(np.sqrt(np.mean(err**2))), peak, completed)
+        return TeachOutcome(
+            self.driver.time - t_start, float(np.sqrt(np.mean(err**2))), peak, completed, unsettled
+        )
+
+
+RING_START_LOCAL = RING_SEAT + np.array([-0.10, 0.0, 0.05])
+_RING_SEEDS = [
+    np.array([s1 * a, 0.8, 0.0, -1.5, s5 * b, -1.1, 0.0])
+    for a in (0.0, 0.5)
+    for b in (0.0, 1.0)
+    for s1 in (1.0, -1.0)
+    for s5 in (1.0, -1.0)
+]
+
+
+def ring_start_configuration(
+    driver: MuJoCoDriver, unit_pose: ArrayLike, q_now: ArrayLike
+) -> FloatArray | None:
+    """Joint configuration holding the ring at the start of ``insert_ring`` (None: unreachable)."""
+    from services.robot.kinematics import solve_ik
+
+    ee = ring_grip_pose(unit_pose, RING_START_LOCAL)
+    for seed in [np.asarray(q_now, float), *_RING_SEEDS]:
+        res = solve_ik(driver, ee, seed, iterations=300, respect_limits=True)
+        if res.converged:
+            return res.q
+    return None
 
 
 def place_ring_in_gripper(world: World, robot: Robot, unit_pose: ArrayLike) -> None:
     """Start of ``insert_ring``: the ring held across its diameter in front of the unit, at rest."""
-    from services.robot.kinematics import solve_ik
-
-    start_local = RING_SEAT + np.array([-0.06, 0.0, 0.09])
-    ee = ring_grip_pose(unit_pose, start_local)
-    res = solve_ik(robot.driver, ee, world.q(), iterations=200)
-    if not res.converged:
+    ee = ring_grip_pose(unit_pose, RING_START_LOCAL)
+    q_start = ring_start_configuration(robot.driver, unit_pose, world.q())  # type: ignore[arg-type]
+    if q_start is None:
         raise RuntimeError("the start of insert_ring is not reachable")
-    world.reset_arm(res.q, gripper_open=True)
+    world.reset_arm(q_start, gripper_open=True)
     R_ee = quat_to_matrix(ee[3:])
-    # ring axis along the unit's x; its frame z is its axis: x_ring = -z_world? keep simple: z along unit x
+    # the ring's axis (its frame's z) along the unit's x, its frame x up
     R_u = quat_to_matrix(np.asarray(unit_pose, float)[3:])
     z = R_u[:, 0]
     x = np.array([0.0, 0.0, 1.0])
@@ -374,7 +423,12 @@ def place_ring_in_gripper(world: World, robot: Robot, unit_pose: ArrayLike) -> N
     centre = ee[:3]
     ring_origin = centre - z * (w / 2)  # ring frame origin is its bottom face centre
     world.place({"bearing_ring": np.r_[ring_origin, Rotation.from_matrix(ring_R).as_quat()]})
+    # fingers just clear of the ring so they clamp it before it can fall
+    f = catalogue.RING_OUTER_RADIUS + 0.001
+    world.data.qpos[world.finger_qpos] = [f, -f]
+    mujoco.mj_forward(world.model, world.data)
     robot.set_mode("hold")
+    robot.impedance.posture = q_start.copy()
     robot._hold.position = ee[:3].copy()
     robot._hold.rotation = R_ee
     robot.set_gripper(0.0)
@@ -399,7 +453,7 @@ class DemoRun:
 
 
 def task_success(
-    world: World, task: str, scene: Mapping[str, FloatArray], max_lift: float
+    world: World, task: str, scene: Mapping[str, FloatArray], max_lift: float, max_tilt: float = 0.0
 ) -> tuple[bool, str]:
     """Judge a demonstration by the true object poses afterwards (the physics is the referee)."""
     if task in ("grasp_and_place", "grasp_and_pour"):
@@ -418,10 +472,16 @@ def task_success(
             )
         moved = float(np.linalg.norm(box[:2] - scene["cracker_box"][:2]))
         can_moved = float(np.linalg.norm(can[:2] - scene["master_chef_can"][:2]))
-        ok = lifted > 0.05 and tilt < 10.0 and box[2] > TABLE_Z - 0.005 and can_moved < 0.02
-        return (
-            ok,
-            f"lifted {lifted * 1000:.0f} mm, set back {moved * 1000:.0f} mm away upright (tilt {tilt:.1f}°)",
+        ok = (
+            lifted > 0.05
+            and max_tilt > 60.0
+            and tilt < 10.0
+            and box[2] > TABLE_Z - 0.005
+            and can_moved < 0.02
+        )
+        return ok, (
+            f"lifted {lifted * 1000:.0f} mm, poured at {max_tilt:.0f}°, set back {moved * 1000:.0f} mm away "
+            f"upright (tilt {tilt:.1f}°), can moved {can_moved * 1000:.0f} mm"
         )
     if task == "insert_ring":
         a = world.contacts_between("bearing_ring", "ring_measurement_unit/contact_a")
@@ -436,10 +496,17 @@ def random_task_scene(world: World, task: str, rng: np.random.Generator) -> dict
     """A random scene for ``task`` (arm at home); for insert_ring also puts the ring in the gripper."""
     world.reset_arm()
     if task == "insert_ring":
-        yaw = float(rng.uniform(-0.35, 0.35))
-        unit = np.r_[
-            rng.uniform(0.5, 0.62), rng.uniform(-0.2, 0.2), TABLE_Z, 0, 0, np.sin(yaw / 2), np.cos(yaw / 2)
-        ]
+        # the plate faces the robot's centre line: the ring is pushed sideways, away from it
+        driver = MuJoCoDriver(world)
+        for _ in range(30):  # a pose the arm can reach holding the ring sideways
+            side = float(rng.choice([-1.0, 1.0]))
+            yaw = side * np.pi / 2 + float(rng.uniform(-0.25, 0.25))
+            xy = (rng.uniform(0.48, 0.6), side * rng.uniform(0.08, 0.22))
+            unit = np.r_[xy, TABLE_Z, 0, 0, np.sin(yaw / 2), np.cos(yaw / 2)]
+            if ring_start_configuration(driver, unit, world.q()) is not None:
+                break
+        else:
+            raise RuntimeError("no reachable pose for the measurement unit")
         others = [n for n in world.object_names if n not in ("bearing_ring", "ring_measurement_unit")]
         world.park(others)
         world.place({"ring_measurement_unit": unit})
@@ -447,7 +514,42 @@ def random_task_scene(world: World, task: str, rng: np.random.Generator) -> dict
     names = [n for n in TASK_OBJECTS[task] if n in world.object_names]
     if len(names) != len(TASK_OBJECTS[task]):
         raise ValueError(f"task {task!r} needs {TASK_OBJECTS[task]} in the world")
+    if task == "grasp_and_pour":
+        # as a person sets up a side grasp: box turned roughly sideways, a free corridor for the hand
+        for _ in range(100):
+            side = float(rng.choice([-1.0, 1.0]))
+            yaw = float(rng.uniform(-0.35, 0.35))
+            box = np.r_[
+                rng.uniform(0.45, 0.62),
+                side * rng.uniform(0.06, 0.16),
+                TABLE_Z + 0.001,
+                0,
+                0,
+                np.sin(yaw / 2),
+                np.cos(yaw / 2),
+            ]
+            # the can beyond the box, away from the centre line the forearm sweeps through
+            can_y = (0.22, 0.36) if side > 0 else (-0.36, -0.22)
+            poses = world.random_scene(
+                rng, names, fixed={"cracker_box": box}, settle_s=0.0, x_range=(0.4, 0.68), y_range=can_y
+            )
+            if _corridor_clear(poses["cracker_box"], poses["master_chef_can"]):
+                world.settle(0.3)
+                return {n: world.object_pose(n) for n in names}
+        raise RuntimeError("no scene with a free approach corridor for grasp_and_pour")
     return world.random_scene(rng, names, x_range=(0.42, 0.68), y_range=(-0.3, 0.3))
+
+
+def _corridor_clear(box: FloatArray, can: FloatArray) -> bool:
+    """Whether the can stays out of the hand's way to the box's narrow side and over the can."""
+    ay = pour_approach_direction(box)
+    perp = np.array([-ay[1], ay[0]])
+    sy = catalogue.get("cracker_box").size[1]
+    r_can = 0.5 * catalogue.get("master_chef_can").size[0]
+    d = can[:2] - box[:2]
+    along, across = float(d @ ay), float(d @ perp)
+    in_corridor = -(sy / 2 + 0.30) < along < 0.0 and abs(across) < 0.13 + r_can
+    return not in_corridor
 
 
 def run_simulated_demonstration(
@@ -472,9 +574,12 @@ def run_simulated_demonstration(
     plan = plan_task(task, scene, driver.state().ee_pose, variation)
     watched = TASK_OBJECTS[task][0]
     max_lift = [world.object_pose(watched)[2]]
+    max_tilt = [0.0]
+    body = world.model.body(watched).id
 
     def cycle(r: Robot) -> None:
-        max_lift[0] = max(max_lift[0], float(world.data.xpos[world.model.body(watched).id][2]))
+        max_lift[0] = max(max_lift[0], float(world.data.xpos[body][2]))
+        max_tilt[0] = max(max_tilt[0], float(np.degrees(np.arccos(np.clip(world.data.xmat[body][8], -1, 1)))))
         if on_cycle is not None:
             on_cycle(r)
 
@@ -493,7 +598,7 @@ def run_simulated_demonstration(
         robot.run_for(0.5)
     finally:
         robot.on_cycle = previous
-    ok, detail = task_success(world, task, scene, max_lift[0])
+    ok, detail = task_success(world, task, scene, max_lift[0], max_tilt[0])
     demo.metadata.update(
         {
             "success": ok,

@@ -104,7 +104,7 @@ HOME_YAW = np.pi / 2
 
 # Measurement unit geometry in its own frame (bottom centre of its bounding box at the origin).
 # The ring is seated with its axis along +x (facing the plate), centre at RING_SEAT.
-RING_SEAT = np.array([0.015, 0.0, 0.09])
+RING_SEAT = np.array([0.020, 0.0, 0.13])  # ring spans x 0.010..0.030, 10 mm in front of the plate
 _R = catalogue.RING_OUTER_RADIUS
 _CONTACT_R = 0.004
 _PIN_R = 0.005
@@ -275,8 +275,8 @@ def _add_measurement_unit(spec: mujoco.MjSpec, pos: list[float], quat: list[floa
         unit.add_geom(
             type=mujoco.mjtGeom.mjGEOM_CYLINDER,
             name=f"{name}/contact_{tag}",
-            size=[_CONTACT_R, 0.02, 0],
-            pos=[0.02, y, z],
+            size=[_CONTACT_R, 0.015, 0],  # x 0.010..0.040: over the seated ring only
+            pos=[0.025, y, z],
             quat=[0.7071068, 0, 0.7071068, 0],
             rgba=[0.85, 0.7, 0.2, 1],
             friction=[0.6, 0.005, 0.0001],
@@ -299,8 +299,8 @@ def _add_measurement_unit(spec: mujoco.MjSpec, pos: list[float], quat: list[floa
     pin.add_geom(
         type=mujoco.mjtGeom.mjGEOM_CYLINDER,
         name=f"{name}/pin_tip",
-        size=[_PIN_R, 0.0415, 0],
-        pos=[-0.0035, 0, 0],
+        size=[_PIN_R, 0.023, 0],  # x -0.008..0.038: short in front, so the hand clears it
+        pos=[0.015, 0, 0],
         quat=[0.7071068, 0, 0.7071068, 0],
         rgba=[0.9, 0.3, 0.2, 1],
         friction=[0.6, 0.005, 0.0001],

@@ -7,8 +7,19 @@ import pytest
 
 from services.robot.arm import Robot
 from services.robot.driver import MuJoCoDriver
-from services.robot.teacher import Variation, plan_task, run_simulated_demonstration
-from services.robot.world import World
+from services.robot.teacher import (
+    TASK_OBJECTS,
+    SimulatedTeacher,
+    Variation,
+    Waypoint,
+    place_ring_in_gripper,
+    plan_task,
+    random_task_scene,
+    ring_grip_pose,
+    run_simulated_demonstration,
+    task_success,
+)
+from services.robot.world import RING_SEAT, World
 
 
 @pytest.mark.slow
@@ -55,3 +66,45 @@ def test_unknown_task_and_missing_objects_fail_clearly() -> None:
         plan_task("juggle", {}, np.zeros(7), Variation())
     with pytest.raises(ValueError, match="needs"):
         plan_task("grasp_and_place", {"cracker_box": np.zeros(7)}, np.zeros(7), Variation())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("task", ["grasp_and_pour", "insert_ring"])
+def test_pour_and_ring_insertion_succeed_in_random_scenes(task: str) -> None:
+    world = World(TASK_OBJECTS[task])
+    driver = MuJoCoDriver(world)
+    runs = [
+        run_simulated_demonstration(world, driver, Robot(driver), task, np.random.default_rng(2000 + k))
+        for k in range(6)
+    ]
+    details = "\n".join(f"{r.success} {r.detail}" for r in runs)
+    print(details)
+    assert sum(r.success for r in runs) >= 5, details
+
+
+def test_the_ring_cannot_be_pushed_straight_in_without_pressing_the_pin() -> None:
+    world = World(TASK_OBJECTS["insert_ring"])
+    driver = MuJoCoDriver(world)
+    robot = Robot(driver)
+    scene = random_task_scene(world, "insert_ring", np.random.default_rng(7))
+    unit = scene["ring_measurement_unit"]
+    place_ring_in_gripper(world, robot, unit)
+    # one-stage attempt: line up at the seat's height in front of the contacts and push straight in
+    straight = [
+        Waypoint(ring_grip_pose(unit, RING_SEAT + np.array([-0.10, 0.0, 0.0])), 2.0),
+        Waypoint(ring_grip_pose(unit, RING_SEAT + np.array([-0.025, 0.0, 0.0])), 1.2),
+        Waypoint(ring_grip_pose(unit, RING_SEAT), 1.4, gripper=1.0, dwell=0.5),
+        Waypoint(ring_grip_pose(unit, RING_SEAT + np.array([-0.10, 0.0, 0.0])), 1.2),
+    ]
+    robot.set_mode("zero_gravity")
+    SimulatedTeacher(robot, driver).guide(straight)
+    robot.set_mode("hold")
+    robot.run_for(0.5)
+    ok, detail = task_success(world, "insert_ring", scene, 0.0)
+    assert not ok, detail
+    # while the two-stage motion from the same start seats it on all three points
+    robot = Robot(driver)
+    run = run_simulated_demonstration(
+        world, driver, robot, "insert_ring", np.random.default_rng(7), scene=scene
+    )
+    assert run.success, run.detail
