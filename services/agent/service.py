@@ -29,6 +29,9 @@ from shared.messages import (
     Empty,
     ExecuteReply,
     ExecuteRequest,
+    ExecutionAborted,
+    ExecutionFinished,
+    ExecutionRejected,
     ModeRequest,
     NamedFrame,
     PredictReply,
@@ -63,10 +66,15 @@ def _png(rgb: Any) -> bytes | None:
 class BusPort:
     """The other services, reached over the bus."""
 
-    def __init__(self, bus: Any) -> None:
+    def __init__(
+        self, bus: Any, wait: bool = True, wait_margin_s: float = 30.0, time_scale: float = 1.0
+    ) -> None:
         from shared.bus import BusError
 
         self.bus = bus
+        self.wait = wait
+        self.wait_margin_s = wait_margin_s
+        self.time_scale = time_scale  # simulated seconds -> wall seconds (robot speed below real time)
         self.keys = bus.keys
         self._errors = (BusError,)
 
@@ -92,9 +100,52 @@ class BusPort:
         return {"n_points": int(len(reply.trajectory.t)), "trajectory": reply.trajectory}
 
     def execute(self, skill: str, prediction: dict[str, Any]) -> dict[str, Any]:
-        req = ExecuteRequest(trajectory=prediction["trajectory"], skill=skill, commander=self.bus.service)
-        reply = self._get(self.keys.robot_execute, req, ExecuteReply)
-        return {"status": "accepted by the robot", "execution_id": reply.execution_id}
+        """Send the trajectory and wait for its outcome.
+
+        The robot aborts and holds when the commanding process disappears, so the commander
+        (this process) stays until the execution has finished, been aborted or rejected, or
+        ``wait_margin_s`` past the trajectory's duration (then the robot is asked to stop).
+        """
+        traj = prediction["trajectory"]
+        req = ExecuteRequest(trajectory=traj, skill=skill, commander=self.bus.service)
+        done = threading.Event()
+        outcome: dict[str, Any] = {}
+
+        def on_event(kind: str) -> Any:
+            def handle(ev: Any) -> None:
+                if getattr(ev, "execution_id", None) == req.execution_id and not done.is_set():
+                    outcome.update({"event": kind, **ev.model_dump(mode="json")})
+                    done.set()
+
+            return handle
+
+        subs = [
+            self.bus.subscribe(self.keys.event(t.TYPE), t, on_event(t.TYPE))
+            for t in (ExecutionFinished, ExecutionAborted, ExecutionRejected)
+        ]
+        try:
+            reply = self._get(self.keys.robot_execute, req, ExecuteReply)
+            duration = float(traj.t[-1] - traj.t[0]) if len(traj.t) else 0.0
+            if not self.wait:
+                return {"status": "accepted by the robot", "execution_id": reply.execution_id}
+            if not done.wait(duration * self.time_scale + self.wait_margin_s):
+                self.stop()
+                raise PortError(
+                    f"execution {reply.execution_id} did not finish within "
+                    f"{duration * self.time_scale + self.wait_margin_s:.0f} s; the robot was stopped"
+                )
+        finally:
+            for sub in subs:
+                sub.close()
+        if outcome["event"] == "ExecutionFinished":
+            return {
+                "status": "executed",
+                "execution_id": req.execution_id,
+                "rms_error_mm": outcome.get("rms_error_mm"),
+                "max_error_mm": outcome.get("max_error_mm"),
+            }
+        reason = outcome.get("reason") or "; ".join(outcome.get("reasons") or []) or outcome["event"]
+        raise PortError(f"the robot did not complete {skill}: {reason}")
 
     def stop(self) -> dict[str, Any]:
         self._get(

@@ -11,6 +11,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 import uuid
 from collections.abc import Iterator
@@ -25,6 +26,8 @@ from shared.messages import (
     CaptureRequest,
     ExecuteReply,
     ExecuteRequest,
+    ExecutionAborted,
+    ExecutionFinished,
     PredictReply,
     PredictRequest,
     SayReply,
@@ -45,6 +48,8 @@ class StandInServices:
     def __init__(self, bus: Bus) -> None:
         self.log: list[tuple[str, Any]] = []
         self.events: list[ToolCallMade] = []
+        self.bus = bus
+        self.abort_next = False
         k = bus.keys
         bus.queryable(k.perception_capture, CaptureRequest, self.capture)
         bus.queryable(k.skills_predict, PredictRequest, self.predict)
@@ -68,6 +73,13 @@ class StandInServices:
 
     def execute(self, req: ExecuteRequest) -> ExecuteReply:
         self.log.append(("execute", (req.skill, len(req.trajectory.t), req.commander)))
+        # like the robot: accept now, report the outcome as an event when the motion is done
+        finished: ExecutionFinished | ExecutionAborted = ExecutionFinished(
+            execution_id=req.execution_id, rms_error_mm=1.5, max_error_mm=4.0, duration=5.0
+        )
+        if self.abort_next:
+            finished = ExecutionAborted(execution_id=req.execution_id, reason="tracking error 41 mm > 30 mm")
+        threading.Timer(0.3, self.bus.emit, args=(finished,)).start()
         return ExecuteReply(execution_id=req.execution_id)
 
     def verbs(self) -> list[str]:
@@ -113,6 +125,7 @@ def test_agent_service_answers_say_and_drives_the_other_services(bus_env):
         assert [(c.name, c.arguments) for c in reply.tool_calls] == [
             ("SkillGraspAndPour", {"object_to_grasp": "cracker_box", "target_container": "master_chef_can"})
         ]
+        assert reply.executed[0]["status"] == "executed" and reply.executed[0]["rms_error_mm"] == 1.5
         assert services.log == [
             ("capture", False),
             ("predict", ("SkillGraspAndPour", ["cracker_box", "master_chef_can"])),
@@ -124,6 +137,14 @@ def test_agent_service_answers_say_and_drives_the_other_services(bus_env):
         )
         assert dry.ok and "dry run" in dry.executed[0]["status"]
         assert services.verbs() == ["capture", "predict"]  # never executed
+        services.log.clear()
+        services.abort_next = True
+        aborted = bus.get(
+            bus.keys.agent_say, SayRequest(text="put the box on the spam"), SayReply, timeout=60
+        )
+        services.abort_next = False
+        assert aborted.executed[0]["status"] == "failed"
+        assert "tracking error 41 mm" in aborted.messages[-1]
         services.log.clear()
         talk = bus.get(bus.keys.agent_say, SayRequest(text="hello!"), SayReply, timeout=30)
         assert [c.name for c in talk.tool_calls] == ["TellUserAMessage"] and services.verbs() == ["capture"]

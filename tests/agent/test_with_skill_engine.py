@@ -15,6 +15,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 import uuid
 from pathlib import Path
@@ -27,7 +28,16 @@ from services.skills.library import train_skill
 from services.skills.schema import load_schema
 from services.skills.synthetic import make_skill_demos
 from shared.bus import ENV_PORT, Bus, free_port
-from shared.messages import CaptureRequest, ExecuteReply, ExecuteRequest, Scene, SceneObject, SceneReply
+from shared.messages import (
+    CaptureRequest,
+    ExecuteReply,
+    ExecuteRequest,
+    ExecutionFinished,
+    Scene,
+    SceneObject,
+    SceneReply,
+)
+from shared.objects import task_frame
 
 from .conftest import SKILLS_DIR
 
@@ -78,6 +88,10 @@ def test_measure_the_ring_combines_trains_nothing_and_moves_past_ring_then_unit(
 
         def execute(req: ExecuteRequest) -> ExecuteReply:
             executed.append(req)
+            done = ExecutionFinished(
+                execution_id=req.execution_id, rms_error_mm=2.0, max_error_mm=5.0, duration=10.0
+            )
+            threading.Timer(0.3, bus.emit, args=(done,)).start()
             return ExecuteReply(execution_id=req.execution_id)
 
         bus.queryable(bus.keys.robot_execute, ExecuteRequest, execute)
@@ -139,9 +153,12 @@ def test_measure_the_ring_combines_trains_nothing_and_moves_past_ring_then_unit(
 
     assert len(executed) == 1 and executed[0].skill == combined
     pos = executed[0].trajectory.pose[:, :3]
+    # the agent parameterises skills with the objects' task frames (shared.objects.task_frame)
+    ring_frame = task_frame("bearing_ring", RING)[:3]
+    unit_frame = task_frame("ring_measurement_unit", UNIT)[:3]
     n = len(pos)
-    d_ring = np.linalg.norm(pos - RING[:3], axis=1)
-    d_unit = np.linalg.norm(pos - UNIT[:3], axis=1)
+    d_ring = np.linalg.norm(pos - ring_frame, axis=1)
+    d_unit = np.linalg.norm(pos - unit_frame, axis=1)
     assert d_ring[: n // 2].min() < 0.04  # the grasp approaches the ring (within 40 mm) in the first half
     assert d_unit[n // 2 :].min() < 0.10  # and the insertion reaches the unit in the second half
     assert int(np.argmin(d_ring)) < int(np.argmin(d_unit))
