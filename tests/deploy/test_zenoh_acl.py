@@ -167,3 +167,26 @@ def test_connections_without_valid_credentials_are_refused(stack: tuple[int, Pat
     wrong.write_text((folder / "agent.json5").read_text().replace("agent-dev-", "guess-"))
     with pytest.raises((zenoh.ZError, BusError, RuntimeError)):
         Bus("agent", "x", config_file=str(wrong))
+
+
+def test_replay_from_the_command_line_reaches_the_viewer(stack: tuple[int, Path]) -> None:
+    """`skillweave replay` runs as the cli user under the name `replay` and republishes recorded keys."""
+    _port, folder = stack
+    rid = "acl" + uuid.uuid4().hex[:6]
+    got: list[str] = []
+    with (
+        bus("viewer", rid, folder) as viewer,
+        Bus("replay", rid, config_file=str(folder / "cli.json5")) as replay,
+    ):
+        for key in (viewer.keys.robot_state, viewer.keys.perception_scene, viewer.keys.event("PlanComputed")):
+            viewer.session.declare_subscriber(key, lambda s: got.append(str(s.key_expr)))
+        time.sleep(0.3)
+        for key in (replay.keys.robot_state, replay.keys.perception_scene, replay.keys.event("PlanComputed")):
+            replay.session.put(key, b"recorded")
+        deadline = time.monotonic() + 3
+        while len(got) < 3 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert "replay" in viewer.alive_services(timeout=1.0)
+    assert sorted(got) == sorted(
+        [f"sw/{rid}/robot/state", f"sw/{rid}/perception/scene", f"sw/{rid}/events/PlanComputed"]
+    )
