@@ -29,7 +29,10 @@ fatal. The first process gets the well-known port, the others connect to it, and
 scouting (multicast off) tells them about each other's ephemeral ports so they form a full
 mesh — peers do not forward for each other, so the mesh matters. When the holder of the
 well-known port exits, the mesh stays up and the next process to start takes the port over;
-the others reconnect to it. Nothing leaves 127.0.0.1.
+the others reconnect to it. Nothing leaves 127.0.0.1. ``open()`` returns once connected to
+the well-known port; the constructor then waits (≤ 1 s, typically ~25 ms) until gossip has
+connected it to the rest, and a ``get`` from a session younger than 0.5 s that finds nobody
+retries briefly — so a one-shot command can ask at once.
 
 Client or router mode (or anything else Zenoh can do: TLS, ACL) comes from a Zenoh JSON5
 file: ``--zenoh-config FILE`` or env ``ZENOH_CONFIG``; ``skillweave router`` runs a router.

@@ -9,6 +9,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from shared.bus import ENV_CONFIG, ENV_PORT, Bus, free_port
 from shared.eventlog import summarize
@@ -69,14 +70,15 @@ def test_router_serves_client_mode_sessions_and_bus_echo_prints_them(tmp_path: P
     assert lines[3]["invalid"] == "decode" and "not a msgpack message" in lines[3]["error"]
 
 
-def test_up_starts_the_recorder_and_stops_it_cleanly(tmp_path: Path, robot_id: str) -> None:
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["ctrl-c", "sigterm"])
+def test_up_starts_the_recorder_and_stops_it_cleanly(tmp_path: Path, robot_id: str, sig: int) -> None:
     up = spawn_cli("--robot-id", robot_id, "up", "--services", "recorder", cwd=tmp_path)
     try:
         wait_line(up, "recorder is up", timeout=40)
         wait_line(up, "[  recorder] recorder: recording", timeout=10)
         time.sleep(1.5)  # the recorder records its own 1 Hz status into a session file
     finally:
-        code = stop(up, signal.SIGINT, timeout=20)
+        code = stop(up, sig, timeout=20)
     out = up.stdout.read() if up.stdout else ""
     assert code == 0, out
     files = list((tmp_path / "recordings").glob("*_session.mcap"))
