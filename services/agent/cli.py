@@ -237,7 +237,8 @@ def cmd_say(args: argparse.Namespace) -> int:
     except (ValueError, SchemaError, BackendError) as exc:
         return _err(str(exc))
     _print_result(result, args.json)
-    return 1 if result.outcome == "failed" else 0
+    failed = result.outcome == "failed" or any(e.get("status") == "failed" for e in result.executed)
+    return 1 if failed else 0
 
 
 def cmd_chat(args: argparse.Namespace) -> int:

@@ -250,7 +250,9 @@ def run_service(args: argparse.Namespace) -> int:
 
     stop = threading.Event()
     with Bus.from_args("agent", args) as bus:
-        port = BusPort(bus)
+        # the service outlives the motion (it is the commander the robot watches), so it answers
+        # as soon as the robot accepted; the caller follows ExecutionFinished/Aborted events
+        port = BusPort(bus, wait=False)
         agents: dict[str, Any] = {}
         lock = threading.Lock()
 

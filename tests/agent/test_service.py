@@ -7,6 +7,7 @@ queryables (recording what they were asked); the agent runs as ``skillweave agen
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -125,7 +126,8 @@ def test_agent_service_answers_say_and_drives_the_other_services(bus_env):
         assert [(c.name, c.arguments) for c in reply.tool_calls] == [
             ("SkillGraspAndPour", {"object_to_grasp": "cracker_box", "target_container": "master_chef_can"})
         ]
-        assert reply.executed[0]["status"] == "executed" and reply.executed[0]["rms_error_mm"] == 1.5
+        # the service answers once the robot accepted; the execution id lets the caller follow it
+        assert reply.executed[0]["status"] == "accepted by the robot" and reply.executed[0]["execution_id"]
         assert services.log == [
             ("capture", False),
             ("predict", ("SkillGraspAndPour", ["cracker_box", "master_chef_can"])),
@@ -138,13 +140,6 @@ def test_agent_service_answers_say_and_drives_the_other_services(bus_env):
         assert dry.ok and "dry run" in dry.executed[0]["status"]
         assert services.verbs() == ["capture", "predict"]  # never executed
         services.log.clear()
-        services.abort_next = True
-        aborted = bus.get(
-            bus.keys.agent_say, SayRequest(text="put the box on the spam"), SayReply, timeout=60
-        )
-        services.abort_next = False
-        assert aborted.executed[0]["status"] == "failed"
-        assert "tracking error 41 mm" in aborted.messages[-1]
         services.log.clear()
         talk = bus.get(bus.keys.agent_say, SayRequest(text="hello!"), SayReply, timeout=30)
         assert [c.name for c in talk.tool_calls] == ["TellUserAMessage"] and services.verbs() == ["capture"]
@@ -220,3 +215,28 @@ def test_say_reports_a_missing_perception_service(monkeypatch):
     )
     assert r.returncode == 1
     assert "cannot see the table" in r.stdout and "perception/capture" in r.stdout
+
+
+def test_say_waits_for_the_execution_and_reports_an_abort(bus_env):
+    bus, services, env, robot_id = bus_env
+    cmd = [
+        sys.executable,
+        "-m",
+        "shared.cli",
+        "--robot-id",
+        robot_id,
+        "say",
+        "put the crackers on the spam",
+        "--skills",
+        str(SKILLS_DIR),
+        "--json",
+    ]
+    ok = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert ok.returncode == 0, ok.stderr[-2000:]
+    done = json.loads(ok.stdout.strip().splitlines()[-1])["executed"][0]
+    assert done["status"] == "executed" and done["rms_error_mm"] == 1.5  # it waited for ExecutionFinished
+    services.abort_next = True
+    bad = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 1
+    out = json.loads(bad.stdout.strip().splitlines()[-1])
+    assert out["executed"][0]["status"] == "failed" and "tracking error 41 mm" in out["messages"][-1]
