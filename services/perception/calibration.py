@@ -275,10 +275,39 @@ class HandEyeCalibrator:
         self.refine = refine
         self.min_views = min_views
         self.calibration_: CameraCalibration | None = None
+        self.per_view_rms_: FloatArray = np.zeros(0)
+        self.dropped_views_ = 0
 
     def fit(
         self, image_points: list[FloatArray], hand_poses: list[FloatArray], image_size: tuple[int, int]
     ) -> HandEyeCalibrator:
+        """Calibrate; views whose corners reproject far worse than the others are dropped.
+
+        A view seen at a grazing angle gives corners off by a fraction of a pixel in a
+        direction that biases the camera pose by millimetres; its reprojection error stands
+        out (3x the median and over 0.25 px), so it is removed and the rest solved again,
+        as long as ``min_views`` remain.
+        """
+        pts, hands = list(image_points), list(hand_poses)
+        self._solve(pts, hands, image_size)
+        dropped = 0
+        while self.refine and len(pts) > self.min_views:
+            per_view = self.per_view_rms_
+            worst = int(np.argmax(per_view))
+            if per_view[worst] <= max(0.25, 3.0 * float(np.median(per_view))):
+                break
+            del pts[worst], hands[worst]
+            dropped += 1
+            self._solve(pts, hands, image_size)
+        assert self.calibration_ is not None
+        if dropped:
+            self.calibration_.method += f" ({dropped} outlier views dropped)"
+        self.dropped_views_ = dropped
+        return self
+
+    def _solve(
+        self, image_points: list[FloatArray], hand_poses: list[FloatArray], image_size: tuple[int, int]
+    ) -> None:
         if len(image_points) != len(hand_poses):
             raise ValueError(f"{len(image_points)} corner sets but {len(hand_poses)} hand poses")
         if len(image_points) < self.min_views:
@@ -323,6 +352,7 @@ class HandEyeCalibrator:
         board_in_hand[:3, 3] = np.mean([b[:3, 3] for b in boards], axis=0)
         board_in_hand[:3, :3] = Rotation.from_matrix(np.array([b[:3, :3] for b in boards])).mean().as_matrix()
         method = f"calibrateCamera+calibrateHandEye({self.method})"
+        self.per_view_rms_ = np.full(len(imgs), float(rms))
         if self.refine:
             K, cam_in_base, board_in_hand, rms = self._bundle_adjust(
                 K, dist.reshape(-1), cam_in_base, board_in_hand, hand_poses, obj, imgs
@@ -338,7 +368,6 @@ class HandEyeCalibrator:
             method=method,
             created=_dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
         )
-        return self
 
     def _bundle_adjust(
         self,
@@ -381,7 +410,9 @@ class HandEyeCalibrator:
         x = res.x
         K2 = np.array([[x[0], 0.0, x[2]], [0.0, x[1], x[3]], [0.0, 0.0, 1.0]])
         cam = invert_transform(_mat(x[4:7], x[7:10]))
-        rms = float(np.sqrt(np.mean(np.sum((project(x) - obs) ** 2, axis=1))))
+        sq = np.sum((project(x) - obs) ** 2, axis=1)
+        rms = float(np.sqrt(np.mean(sq)))
+        self.per_view_rms_ = np.sqrt(sq.reshape(len(hands), -1).mean(axis=1))
         return K2, cam, _mat(x[10:13], x[13:16]), rms
 
 
@@ -523,30 +554,24 @@ def calibrate_in_simulation(
     targets = board_view_targets(max_tries or views * 3, true_cam[:3, 3], rng)
     image_points: list[FloatArray] = []
     hands: list[FloatArray] = []
-    q = world.q()
-    tried = 0
-    try:
-        for pos, R in targets:
-            if len(image_points) >= views:
-                break
-            tried += 1
-            q_sol, ep, er = _ik_site(m, d, world.arm_qpos, world.arm_dof, ee_site, pos, R, q, board_offset)
-            if ep > 2e-3 or er > math.radians(1.0):
+    state = {"q": world.q(), "tried": 0}
+    fallback_q = np.array([0.0, 0.3, 0.0, -1.4, 0.0, 1.2, 0.0])
+    pending = iter(targets)
+
+    def capture_next() -> bool:
+        """Move the board to the next reachable target and detect it; False when none is left."""
+        for pos, R in pending:
+            state["tried"] += 1
+            for q0 in (state["q"], fallback_q):
                 q_sol, ep, er = _ik_site(
-                    m,
-                    d,
-                    world.arm_qpos,
-                    world.arm_dof,
-                    ee_site,
-                    pos,
-                    R,
-                    world.q() * 0 + np.array([0.0, 0.3, 0.0, -1.4, 0.0, 1.2, 0.0]),
-                    board_offset,
+                    m, d, world.arm_qpos, world.arm_dof, ee_site, pos, R, q0, board_offset
                 )
-                if ep > 2e-3 or er > math.radians(1.0):
-                    continue
+                if ep <= 2e-3 and er <= math.radians(1.0):
+                    break
+            else:
+                continue
             world.reset_arm(q_sol)
-            q = q_sol
+            state["q"] = q_sol
             rgb = cam.render_rgb(d)
             if pixel_noise > 0:
                 noisy = rgb.astype(np.float64) + rng.normal(0.0, pixel_noise, rgb.shape)
@@ -556,19 +581,29 @@ def calibrate_in_simulation(
                 continue
             image_points.append(corners)
             hands.append(pose_to_matrix(world.ee_pose()))
+            return True
+        return False
+
+    calibrator = HandEyeCalibrator(board, fit_distortion=fit_distortion, method=method)
+    try:
+        while len(image_points) < views and capture_next():
+            pass
+        if len(image_points) < views:
+            raise CalibrationError(
+                f"the board was found in only {len(image_points)} of {state['tried']} poses ({views} wanted)"
+            )
+        calibrator.fit(image_points, hands, (width, height))
+        # views dropped as outliers are replaced by new ones, so `views` views are really used
+        while calibrator.calibration_ is not None and calibrator.calibration_.n_views < views:
+            if not capture_next():
+                break
+            calibrator.fit(image_points, hands, (width, height))
     finally:
         cam.close()
-    if len(image_points) < views:
-        raise CalibrationError(
-            f"the board was found in only {len(image_points)} of {tried} poses ({views} wanted)"
-        )
-    cal = (
-        HandEyeCalibrator(board, fit_distortion=fit_distortion, method=method)
-        .fit(image_points, hands, (width, height))
-        .calibration_
-    )
+    cal = calibrator.calibration_
+    tried = int(state["tried"])
     assert cal is not None
     cal.camera = CAMERA_NAME
     err = cal.error_to(true_cam)
     cal.truth_error = err
-    return SimCalibrationRun(cal, true_cam, tried, len(image_points), err)
+    return SimCalibrationRun(cal, true_cam, tried, cal.n_views, err)

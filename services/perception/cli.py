@@ -140,7 +140,8 @@ def _calibrate(args: argparse.Namespace) -> int:
         print(f"  intrinsics  fx={K.fx:.2f} fy={K.fy:.2f} cx={K.cx:.2f} cy={K.cy:.2f} ({K.width}x{K.height})")
         print(f"  reprojection RMS {cal.reprojection_rms_px:.3f} px")
         print(
-            f"  camera pose error vs simulator: {err['translation_mm']:.2f} mm, {err['rotation_deg']:.3f} deg "
+            f"  camera pose error vs simulator: {err['translation_mm']:.2f} mm, "
+            f"{err['rotation_deg']:.3f} deg "
             f"({'within' if ok else 'OUTSIDE'} target {TARGET_MM} mm / {TARGET_DEG} deg)"
         )
         print(f"  saved to {out}")

@@ -76,6 +76,7 @@ class ScenePerceiver:
         height_above: float = 0.012,
         color_tolerance: float = 0.12,
         max_split_depth: int = 3,
+        small_piece_points: int = 150,
     ) -> None:
         self.library = library or ModelLibrary()
         self.segmenter = segmenter or TableSegmenter(workspace)
@@ -85,6 +86,7 @@ class ScenePerceiver:
         self.height_above = height_above
         self.color_tolerance = color_tolerance
         self.max_split_depth = max_split_depth
+        self.small_piece_points = small_piece_points
         self.timings: dict[str, float] = {}
         self.table: TableScene | None = None
 
@@ -165,7 +167,7 @@ class ScenePerceiver:
             if len(fits) - start > 1:
                 fits[start:] = self._share_points(cl, fits[start:], view)
         fits = self._merge_duplicates(fits, view)
-        unknown = self._absorb(unknown, fits)
+        unknown = self._absorb(unknown, fits, view)
         t3 = time.perf_counter()
         dets = self._detections(fits, unknown, table.table_in_base)
         self.timings = {
@@ -289,18 +291,40 @@ class ScenePerceiver:
                     break
         return fits
 
-    def _absorb(self, unknown: list[Cluster], fits: list[tuple[PoseFit, Cluster, float]]) -> list[Cluster]:
-        """Drop unknown clusters that lie on an already posed model (a split-off handle, an edge)."""
-        if not fits:
-            return unknown
-        posed = np.vstack([f.model.points @ f.transform[:3, :3].T + f.transform[:3, 3] for f, _, _ in fits])
-        tree = cKDTree(posed)
+    def _absorb(
+        self, unknown: list[Cluster], fits: list[tuple[PoseFit, Cluster, float]], view: DepthView
+    ) -> list[Cluster]:
+        """Give small unknown pieces to the object they belong to (a split-off handle, an edge).
+
+        A piece lying on a posed model is dropped. A small piece next to a posed object's points
+        is joined to them if the object, refitted to both, still explains it all as confidently
+        (the mug's handle, seen apart from the body, then also fixes the mug's yaw).
+        """
         keep = []
         for cl in unknown:
-            d, _ = tree.query(cl.points)
+            if not fits:
+                keep.append(cl)
+                continue
+            posed = np.vstack(
+                [f.model.points @ f.transform[:3, :3].T + f.transform[:3, 3] for f, _, _ in fits]
+            )
+            d, _ = cKDTree(posed).query(cl.points)
             if np.mean(d < 0.012) > 0.6:
                 continue
-            keep.append(cl)
+            joined = False
+            if len(cl.points) <= self.small_piece_points:
+                gaps = [_cloud_gap(c, cl) for _, c, _ in fits]
+                k = int(np.argmin(gaps))
+                fit, own, conf = fits[k]
+                if gaps[k] < 0.02:
+                    union = Cluster(np.vstack([own.points, cl.points]), np.vstack([own.colors, cl.colors]))
+                    refit = self.estimator.fit(fit.model, union.points, view, init=fit.transform)
+                    new_conf = self.confidence(refit, union)
+                    if refit.explained[len(own.points) :].mean() > 0.6 and new_conf >= conf - 0.02:
+                        fits[k] = (refit, union, new_conf)
+                        joined = True
+            if not joined:
+                keep.append(cl)
         return keep
 
     def _detections(

@@ -19,6 +19,8 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 from typing import Any
 
 from services.perception.system import Capture, PerceptionSystem, scene_changed
@@ -38,7 +40,7 @@ class PerceptionService:
         self.system = system
         self.period = period
         self.sync_timeout = sync_timeout
-        self._lock = threading.Lock()
+        self._render_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="perception-render")
         self._state: RobotState | None = None
         self._last_published: Scene | None = None
         self._stop = threading.Event()
@@ -60,6 +62,8 @@ class PerceptionService:
         self._stop.set()
         if self._thread is not None:
             self._thread.join(timeout=5.0)
+        self._render_thread.submit(self.system.camera.close).result(timeout=5.0)
+        self._render_thread.shutdown(wait=True)
 
     def _on_state(self, state: RobotState) -> None:
         self._state = state
@@ -81,12 +85,20 @@ class PerceptionService:
         )
 
     def capture(self) -> Capture:
-        with self._lock:
-            self.sync_world()
-            cap = self.system.capture()
-            self.captures += 1
-            self.last_timings = cap.timings
-            return cap
+        """Sync, render and perceive, always on the one render thread.
+
+        An EGL (OpenGL) context is current in one thread only; requests arrive on the bus's
+        worker threads and periodic captures on the loop thread, so both hand the work to
+        the single render thread and wait for it.
+        """
+        return self._render_thread.submit(self._capture_now).result()
+
+    def _capture_now(self) -> Capture:
+        self.sync_world()
+        cap = self.system.capture()
+        self.captures += 1
+        self.last_timings = cap.timings
+        return cap
 
     def publish(self, cap: Capture, force: bool = False) -> bool:
         if not force and not scene_changed(self._last_published, cap.scene):
@@ -119,7 +131,6 @@ class PerceptionService:
 
 def run_service(args: Any) -> int:
     """``skillweave perception``: serve until interrupted."""
-    from pathlib import Path
 
     from services.perception.camera import DepthNoise
     from services.perception.declared import load_declared
@@ -149,5 +160,4 @@ def run_service(args: Any) -> int:
             pass
         finally:
             service.stop()
-            camera.close()
     return 0

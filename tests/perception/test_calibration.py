@@ -18,9 +18,10 @@ from services.perception.calibration import (
 )
 
 
-@pytest.mark.parametrize("views", [10])
-def test_calibration_recovers_the_camera_pose_from_ten_views(views: int) -> None:
-    run = calibrate_in_simulation(views=views, seed=3)
+@pytest.mark.parametrize("seed", [3, 4])
+def test_calibration_recovers_the_camera_pose_from_ten_views(seed: int) -> None:
+    views = 10
+    run = calibrate_in_simulation(views=views, seed=seed)
     cal = run.calibration
     assert run.views_used == views
     assert run.error["translation_mm"] < 2.0 and run.error["rotation_deg"] < 0.2, run.error

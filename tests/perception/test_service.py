@@ -1,0 +1,223 @@
+"""The perception service as a real process on a real Zenoh bus.
+
+The test process plays the robot: it serves ``robot_scene`` (ground-truth poses from its own
+physics-settled world) and publishes ``RobotState``; ``skillweave perception`` runs in a
+subprocess, renders its copy of the world from those, and must find the objects from its
+RGB-D images alone.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from services.perception.metrics import pose_error
+from services.perception.pipeline import ScenePerceiver
+from shared.bus import Bus, BusError, RemoteError, free_port
+from shared.geometry import pose_to_matrix
+from shared.messages import (
+    CameraImage,
+    CaptureRequest,
+    Empty,
+    ModeRequest,
+    Reply,
+    RobotState,
+    Scene,
+    SceneObject,
+    SceneReply,
+    SimSceneReply,
+)
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+class RobotStandIn:
+    """What the robot service offers perception: joint state and the simulator's object poses."""
+
+    def __init__(self, bus: Bus, poses: dict[str, np.ndarray]) -> None:
+        self.bus = bus
+        self.poses = dict(poses)
+        self.queries = 0
+        self._stop = threading.Event()
+        bus.queryable(bus.keys.robot_scene, Empty, self._scene)
+        self._thread = threading.Thread(target=self._publish_state, daemon=True)
+        self._thread.start()
+
+    def _scene(self, _req: Empty) -> Reply:
+        self.queries += 1
+        objs = [
+            SceneObject(
+                name=n, object_class=n, pose=p, size=np.ones(3) * 0.1, confidence=1.0, source="ground_truth"
+            )
+            for n, p in self.poses.items()
+        ]
+        return SimSceneReply(objects=objs)
+
+    def _publish_state(self) -> None:
+        from services.robot.world import HOME_Q, home_pose
+
+        while not self._stop.wait(0.05):
+            self.bus.publish(
+                self.bus.keys.robot_state,
+                RobotState(
+                    t_sim=time.time(),
+                    q=HOME_Q,
+                    dq=np.zeros(7),
+                    tau=np.zeros(7),
+                    ee_pose=home_pose(),
+                    gripper=1.0,
+                    mode="hold",
+                ),
+            )
+
+    def stop(self) -> None:
+        self._stop.set()
+
+
+@pytest.fixture(scope="module")
+def truth() -> dict[str, np.ndarray]:
+    from services.robot.world import World
+
+    world = World(objects=("cracker_box", "master_chef_can", "mug"))
+    return world.random_scene(np.random.default_rng(5), names=["cracker_box", "master_chef_can", "mug"])
+
+
+@pytest.fixture(scope="module")
+def service(calibration_file: Path):  # type: ignore[no-untyped-def]
+    port = free_port()
+    robot_id = f"perc{uuid.uuid4().hex[:6]}"
+    env = {
+        **os.environ,
+        "SKILLWEAVE_BUS_PORT": str(port),
+        "PYTHONUNBUFFERED": "1",
+        "PYTHONPATH": str(REPO),
+        "MUJOCO_GL": "egl",
+    }
+    os.environ["SKILLWEAVE_BUS_PORT"] = str(port)
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "shared.cli",
+            "--robot-id",
+            robot_id,
+            "perception",
+            "--calibration",
+            str(calibration_file),
+            "--no-auto-calibrate",
+            "--period",
+            "0.5",
+            "--depth-noise",
+        ],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    bus = Bus("robot", robot_id)
+    try:
+        assert bus.wait_alive("perception", timeout=60.0), "the perception service did not come up"
+        yield proc, bus
+    finally:
+        bus.close()
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+
+
+def capture(bus: Bus, include_image: bool = False, timeout: float = 30.0) -> SceneReply:
+    deadline = time.time() + 60.0
+    while True:  # the service may still be compiling its world
+        try:
+            return bus.get(
+                bus.keys.perception_capture,
+                CaptureRequest(include_image=include_image),
+                SceneReply,
+                timeout=timeout,
+            )
+        except BusError as exc:
+            if "nobody answers" not in str(exc) or time.time() > deadline:
+                raise
+            time.sleep(0.5)
+
+
+@pytest.mark.slow
+def test_service_answers_without_robot_with_a_clear_error_then_serves_scenes(service, truth) -> None:  # type: ignore[no-untyped-def]
+    proc, bus = service
+    # no robot on the bus yet: a clear error, not a hang or a crash
+    with pytest.raises(RemoteError, match="robot simulation not reachable"):
+        capture(bus)
+    scenes: list[Scene] = []
+    images: list[CameraImage] = []
+    bus.subscribe(bus.keys.perception_scene, Scene, scenes.append)
+    bus.subscribe(bus.keys.perception_image, CameraImage, images.append)
+    robot = RobotStandIn(bus, truth)
+    try:
+        time.sleep(0.3)  # let the robot's first state arrive
+        reply = capture(bus, include_image=True)
+        assert reply.ok and reply.scene is not None and reply.image is not None
+        scene = reply.scene
+        assert reply.image.rgb.shape == (480, 640, 3) and reply.image.depth is not None
+        assert scene.image_id == reply.image.image_id and scene.camera_pose is not None
+        lib = ScenePerceiver().library
+        detected = {o.object_class: o for o in scene.objects if o.source == "detected"}
+        for name, pose in truth.items():
+            assert name in detected, [(o.name, o.confidence) for o in scene.objects]
+            o = detected[name]
+            e = pose_error(lib[name], pose_to_matrix(o.pose), pose_to_matrix(pose), o.yaw_known)
+            assert e.translation < 0.005 and e.rotation < math.radians(5), (name, e)
+            assert o.confidence >= 0.7
+        declared = [o for o in scene.objects if o.source == "declared"]
+        assert [o.object_class for o in declared] == ["ring_measurement_unit"]
+        assert {o.object_class for o in scene.objects} <= {*truth, "ring_measurement_unit"}  # no extras
+        # the requested scene was also published, with its image
+        deadline = time.time() + 5
+        while time.time() < deadline and not (scenes and images):
+            time.sleep(0.05)
+        assert scenes and images and scenes[-1].image_id == images[-1].image_id
+
+        # nothing moves: the periodic captures publish nothing new
+        n = len(scenes)
+        time.sleep(2.0)
+        assert len(scenes) == n
+        # the can is moved by 8 cm: the next periodic scene shows it there
+        moved = dict(truth)
+        moved["master_chef_can"] = truth["master_chef_can"] + np.array([0.0, 0.08, 0, 0, 0, 0, 0])
+        robot.poses = moved
+        deadline = time.time() + 10
+        while time.time() < deadline and len(scenes) == n:
+            time.sleep(0.1)
+        assert len(scenes) > n, "a changed scene was not published"
+        can = [o for o in scenes[-1].objects if o.object_class == "master_chef_can"][0]
+        assert np.linalg.norm(can.pose[:2] - moved["master_chef_can"][:2]) < 0.005
+    finally:
+        robot.stop()
+
+
+@pytest.mark.slow
+def test_service_rejects_a_malformed_request_and_keeps_serving(service, truth) -> None:  # type: ignore[no-untyped-def]
+    proc, bus = service
+    with pytest.raises(RemoteError, match="invalid request"):
+        bus.get(bus.keys.perception_capture, ModeRequest(mode="hold"), SceneReply, timeout=10)
+    raw = bus.session.get(bus.keys.perception_capture, payload=b"\x93not msgpack at all", timeout=10)
+    replies = list(raw)
+    assert replies and replies[0].ok is not None
+    from shared import codec
+
+    err = codec.decode(replies[0].ok.payload.to_bytes())
+    assert isinstance(err, Reply) and not err.ok and "invalid request" in (err.error or "")
+    assert proc.poll() is None  # still running
