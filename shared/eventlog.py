@@ -32,12 +32,14 @@ Usage without a bus (e.g. ``robot teach`` when no recorder runs)::
 
 from __future__ import annotations
 
+import atexit
 import json
 import logging
 import math
 import os
 import threading
 import time
+import weakref
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -456,6 +458,19 @@ def foxglove_views(key: str, message: Message, t: float) -> list[tuple[str, str,
 # ---------------------------------------------------------------------------------------
 
 
+#: Writers still open; closed at interpreter exit so a normal exit never leaves a torn file.
+_OPEN_WRITERS: weakref.WeakSet[EpisodeWriter] = weakref.WeakSet()
+
+
+@atexit.register
+def _close_open_writers() -> None:
+    for w in list(_OPEN_WRITERS):
+        try:
+            w.close(end={"outcome": "interrupted", "reason": "process exited"} if w.episode else None)
+        except Exception:  # noqa: BLE001 - best effort at exit
+            pass
+
+
 class EpisodeWriter:
     """Append bus envelopes to one MCAP file; thread-safe; flushes at least every ``flush_period``.
 
@@ -507,6 +522,7 @@ class EpisodeWriter:
             target=self._flush_loop, name=f"mcap-flush:{self.path.name}", daemon=True
         )
         self._flusher.start()
+        _OPEN_WRITERS.add(self)
 
     # -- channels ---------------------------------------------------------------------------
     def _schema_id(self, name: str, encoding: str, data: bytes) -> int:

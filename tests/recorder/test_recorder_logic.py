@@ -367,3 +367,21 @@ def test_a_recorder_restarted_mid_episode_resumes_it_from_the_robot_state(tmp_pa
     assert [m["payload"]["t_sim"] for m in reply.messages] == [float(i) for i in range(10)]  # merged, ordered
     session = next(e for e in second.episodes() if e.kind == "session")
     assert [m.message.t_sim for m in read_envelopes(session.path)] == [10.0]  # type: ignore[attr-defined]
+
+
+def test_a_writer_left_open_is_finished_when_its_process_exits(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    path = tmp_path / "left_open.mcap"
+    code = (
+        "from shared.eventlog import EpisodeWriter\n"
+        "from shared.messages import Empty\n"
+        f"w = EpisodeWriter({str(path)!r}, episode={{'episode_id': 'x', 'kind': 'demonstration'}})\n"
+        "w.write_message('sw/arm0/cli/ping', Empty())\n"  # no close(): the process just ends
+    )
+    subprocess.run(
+        [sys.executable, "-c", code], check=True, timeout=60, cwd=Path(__file__).resolve().parents[2]
+    )
+    s = summarize(path)
+    assert s["complete"] and s["messages"] == 1 and s["end"]["outcome"] == "interrupted"
