@@ -121,20 +121,17 @@ class DemonstrationRecorder:
         self.metadata = dict(metadata or {})
         self.paused = False
         self._next_t: float | None = None
-        self._t0: float | None = None
         self._rows: list[tuple[float, FloatArray, float, float, FloatArray, FloatArray]] = []
 
     def sample(self, s: ArmState) -> None:
+        """Take a sample when one is due; time counts recorded samples, so a pause leaves no gap."""
         if self.paused:
+            self._next_t = None  # after resuming, sample at once and continue the time base
             return
-        if self._t0 is None:
-            self._t0 = s.t
-            self._next_t = s.t
-        assert self._next_t is not None
-        if s.t + 1e-9 >= self._next_t:
+        if self._next_t is None or s.t + 1e-9 >= self._next_t:
             self._rows.append(
                 (
-                    s.t - self._t0,
+                    len(self._rows) * self.period,
                     s.ee_pose.copy(),
                     s.gripper_command,
                     s.gripper_width,
@@ -142,7 +139,7 @@ class DemonstrationRecorder:
                     s.dq.copy(),
                 )
             )
-            self._next_t += self.period
+            self._next_t = (s.t if self._next_t is None else self._next_t) + self.period
             while self._next_t <= s.t:
                 self._next_t += self.period
 

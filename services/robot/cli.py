@@ -44,6 +44,13 @@ def register(sub: Any) -> None:
     teach.add_argument("--timeout", type=float, default=600.0, help="seconds to wait for all demonstrations")
     teach.set_defaults(func=cmd_teach)
 
+    demo = rs.add_parser(
+        "demo", help="hand-guided demonstration controls: start TASK, pause, resume, stop, cancel"
+    )
+    demo.add_argument("action", choices=("start", "pause", "resume", "stop", "cancel"))
+    demo.add_argument("task", nargs="?", help="task name (for start)")
+    demo.set_defaults(func=cmd_demo)
+
     home = rs.add_parser("home", help="move the arm to its home pose (through the safety checks)")
     home.set_defaults(func=cmd_home)
     mode = rs.add_parser("mode", help="hold (also releases an e-stop) or zero_gravity")
@@ -233,6 +240,22 @@ def _ask(bus: Any, key: str, request: Any, reply_type: Any = None, patience: flo
         except BusError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return None
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from shared.messages import TeachRequest
+
+    if args.action == "start" and not args.task:
+        print(
+            "error: demo start needs a task name, e.g. skillweave robot demo start grasp_and_place",
+            file=sys.stderr,
+        )
+        return 2
+    req = TeachRequest(verb=args.action, task=args.task)
+    if _verb(args, "robot_teach", req) is None:
+        return 1
+    print(f"demonstration {args.action}" + (f" ({args.task})" if args.task else ""))
+    return 0
 
 
 def cmd_home(args: argparse.Namespace) -> int:

@@ -499,8 +499,16 @@ class RobotService:
             if req.verb == "start":
                 if req.task is None:
                     raise RobotError("teach start needs a task name")
+                if r.recorder is not None:
+                    raise RobotError(f"demonstration {r.recorder.demo_id} is already recording")
+                if r.mode == "estop" or self.teach_running or r._execution is not None:
+                    raise RobotError(f"cannot start a demonstration now (mode {r.mode})")
                 _, poses, _, source = self._begin_episode(req.task)
-                r.start_demonstration(req.task, poses, source == "ground_truth")
+                try:
+                    r.start_demonstration(req.task, poses, source == "ground_truth")
+                except RobotError as exc:
+                    self._finish_episode(None, "failed", str(exc))
+                    raise
             elif req.verb in ("pause", "resume"):
                 r.pause_demonstration(req.verb == "pause")
             elif req.verb in ("stop", "cancel"):

@@ -153,3 +153,29 @@ def test_stale_streamed_targets_make_the_robot_hold(sim) -> None:  # type: ignor
     assert any(e.kind == "mode" and e.data["reason"] == "stale targets" for e in robot.events)
     with pytest.raises(RobotError, match="outside the workspace"):
         robot.stream_target([2.0, 0.0, 0.3, 0, 0, 0, 1])
+
+
+def test_demonstration_controls_pause_resume_cancel(sim) -> None:  # type: ignore[no-untyped-def]
+    world, drv, robot = sim
+    robot.start_demonstration("grasp_and_place", world.object_poses(), ground_truth=True)
+    assert robot.mode == "zero_gravity"
+    robot.run_for(0.5)
+    robot.pause_demonstration(True)
+    robot.run_for(0.3)
+    robot.pause_demonstration(False)
+    robot.run_for(0.5)
+    demo = robot.stop_demonstration()
+    assert demo is not None and robot.mode == "hold"
+    assert abs(len(demo.t) - 100) <= 2  # 1.0 s recorded, the 0.3 s pause left out
+    assert np.allclose(np.diff(demo.t), 0.01)
+    robot.start_demonstration("grasp_and_place", world.object_poses(), ground_truth=True)
+    robot.run_for(0.2)
+    assert robot.stop_demonstration(cancel=True) is None
+    assert [e.kind for e in robot.events if e.kind.startswith("demo_")][-2:] == [
+        "demo_started",
+        "demo_cancelled",
+    ]
+    with pytest.raises(RobotError, match="no demonstration"):
+        robot.pause_demonstration(True)
+    with pytest.raises(RobotError, match="0..1"):
+        robot.set_gripper(float("nan"))

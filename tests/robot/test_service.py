@@ -23,6 +23,7 @@ from shared.messages import (
     ExecuteRequest,
     ExecutionAborted,
     ExecutionStarted,
+    GripperRequest,
     ModeRequest,
     RobotState,
     StopRequest,
@@ -256,3 +257,46 @@ def test_teach_cli_writes_one_mcap_episode_per_demonstration(tmp_path: Path) -> 
         assert d.scene_source == "ground_truth" and d.pose.shape == (len(d.t), 7) and len(d.t) > 500
         assert np.allclose(np.diff(d.t), 0.01, atol=1e-6)
         assert len(states) >= 0.9 * len(d.t)  # the 100 Hz state stream is in the episode too
+
+
+def test_hand_guided_demonstration_verbs_record_an_episode(robot_process: tuple[str, int]) -> None:
+    robot_id, port = robot_process
+    from shared.messages import DemonstrationRecorded, EpisodeStarted, EpisodeStopped, TeachRequest
+
+    started: list[EpisodeStarted] = []
+    recorded: list[DemonstrationRecorded] = []
+    stopped: list[EpisodeStopped] = []
+    with Bus("test_demo", robot_id) as bus:
+        bus.subscribe(bus.keys.event("EpisodeStarted"), EpisodeStarted, started.append)
+        bus.subscribe(bus.keys.event("DemonstrationRecorded"), DemonstrationRecorded, recorded.append)
+        bus.subscribe(bus.keys.event("EpisodeStopped"), EpisodeStopped, stopped.append)
+        time.sleep(0.3)
+        out = _cli(robot_id, port, "robot", "demo", "start", "grasp_and_place")
+        assert out.returncode == 0, out.stderr
+        assert _collect_states(bus, 0.3)[-1].mode == "teach"
+        bus.get(bus.keys.robot_teach, TeachRequest(verb="pause"))
+        time.sleep(0.5)
+        bus.get(bus.keys.robot_teach, TeachRequest(verb="resume"))
+        bus.get(bus.keys.robot_teach, TeachRequest(verb="gripper_close"))
+        time.sleep(0.5)
+        with pytest.raises(RemoteError, match="already recording"):
+            bus.get(bus.keys.robot_teach, TeachRequest(verb="start", task="grasp_and_place"))
+        out = _cli(robot_id, port, "robot", "demo", "stop")
+        assert out.returncode == 0, out.stderr
+        deadline = time.monotonic() + 5
+        while not stopped and time.monotonic() < deadline:
+            time.sleep(0.05)
+        assert _collect_states(bus, 0.3)[-1].mode == "hold"
+        bus.get(bus.keys.robot_gripper, GripperRequest(action="open"))
+    assert started and started[0].kind == "demonstration" and started[0].scene_source == "ground_truth"
+    assert recorded and recorded[0].episode_id == started[0].episode_id
+    d = recorded[0]
+    # ≥ 1 s recorded at 100 Hz, the pause leaving no gap; the arm floated, it did not fall
+    assert len(d.t) >= 50 and np.allclose(np.diff(d.t), 0.01, atol=1e-6)
+    assert np.linalg.norm(d.pose[-1, :3] - d.pose[0, :3]) < 0.005
+    assert d.gripper[0] == 1.0 and d.gripper[-1] == 0.0
+    assert stopped[0].outcome == "completed"
+    with pytest.raises(RemoteError, match="no demonstration"):
+        with Bus("test_demo2", robot_id) as bus:
+            bus.wait_alive("robot", 5)
+            bus.get(bus.keys.robot_teach, TeachRequest(verb="stop"))
