@@ -131,6 +131,10 @@ class Grounder:
         self._max_len = max(lens, default=1)
 
     @property
+    def scene_words(self) -> list[ObjectWords]:
+        return list(self._scene_words)
+
+    @property
     def names(self) -> list[str]:
         return [o.name for o in self.scene]
 

@@ -195,7 +195,7 @@ def _best_fitting(grounder: Grounder, text: str) -> list[str]:
     )
     best: list[str] = []
     top = 0
-    for ow in grounder._scene_words:  # noqa: SLF001 - same package
+    for ow in grounder.scene_words:
         vocab = {t for p in ow.phrases for t in p} | ow.attributes
         hits = len(want & vocab)
         if hits > top:
@@ -454,7 +454,7 @@ class OfflinePlanner:
         for name, (prof, vecs) in profiles.items():
             cov = sum(weight[c] for c in concepts if c in prof.concepts) / total_w if total_w > 0 else 0.0
             sim = float(np.max(vecs @ query)) if len(vecs) else 0.0
-            assign = self._assign(skills[name], grounder, tokens, mentions, prof)
+            assign = self._assign(skills[name], grounder, tokens, mentions)
             fit = -0.25 * len(assign.missing) - 0.2 * len(assign.unused)
             fit -= 0.5 * sum(
                 1
@@ -466,12 +466,7 @@ class OfflinePlanner:
         return out
 
     def _assign(
-        self,
-        schema: SkillSchema,
-        grounder: Grounder,
-        tokens: Sequence[Token],
-        mentions: list[Mention],
-        prof: SkillProfile | None = None,
+        self, schema: SkillSchema, grounder: Grounder, tokens: Sequence[Token], mentions: list[Mention]
     ) -> Assignment:
         """Fill the skill's fields from the mentions (moved part, target part) and the scene."""
         roles = field_roles(schema, grounder)
@@ -730,11 +725,10 @@ class OfflinePlanner:
             or " ".join(toks).find("you have") >= 0
         )
         if best_prof.requires_held and best_assign.unused and not best_assign.missing and not already_held:
-            held = best_assign.unused[0]
             grasp = self._grasp_provider(skills, concepts, exclude=best_name)
             if grasp is not None:
                 target_field = next(iter(skills[best_name].field_names))
-                return self._combination_plan(skills, [(grasp[0], grasp[1]), (best_name, target_field)], held)
+                return self._combination_plan([(grasp[0], grasp[1]), (best_name, target_field)])
         # (b) two clauses whose actions different skills cover and no single skill covers all
         action = concepts - set(lexicon.RELATIONS)
         if best_cov >= 0.999 or len(action) < 2:
@@ -767,7 +761,7 @@ class OfflinePlanner:
         names = [p[0] for p in picks]
         if len(picks) < 2 or len(set(names)) < len(names):
             return None
-        return self._combination_plan(skills, picks[:2], None)
+        return self._combination_plan(picks[:2])
 
     def _grasp_provider(
         self, skills: dict[str, SkillSchema], concepts: set[str], exclude: str | None
@@ -791,9 +785,7 @@ class OfflinePlanner:
                 best = (score, name, moved[0])
         return (best[1], best[2]) if best else None
 
-    def _combination_plan(
-        self, skills: dict[str, SkillSchema], picks: list[tuple[str, str]], held: Mention | None
-    ) -> Plan:
+    def _combination_plan(self, picks: list[tuple[str, str]]) -> Plan:
         combo = {s: f"self.{f}" for s, f in picks}
         return Plan(
             [_call("CombineSkills", combination_dict=combo)], "combination", replan_after_combine=True
