@@ -21,8 +21,27 @@ from .text import STOPWORDS, Token, singular, words
 #: Tokens after which "can" is the verb, not the object.
 _MODAL_FOLLOWERS = frozenset({"you", "i", "we", "u", "it", "he", "she", "they", "robot", "sara"})
 
-#: Ordinal words that pick an instance: "the second can".
-_ORDINALS = {"first": 0, "second": 1, "third": 2, "other": 1, "left": -1, "right": -1}
+#: Ordinal words that pick one of several instances of the same object: "the second can".
+_ORDINALS = {"first": 0, "second": 1, "third": 2}
+
+#: Spatial words that pick among candidates by position in the robot base frame (x forward from
+#: the robot, y to the robot's left): word -> (axis, pick the largest?).
+_SPATIAL = {
+    "left": (1, True),
+    "leftmost": (1, True),
+    "right": (1, False),
+    "rightmost": (1, False),
+    "front": (0, False),
+    "near": (0, False),
+    "nearest": (0, False),
+    "closest": (0, False),
+    "closer": (0, False),
+    "back": (0, True),
+    "far": (0, True),
+    "farthest": (0, True),
+    "further": (0, True),
+    "farther": (0, True),
+}
 
 
 @dataclass(frozen=True)
@@ -179,9 +198,15 @@ class Grounder:
                 j -= 1
             scene_hits = self._narrow(scene_hits, adjectives)
             ordinal = toks[start - 1] if start > 0 and toks[start - 1] in _ORDINALS else None
-            if ordinal is not None and len(scene_hits) > 1 and _ORDINALS[ordinal] >= 0:
+            if ordinal is not None and len(scene_hits) > 1 and self._same_object(scene_hits):
                 k = _ORDINALS[ordinal]
                 scene_hits = [sorted(scene_hits)[k]] if k < len(scene_hits) else scene_hits
+            if len(scene_hits) > 1:
+                # "the left can", "the can on the right", "the nearest box"
+                window = toks[max(0, start - 2) : start] + toks[i + n : i + n + 4]
+                spatial = next((w for w in window if w in _SPATIAL), None)
+                if spatial is not None:
+                    scene_hits = [self._extreme(scene_hits, *_SPATIAL[spatial])]
             text = " ".join(raw[start : i + n])
             out.append(
                 Mention(
@@ -195,6 +220,14 @@ class Grounder:
             )
             i += n
         return out
+
+    def _same_object(self, names: Sequence[str]) -> bool:
+        classes = {o.object_class for o in self.scene if o.name in names}
+        return len(classes) == 1
+
+    def _extreme(self, names: Sequence[str], axis: int, largest: bool) -> str:
+        poses = {o.name: float(o.pose[axis]) for o in self.scene if o.name in names}
+        return max(poses, key=poses.__getitem__) if largest else min(poses, key=poses.__getitem__)
 
     def _narrow(self, names: list[str], adjectives: Sequence[str]) -> list[str]:
         if not adjectives:

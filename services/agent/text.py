@@ -17,7 +17,7 @@ from dataclasses import dataclass
 FILLERS = frozenset(
     """uh uhm um umm erm er hmm ah oh well like so okay ok kinda sorta basically actually literally just
     please pls plz kindly maybe perhaps really very quickly quick gently carefully now yeah yes hey
-    alright right""".split()
+    alright""".split()
 )
 
 #: Multi-word fillers, removed before tokenising.

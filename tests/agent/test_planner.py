@@ -318,3 +318,26 @@ def test_ring_quality_check_alone_uses_the_insert_skill(planner, skills):
 def test_no_skills_at_all(planner):
     plan = OfflinePlanner(embedder=planner.embedder).plan("put the box on the can", {}, BOX_COFFEE)
     assert plan.outcome == "no_skill"
+
+
+def test_position_words_pick_among_equal_objects(planner, skills):
+    from .conftest import scene_object
+
+    scene = [
+        scene_object("cracker_box", x=0.5, y=0.0),
+        scene_object("master_chef_can", x=0.45, y=0.3),
+        scene_object("master_chef_can_2", "master_chef_can", x=0.7, y=-0.3),
+    ]
+    for prompt, target in [
+        ("put the box on the left can", "master_chef_can"),
+        ("put the box on the coffee can on the right", "master_chef_can_2"),
+        ("put the box on the nearest can", "master_chef_can"),
+        ("put the box on the second coffee can", "master_chef_can_2"),
+    ]:
+        plan = planner.plan(prompt, skills, scene)
+        assert calls(plan) == [
+            ("SkillGraspAndPlace", {"object_to_grasp": "cracker_box", "object_to_place": target})
+        ], prompt
+    # ordinals do not pick between different objects: still a question
+    two_kinds = make_scene("cracker_box", "master_chef_can", "potted_meat_can")
+    assert planner.plan("put the box on the second can", skills, two_kinds).outcome == "clarification"
