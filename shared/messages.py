@@ -482,6 +482,18 @@ class DemonstrationRecorded(Event):
     scene_source: Literal["perception", "ground_truth"] = "ground_truth"
 
 
+class GroundTruthScene(Event):
+    """The simulator's true object poses at a moment worth judging (simulation only): after a
+    scene was laid out and after each execution, so outcomes can be judged from the recordings
+    by physics rather than by what any program believed it did."""
+
+    TYPE: ClassVar[str] = "GroundTruthScene"
+    reason: str  # "layout" | "execution finished" | "execution aborted"
+    execution_id: str | None = None
+    t_sim: float = 0.0
+    objects: list[SceneObject] = Field(default_factory=list)
+
+
 class SkillTrained(Event):
     TYPE: ClassVar[str] = "SkillTrained"
     name: str

@@ -168,7 +168,18 @@ class Stack:
     def start(self, name: str) -> None:
         (self.workdir / "logs").mkdir(parents=True, exist_ok=True)
         log = open(self.workdir / "logs" / f"{name}.log", "wb")  # noqa: SIM115 - closed in stop()
-        argv = [sys.executable, "-m", "shared.cli", "--robot-id", self.robot_id, *self.command(name)]
+        if name == "robot":  # the robot node with the sim-only verbs (services/demo/simverbs.py)
+            argv = [
+                sys.executable,
+                "-m",
+                "services.demo.simverbs",
+                "--robot-id",
+                self.robot_id,
+                "--speed",
+                str(self.speed),
+            ]
+        else:
+            argv = [sys.executable, "-m", "shared.cli", "--robot-id", self.robot_id, *self.command(name)]
         proc = subprocess.Popen(
             argv,
             stdout=log,
@@ -449,7 +460,10 @@ class DemoRun:
             f"{c.name}({', '.join(f'{a}={v}' for a, v in c.arguments.items())})" for c in reply.tool_calls
         ]
         ids = [e.get("execution_id") for e in reply.executed if e.get("execution_id")]
-        notes = [str(e.get("status", e.get("action", ""))) for e in reply.executed]
+        notes = [
+            str(e.get("status", e.get("action", ""))) + (f": {e['error']}" if e.get("error") else "")
+            for e in reply.executed
+        ]
         max_tilt = 0.0
         outcome = []
         for ex_id in ids:
