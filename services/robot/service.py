@@ -14,8 +14,9 @@ Bus (keys from :mod:`shared.keys`):
 
 - publishes ``robot/state`` (100 Hz), ``robot/progress`` (:class:`ExecutionProgress`), events
   ``EpisodeStarted``/``EpisodeStopped`` around each demonstration and execution,
-  ``DemonstrationRecorded`` (t, pose (N, 7), gripper (N), q, the task's frames and the scene at
-  the start), ``ExecutionStarted``/``Finished``/``Aborted``/``Rejected``, ``EStopTriggered``;
+  ``DemonstrationRecorded`` (t, pose (N, 7), gripper (N), q, the task's frames — task frames,
+  :func:`shared.objects.task_frame`, of the object poses at the start — and the scene),
+  ``ExecutionStarted``/``Finished``/``Aborted``/``Rejected``, ``EStopTriggered``;
 - queryables ``robot/mode`` (:class:`ModeRequest`; ``hold`` also releases an e-stop),
   ``robot/gripper``, ``robot/execute`` (:class:`ExecuteRequest` → :class:`ExecuteReply` with the
   rejection reasons), ``robot/stop``, ``robot/estop``, ``robot/teach`` (:class:`TeachRequest`:
@@ -333,7 +334,14 @@ class RobotService:
         self.bus.emit(
             EpisodeStarted(episode_id=ep, kind="demonstration", task=task, scene=scene, scene_source=source)
         )
-        self._episode = {"id": ep, "task": task, "poses": poses, "scene": scene, "source": source}
+        self._episode = {
+            "id": ep,
+            "task": task,
+            "poses": poses,
+            "scene": scene,
+            "source": source,
+            "object_poses": {n: np.asarray(p, float).copy() for n, p in poses.items()},
+        }
         return ep, poses, scene, source
 
     def _finish_episode(self, demo: Demonstration | None, outcome: Any, reason: str = "") -> None:
@@ -341,10 +349,13 @@ class RobotService:
         if ep is None:
             return
         if demo is not None:
+            # task frames (shared.objects.task_frame) of the object poses at the start: where the
+            # agent will put the frames when it predicts the skill
+            obj_poses = ep.get("object_poses", ep["poses"])
             frames = [
-                NamedFrame(name=n, pose=ep["poses"][n])
+                NamedFrame(name=n, pose=catalogue.task_frame(n, obj_poses[n]))
                 for n in TASK_FRAMES.get(ep["task"], ())
-                if n in ep["poses"]
+                if n in obj_poses
             ]
             self.bus.emit(
                 DemonstrationRecorded(

@@ -29,6 +29,7 @@ from shared.messages import (
     StopRequest,
     Trajectory,
 )
+from shared.objects import task_frame
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -255,6 +256,13 @@ def test_teach_cli_writes_one_mcap_episode_per_demonstration(tmp_path: Path) -> 
             "master_chef_can",
         ]
         assert d.scene_source == "ground_truth" and d.pose.shape == (len(d.t), 7) and len(d.t) > 500
+        # frames are task frames: the box's frame sits on its top, where the hand grasped
+        box_frame = d.frames[0].pose
+        box_obj = next(o for o in d.scene.objects if o.name == "cracker_box").pose
+        assert np.allclose(box_frame, task_frame("cracker_box", box_obj))
+        assert abs(box_frame[2] - 0.2134) < 0.003
+        closed = int(np.argmax(d.gripper < 0.5))
+        assert np.linalg.norm(d.pose[closed, :2] - box_frame[:2]) < 0.01
         assert np.allclose(np.diff(d.t), 0.01, atol=1e-6)
         assert len(states) >= 0.9 * len(d.t)  # the 100 Hz state stream is in the episode too
 
