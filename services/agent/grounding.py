@@ -13,6 +13,8 @@ from __future__ import annotations
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 
+import numpy as np
+
 from shared import objects as catalogue
 from shared.messages import SceneObject
 
@@ -226,7 +228,7 @@ class Grounder:
         return len(classes) == 1
 
     def _extreme(self, names: Sequence[str], axis: int, largest: bool) -> str:
-        poses = {o.name: float(o.pose[axis]) for o in self.scene if o.name in names}
+        poses = {o.name: float(np.asarray(o.pose)[axis]) for o in self.scene if o.name in names}
         return max(poses, key=poses.__getitem__) if largest else min(poses, key=poses.__getitem__)
 
     def _narrow(self, names: list[str], adjectives: Sequence[str]) -> list[str]:
