@@ -90,6 +90,11 @@ class Keys:
         return self.key("robot", "home")
 
     @property
+    def robot_target(self) -> str:
+        """Streamed end-effector targets (:class:`TargetPose`); the robot holds when they go stale."""
+        return self.key("robot", "target")
+
+    @property
     def robot_scene(self) -> str:
         """Queryable: the simulator's ground-truth object poses (simulation only)."""
         return self.key("robot", "sim_scene")

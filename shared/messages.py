@@ -237,6 +237,16 @@ class StopRequest(Message):
     reason: str = ""
 
 
+class TargetPose(Message):
+    """One streamed end-effector target (teleoperation, servoing); the robot holds if none follows
+    within 0.2 s of simulated time, or when the commander's liveliness token disappears."""
+
+    TYPE: ClassVar[str] = "TargetPose"
+    pose: PoseArray
+    gripper: float | None = Field(default=None, ge=0.0, le=1.0)
+    commander: str = "cli"
+
+
 class TeachRequest(Message):
     TYPE: ClassVar[str] = "TeachRequest"
     verb: Literal["run", "start", "pause", "resume", "stop", "cancel", "gripper_open", "gripper_close"]

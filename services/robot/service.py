@@ -23,6 +23,8 @@ Bus (keys from :mod:`shared.keys`):
   ``run`` a simulated teacher for N demonstrations, or ``start``/``pause``/``resume``/``stop``/
   ``cancel``/``gripper_open``/``gripper_close`` for a hand-guided one), ``robot/home`` and
   ``robot/sim_scene`` (simulator ground truth, answered from a snapshot, never blocking);
+- subscribes ``robot/target`` (:class:`TargetPose`, streamed targets within 5 cm of the hand):
+  tracked in mode ``streaming``; when none arrives for 0.2 s of simulated time the robot holds;
 - watches every liveliness token: when the process that commanded the current execution
   disappears, the robot aborts and holds.
 
@@ -72,6 +74,7 @@ from shared.messages import (
     SceneReply,
     SimSceneReply,
     StopRequest,
+    TargetPose,
     TeachRequest,
 )
 from shared.messages import ExecutionRejected as ExecutionRejectedEvent
@@ -166,6 +169,7 @@ class RobotService:
         bus.queryable(k.robot_teach, TeachRequest, self._h_teach)
         bus.queryable(k.robot_home, Empty, self._h_home)
         bus.queryable(k.robot_scene, Empty, self._h_scene)
+        bus.subscribe(k.robot_target, TargetPose, self._on_target, queue_size=100)
         bus.watch_alive(None, self._on_alive)
         self._thread = threading.Thread(target=self._loop, name="robot-control", daemon=True)
 
@@ -532,6 +536,17 @@ class RobotService:
 
         self._call(do)
         return Reply()
+
+    def _on_target(self, msg: TargetPose) -> None:
+        """A streamed target: handed to the control thread without waiting (a stream has no reply)."""
+
+        def do() -> None:
+            try:
+                self.robot.stream_target(msg.pose, msg.gripper, commander=msg.commander)
+            except RobotError as exc:
+                log.warning("streamed target refused: %s", exc)
+
+        self._commands.put((do, Future()))
 
     def _h_scene(self, _req: Empty) -> Reply:
         with self._lock:

@@ -308,3 +308,28 @@ def test_hand_guided_demonstration_verbs_record_an_episode(robot_process: tuple[
         with Bus("test_demo2", robot_id) as bus:
             bus.wait_alive("robot", 5)
             bus.get(bus.keys.robot_teach, TeachRequest(verb="stop"))
+
+
+def test_streamed_targets_are_tracked_and_the_robot_holds_when_they_stop(
+    robot_process: tuple[str, int],
+) -> None:
+    robot_id, _ = robot_process
+    from shared.messages import TargetPose
+
+    with Bus("test_stream", robot_id) as bus:
+        start = _collect_states(bus, 0.3)[-1]
+        got: list[RobotState] = []
+        bus.subscribe(bus.keys.robot_state, RobotState, got.append)
+        for k in range(60):  # 50 Hz for 1.2 s, 5 cm/s along y
+            target = start.ee_pose.copy()
+            target[1] += 0.001 * k
+            bus.publish(bus.keys.robot_target, TargetPose(pose=target, commander="test_stream"))
+            time.sleep(0.02)
+        streaming = [s for s in got if s.mode == "execute"]
+        time.sleep(1.0)  # the stream stops: after 0.2 s the robot holds where it is
+        after = _collect_states(bus, 0.5)
+    assert len(streaming) > 50, "the robot did not follow the stream"
+    moved = streaming[-1].ee_pose[1] - start.ee_pose[1]
+    assert 0.03 < moved < 0.07, f"followed {moved * 1000:.0f} mm of the 59 mm streamed"
+    assert after[-1].mode == "hold"
+    assert np.linalg.norm(after[-1].ee_pose[:3] - after[0].ee_pose[:3]) < 0.001
