@@ -153,6 +153,10 @@ def test_stale_streamed_targets_make_the_robot_hold(sim) -> None:  # type: ignor
     assert any(e.kind == "mode" and e.data["reason"] == "stale targets" for e in robot.events)
     with pytest.raises(RobotError, match="outside the workspace"):
         robot.stream_target([2.0, 0.0, 0.3, 0, 0, 0, 1])
+    # a stream whose commander disappears holds at once, before the targets go stale
+    robot.stream_target(drv.state().ee_pose, commander="teleop")
+    assert robot.mode == "streaming"
+    assert robot.commander_lost("teleop") and robot.mode == "hold"
 
 
 def test_demonstration_controls_pause_resume_cancel(sim) -> None:  # type: ignore[no-untyped-def]

@@ -73,7 +73,8 @@ def _cli(robot_id: str, port: int, *args: str, timeout: float = 60.0) -> subproc
 def robot_process() -> Iterator[tuple[str, int]]:
     port = free_port()
     robot_id = f"rt{uuid.uuid4().hex[:6]}"
-    os.environ[ENV_PORT] = str(port)
+    previous_port = os.environ.get(ENV_PORT)
+    os.environ[ENV_PORT] = str(port)  # this module's sessions find the robot on its own port
     proc = subprocess.Popen(
         [
             sys.executable,
@@ -103,6 +104,10 @@ def robot_process() -> Iterator[tuple[str, int]]:
             proc.wait(timeout=15)
         except subprocess.TimeoutExpired:
             proc.kill()
+        if previous_port is None:
+            os.environ.pop(ENV_PORT, None)
+        else:
+            os.environ[ENV_PORT] = previous_port
 
 
 def _collect_states(bus: Bus, seconds: float, at_least: int = 5) -> list[RobotState]:
