@@ -260,6 +260,7 @@ class Agent:
             reply = fn(self.port)
         except PortError as exc:
             result.messages.append(f"I could not {verb} the robot: {exc}")
+            result.executed.append({"action": verb, "status": "failed", "error": str(exc)})
             return f"failed: {exc}"
         result.executed.append({"action": verb, **reply})
         return done

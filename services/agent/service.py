@@ -37,6 +37,7 @@ from shared.messages import (
     PredictReply,
     PredictRequest,
     Reply,
+    RobotState,
     SayReply,
     SayRequest,
     SceneObject,
@@ -153,9 +154,36 @@ class BusPort:
         )
         return {"status": "stopped"}
 
+    def robot_mode(self, timeout: float = 1.0) -> str | None:
+        """The robot's current mode from its state stream (None when no state arrives)."""
+        got: list[RobotState] = []
+        seen = threading.Event()
+
+        def on_state(state: RobotState) -> None:
+            got.append(state)
+            seen.set()
+
+        sub = self.bus.subscribe(self.keys.robot_state, RobotState, on_state, queue_size=10)
+        try:
+            seen.wait(timeout)
+        finally:
+            sub.close()
+        return got[-1].mode if got else None
+
     def start(self) -> dict[str, Any]:
+        """Let the robot hold and move again, but never release an emergency stop.
+
+        The robot's ``hold`` mode also resets an e-stop; that must stay a person's deliberate
+        act (``skillweave robot mode hold``), not something a chat request can trigger.
+        """
+        mode = self.robot_mode()
+        if mode == "estop":
+            raise PortError(
+                "the emergency stop is engaged; a person must release it at the robot "
+                "(skillweave robot mode hold) before I may move"
+            )
         self._get(self.keys.robot_mode, ModeRequest(mode="hold"), Reply)
-        return {"status": "holding, ready"}
+        return {"status": "holding, ready", "previous_mode": mode}
 
     def combine(self, sources: list[tuple[str, str]], name: str, schema_yaml: str) -> dict[str, Any]:
         req = CombineRequest(sources=sources, name=name, schema_yaml=schema_yaml)

@@ -29,8 +29,11 @@ from shared.messages import (
     ExecuteRequest,
     ExecutionAborted,
     ExecutionFinished,
+    ModeRequest,
     PredictReply,
     PredictRequest,
+    Reply,
+    RobotState,
     SayReply,
     SayRequest,
     Scene,
@@ -55,6 +58,10 @@ class StandInServices:
         bus.queryable(k.perception_capture, CaptureRequest, self.capture)
         bus.queryable(k.skills_predict, PredictRequest, self.predict)
         bus.queryable(k.robot_execute, ExecuteRequest, self.execute)
+        bus.queryable(k.robot_mode, ModeRequest, self.set_mode)
+        self.mode = "hold"
+        self._stop = threading.Event()
+        threading.Thread(target=self._publish_state, daemon=True).start()
         bus.subscribe(k.event("ToolCallMade"), ToolCallMade, self.events.append)
 
     def capture(self, req: CaptureRequest) -> SceneReply:
@@ -83,6 +90,28 @@ class StandInServices:
         threading.Timer(0.3, self.bus.emit, args=(finished,)).start()
         return ExecuteReply(execution_id=req.execution_id)
 
+    def set_mode(self, req: ModeRequest) -> Reply:
+        self.log.append(("mode", req.mode))
+        return Reply()
+
+    def _publish_state(self) -> None:
+        while not self._stop.wait(0.05):  # the robot's state stream, 20 Hz here
+            try:
+                self.bus.publish(
+                    self.bus.keys.robot_state,
+                    RobotState(
+                        t_sim=time.time(),
+                        q=np.zeros(7),
+                        dq=np.zeros(7),
+                        tau=np.zeros(7),
+                        ee_pose=np.array([0.5, 0, 0.4, 0, 0, 0, 1.0]),
+                        gripper=1.0,
+                        mode=self.mode,
+                    ),
+                )
+            except Exception:  # noqa: BLE001 - the bus closes at teardown
+                return
+
     def verbs(self) -> list[str]:
         return [v for v, _ in self.log]
 
@@ -94,7 +123,9 @@ def bus_env(monkeypatch: pytest.MonkeyPatch) -> Iterator[tuple[Bus, StandInServi
     monkeypatch.setenv(ENV_PORT, port)
     env = {**os.environ, ENV_PORT: port, "PYTHONPATH": str(ROOT), "HF_HUB_OFFLINE": "1"}
     with Bus("standin", robot_id) as bus:
-        yield bus, StandInServices(bus), env, robot_id
+        services = StandInServices(bus)
+        yield bus, services, env, robot_id
+        services._stop.set()
 
 
 def test_agent_service_answers_say_and_drives_the_other_services(bus_env):
@@ -240,3 +271,30 @@ def test_say_waits_for_the_execution_and_reports_an_abort(bus_env):
     assert bad.returncode == 1
     out = json.loads(bad.stdout.strip().splitlines()[-1])
     assert out["executed"][0]["status"] == "failed" and "tracking error 41 mm" in out["messages"][-1]
+
+
+def test_start_never_releases_an_emergency_stop(bus_env):
+    bus, services, env, robot_id = bus_env
+    cmd = [
+        sys.executable,
+        "-m",
+        "shared.cli",
+        "--robot-id",
+        robot_id,
+        "say",
+        "start the robot",
+        "--skills",
+        str(SKILLS_DIR),
+        "--json",
+    ]
+    services.mode = "estop"
+    refused = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert refused.returncode == 1
+    out = json.loads(refused.stdout.strip().splitlines()[-1])
+    assert [c["name"] for c in out["tool_calls"]] == ["StartRobot"]
+    assert "emergency stop is engaged" in out["messages"][-1]
+    assert "mode" not in services.verbs()  # the e-stop was not touched
+    services.mode = "idle"
+    started = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert started.returncode == 0, started.stdout[-1500:]
+    assert ("mode", "hold") in services.log
