@@ -100,7 +100,14 @@ class OpenAIBackend:
         self._last_assistant: dict[str, Any] | None = None
 
     def _messages(self) -> list[dict[str, Any]]:
-        return [{"role": "system", "content": self.system_prompt}] + self.history[-self.max_history :]
+        """System prompt plus the recent history, cut only at a user turn (a tool result without
+        the assistant call it answers is refused by servers)."""
+        start = max(0, len(self.history) - self.max_history)
+        while start < len(self.history) and self.history[start]["role"] != "user":
+            start += 1
+        if start >= len(self.history) and self.history:  # one turn longer than the window: keep it whole
+            start = max(i for i, m in enumerate(self.history) if m["role"] == "user")
+        return [{"role": "system", "content": self.system_prompt}] + self.history[start:]
 
     def propose(self, ctx: TurnContext) -> Proposal:
         if ctx.attempt == 0 and not ctx.continuation:

@@ -181,3 +181,18 @@ def test_history_keeps_the_conversation_across_turns(standin, skills):
     roles = [m["role"] for m in msgs]
     assert roles == ["system", "user", "assistant", "tool", "user"]
     assert json.loads(msgs[2]["tool_calls"][0]["function"]["arguments"]) == {"message": "Hello!"}
+
+
+def test_history_window_starts_at_a_user_turn(standin, skills):
+    config = ClientConfig(base_url=standin.base_url, retries=0)
+    backend = OpenAIBackend(config, max_history=5)
+    agent = Agent(backend, ToolRegistry(skills.values()))
+    for i in range(4):
+        standin.script.append(tool_calls_answer(("TellUserAMessage", {"message": f"answer {i}"})))
+        agent.say(f"question {i}", scene=SCENE)
+    for body in standin.requests:
+        msgs = body["messages"]
+        assert msgs[0]["role"] == "system" and msgs[1]["role"] == "user"  # never an orphaned tool result
+    last = standin.requests[-1]["messages"]
+    assert "question 3" in last[-1]["content"] and len(last) <= 6  # system + at most the window
+    assert not any("question 0" in str(m.get("content")) for m in last)
