@@ -341,3 +341,21 @@ def test_position_words_pick_among_equal_objects(planner, skills):
     # ordinals do not pick between different objects: still a question
     two_kinds = make_scene("cracker_box", "master_chef_can", "potted_meat_can")
     assert planner.plan("put the box on the second can", skills, two_kinds).outcome == "clarification"
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "",
+        "   ",
+        "?!...",
+        "🤖🤖",
+        "asdf qwer zxcv " * 200,
+        "Stell die Schachtel auf die Dose",
+        "put put put on on on the the",
+    ],
+)
+def test_junk_and_foreign_input_never_moves_the_robot(planner, skills, text):
+    plan = planner.plan(text, skills, BOX_TWO_CANS)
+    assert plan.calls and not any(c.name.startswith("Skill") or c.name == "CombineSkills" for c in plan.calls)
+    assert plan.outcome in ("clarification", "no_skill", "message")
