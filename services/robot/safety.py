@@ -30,8 +30,8 @@ class SafetyLimits:
     shoulder: tuple[float, float, float] = (0.0, 0.0, 0.34)
     max_reach: float = 0.90  # m from the shoulder to the end-effector site
     max_speed: float = 0.50  # m/s
-    max_angular_speed: float = 1.50  # rad/s
-    max_acceleration: float = 2.0  # m/s²
+    max_angular_speed: float = 2.0  # rad/s (the iiwa's wrist joints turn ≤ 2.3 rad/s)
+    max_acceleration: float = 3.0  # m/s²
     max_angular_acceleration: float = 8.0  # rad/s²
     joint_margin: float = np.deg2rad(3.0)  # rad kept from each joint limit
     ik_step: float = 0.02  # m between IK checks along the path

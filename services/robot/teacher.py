@@ -38,7 +38,7 @@ from services.robot.driver import MuJoCoDriver
 from services.robot.trajectory import min_jerk
 from services.robot.world import RING_SEAT, TABLE_Z, World, grasp_yaw, home_pose, top_down_quat
 from shared import objects as catalogue
-from shared.geometry import quat_to_matrix
+from shared.geometry import quat_angle, quat_to_matrix
 
 FloatArray = NDArray[np.float64]
 
@@ -328,6 +328,9 @@ class SimulatedTeacher:
         for k, wp in enumerate(waypoints):
             scale = (timing[k] if k < len(timing) else 1.0) / speed
             T = max(wp.duration * scale, 0.3)
+            # a person's wrist and arm have top speeds: ≤ 1.2 rad/s and ≤ 0.4 m/s at the peak
+            turn = float(quat_angle(current[3:], wp.pose[3:]))
+            T = max(T, 1.875 * turn / 1.2, 1.875 * float(np.linalg.norm(wp.pose[:3] - current[:3])) / 0.4)
             r0 = Rotation.from_quat(current[3:])
             rel = (r0.inv() * Rotation.from_quat(wp.pose[3:])).as_rotvec()
             R0 = r0.as_matrix()

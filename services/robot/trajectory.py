@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.interpolate import CubicSpline
-from scipy.spatial.transform import Rotation, RotationSpline
+from scipy.spatial.transform import Rotation, RotationSpline, Slerp
 
 from services.robot.control import CartesianTarget
 
@@ -90,16 +90,24 @@ class Trajectory:
 class TrajectorySampler:
     """Smooth reference (pose, twist, its rate, gripper) at any time of a :class:`Trajectory`.
 
+    Dense input (samples closer than ``knot_spacing``, e.g. a 100 Hz recording) is not
+    interpolated sample by sample — differentiating millimetre jitter twice would feed
+    metre-per-second² spikes forward — but through knots every ``knot_spacing`` seconds whose
+    positions are the local mean of the samples (a moving average over one knot spacing); the
+    first and last poses are kept exactly. Sparse input (a skill's prediction) passes as it is.
+
     With ``dt`` the reference is tabulated once on that grid (the control period), so each
     control cycle is a table look-up instead of two spline evaluations.
     """
 
-    def __init__(self, traj: Trajectory, dt: float | None = None) -> None:
+    def __init__(self, traj: Trajectory, dt: float | None = None, knot_spacing: float = 0.05) -> None:
         self.traj = traj
         self._table: tuple[float, FloatArray, FloatArray, FloatArray, FloatArray] | None = None
-        self._pos = CubicSpline(traj.t, traj.poses[:, :3], bc_type="clamped", axis=0)
-        rots = Rotation.from_quat(traj.poses[:, 3:])
-        self._rot = RotationSpline(traj.t, rots)  # relative rotations: quaternion signs do not matter
+        t_k, p_k, q_k = _knots(traj, knot_spacing)
+        self._pos = CubicSpline(t_k, p_k, bc_type="clamped", axis=0)
+        self._rot = RotationSpline(
+            t_k, Rotation.from_quat(q_k)
+        )  # relative rotations: quaternion signs do not matter
         self._vel = self._pos.derivative(1)
         self._acc = self._pos.derivative(2)
         if dt is not None:
@@ -149,6 +157,23 @@ class TrajectorySampler:
         """Rotations (n, 4 quats), angular velocity (n, 3) and acceleration (n, 3) every ``dt``."""
         ts = np.arange(0.0, self.duration + 1e-9, dt)
         return self._rot(ts).as_quat(), self._rot(ts, 1), self._rot(ts, 2)
+
+
+def _knots(traj: Trajectory, spacing: float) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Spline knots: the samples themselves, or for dense input local means every ``spacing`` s."""
+    t, pos, quat = traj.t, traj.poses[:, :3], traj.poses[:, 3:]
+    if len(t) < 4 or float(np.median(np.diff(t))) >= spacing * 0.6 or traj.duration < 3 * spacing:
+        return t, pos, quat
+    n = max(int(round(traj.duration / spacing)), 2)
+    t_k = np.linspace(0.0, traj.duration, n + 1)
+    half = spacing / 2
+    p_k = np.empty((len(t_k), 3))
+    for i, tk in enumerate(t_k):
+        sel = (t >= tk - half) & (t <= tk + half)
+        p_k[i] = pos[sel].mean(axis=0) if np.any(sel) else pos[int(np.argmin(np.abs(t - tk)))]
+    p_k[0], p_k[-1] = pos[0], pos[-1]
+    q_k = Slerp(t, Rotation.from_quat(quat))(t_k).as_quat()  # orientations at exactly the knot times
+    return t_k, p_k, q_k
 
 
 def min_jerk(s: ArrayLike) -> FloatArray:

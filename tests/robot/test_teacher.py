@@ -108,3 +108,29 @@ def test_the_ring_cannot_be_pushed_straight_in_without_pressing_the_pin() -> Non
         world, driver, robot, "insert_ring", np.random.default_rng(7), scene=scene
     )
     assert run.success, run.detail
+
+
+@pytest.mark.slow
+def test_executing_a_recorded_demonstration_redoes_the_task_through_the_safety_checks() -> None:
+    world = World(TASK_OBJECTS["grasp_and_place"])
+    driver = MuJoCoDriver(world)
+    for seed in (300, 301):
+        run = run_simulated_demonstration(
+            world, driver, Robot(driver), "grasp_and_place", np.random.default_rng(seed)
+        )
+        assert run.success, run.detail
+        world.reset_arm()
+        world.place(run.scene)
+        world.settle(0.3)
+        robot = Robot(driver)
+        robot.execute(run.demo.t, run.demo.poses, run.demo.gripper, commander="test")  # passes every check
+        box = world.model.body("cracker_box").id
+        lift = 0.0
+        while robot.mode == "executing":
+            robot.step()
+            lift = max(lift, float(world.data.xpos[box][2]))
+        robot.run_for(0.5)
+        assert robot.last_result is not None and robot.last_result.ok, robot.last_result
+        assert robot.last_result.rms_error < 0.006  # a held 0.41 kg box sags ~5 mm at 750 N/m
+        ok, detail = task_success(world, "grasp_and_place", run.scene, lift)
+        assert ok, detail
