@@ -5,8 +5,9 @@
   at home, and answer with the true poses;
 - :class:`~shared.messages.GroundTruthScene` events after each layout and after each execution
   (the simulator's true object poses, for judging outcomes from the recordings);
-- demonstrations recorded in task frames (:func:`shared.objects.task_frame`), the frames skills
-  are learned and predicted in.
+- a fresh object snapshot and joint state before a demonstration's scene is captured;
+- predicted trajectories slowed to the robot's limits and brought to rest before the checks
+  (:mod:`services.demo.timing`).
 
 :func:`install` adds them to a :class:`services.robot.service.RobotService`.
 """
@@ -40,10 +41,9 @@ def truth_event(service: Any, reason: str, execution_id: str | None = None) -> A
 
 
 def install(service: Any) -> None:
-    """Add the sim-only verb, the ground-truth events and task-frame demonstrations to ``service``."""
+    """Add the sim-only verb, the ground-truth events, the capture refresh and the timing to ``service``."""
     from services.demo.scenes import LayoutError, lay_out
     from services.robot.service import scene_from_poses
-    from shared import objects as catalogue
     from shared.messages import Reply, SimLayoutRequest, SimSceneReply
 
     def h_layout(req: SimLayoutRequest) -> Reply:
@@ -87,6 +87,11 @@ def install(service: Any) -> None:
             and np.all(np.diff(t_a) > 0)
         ):
             t_a, p_a, g_a = prepare_execution(t_a, p_a, g_a)
+            log.info(
+                "execution timed for the limits: %.1f s -> %.1f s",
+                float(np.asarray(t)[-1] - np.asarray(t)[0]),
+                float(t_a[-1]),
+            )
         return original_execute(t_a, p_a, g_a, commander=commander, execution_id=execution_id)
 
     service.robot.execute = execute
@@ -133,17 +138,6 @@ def install(service: Any) -> None:
         return original_capture()
 
     service.capture_scene = capture_scene
-
-    # demonstrations in task frames
-    original_finish = service._finish_episode
-
-    def finish_episode(demo: Any, outcome: Any, reason: str = "") -> None:
-        ep = service._episode
-        if ep is not None and demo is not None:
-            ep["poses"] = {n: catalogue.task_frame(n, p) for n, p in ep["poses"].items()}
-        original_finish(demo, outcome, reason)
-
-    service._finish_episode = finish_episode
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -78,4 +78,23 @@ def prepare_execution(
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """A predicted trajectory as it is sent to the robot: brought to rest, then slowed if needed."""
     t2, p2, g2 = come_to_rest(t, poses, gripper)
-    return retime(t2, p2), p2, g2
+    return resample(retime(t2, p2), p2, g2)
+
+
+def resample(
+    t: FloatArray, poses: FloatArray, gripper: FloatArray, dt: float = 0.01
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The trajectory every ``dt`` seconds (cubic positions, slerped orientations, the gripper
+    command held from the previous sample): uniform density, as a recorded motion has, so the
+    robot's reference is built the same way whatever the skill's point count."""
+    from scipy.interpolate import CubicSpline
+    from scipy.spatial.transform import Rotation, Slerp
+
+    t = np.asarray(t, float)
+    ts = np.arange(0.0, t[-1] - t[0] + 0.5 * dt, dt)
+    ts[-1] = t[-1] - t[0]
+    tt = t - t[0]
+    pos = CubicSpline(tt, np.asarray(poses, float)[:, :3], bc_type="clamped", axis=0)(ts)
+    quat = Slerp(tt, Rotation.from_quat(np.asarray(poses, float)[:, 3:]))(ts).as_quat()
+    idx = np.clip(np.searchsorted(tt, ts, side="right") - 1, 0, len(tt) - 1)
+    return ts, np.hstack([pos, quat]), np.asarray(gripper, float)[idx]

@@ -1,0 +1,62 @@
+"""One run of ``skillweave demo --quick`` shared by the end-to-end tests (it is the slow part).
+
+The demo runs as a real process that starts the real stack as processes; the tests then read
+what it left behind — MCAP recordings, the skill library, the ``.rrd`` — and judge from those,
+not from the demo's own table.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from shared.bus import ENV_PORT, free_port
+
+os.environ[ENV_PORT] = str(free_port())
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+@dataclass
+class DemoResult:
+    workdir: Path
+    returncode: int
+    stdout: str
+    summary: dict[str, Any]
+
+    def messages(self, types: list[str] | None = None) -> list[Any]:
+        """Every valid bus message the recorder wrote, in log-time order (all files)."""
+        from shared.eventlog import read_messages, recording_files
+
+        out = []
+        for f in recording_files(self.workdir / "recordings"):
+            out.extend(read_messages(f, types=types))
+        out.sort(key=lambda m: m.log_time)
+        return out
+
+
+@pytest.fixture(scope="session")
+def quick_demo(tmp_path_factory: pytest.TempPathFactory) -> Iterator[DemoResult]:
+    workdir = tmp_path_factory.mktemp("demo")
+    env = dict(os.environ)
+    env["SKILLWEAVE_BUS_PORT"] = str(free_port())
+    proc = subprocess.run(
+        [sys.executable, "-m", "shared.cli", "demo", "--quick", "--seed", "3", "--workdir", str(workdir)],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=900,
+    )
+    summary_path = workdir / "demo.json"
+    summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
+    yield DemoResult(workdir, proc.returncode, proc.stdout + proc.stderr, summary)
