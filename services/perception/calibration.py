@@ -345,7 +345,8 @@ class HandEyeCalibrator:
             )
         # board in hand, averaged over views: hand^-1 · camera · board_in_camera
         boards = [
-            invert_transform(H) @ cam_in_base @ _mat(np.asarray(r).reshape(3), t)
+            np.asarray(invert_transform(H) @ cam_in_base)
+            @ _mat(np.asarray(r, dtype=np.float64).reshape(3), np.asarray(t, dtype=np.float64))
             for H, r, t in zip(hand_poses, rvecs, t_t2c, strict=True)
         ]
         board_in_hand = boards[0].copy()
@@ -355,7 +356,13 @@ class HandEyeCalibrator:
         self.per_view_rms_ = np.full(len(imgs), float(rms))
         if self.refine:
             K, cam_in_base, board_in_hand, rms = self._bundle_adjust(
-                K, dist.reshape(-1), cam_in_base, board_in_hand, hand_poses, obj, imgs
+                np.asarray(K, dtype=np.float64),
+                np.asarray(dist, dtype=np.float64).reshape(-1),
+                cam_in_base,
+                board_in_hand,
+                hand_poses,
+                obj,
+                imgs,
             )
             method += "+bundle_adjustment"
         self.calibration_ = CameraCalibration(
@@ -554,7 +561,7 @@ def calibrate_in_simulation(
     targets = board_view_targets(max_tries or views * 3, true_cam[:3, 3], rng)
     image_points: list[FloatArray] = []
     hands: list[FloatArray] = []
-    state = {"q": world.q(), "tried": 0}
+    state: dict[str, Any] = {"q": world.q(), "tried": 0}
     fallback_q = np.array([0.0, 0.3, 0.0, -1.4, 0.0, 1.2, 0.0])
     pending = iter(targets)
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 import os
+import threading
 from dataclasses import dataclass
 from typing import Any
 
@@ -185,6 +186,7 @@ class MujocoRGBDCamera:
         self.intrinsics = CameraIntrinsics.from_fovy(width, height, fovy)
         self.fast = fast
         self._renderer: Any = None
+        self._owner = 0
         # Sites are markers, not matter: a camera never sees them.
         self._option = mujoco.MjvOption()
         self._option.sitegroup[:] = 0
@@ -193,7 +195,13 @@ class MujocoRGBDCamera:
     def _get_renderer(self) -> Any:
         import mujoco
 
+        if self._renderer is not None and self._owner != threading.get_ident():
+            raise RuntimeError(
+                "this camera's OpenGL context belongs to another thread: render from the "
+                "thread that first rendered, or close() the camera there first"
+            )
         if self._renderer is None:
+            self._owner = threading.get_ident()
             samples = int(self.model.vis.quality.offsamples)
             if self.fast:
                 self.model.vis.quality.offsamples = 0

@@ -256,8 +256,9 @@ def _scene_offline(args: argparse.Namespace) -> int:
     else:
         print(f"offline scene, seed {seed}: {len(truth)} objects placed by the simulator")
         print(_format_scene(cap.scene))
-        for name, e in errors.items():
-            print(f"  {name}: error vs simulator {e['translation_mm']:.2f} mm, {e['rotation_deg']:.2f} deg")
+        for name, err in errors.items():
+            t_mm, r_deg = err["translation_mm"], err["rotation_deg"]
+            print(f"  {name}: error vs simulator {t_mm:.2f} mm, {r_deg:.2f} deg")
         if missed:
             print(f"  not detected: {', '.join(missed)}")
         t = cap.timings

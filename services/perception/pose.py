@@ -50,7 +50,7 @@ class DepthView:
         cls, depth: NDArray[np.float32], intrinsics: CameraIntrinsics, camera_in_table: FloatArray
     ) -> DepthView:
         far = np.where(depth > 0, depth, np.float32(1e6)).astype(np.float32)
-        near = cv2.erode(far, np.ones((3, 3), np.uint8))
+        near = np.asarray(cv2.erode(far, np.ones((3, 3), np.uint8)), dtype=np.float32)
         return cls(depth, intrinsics, camera_in_table, near)
 
 
@@ -123,11 +123,12 @@ class UprightPoseEstimator:
         explain_distance: float = 0.008,
         violation_margin: float = 0.012,
         violation_weight: float = 1.0,
-        max_points: int = 400,
+        max_points: int = 300,
         keep_best: int = 3,
         tilt_check: bool = True,
         tilt_tolerance_deg: float = 8.0,
         rival_margin: float = 0.03,
+        min_feature_points: int = 25,
         seed: int = 0,
     ) -> None:
         if not distances or any(d <= 0 for d in distances):
@@ -143,6 +144,7 @@ class UprightPoseEstimator:
         self.tilt_check = tilt_check
         self.tilt_tolerance_deg = tilt_tolerance_deg
         self.rival_margin = rival_margin
+        self.min_feature_points = min_feature_points
         self.seed = seed
         self._trees: dict[str, cKDTree] = {}
 
@@ -286,13 +288,60 @@ class UprightPoseEstimator:
                 if dy > math.radians(45) and s >= best[0] - self.rival_margin:
                     yaw_rival = True
         T = self._icp(model, obs, best[1], self.distances[-1], self.iterations)
+        feature_seen = 0
+        if len(model.yaw_feature):
+            T, feature_seen = self._refine_feature_yaw(model, obs, T)
+            # a handle glimpsed by a few points does not fix the yaw to degrees
+            yaw_rival = yaw_rival or feature_seen < self.min_feature_points
         upright = True
-        if self.tilt_check:
+        if self.tilt_check and float(np.mean(self._residuals(model, obs, T) < self.explain_distance)) < 0.9:
+            # the upright fit leaves much unexplained: is the object tipped over?
             T, upright = self._tilt_check(model, obs, T)
         score, fitness, rmse, vis = self._score(model, obs, T, view)
         explained = self._residuals(model, obs, T) < self.explain_distance
         yaw_known = self._yaw_known(model, T, view) and not yaw_rival
         return PoseFit(model, T, fitness, rmse, vis, score, upright, yaw_known, explained)
+
+    def _refine_feature_yaw(
+        self, model: ObjectModel, obs: FloatArray, T: FloatArray, span_deg: float = 8.0, steps: int = 33
+    ) -> tuple[FloatArray, int]:
+        """Fine yaw of a round body from its feature alone (the mug's handle).
+
+        The body's surface says nothing about yaw, and in point-to-plane ICP the few handle
+        points are outvoted by it; so the yaw is searched about the body's axis, scoring only
+        the observed points that lie on the handle. Returns the pose and how many observed
+        points were on the feature.
+        """
+        inv = invert_transform(T)
+        q = obs @ inv[:3, :3].T + inv[:3, 3]
+        dist, idx = self._tree(model).query(q, distance_upper_bound=0.01)
+        feature = np.zeros(len(model.points), dtype=bool)
+        feature[model.yaw_feature] = True
+        on = np.isfinite(dist)
+        on[on] = feature[idx[on]]
+        n_seen = int(on.sum())
+        if n_seen < 15:
+            return T, n_seen
+        handle = q[on]
+        fpts = model.points[model.yaw_feature]
+        body = np.delete(model.points, model.yaw_feature, axis=0)
+        lo, hi = body[:, :2].min(axis=0), body[:, :2].max(axis=0)
+        axis = np.array([(lo[0] + hi[0]) / 2, (lo[1] + hi[1]) / 2, 0.0])
+        tree = cKDTree(fpts)
+        best_a, best_cost = 0.0, math.inf
+        for a in np.radians(np.linspace(-span_deg, span_deg, steps)):
+            c, s = math.cos(a), math.sin(a)
+            R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+            # turning the model by a about its axis = turning the observation by -a
+            moved = (handle - axis) @ R + axis
+            cost = float(np.mean(np.minimum(tree.query(moved)[0], 0.008)))
+            if cost < best_cost:
+                best_a, best_cost = float(a), cost
+        turn = np.eye(4)
+        c, s = math.cos(best_a), math.sin(best_a)
+        turn[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+        turn[:3, 3] = axis - turn[:3, :3] @ axis
+        return T @ turn, n_seen
 
     def _tilt_check(self, model: ObjectModel, obs: FloatArray, T: FloatArray) -> tuple[FloatArray, bool]:
         """Unconstrained point-to-plane ICP (open3d); keep it only if it finds a real tilt."""

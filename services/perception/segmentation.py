@@ -74,7 +74,11 @@ def table_frame(normal: FloatArray, d: float) -> FloatArray:
 
 
 class TableSegmenter:
-    """Remove the table plane and cluster what is left (open3d voxels, RANSAC and DBSCAN)."""
+    """Remove the table plane and cluster what is left (open3d voxels, RANSAC and DBSCAN).
+
+    ``stride`` 2 back-projects every second row and column: at the table's distance pixels are
+    ~2 mm apart, so the 5 mm voxels are still filled while a quarter of the points are handled.
+    """
 
     def __init__(
         self,
@@ -86,6 +90,7 @@ class TableSegmenter:
         min_height: float = 0.008,
         max_plane_tilt_deg: float = 15.0,
         ransac_iterations: int = 300,
+        stride: int = 2,
         seed: int = 0,
     ) -> None:
         self.workspace = workspace or Workspace()
@@ -96,6 +101,7 @@ class TableSegmenter:
         self.min_height = min_height
         self.max_plane_tilt_deg = max_plane_tilt_deg
         self.ransac_iterations = ransac_iterations
+        self.stride = stride
         self.seed = seed
 
     def points_in_base(
@@ -108,7 +114,7 @@ class TableSegmenter:
         """Coloured points (base frame) of every depth return inside the workspace box."""
         if rgb.shape[:2] != depth.shape:
             raise ValueError(f"RGB {rgb.shape[:2]} and depth {depth.shape} images differ in size")
-        pts, flat = backproject(depth, intrinsics)
+        pts, flat = backproject(depth, intrinsics, self.stride)
         pts = pts @ camera_in_base[:3, :3].T + camera_in_base[:3, 3]
         cols = rgb.reshape(-1, 3)[flat].astype(np.float64) / 255.0
         ws = self.workspace

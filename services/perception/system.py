@@ -30,7 +30,7 @@ from services.perception.pipeline import Detection, ScenePerceiver
 from services.perception.segmentation import TableSegmenter, Workspace
 from services.perception.source import Frame, SimulatedCamera, declared_exclusions
 from shared import objects as catalogue
-from shared.geometry import matrix_to_pose, quat_angle
+from shared.geometry import matrix_to_pose, quat_to_matrix, rotation_angle, yaw_matrix
 from shared.messages import CameraImage, Scene, SceneObject
 
 log = logging.getLogger(__name__)
@@ -99,8 +99,19 @@ def declared_to_message(d: DeclaredObject) -> SceneObject:
     )
 
 
-def scene_changed(a: Scene | None, b: Scene, translation: float = 0.005, rotation_deg: float = 3.0) -> bool:
-    """Whether ``b`` differs from ``a`` in what it holds or where (beyond perception noise)."""
+def scene_changed(
+    a: Scene | None,
+    b: Scene,
+    translation: float = 0.005,
+    rotation_deg: float = 3.0,
+    unknown_yaw_translation: float = 0.02,
+) -> bool:
+    """Whether ``b`` differs from ``a`` in what it holds or where (beyond perception noise).
+
+    Symmetry-aware: a can turned about its axis, or a box by a half turn, has not moved. An
+    object whose yaw is not known is compared by position only, with a tolerance that covers
+    the frame origin moving with the unknown yaw (the mug's bounding-box centre).
+    """
     if a is None:
         return True
     ka = {o.name: o for o in a.objects}
@@ -111,12 +122,22 @@ def scene_changed(a: Scene | None, b: Scene, translation: float = 0.005, rotatio
         oa = ka[name]
         if oa.object_class != ob.object_class:
             return True
-        if float(np.linalg.norm(oa.pose[:3] - ob.pose[:3])) > translation:
+        pa: FloatArray = np.asarray(oa.pose, dtype=np.float64)
+        pb: FloatArray = np.asarray(ob.pose, dtype=np.float64)
+        moved = float(np.linalg.norm(pa[:3] - pb[:3]))
+        if not (oa.yaw_known and ob.yaw_known):
+            if moved > unknown_yaw_translation:
+                return True
+            continue
+        if moved > translation:
             return True
-        if (
-            math.degrees(float(quat_angle(oa.pose[3:], ob.pose[3:]))) > rotation_deg
-            and ob.symmetry != "cylindrical"
-        ):
+        Ra, Rb = quat_to_matrix(pa[3:]), quat_to_matrix(pb[3:])
+        if ob.symmetry == "cylindrical":
+            angle = math.acos(float(np.clip(Ra[:, 2] @ Rb[:, 2], -1.0, 1.0)))
+        else:
+            turns = (0.0, math.pi) if ob.symmetry == "box" else (0.0,)
+            angle = min(float(rotation_angle(Ra @ yaw_matrix(t), Rb)) for t in turns)
+        if math.degrees(angle) > rotation_deg:
             return True
     return False
 

@@ -16,7 +16,9 @@ def test_shipped_declaration_holds_the_measurement_unit() -> None:
     assert [d.object_class for d in decl] == ["ring_measurement_unit"]
     msg = declared_to_message(decl[0])
     assert msg.source == "declared" and msg.confidence == 1.0
-    assert np.allclose(msg.size, [0.12, 0.14, 0.16])
+    from shared import objects
+
+    assert np.allclose(msg.size, objects.get("ring_measurement_unit").size)
 
 
 @pytest.mark.parametrize(
