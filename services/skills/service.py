@@ -31,6 +31,7 @@ from shared.messages import (
     DataReply,
     Empty,
     NameRequest,
+    PlanComputed,
     PredictReply,
     PredictRequest,
     Reply,
@@ -101,6 +102,10 @@ class SkillsService:
             gripper=pred.gripper,
             position_cov=np.ascontiguousarray(pred.cov[:, :3, :3]),
         )
+        try:  # the plan, for the live view and the event log (the frames it was predicted in)
+            self.bus.emit(PlanComputed(skill=skill.name, frames=list(req.frames), trajectory=traj))
+        except Exception:  # noqa: BLE001 - a report must never fail the prediction
+            log.exception("could not publish PlanComputed")
         return PredictReply(trajectory=traj, mean=pred.mean, cov=pred.cov)
 
     def _demos_from_episodes(self, episodes: list[str]) -> list[Demonstration]:
