@@ -30,6 +30,11 @@ SKILL_ALIASES: dict[str, str] = {
     "insert_ring": "insert_ring",
     "insertring": "insert_ring",
     "skillinsertring": "insert_ring",
+    "grasp_and_insert": "grasp_and_insert",
+    "graspandinsert": "grasp_and_insert",
+    "graspandinsertring": "grasp_and_insert",
+    "skillgraspandinsertring": "grasp_and_insert",
+    "combined": "grasp_and_insert",
 }
 
 
@@ -58,6 +63,7 @@ class EvalReport:
     teach_s: float = 0.0
     train_s: float = 0.0
     eval_s: float = 0.0
+    compatibility: dict[str, Any] = field(default_factory=dict)
 
     @property
     def success_rate(self) -> float:
@@ -77,6 +83,7 @@ class EvalReport:
             "teach_s": round(self.teach_s, 1),
             "train_s": round(self.train_s, 1),
             "eval_s": round(self.eval_s, 1),
+            "compatibility": self.compatibility,
             "results": [r.to_json() for r in self.results],
         }
 
@@ -94,6 +101,8 @@ def evaluate(
     if episodes < 1:
         raise inproc.EvalError(f"--episodes must be at least 1, got {episodes}")
     task = resolve_skill(skill)
+    if task == "grasp_and_insert":
+        return evaluate_combined(episodes, seed, perception, library, progress)
     n_demos = demos if demos is not None else inproc.DEFAULT_DEMOS[task]
     if n_demos < 1:
         raise inproc.EvalError(f"--demos must be at least 1, got {n_demos}")
@@ -113,6 +122,59 @@ def evaluate(
     failures: Counter[str] = Counter()
     for i in range(episodes):
         r = inproc.run_episode(bench, task, model, i, seed)
+        report.results.append(r)
+        if r.success:
+            report.successes += 1
+        else:
+            failures[r.reason] += 1
+        say(
+            f"  episode {i + 1}/{episodes}: {'success' if r.success else 'FAILED'} — {r.detail} "
+            f"({r.seconds:.1f} s)"
+        )
+    report.failures = dict(failures)
+    report.eval_s = time.perf_counter() - t2
+    return report
+
+
+def evaluate_combined(
+    episodes: int,
+    seed: int,
+    perception: bool,
+    library: Path | None,
+    progress: Callable[[str], None] | None,
+) -> EvalReport:
+    """Teach grasp-and-place (4) and insert-ring (6), combine the grasp frame of the first with
+    the second (no new demonstration) and run the combination: pick the ring, insert it."""
+    from services.skills.library import combine_skills
+
+    say = progress or (lambda _m: None)
+    objects = ("cracker_box", "master_chef_can", "bearing_ring", "ring_measurement_unit")
+    bench = inproc.SimBench(objects, perception=perception)
+    report = EvalReport(inproc.COMBINED_NAME, "grasp_and_insert", episodes, 10, seed, perception)
+    lib = library or Path(tempfile.mkdtemp(prefix="skillweave-eval-"))
+    t0 = time.perf_counter()
+    for task in ("grasp_and_place", "insert_ring"):
+        n = inproc.DEFAULT_DEMOS[task]
+        say(f"teaching {task} with {n} simulated demonstrations (seed {seed})")
+        runs = bench.teach(task, n, seed, progress=say)
+        inproc.train(task, inproc.demonstrations_from_runs(task, runs), lib)
+    t1 = time.perf_counter()
+    report.teach_s = t1 - t0
+    from services.skills.errors import CompatibilityError
+
+    try:
+        skill, compat = combine_skills(
+            lib, inproc.COMBINED_SOURCES, name=inproc.COMBINED_NAME, overwrite=True
+        )
+    except CompatibilityError as exc:
+        raise inproc.EvalError(f"the skill engine refuses the combination: {exc}") from None
+    report.train_s = time.perf_counter() - t1
+    report.compatibility = {"verdict": compat.verdict, "reasons": list(compat.reasons)}
+    say(f"combined {skill.name}: compatibility {compat.verdict} ({'; '.join(compat.reasons)})")
+    t2 = time.perf_counter()
+    failures: Counter[str] = Counter()
+    for i in range(episodes):
+        r = inproc.run_combined_episode(bench, skill, i, seed)
         report.results.append(r)
         if r.success:
             report.successes += 1

@@ -26,6 +26,7 @@ LAYOUTS: dict[str, tuple[str, ...]] = {
     "box_cans": ("cracker_box", "master_chef_can", "potted_meat_can"),
     "box_can": ("cracker_box", "master_chef_can"),
     "ring_in_gripper": ("ring_measurement_unit", "bearing_ring"),
+    "ring": ("ring_measurement_unit", "bearing_ring"),
 }
 
 
@@ -86,6 +87,16 @@ def lay_out(world: Any, robot: Any | None, layout: str, rng: np.random.Generator
         world.place({"ring_measurement_unit": unit})
         place_ring_in_gripper(world, robot, unit)
         return world.object_poses()
+    if layout == "ring":
+        # the unit as for insert_ring, the ring lying flat on the table in front of the robot
+        unit = random_unit_pose(rng, world)
+        poses = world.random_scene(
+            rng, ["bearing_ring"], fixed={"ring_measurement_unit": unit}, x_range=EVAL_X, y_range=EVAL_Y
+        )
+        poses["ring_measurement_unit"] = world.object_pose("ring_measurement_unit")
+        if robot is not None:
+            robot.set_mode("hold")
+        return dict(poses)
     poses = world.random_scene(rng, list(LAYOUTS[layout]), x_range=EVAL_X, y_range=EVAL_Y)
     if robot is not None:
         robot.set_mode("hold")
