@@ -204,6 +204,7 @@ class ExecuteRequest(Message):
     skill: str | None = None
     commander: str = "cli"  # service whose liveliness token the robot watches while moving
     episode: bool = True  # record the execution as an episode
+    retime: bool = False  # slow down where the speed/acceleration limits are exceeded instead of rejecting
 
 
 class ExecuteReply(Reply):

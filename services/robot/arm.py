@@ -40,6 +40,7 @@ from services.robot.control import (
 from services.robot.driver import ArmState, RobotDriver
 from services.robot.safety import Rejection, SafetyLimits, check_trajectory
 from services.robot.trajectory import Trajectory, TrajectoryError, TrajectorySampler, point_to_point
+from services.robot.trajectory import retime as retime_trajectory
 from shared.geometry import quat_angle, quat_to_matrix
 
 FloatArray = NDArray[np.float64]
@@ -271,8 +272,14 @@ class Robot:
         gripper: ArrayLike | None = None,
         commander: str | None = None,
         execution_id: str | None = None,
+        retime: bool = False,
     ) -> str:
-        """Check and start a trajectory; returns its id or raises :class:`ExecutionRejected`."""
+        """Check and start a trajectory; returns its id or raises :class:`ExecutionRejected`.
+
+        ``retime`` slows the trajectory down locally where it exceeds the speed or acceleration
+        limits (:func:`services.robot.trajectory.retime`) before it is checked; without it a too
+        fast trajectory is rejected.
+        """
         if self.mode == "estop":
             raise ExecutionRejected(Rejection("estop", "e-stop is active; reset it first"))
         if self._execution is not None:
@@ -281,6 +288,11 @@ class Robot:
             traj = Trajectory.from_arrays(t, poses, gripper)
         except TrajectoryError as exc:
             raise ExecutionRejected(Rejection("malformed", str(exc))) from None
+        if retime:
+            lim = self.limits
+            traj = retime_trajectory(
+                traj, lim.max_speed, lim.max_angular_speed, lim.max_acceleration, lim.max_angular_acceleration
+            )
         full, rejection = self.validate(traj)
         if rejection is not None:
             raise ExecutionRejected(rejection)

@@ -443,13 +443,20 @@ class RobotService:
     def _h_execute(self, req: ExecuteRequest) -> Reply:
         tr = req.trajectory
 
-        def do() -> str:
-            return self.robot.execute(
-                tr.t, tr.pose, tr.gripper, commander=req.commander, execution_id=req.execution_id
+        def do() -> tuple[str, float]:
+            ex = self.robot.execute(
+                tr.t,
+                tr.pose,
+                tr.gripper,
+                commander=req.commander,
+                execution_id=req.execution_id,
+                retime=req.retime,
             )
+            running = self.robot._execution
+            return ex, running.sampler.duration if running is not None else float(tr.t[-1] - tr.t[0])
 
         try:
-            ex_id = self._call(do)
+            ex_id, duration = self._call(do)
         except ExecutionRejected as exc:
             self.bus.emit(ExecutionRejectedEvent(execution_id=req.execution_id, reasons=[str(exc.rejection)]))
             return ExecuteReply(
@@ -465,9 +472,7 @@ class RobotService:
                 "execution %s commanded by %r, whose liveliness token is not visible", ex_id, req.commander
             )
         self.bus.emit(
-            ExecutionStarted(
-                execution_id=ex_id, skill=req.skill, duration=float(tr.t[-1] - tr.t[0]), n_points=len(tr.t)
-            )
+            ExecutionStarted(execution_id=ex_id, skill=req.skill, duration=duration, n_points=len(tr.t))
         )
         if req.episode:
             ep = f"exec_{ex_id}"

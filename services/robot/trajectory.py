@@ -224,3 +224,65 @@ def point_to_point(
     rots = r0 * Rotation.from_rotvec(s[:, None] * rel[None, :])
     pos = p0[:3] + s[:, None] * (p1[:3] - p0[:3])
     return Trajectory.from_arrays(ts, np.hstack([pos, rots.as_quat()]), np.full(n, gripper))
+
+
+def retime(
+    traj: Trajectory,
+    max_speed: float,
+    max_angular_speed: float,
+    max_acceleration: float,
+    max_angular_acceleration: float = 8.0,
+    margin: float = 0.8,
+    iterations: int = 6,
+) -> Trajectory:
+    """The same path and gripper sequence, slowed down locally where it is too fast.
+
+    A smooth time warp: at every instant the needed slow-down factor is the largest of
+    speed / (margin · limit) and sqrt(acceleration / (margin · limit)) (linear and angular),
+    widened and smoothed over ~0.2 s so the warp itself adds little acceleration; new time is
+    the integral of that factor, and the path is resampled every 50 ms of new time. Repeated
+    until the reference respects the limits. Parts that were slow enough keep their pace, so a
+    prediction that hops between two frames in half a second becomes a motion the arm can
+    follow instead of a rejection. The gripper switches at the same points of the path.
+    """
+    from scipy.ndimage import gaussian_filter1d, maximum_filter1d
+
+    cur = traj
+    step = 0.01
+    for _ in range(iterations):
+        sampler = TrajectorySampler(cur)
+        ts, _pos, vel, acc = sampler.dense(step)
+        _q, om, al = sampler.angular(step)
+        f = np.maximum.reduce(
+            [
+                np.ones(len(ts)),
+                np.linalg.norm(vel, axis=1) / (margin * max_speed),
+                np.linalg.norm(om, axis=1) / (margin * max_angular_speed),
+                np.sqrt(np.linalg.norm(acc, axis=1) / (margin * max_acceleration)),
+                np.sqrt(np.linalg.norm(al, axis=1) / (margin * max_angular_acceleration)),
+            ]
+        )
+        # a reference that ends (or starts) moving would be stopped by the spline's clamped end
+        # within one knot: ease out (in) over the last (first) 0.5 s instead
+        v_in = float(np.linalg.norm((cur.poses[1, :3] - cur.poses[0, :3]) / (cur.t[1] - cur.t[0])))
+        v_out = float(np.linalg.norm((cur.poses[-1, :3] - cur.poses[-2, :3]) / (cur.t[-1] - cur.t[-2])))
+        ease = np.ones(len(ts))
+        window = min(0.5, cur.duration / 4)
+        for v_end, u in ((v_out, (ts - (cur.duration - window)) / window), (v_in, (window - ts) / window)):
+            if v_end > 0.02:
+                uu = np.clip(u, 0.0, 1.0)
+                ease = np.maximum(ease, 1.0 + (v_end / 0.01 - 1.0) * uu**2)
+        if np.all(f <= 1.0 / margin) and np.all(ease <= 1.0):
+            return cur
+        f = gaussian_filter1d(maximum_filter1d(f, size=21, mode="nearest"), sigma=8, mode="nearest")
+        f = np.maximum(f, 1.0) * ease
+        tau = np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(ts))])
+        n = max(int(np.ceil(tau[-1] / 0.05)), 2)
+        tau_grid = np.linspace(0.0, tau[-1], n + 1)
+        src = np.interp(tau_grid, tau, ts)
+        src[-1] = cur.duration
+        pos = sampler._pos(src)
+        quat = sampler._rot(src).as_quat()
+        gi = np.clip(np.searchsorted(cur.t, src, side="right") - 1, 0, len(cur.t) - 1)
+        cur = Trajectory(t=tau_grid, poses=np.hstack([pos, quat]), gripper=cur.gripper[gi])
+    return cur

@@ -183,3 +183,35 @@ def test_demonstration_controls_pause_resume_cancel(sim) -> None:  # type: ignor
         robot.pause_demonstration(True)
     with pytest.raises(RobotError, match="0..1"):
         robot.set_gripper(float("nan"))
+
+
+def test_retime_slows_a_too_fast_trajectory_down_locally_instead_of_rejecting(sim) -> None:  # type: ignore[no-untyped-def]
+    from services.robot.trajectory import TrajectorySampler, retime
+
+    world, drv, robot = sim
+    # a path that dwells, then hops 0.4 m in 0.4 s (1.9 m/s peak), then dwells again
+    slow1 = np.linspace(0.0, 2.0, 21)
+    hop = np.linspace(2.0, 2.4, 5)[1:]
+    slow2 = np.linspace(2.4, 4.4, 21)[1:]
+    t = np.r_[slow1, hop, slow2]
+    y = np.r_[np.linspace(-0.2, -0.19, 21), np.linspace(-0.19, 0.21, 5)[1:], np.linspace(0.21, 0.22, 21)[1:]]
+    poses = np.array([[0.5, yy, 0.4, *top_down_quat()] for yy in y])
+    grip = (t < 3.0).astype(float)
+    with pytest.raises(ExecutionRejected, match="speed"):
+        robot.execute(t, poses, grip)
+    from services.robot.trajectory import Trajectory
+
+    rt = retime(Trajectory.from_arrays(t, poses, grip), 0.5, 2.0, 3.0)
+    s = TrajectorySampler(rt)
+    ts, pos, vel, acc = s.dense(0.01)
+    assert np.max(np.linalg.norm(vel, axis=1)) <= 0.5 and np.max(np.linalg.norm(acc, axis=1)) <= 3.0
+    assert rt.duration > t[-1] + 0.5  # the hop took longer ...
+    assert rt.duration < t[-1] + 6.0  # ... but the slow parts kept their pace
+    assert np.allclose(rt.poses[0], poses[0]) and np.allclose(rt.poses[-1], poses[-1], atol=1e-9)
+    assert np.all(np.diff(rt.gripper) <= 0) and rt.gripper[0] == 1 and rt.gripper[-1] == 0  # same switch
+    ex = robot.execute(t, poses, grip, retime=True)
+    while robot.mode == "executing":
+        robot.step()
+    res = robot.last_result
+    assert res is not None and res.execution_id == ex and res.ok and res.rms_error < 0.002
+    assert np.linalg.norm(drv.state().ee_pose[:3] - poses[-1, :3]) < 0.002
