@@ -68,6 +68,9 @@ def register(sub: Any) -> None:
     )
     ex.add_argument("file")
     ex.add_argument("--wait", action="store_true", help="wait for the result")
+    ex.add_argument(
+        "--retime", action="store_true", help="slow down where too fast instead of being rejected"
+    )
     ex.set_defaults(func=cmd_execute)
 
     estop = sub.add_parser(
@@ -356,7 +359,7 @@ def cmd_execute(args: argparse.Namespace) -> int:
     done = threading.Event()
     result: list[str] = []
     with _connected(args) as bus:
-        req = ExecuteRequest(trajectory=tr, commander="cli")
+        req = ExecuteRequest(trajectory=tr, commander="cli", retime=args.retime)
 
         def fin(ev: ExecutionFinished) -> None:
             if ev.execution_id == req.execution_id:
