@@ -97,8 +97,9 @@ FULL_TURNS = [
         "Merge SkillGraspAndPlace and SkillInsertRing using the object to grasp and the measurement unit",
         "ring",
         "combination",
-        "insert_ring",
     ),
+    # the combined skill, now one of the agent's tools, executed: pick the ring, insert it
+    Turn("check the quality of the bearing ring", "ring", "motion", "insert_ring"),
 ]
 QUICK_TURNS = [FULL_TURNS[0], FULL_TURNS[2], FULL_TURNS[3]]
 
