@@ -67,7 +67,10 @@ class EpisodeResult:
     seconds: float = 0.0
 
     def to_json(self) -> dict[str, Any]:
-        return dict(self.__dict__)
+        out = dict(self.__dict__)
+        out["success"] = bool(self.success)
+        out["seconds"] = round(float(self.seconds), 2)
+        return out
 
 
 class SimBench:
@@ -134,7 +137,7 @@ class SimBench:
         """``n`` simulated kinesthetic demonstrations of ``task``, perception posing the scene."""
         from services.robot.teacher import TASK_OBJECTS, random_task_scene, run_simulated_demonstration
 
-        runs = []
+        runs: list[Any] = []
         k = 0
         attempts = 0
         while len(runs) < n:
@@ -319,9 +322,75 @@ def pour_success(
     return ok and tilt > 90.0, f"{detail}; max tilt over the can {tilt:.0f}°"
 
 
+def task_schema(task: str) -> Any:
+    """The schema a person's description of ``task`` gives (the demo's offline schema generation)."""
+    from services.agent.schema_gen import schema_from_description
+    from services.demo.main_job import TEACH_PLAN
+
+    plan = TEACH_PLAN[task]
+    return schema_from_description(plan["skill"], plan["explanation"], plan["fields"])
+
+
 def train(task: str, demos: Sequence[Any], library: Path, name: str | None = None, **hyper: Any) -> Any:
     from services.skills.library import train_skill
 
     return train_skill(
-        library, name or SKILL_OF_TASK[task], demos, overwrite=True, provenance={"task": task}, **hyper
+        library,
+        name or SKILL_OF_TASK[task],
+        demos,
+        schema=task_schema(task),
+        overwrite=True,
+        provenance={"task": task},
+        **hyper,
+    )
+
+
+#: The explicit combination of the demo: the grasp frame of grasp-and-place, then insert-ring.
+COMBINED_SOURCES = [
+    ("SkillGraspAndPlace", "self.object_to_grasp"),
+    ("SkillInsertRing", "self.measurement_unit"),
+]
+COMBINED_NAME = "SkillGraspAndInsertRing"
+COMBINED_OBJECTS = ("bearing_ring", "ring_measurement_unit")
+
+
+def run_combined_episode(bench: SimBench, skill: Any, index: int, seed: int) -> EpisodeResult:
+    """One episode of the combined skill: pick the ring from the table, insert it in the unit."""
+    from services.demo.main_job import judge_seated
+    from services.demo.scenes import lay_out
+    from services.demo.timing import prepare_execution
+    from services.robot.teacher import task_success
+
+    t0 = time.perf_counter()
+    rng = np.random.default_rng([seed, 20_000 + index])
+    truth = lay_out(bench.world, bench.robot, "ring", rng)
+    perceived = bench.perceive()
+    scene_json = {k: np.round(v, 4).tolist() for k, v in truth.items()}
+    missing = [o for o in COMBINED_OBJECTS if o not in perceived]
+    if missing:
+        return EpisodeResult(
+            index,
+            False,
+            "perception missed an object",
+            f"not detected: {missing}",
+            scene_json,
+            {},
+            time.perf_counter() - t0,
+        )
+    frames = [catalogue.task_frame(o, perceived[o]) for o in COMBINED_OBJECTS]
+    pred = skill.predict(frames)
+    t_exec, p_exec, g_exec = prepare_execution(pred.t, pred.poses, pred.gripper)
+    reason, max_z = execute_prediction(bench, t_exec, p_exec, g_exec, "bearing_ring")
+    seated, where = judge_seated(bench.world.object_poses())
+    contacts, detail = task_success(bench.world, "insert_ring", truth, max_z)
+    lifted = max_z - truth["bearing_ring"][2]
+    ok = reason == "completed" and seated and contacts
+    return EpisodeResult(
+        index,
+        ok,
+        classify(reason, ok, detail),
+        f"{reason}; ring lifted {lifted * 1000:.0f} mm; {where}; {detail}",
+        scene_json,
+        {k: np.round(v, 4).tolist() for k, v in perceived.items()},
+        time.perf_counter() - t0,
     )

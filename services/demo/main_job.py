@@ -389,10 +389,13 @@ class DemoRun:
                         None,
                     )
                 if rec is None and stopped.outcome == "completed":
+                    ep_id: str = stopped.episode_id
+
+                    def recorded(e: Any, i: str = ep_id) -> bool:
+                        return isinstance(e, DemonstrationRecorded) and e.episode_id == i
+
                     rec = self.wait_for(
-                        lambda e, i=stopped.episode_id: (
-                            isinstance(e, DemonstrationRecorded) and e.episode_id == i
-                        ),
+                        recorded,
                         timeout=10.0,
                         what=f"the recording of {stopped.episode_id}",
                     )
@@ -433,7 +436,7 @@ class DemoRun:
     def layout(self, kind: str, index: int) -> dict[str, np.ndarray]:
         from shared.messages import SimLayoutRequest, SimSceneReply
 
-        req = SimLayoutRequest(layout=kind, seed=self.seed * 1000 + index)
+        req = SimLayoutRequest(layout=kind, seed=self.seed * 1000 + index)  # type: ignore[arg-type]
         reply = self.bus.get(self.bus.keys.robot_sim_layout, req, SimSceneReply, timeout=30.0)
         return {o.name: np.asarray(o.pose, float) for o in reply.objects}
 

@@ -37,7 +37,7 @@ class DemoResult:
         """Every valid bus message the recorder wrote, in log-time order (all files)."""
         from shared.eventlog import read_messages, recording_files
 
-        out = []
+        out: list[Any] = []
         for f in recording_files(self.workdir / "recordings"):
             out.extend(read_messages(f, types=types))
         out.sort(key=lambda m: m.log_time)
