@@ -284,6 +284,8 @@ class Robot:
             raise ExecutionRejected(Rejection("estop", "e-stop is active; reset it first"))
         if self._execution is not None:
             raise ExecutionRejected(Rejection("busy", f"execution {self._execution.id} is still running"))
+        if self.recorder is not None:
+            raise ExecutionRejected(Rejection("busy", f"demonstration {self.recorder.demo_id} is recording"))
         try:
             traj = Trajectory.from_arrays(t, poses, gripper)
         except TrajectoryError as exc:

@@ -314,9 +314,21 @@ class SimulatedTeacher:
         timing: tuple[float, ...] = (),
         settle_timeout: float = 3.0,
     ) -> TeachOutcome:
-        """Guide the arm through ``waypoints``; the robot must be in zero-gravity mode."""
+        """Guide the arm through ``waypoints``; the robot must be in zero-gravity mode.
+
+        The hand lets go (its wrench is cleared) however this ends, also when the robot refuses a
+        command midway (e-stop).
+        """
         if self.robot.mode != "zero_gravity":
             raise RuntimeError(f"the teacher needs zero-gravity mode, the robot is in {self.robot.mode!r}")
+        try:
+            return self._guide(waypoints, speed, timing, settle_timeout)
+        finally:
+            self.driver.clear_hand_wrench()
+
+    def _guide(
+        self, waypoints: list[Waypoint], speed: float, timing: tuple[float, ...], settle_timeout: float
+    ) -> TeachOutcome:
         dt = self.driver.dt
         t_start = self.driver.time
         self._integral = np.zeros(3)

@@ -168,3 +168,26 @@ def test_a_skill_learned_from_five_teacher_demonstrations_grasps_and_places_in_n
         robot.run_for(0.5)
         results.append(task_success(world, "grasp_and_place", scene, lift))
     assert all(ok for ok, _ in results), results
+
+
+def test_estop_during_a_demonstration_stops_the_teacher_and_the_arm() -> None:
+    from services.robot.arm import RobotError
+
+    world = World(TASK_OBJECTS["grasp_and_place"])
+    driver = MuJoCoDriver(world)
+    robot = Robot(driver)
+
+    def hit_estop_after_2s(r: Robot) -> None:
+        if driver.time > 2.0 and r.mode != "estop":
+            r.estop("test")
+
+    with pytest.raises(RobotError, match="e-stop"):
+        run_simulated_demonstration(
+            world, driver, robot, "grasp_and_place", np.random.default_rng(4), on_cycle=hit_estop_after_2s
+        )
+    assert robot.mode == "estop"
+    assert not np.any(world.data.xfrc_applied)  # the hand let go
+    assert robot.stop_demonstration(cancel=True) is None
+    p = driver.state().ee_pose[:3].copy()
+    robot.run_for(1.0)
+    assert np.linalg.norm(driver.state().ee_pose[:3] - p) < 0.001
