@@ -77,6 +77,7 @@ class ScenePerceiver:
         color_tolerance: float = 0.12,
         max_split_depth: int = 3,
         small_piece_points: int = 150,
+        yaw_support: float = 0.45,
     ) -> None:
         self.library = library or ModelLibrary()
         self.segmenter = segmenter or TableSegmenter(workspace)
@@ -87,6 +88,7 @@ class ScenePerceiver:
         self.color_tolerance = color_tolerance
         self.max_split_depth = max_split_depth
         self.small_piece_points = small_piece_points
+        self.yaw_support = yaw_support
         self.timings: dict[str, float] = {}
         self.table: TableScene | None = None
 
@@ -123,6 +125,10 @@ class ScenePerceiver:
             # out into empty space is wrong, the more so the less of the object is seen
             conf *= max(0.0, 1.0 - 3.0 * vis.violation / max(vis.support, 0.3))
             conf *= 0.6 + 0.4 * min(1.0, vis.support / 0.6)
+            if fit.model.yaw_symmetry != "cylindrical" and fit.yaw_known and vis.support < self.yaw_support:
+                # a box seen by less than half its facing surface: position holds, yaw may not
+                # (measured: 6-11 deg off at 35-40 % support), so it must not look confident
+                conf *= (vis.support / self.yaw_support) ** 2
         own = cluster.colors[fit.explained] if fit.explained.sum() >= 5 else cluster.colors
         chroma = chromaticity(np.median(own, axis=0))
         dc = float(np.linalg.norm(chroma - chromaticity(fit.model.color)))
