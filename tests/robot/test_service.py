@@ -338,3 +338,29 @@ def test_streamed_targets_are_tracked_and_the_robot_holds_when_they_stop(
     assert 0.03 < moved < 0.07, f"followed {moved * 1000:.0f} mm of the 59 mm streamed"
     assert after[-1].mode == "hold"
     assert np.linalg.norm(after[-1].ee_pose[:3] - after[0].ee_pose[:3]) < 0.001
+
+
+def test_execute_a_trajectory_file_from_the_command_line(
+    robot_process: tuple[str, int], tmp_path: Path
+) -> None:
+    robot_id, port = robot_process
+    with Bus("test_file", robot_id) as bus:
+        start = _collect_states(bus, 0.3)[-1].ee_pose
+    t = np.linspace(0.0, 2.0, 41)
+    pose = np.tile(start, (41, 1))
+    pose[:, 2] -= 0.05 * (1 - np.cos(np.pi * t / 2.0)) / 2  # 5 cm down, smoothly
+    good = tmp_path / "down.npz"
+    np.savez(good, t=t, pose=pose, gripper=np.ones(41))
+    out = _cli(robot_id, port, "robot", "execute", str(good), "--wait", timeout=90)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "finished: RMS" in out.stdout
+    bad = tmp_path / "bad.json"
+    bad.write_text('{"pose": [[0, 0, 0, 0, 0, 0, 1]]}')
+    out = _cli(robot_id, port, "robot", "execute", str(bad))
+    assert out.returncode == 2 and "lacks ['t']" in out.stderr
+    fast = tmp_path / "fast.npz"
+    pose_fast = pose.copy()
+    pose_fast[:, 1] += np.linspace(0.0, 0.4, 41)  # 0.4 m in 2 s with a jump start: too fast
+    np.savez(fast, t=t * 0.5, pose=pose_fast, gripper=np.ones(41))
+    out = _cli(robot_id, port, "robot", "execute", str(fast))
+    assert out.returncode == 1 and "speed" in out.stderr
