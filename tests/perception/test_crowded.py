@@ -46,7 +46,8 @@ def test_crowded_scenes(perceiver: ScenePerceiver) -> None:
     recall_close = sum(r.correct for r in close_visible) / max(1, len(close_visible))
     s = ev.summary()
     print(
-        f"\n{len(ev.results)} objects, {len(close_visible)} at least half visible with a neighbour < 15 mm away; "
+        f"\n{len(ev.results)} objects, {len(close_visible)} at least half visible with a neighbour"
+        " < 15 mm away; "
         f"recall {ev.recall(0.5):.3f} (close ones {recall_close:.3f}); {s}"
     )
     assert len(close_visible) >= 10  # the packing really produced close pairs
