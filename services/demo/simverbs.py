@@ -75,7 +75,12 @@ def install(service: Any) -> None:
     original_execute = service.robot.execute
 
     def execute(
-        t: Any, poses: Any, gripper: Any = None, commander: str | None = None, execution_id: str | None = None
+        t: Any,
+        poses: Any,
+        gripper: Any = None,
+        commander: str | None = None,
+        execution_id: str | None = None,
+        **kwargs: Any,
     ) -> str:
         t_a, p_a = np.asarray(t, float), np.asarray(poses, float)
         g_a = np.ones(len(t_a)) if gripper is None else np.asarray(gripper, float)
@@ -86,13 +91,10 @@ def install(service: Any) -> None:
             and np.all(np.isfinite(p_a))
             and np.all(np.diff(t_a) > 0)
         ):
+            before = float(t_a[-1] - t_a[0])
             t_a, p_a, g_a = prepare_execution(t_a, p_a, g_a)
-            log.info(
-                "execution timed for the limits: %.1f s -> %.1f s",
-                float(np.asarray(t)[-1] - np.asarray(t)[0]),
-                float(t_a[-1]),
-            )
-        return original_execute(t_a, p_a, g_a, commander=commander, execution_id=execution_id)
+            log.info("execution timed for the limits: %.1f s -> %.1f s", before, float(t_a[-1]))
+        return str(original_execute(t_a, p_a, g_a, commander=commander, execution_id=execution_id, **kwargs))
 
     service.robot.execute = execute
 
