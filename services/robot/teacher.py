@@ -235,7 +235,7 @@ def plan_insert_ring(scene: Mapping[str, FloatArray], start: FloatArray, v: Vari
     seat = RING_SEAT
     # stage 1 in front of the contacts, over the pin's front part; then press, slip, rise
     x1 = seat[0] - 0.022
-    press_z = seat[2] - 0.009
+    press_z = seat[2] - 0.012
     far = ring_grip_pose(
         unit, [x1 - 0.07 - v.approach_height * 0.3, 0.0, seat[2] + 0.03 + v.approach_height * 0.2]
     )
@@ -499,12 +499,40 @@ def task_success(
             f"upright (tilt {tilt:.1f}°), can moved {can_moved * 1000:.0f} mm"
         )
     if task == "insert_ring":
-        a = world.contacts_between("bearing_ring", "ring_measurement_unit/contact_a")
-        b = world.contacts_between("bearing_ring", "ring_measurement_unit/contact_b")
-        pin = world.contacts_between("bearing_ring", "ring_measurement_unit/pin_tip")
-        ok = a > 0 and b > 0 and pin > 0
-        return ok, f"ring touches contact a: {a > 0}, contact b: {b > 0}, pin: {pin > 0}"
+        # the three-point measurement: the ring rests on the pin (a physics contact) and its rim is
+        # within TOUCH_TOLERANCE of both contact pins, over their length (not hanging off the front)
+        pin = world.contacts_between("bearing_ring", "ring_measurement_unit/pin_tip") > 0
+        gaps = ring_contact_gaps(world, scene["ring_measurement_unit"])
+        depth = gaps["depth"]
+        pressed_up = min(gaps["a"], gaps["b"]) <= 0.0  # the spring holds it against a contact
+        ok = pin and pressed_up and max(gaps["a"], gaps["b"]) < TOUCH_TOLERANCE and depth > 0.005
+        return ok, (
+            f"ring on the pin: {pin}, gap to contact a {gaps['a'] * 1000:.2f} mm, "
+            f"b {gaps['b'] * 1000:.2f} mm, {depth * 1000:.0f} mm over the contacts"
+        )
     raise ValueError(f"unknown teaching task {task!r}")
+
+
+#: m: a rim this close to a contact pin counts as touching it (the second contact of a ring the
+#: spring presses against the first; MuJoCo reports contacts only at penetration)
+TOUCH_TOLERANCE = 0.0004
+
+
+def ring_contact_gaps(world: World, unit_pose: ArrayLike) -> dict[str, float]:
+    """Gaps (m) between the ring's rim and each contact pin, and how far the ring sits over them."""
+    from services.robot.world import CONTACT_ANGLES
+    from shared.geometry import relative_pose
+
+    ring = relative_pose(unit_pose, world.object_pose("bearing_ring"))
+    R = quat_to_matrix(ring[3:])
+    centre = ring[:3] + R[:, 2] * (catalogue.RING_WIDTH / 2)
+    out = {}
+    for tag, ang in zip(("a", "b"), CONTACT_ANGLES, strict=True):
+        c = RING_SEAT[1:] + (catalogue.RING_OUTER_RADIUS + 0.004) * np.array([np.cos(ang), np.sin(ang)])
+        out[tag] = float(np.linalg.norm(centre[1:] - c) - (catalogue.RING_OUTER_RADIUS + 0.004))
+    # contacts span unit x 0.010..0.040; the ring's back face is at centre x + width/2
+    out["depth"] = float(min(centre[0] + catalogue.RING_WIDTH / 2, 0.040) - 0.010)
+    return out
 
 
 def random_task_scene(world: World, task: str, rng: np.random.Generator) -> dict[str, FloatArray]:

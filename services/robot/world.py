@@ -111,8 +111,8 @@ _PIN_R = 0.005
 _PIN_ANGLE = np.deg2rad(277.5)  # opposite the midpoint of the two contacts
 CONTACT_ANGLES = (np.deg2rad(90.0), np.deg2rad(105.0))  # thesis 5.2.3: opposite the pin, 15° aside
 PIN_TRAVEL = (-0.016, 0.008)  # m of the pin's slide joint about the seated position
-PIN_STIFFNESS = 200.0  # N/m
-PIN_SPRINGREF = 0.04  # m above the seated position: preload 6.4 N at rest, 8 N seated
+PIN_STIFFNESS = 100.0  # N/m: light enough for a 750 N/m impedance to press it
+PIN_SPRINGREF = 0.033  # m above the seated position: preload 2.5 N at rest, 3.3 N seated (ring 2 N)
 
 
 def _assets_root() -> Path:

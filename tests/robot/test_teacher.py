@@ -137,36 +137,41 @@ def test_executing_a_recorded_demonstration_redoes_the_task_through_the_safety_c
 
 
 @pytest.mark.slow
-def test_a_skill_learned_from_five_teacher_demonstrations_grasps_and_places_in_new_scenes() -> None:
+@pytest.mark.parametrize(
+    ("task", "names"),
+    [("grasp_and_place", ("cracker_box", "master_chef_can")), ("insert_ring", ("ring_measurement_unit",))],
+)
+def test_a_skill_learned_from_five_teacher_demonstrations_works_in_new_scenes(
+    task: str, names: tuple[str, ...]
+) -> None:
     """End to end without the bus: teacher demos → TP-KMP (task frames) → execute (retimed)."""
     from services.skills.tpkmp import TPKMP
     from services.skills.tpkmp import Demonstration as SkillDemo
     from shared.objects import task_frame
 
-    world = World(TASK_OBJECTS["grasp_and_place"])
+    world = World(TASK_OBJECTS[task])
     driver = MuJoCoDriver(world)
-    names = ("cracker_box", "master_chef_can")
     demos = []
     for k in range(5):
-        run = run_simulated_demonstration(
-            world, driver, Robot(driver), "grasp_and_place", np.random.default_rng(10 + k)
-        )
+        run = run_simulated_demonstration(world, driver, Robot(driver), task, np.random.default_rng(10 + k))
         frames = np.stack([task_frame(n, run.scene[n]) for n in names])
         demos.append(SkillDemo.create(run.demo.t, run.demo.poses, frames, run.demo.gripper, names))
     model = TPKMP().fit(demos)
     results = []
+    watched = world.model.body(TASK_OBJECTS[task][0]).id
     for k in range(3):
-        scene = random_task_scene(world, "grasp_and_place", np.random.default_rng(900 + k))
-        pred = model.predict(np.stack([task_frame(n, scene[n]) for n in names]))
+        scene = random_task_scene(world, task, np.random.default_rng(900 + k))
         robot = Robot(driver)
+        if task == "insert_ring":
+            place_ring_in_gripper(world, robot, scene["ring_measurement_unit"])
+        pred = model.predict(np.stack([task_frame(n, scene[n]) for n in names]))
         robot.execute(pred.t, pred.poses, pred.gripper, retime=True)
-        box = world.model.body("cracker_box").id
         lift = 0.0
         while robot.mode == "executing":
             robot.step()
-            lift = max(lift, float(world.data.xpos[box][2]))
+            lift = max(lift, float(world.data.xpos[watched][2]))
         robot.run_for(0.5)
-        results.append(task_success(world, "grasp_and_place", scene, lift))
+        results.append(task_success(world, task, scene, lift))
     assert all(ok for ok, _ in results), results
 
 
