@@ -119,6 +119,8 @@ class UprightPoseEstimator:
         self,
         distances: tuple[float, ...] = (0.02, 0.01, 0.005),
         iterations: int = 12,
+        coarse_iterations: int = 12,
+        final_points: int = 5000,
         inlier_distance: float = 0.005,
         explain_distance: float = 0.008,
         violation_margin: float = 0.012,
@@ -135,6 +137,8 @@ class UprightPoseEstimator:
             raise ValueError("ICP distances must be positive")
         self.distances = distances
         self.iterations = iterations
+        self.coarse_iterations = coarse_iterations
+        self.final_points = final_points
         self.inlier_distance = inlier_distance
         self.explain_distance = explain_distance
         self.violation_margin = violation_margin
@@ -265,7 +269,7 @@ class UprightPoseEstimator:
         cands: list[tuple[float, FloatArray]] = []
         for dyaw in model.yaw_hypotheses:
             T = upright_transform(cx, cy, ang + dyaw)
-            T = self._icp(model, sub, T, self.distances[0], self.iterations)
+            T = self._icp(model, sub, T, self.distances[0], self.coarse_iterations)
             s, _, _, vis = self._score(model, sub, T, view)
             cands.append((s, T))
         cands.sort(key=lambda c: -c[0])
@@ -287,7 +291,14 @@ class UprightPoseEstimator:
                 dy = abs((math.atan2(T[1, 0], T[0, 0]) - by + math.pi) % (2 * math.pi) - math.pi)
                 if dy > math.radians(45) and s >= best[0] - self.rival_margin:
                     yaw_rival = True
-        T = self._icp(model, obs, best[1], self.distances[-1], self.iterations)
+        final = obs  # the last refinement on up to `final_points` of the observed points
+        if len(obs) > self.final_points:
+            final = obs[
+                np.random.default_rng([self.seed, len(obs), 1]).choice(
+                    len(obs), self.final_points, replace=False
+                )
+            ]
+        T = self._icp(model, final, best[1], self.distances[-1], self.iterations)
         feature_seen = 0
         if len(model.yaw_feature):
             T, feature_seen = self._refine_feature_yaw(model, obs, T)
