@@ -13,7 +13,7 @@ import httpx
 import msgpack
 import numpy as np
 import pytest
-from viewer_messages import make_demo, make_image, make_plan, make_scene, make_states
+from tests.viewer.viewer_messages import make_demo, make_image, make_plan, make_scene, make_states
 
 from services.viewer.rrd import summarize_rrd
 from shared import codec

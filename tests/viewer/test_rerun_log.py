@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader
-from viewer_messages import make_demo, make_image, make_plan, make_scene, make_states, rotated_covariances
+from tests.viewer.viewer_messages import make_demo, make_image, make_plan, make_scene, make_states, rotated_covariances
 
 from services.viewer.rerun_log import (
     RerunLogger,

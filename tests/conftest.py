@@ -1,0 +1,17 @@
+"""Suite-wide isolation: a private Zenoh port, headless rendering, no hub access.
+
+A stack already running on this machine uses the well-known port 7447; every Bus opened by
+this test session (child processes inherit the environment) meets on a free port instead.
+Folder conftests may pick their own port on top of this.
+"""
+
+from __future__ import annotations
+
+import os
+
+from shared.bus import ENV_PORT, free_port
+
+os.environ.setdefault("MUJOCO_GL", "egl")
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
+os.environ[ENV_PORT] = str(free_port())
