@@ -17,8 +17,8 @@ loop waits and tries again.
 from __future__ import annotations
 
 import logging
+import signal
 import threading
-import time
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
@@ -153,11 +153,16 @@ def run_service(args: Any) -> int:
             args.period,
             calibration.method or "loaded",
         )
+        stop = threading.Event()
+        # SIGTERM (compose, `skillweave up`) stops as cleanly as Ctrl-C
+        previous = signal.signal(signal.SIGTERM, lambda *_: stop.set())
         try:
-            while True:
-                time.sleep(1.0)
+            while not stop.wait(1.0):
+                pass
         except KeyboardInterrupt:
             pass
         finally:
+            signal.signal(signal.SIGTERM, previous)
             service.stop()
+    log.info("perception stopped after %d captures", service.captures)
     return 0

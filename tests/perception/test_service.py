@@ -132,11 +132,13 @@ def service(calibration_file: Path):  # type: ignore[no-untyped-def]
     finally:
         bus.close()
         if proc.poll() is None:
-            proc.send_signal(signal.SIGINT)
+            proc.send_signal(signal.SIGTERM)  # what compose and `skillweave up` send
             try:
-                proc.wait(timeout=20)
+                rc = proc.wait(timeout=30)
             except subprocess.TimeoutExpired:
                 proc.kill()
+                raise AssertionError("the perception service did not stop on SIGTERM") from None
+            assert rc == 0, proc.stdout.read() if proc.stdout else rc
 
 
 def capture(bus: Bus, include_image: bool = False, timeout: float = 30.0) -> SceneReply:
