@@ -121,6 +121,8 @@ class UprightPoseEstimator:
         iterations: int = 12,
         coarse_iterations: int = 12,
         final_points: int = 5000,
+        converged_m: float = 2e-5,
+        converged_rad: float = 2e-4,
         inlier_distance: float = 0.005,
         explain_distance: float = 0.008,
         violation_margin: float = 0.012,
@@ -139,6 +141,8 @@ class UprightPoseEstimator:
         self.iterations = iterations
         self.coarse_iterations = coarse_iterations
         self.final_points = final_points
+        self.converged_m = converged_m
+        self.converged_rad = converged_rad
         self.inlier_distance = inlier_distance
         self.explain_distance = explain_distance
         self.violation_margin = violation_margin
@@ -192,7 +196,7 @@ class UprightPoseEstimator:
             cd, sd = math.cos(dth), math.sin(dth)
             x, y = cd * x - sd * y + d[0], sd * x + cd * y + d[1]
             yaw += dth
-            if abs(d[0]) + abs(d[1]) < 2e-5 and abs(dth) < 2e-4:
+            if abs(d[0]) + abs(d[1]) < self.converged_m and abs(dth) < self.converged_rad:
                 break
         return upright_transform(x, y, yaw)
 
