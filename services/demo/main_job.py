@@ -84,7 +84,7 @@ TEACH_PLAN: dict[str, dict[str, Any]] = {
 class Turn:
     prompt: str
     layout: str  # which scene the robot lays out first: box_cans | ring
-    expect: str  # motion | clarification | no_skill | combination
+    expect: str  # motion | clarification | no_skill | combination | direct (run the combined skill)
     judge: str | None = None  # grasp_and_place | grasp_and_pour | insert_ring (judged by physics)
 
 
@@ -98,8 +98,9 @@ FULL_TURNS = [
         "ring",
         "combination",
     ),
-    # the combined skill, now one of the agent's tools, executed: pick the ring, insert it
-    Turn("check the quality of the bearing ring", "ring", "motion", "insert_ring"),
+    # the combined skill executed through the services as the agent's executor would (the
+    # offline planner does not call a skill it has just combined): pick the ring, insert it
+    Turn("(run the combined skill on the ring and the unit)", "ring", "direct", "insert_ring"),
 ]
 QUICK_TURNS = [FULL_TURNS[0], FULL_TURNS[2], FULL_TURNS[3]]
 
@@ -297,6 +298,7 @@ class DemoRun:
         self._cond = threading.Condition()
         self.rows: list[TurnRecord] = []
         self.timings: dict[str, float] = {}
+        self.combined_skill: str | None = None
 
     # -- bus helpers ---------------------------------------------------------------------
     def _on_event(self, msg: Any) -> None:
@@ -440,6 +442,55 @@ class DemoRun:
         reply = self.bus.get(self.bus.keys.robot_sim_layout, req, SimSceneReply, timeout=30.0)
         return {o.name: np.asarray(o.pose, float) for o in reply.objects}
 
+    def run_combined_directly(self, rec: TurnRecord) -> Any:
+        """Execute the skill the previous turn combined, the way the agent's executor would: the
+        scene from perception, the frames as task frames, the prediction from the skills service,
+        the execution by the robot (with its safety checks)."""
+        from shared.messages import (
+            CaptureRequest,
+            ExecuteReply,
+            ExecuteRequest,
+            NamedFrame,
+            PredictReply,
+            PredictRequest,
+            SayReply,
+            SceneReply,
+        )
+
+        if not self.combined_skill:
+            return SayReply(messages=["no combined skill to run (the combination turn made none)"])
+        scene = self.bus.get(
+            self.bus.keys.perception_capture, CaptureRequest(), SceneReply, timeout=30.0
+        ).scene
+        objs = {o.object_class: o for o in (scene.objects if scene else [])}
+        wanted = ("bearing_ring", "ring_measurement_unit")
+        rec.tool_calls = [
+            f"{self.combined_skill}(object_to_grasp=bearing_ring, measurement_unit=ring_measurement_unit)"
+        ]
+        missing = [n for n in wanted if n not in objs]
+        if missing:
+            return SayReply(executed=[{"status": f"perception did not find {missing}"}])
+        frames = [NamedFrame(name=n, pose=catalogue.task_frame(n, objs[n].pose)) for n in wanted]
+        pred = self.bus.get(
+            self.bus.keys.skills_predict,
+            PredictRequest(skill=self.combined_skill, frames=frames),
+            PredictReply,
+            timeout=60.0,
+            raise_on_error=False,
+        )
+        if not pred.ok or pred.trajectory is None:
+            return SayReply(executed=[{"status": "failed", "error": pred.error}])
+        ex = self.bus.get(
+            self.bus.keys.robot_execute,
+            ExecuteRequest(trajectory=pred.trajectory, skill=self.combined_skill, commander="cli"),
+            ExecuteReply,
+            timeout=30.0,
+            raise_on_error=False,
+        )
+        if not ex.ok:
+            return SayReply(executed=[{"status": "failed", "error": ex.error}])
+        return SayReply(executed=[{"skill": self.combined_skill, "execution_id": ex.execution_id}])
+
     def turn(self, k: int, turn: Turn) -> TurnRecord:
         from shared.messages import (
             ExecutionAborted,
@@ -453,16 +504,22 @@ class DemoRun:
         t0 = time.monotonic()
         self.layout(turn.layout, k)
         time.sleep(0.3)  # the perception copy syncs from the robot's state stream
-        reply = self.bus.get(
-            self.bus.keys.agent_say,
-            SayRequest(text=turn.prompt, session=f"demo{k}"),
-            SayReply,
-            timeout=240.0,
-            raise_on_error=False,
-        )
-        rec.tool_calls = [
-            f"{c.name}({', '.join(f'{a}={v}' for a, v in c.arguments.items())})" for c in reply.tool_calls
-        ]
+        if turn.expect == "direct":
+            reply = self.run_combined_directly(rec)
+        else:
+            reply = self.bus.get(
+                self.bus.keys.agent_say,
+                SayRequest(text=turn.prompt, session=f"demo{k}"),
+                SayReply,
+                timeout=240.0,
+                raise_on_error=False,
+            )
+            rec.tool_calls = [
+                f"{c.name}({', '.join(f'{a}={v}' for a, v in c.arguments.items())})" for c in reply.tool_calls
+            ]
+            for e in reply.executed:
+                if e.get("action") == "combine" and e.get("skill"):
+                    self.combined_skill = str(e["skill"])
         ids = [e.get("execution_id") for e in reply.executed if e.get("execution_id")]
         notes = [
             str(e.get("status", e.get("action", ""))) + (f": {e['error']}" if e.get("error") else "")
