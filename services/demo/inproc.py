@@ -437,6 +437,8 @@ def run_hold_first_insert_demo(bench: SimBench, rng: np.random.Generator, hold_f
         prefix + insert, variation.speed, (1.0, 1.0, *variation.timing)
     )
     demo = robot.stop_demonstration()
+    if demo is None:
+        raise EvalError("the insert-ring demonstration recorded nothing")
     robot.run_for(0.5)
     ok, detail = task_success(world, "insert_ring", scene, watched[0])
     return DemoRun(demo, outcome, ok, detail, dict(scene), variation)
