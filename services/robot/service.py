@@ -51,6 +51,7 @@ from services.robot.teacher import TASK_OBJECTS, TASKS, random_task_scene, run_s
 from services.robot.world import World, home_pose
 from shared import objects as catalogue
 from shared.bus import Bus, BusError
+from shared.keys import timeout
 from shared.messages import (
     CaptureRequest,
     DemonstrationRecorded,
@@ -316,7 +317,8 @@ class RobotService:
         if self.use_perception:
             try:
                 reply = self.bus.get(
-                    self.bus.keys.perception_capture, CaptureRequest(), SceneReply, timeout=3.0
+                    self.bus.keys.perception_capture, CaptureRequest(), SceneReply,
+                    timeout=timeout("perception.capture"),
                 )
                 if reply.scene is not None and reply.scene.objects:
                     poses: dict[str, np.ndarray] = {
