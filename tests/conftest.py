@@ -8,6 +8,9 @@ Folder conftests may pick their own port on top of this.
 from __future__ import annotations
 
 import os
+import uuid
+
+import pytest
 
 from shared.bus import ENV_PORT, free_port
 
@@ -15,3 +18,9 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TRANSFORMERS_OFFLINE", "1")
 os.environ[ENV_PORT] = str(free_port())
+
+
+@pytest.fixture
+def robot_id() -> str:
+    """A robot id of its own per test, so key expressions never collide between tests."""
+    return "t" + uuid.uuid4().hex[:8]

@@ -1,15 +1,8 @@
-"""Fixtures for the viewer tests: a private bus port and rerun in strict mode."""
+"""Fixtures for the viewer tests: rerun in strict mode (bus isolation and robot_id: tests/conftest.py)."""
 
 from __future__ import annotations
 
-import os
-import uuid
-
 import pytest
-
-from shared.bus import ENV_PORT, free_port
-
-os.environ[ENV_PORT] = str(free_port())
 
 
 @pytest.fixture(autouse=True)
@@ -22,7 +15,3 @@ def rerun_strict() -> object:
     yield
     rr.set_strict_mode(before)
 
-
-@pytest.fixture
-def robot_id() -> str:
-    return "v" + uuid.uuid4().hex[:8]
