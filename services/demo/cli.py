@@ -52,17 +52,15 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     ev.add_argument("--json", action="store_true", help="print the report as one JSON line")
     ev.set_defaults(func=cmd_eval)
 
+    from services.skills.cli import REBUILD_DESCRIPTION, add_rebuild_arguments, cmd_rebuild
+
     rt = subparsers.add_parser(
         "retrain",
         help="rebuild the skill library from MCAP recordings alone (demonstrations, combinations, schemas)",
+        description=REBUILD_DESCRIPTION,
     )
-    rt.add_argument("--from", dest="source", required=True, help="recordings folder or .mcap files")
-    rt.add_argument(
-        "--library", default=None, help="skill library to write (default: $SKILLWEAVE_SKILLS or ./skills)"
-    )
-    rt.add_argument("--overwrite", action="store_true", help="replace skills that already exist")
-    rt.add_argument("--json", action="store_true", help="print what was rebuilt as one JSON line")
-    rt.set_defaults(func=cmd_retrain)
+    add_rebuild_arguments(rt)
+    rt.set_defaults(func=cmd_rebuild)
 
 
 def _progress(msg: str) -> None:
@@ -91,23 +89,6 @@ def cmd_eval(args: argparse.Namespace) -> int:
     print(format_report(rep))
     if args.json:
         print(report_json(rep))
-    return 0
-
-
-def cmd_retrain(args: argparse.Namespace) -> int:
-    import json
-
-    from services.demo.retrain import RetrainError, retrain
-
-    try:
-        rep = retrain(args.source, args.library, overwrite=args.overwrite, progress=_progress)
-    except RetrainError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    for line in rep.lines():
-        print(line)
-    if args.json:
-        print(json.dumps(rep.to_json()))
     return 0
 
 

@@ -147,13 +147,11 @@ def register(subparsers: Any) -> None:
     rb = sub.add_parser(
         "rebuild",
         parents=[common],
-        help="rebuild the library from the event log (MCAP)",
-        description="Replay SkillTrained / SkillCombined / SchemaGenerated / SkillDeleted events "
-        "from recordings into the library (skills of the same name are replaced).",
+        help="alias of `skillweave retrain`: rebuild the library from the event log (MCAP)",
+        description=REBUILD_DESCRIPTION,
     )
-    rb.add_argument("--from", dest="recordings", metavar="DIR_OR_FILE", nargs="+", required=True)
-    rb.add_argument("--json", action="store_true")
-    rb.set_defaults(func=_rebuild)
+    add_rebuild_arguments(rb, library=False)
+    rb.set_defaults(func=cmd_rebuild)
 
     sv = sub.add_parser("serve", parents=[common], help="run the skills service on the bus")
     sv.add_argument(
@@ -409,26 +407,54 @@ def _synth(args: argparse.Namespace) -> int:
     return 0
 
 
-def _rebuild(args: argparse.Namespace) -> int:
-    from .errors import SkillError
-    from .library import SkillLibrary
-    from .rebuild import rebuild_library
+REBUILD_DESCRIPTION = (
+    "Rebuild the skill library from MCAP recordings alone: replay SkillTrained (with its "
+    "hyper-parameters), SkillCombined (manipulation as recorded), SchemaGenerated and "
+    "SkillDeleted in log order; without any SkillTrained event, one skill per recorded task."
+)
 
-    lib = SkillLibrary(args.library)
+
+def add_rebuild_arguments(parser: argparse.ArgumentParser, library: bool = True) -> None:
+    """The options of ``skillweave retrain`` and its alias ``skillweave skills rebuild``
+    (``library=False`` where a parent parser already adds ``--library``)."""
+    parser.add_argument(
+        "--from",
+        dest="recordings",
+        metavar="DIR_OR_FILE",
+        nargs="+",
+        required=True,
+        help="recordings folder(s) or .mcap files",
+    )
+    if library:
+        parser.add_argument(
+            "--library",
+            metavar="DIR",
+            default=None,
+            help="skill library to write (default: $SKILLWEAVE_SKILLS or ./skills)",
+        )
+    parser.add_argument("--overwrite", action="store_true", help="replace skills that already exist")
+    parser.add_argument("--json", action="store_true", help="print what was rebuilt as one JSON line")
+
+
+def cmd_rebuild(args: argparse.Namespace) -> int:
+    """Exit 0 when every skill was rebuilt, 1 when some could not be, 2 when nothing could be
+    (no recordings, no demonstration in them, or a skill exists and --overwrite is off)."""
+    from .rebuild import RebuildError, rebuild_library
+
     try:
-        report = rebuild_library(args.recordings, lib)
-    except SkillError as exc:
-        return _fail(exc)
+        report = rebuild_library(
+            args.recordings,
+            args.library,
+            overwrite=args.overwrite,
+            progress=lambda m: print(m, file=sys.stderr, flush=True),
+        )
+    except RebuildError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    for line in report.lines():
+        print(line)
     if args.json:
         print(json.dumps(report.to_dict()))
-    else:
-        print(
-            f"rebuilt into {lib.path}: trained {len(report.trained)}, combined {len(report.combined)}, "
-            f"deleted {len(report.deleted)}, schemas updated {len(report.schemas_updated)}, "
-            f"failed {len(report.failed)}"
-        )
-        for name, why in report.failed:
-            print(f"  {name}: {why}")
     return 1 if report.failed else 0
 
 

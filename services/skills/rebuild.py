@@ -1,19 +1,36 @@
 """Rebuild the skill library from the event log alone (the library is a materialised view).
 
-The recorder keeps every bus event in MCAP files. Replaying, in log order,
-``SkillTrained`` (train on the ``DemonstrationRecorded`` episodes it names, with its
-hyper-parameters and schema), ``SkillCombined`` (combine the named frames, manipulated or
-not, with its schema), ``SchemaGenerated`` (a newer schema for an existing skill) and
-``SkillDeleted`` reproduces the library: training is deterministic, so a rebuilt skill
-predicts exactly what the original did. Skills trained from the command line without the
-bus leave no events and are not rebuilt (their provenance is in their skill.yaml).
+One implementation behind both ``skillweave retrain --from recordings/`` (the documented
+command) and its alias ``skillweave skills rebuild --from recordings/``.
+
+Why it is possible: the recorder keeps every bus event in MCAP files, and they hold every
+fact a skill was made of. Replaying, in log order,
+
+* ``SkillTrained`` — train on the ``DemonstrationRecorded`` episodes it names, in that order,
+  with its hyper-parameters and schema (the event's own schema, else the latest
+  ``SchemaGenerated`` of that skill);
+* ``SkillCombined`` — combine the named frames, covariance manipulation on or off as recorded,
+  with its schema;
+* ``SchemaGenerated`` — a newer schema for an existing skill;
+* ``SkillDeleted`` — remove the skill;
+
+reproduces the library: training is deterministic (seeded mixture initialisation), so a
+rebuilt skill predicts what the original predicted. When the log holds demonstrations but no
+``SkillTrained`` event (recordings made without the skills service), one skill per task is
+trained with the engine's defaults and named ``Skill`` + the task in CamelCase
+(``grasp_and_place`` → ``SkillGraspAndPlace``). Skills trained from the command line without
+the bus leave no events and are not rebuilt (their provenance is in their skill.yaml).
+
+A skill the replay would write that already exists in the target library is refused before
+anything is written unless ``overwrite``; a skill that cannot be rebuilt (its demonstrations
+are missing, its schema is invalid) is reported in ``failed`` and the replay goes on.
 """
 
 from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -29,7 +46,7 @@ from shared.messages import (
 from .errors import DemonstrationError, SkillError
 from .library import SkillLibrary, combine_skills, train_skill
 from .recordings import demo_from_event
-from .schema import SchemaError, parse_schema
+from .schema import SchemaError, SkillSchema, parse_schema
 
 log = logging.getLogger("skillweave.skills.rebuild")
 
@@ -40,6 +57,7 @@ EVENT_TYPES = (
     SkillDeleted.TYPE,
     SchemaGenerated.TYPE,
 )
+#: The :class:`TPKMP` parameters a ``SkillTrained.hyper`` may carry (anything else is ignored).
 _TRAIN_PARAMS = {
     "n_components",
     "n_points",
@@ -57,32 +75,74 @@ _TRAIN_PARAMS = {
     "seed",
 }
 
+Source = str | os.PathLike[str] | Iterable[str | os.PathLike[str]]
+
+
+class RebuildError(DemonstrationError):
+    """The recordings cannot rebuild the library at all (none found, no demonstration in them,
+    or a skill the replay would write already exists and ``overwrite`` is off)."""
+
 
 @dataclass
 class RebuildReport:
+    """What the replay did. ``trained`` / ``combined`` list skill names in replay order;
+    ``details`` holds, per name, how it was made (demonstration count and schema, or sources
+    and manipulation)."""
+
+    library: str = ""
     trained: list[str] = field(default_factory=list)
     combined: list[str] = field(default_factory=list)
     deleted: list[str] = field(default_factory=list)
     schemas_updated: list[str] = field(default_factory=list)
     failed: list[tuple[str, str]] = field(default_factory=list)  # (skill, why)
+    details: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    def lines(self) -> list[str]:
+        out = [f"rebuilt {len(self.trained) + len(self.combined)} skill(s) into {self.library}"]
+        for name in self.trained:
+            d = self.details[name]
+            out.append(
+                f"  trained  {name} from {d['n_demos']} demonstration(s)"
+                f"{' with its recorded schema' if d['schema'] else ''}"
+            )
+        for name in self.combined:
+            d = self.details[name]
+            out.append(
+                f"  combined {name} from {', '.join(':'.join(s) for s in d['sources'])}"
+                f" (manipulation {'on' if d['manipulated'] else 'off'})"
+            )
+        for name in self.schemas_updated:
+            out.append(f"  schema   {name} updated to its latest SchemaGenerated")
+        for name in self.deleted:
+            out.append(f"  deleted  {name}")
+        for name, why in self.failed:
+            out.append(f"  FAILED   {name}: {why}")
+        return out
 
     def to_dict(self) -> dict[str, Any]:
         return {
-            "trained": self.trained,
-            "combined": self.combined,
+            "library": self.library,
+            "trained": [{"name": n} | self.details[n] for n in self.trained],
+            "combined": [{"name": n} | self.details[n] for n in self.combined],
             "deleted": self.deleted,
             "schemas_updated": self.schemas_updated,
             "failed": [list(f) for f in self.failed],
         }
 
 
-def _events(paths: Iterable[str | os.PathLike[str]]) -> list[tuple[float, int, Any]]:
+def read_events(paths: Source) -> list[Any]:
+    """Every skill-relevant event of the recordings, in log-time order (duplicates dropped)."""
     from shared.eventlog import read_messages, recording_files
 
+    if isinstance(paths, (str, os.PathLike)):
+        paths = [paths]
+    paths = list(paths)
     try:
-        files = recording_files(list(paths))
+        files = recording_files(paths)
     except FileNotFoundError as exc:
-        raise DemonstrationError(str(exc)) from None
+        raise RebuildError(str(exc)) from None
+    if not files:
+        raise RebuildError(f"no .mcap recordings under {', '.join(str(p) for p in paths)}")
     out: list[tuple[float, int, Any]] = []
     seen: set[str] = set()
     for path in files:
@@ -93,23 +153,73 @@ def _events(paths: Iterable[str | os.PathLike[str]]) -> list[tuple[float, int, A
             seen.add(ident)
             out.append((logged.log_time, len(out), logged.message))
     out.sort(key=lambda x: (x[0], x[1]))
-    return out
+    return [ev for _, _, ev in out]
+
+
+def default_skill_name(task: str) -> str:
+    """``grasp_and_place`` → ``SkillGraspAndPlace`` (the demo's names for its tasks)."""
+    return "Skill" + "".join(part.capitalize() for part in task.split("_") if part)
+
+
+def _replay_plan(events: list[Any], demos: dict[str, DemonstrationRecorded]) -> list[Any]:
+    """The events to replay; without any ``SkillTrained``, one training per recorded task."""
+    if any(isinstance(ev, SkillTrained) for ev in events):
+        return [ev for ev in events if not isinstance(ev, DemonstrationRecorded)]
+    by_task: dict[str, list[str]] = {}
+    for episode, demo in demos.items():
+        by_task.setdefault(demo.task, []).append(episode)
+    fallback: list[Any] = [
+        SkillTrained(name=default_skill_name(task), n_demos=len(eps), episodes=eps, hyper={})
+        for task, eps in by_task.items()
+    ]
+    return fallback + [ev for ev in events if not isinstance(ev, DemonstrationRecorded)]
 
 
 def rebuild_library(
-    recordings: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
-    library: SkillLibrary | str | Path | None,
+    recordings: Source,
+    library: SkillLibrary | str | os.PathLike[str] | None,
+    overwrite: bool = False,
+    progress: Callable[[str], None] | None = None,
 ) -> RebuildReport:
-    """Replay the skill events of the recordings into ``library`` (existing skills of the same
-    name are replaced). A skill that cannot be rebuilt (e.g. its demonstrations are missing) is
-    reported in ``failed`` and the replay goes on."""
-    lib = library if isinstance(library, SkillLibrary) else SkillLibrary(library)
-    if isinstance(recordings, (str, os.PathLike)):
-        recordings = [recordings]
-    events = _events(recordings)
-    demos = {e.episode_id: e for _, _, e in events if isinstance(e, DemonstrationRecorded)}
-    report = RebuildReport()
-    for _, _, ev in events:
+    """Replay the skill events of ``recordings`` (folders or .mcap files) into ``library``.
+
+    Raises :class:`RebuildError` when nothing can be rebuilt (no recordings, no demonstration)
+    or, unless ``overwrite``, when a skill the replay writes already exists in ``library``.
+    A single skill that cannot be rebuilt is reported in ``failed`` and the replay goes on.
+    """
+    say = progress or (lambda _m: None)
+    lib = (
+        library
+        if isinstance(library, SkillLibrary)
+        else SkillLibrary(Path(library) if library is not None else None)
+    )
+    sources = [recordings] if isinstance(recordings, (str, os.PathLike)) else list(recordings)
+    sources_label = [str(s) for s in sources]
+    events = read_events(sources)
+    demos = {e.episode_id: e for e in events if isinstance(e, DemonstrationRecorded)}
+    if not demos:
+        raise RebuildError(
+            f"the recordings in {', '.join(sources_label)} hold no DemonstrationRecorded event"
+        )
+    plan = _replay_plan(events, demos)
+    if not overwrite:
+        written = sorted({ev.name for ev in plan if isinstance(ev, (SkillTrained, SkillCombined))})
+        clash = [n for n in written if lib.exists(n)]
+        if clash:
+            raise RebuildError(
+                f"skill(s) {', '.join(clash)} already exists in {lib.path}; pass --overwrite to replace"
+            )
+    latest_schema: dict[str, str] = {}
+    for ev in events:
+        if isinstance(ev, SchemaGenerated):
+            latest_schema[ev.skill] = ev.schema_yaml
+
+    def schema_for(name: str, recorded: str | None) -> SkillSchema | None:
+        text = recorded or latest_schema.get(name)
+        return parse_schema(text) if text else None
+
+    report = RebuildReport(library=str(lib.path))
+    for ev in plan:
         try:
             if isinstance(ev, SkillTrained):
                 missing = [eid for eid in ev.episodes if eid not in demos]
@@ -119,28 +229,34 @@ def rebuild_library(
                         "are not in the recordings"
                     )
                 params = {k: v for k, v in ev.hyper.items() if k in _TRAIN_PARAMS}
-                schema = parse_schema(ev.schema_yaml) if ev.schema_yaml else None
+                schema = schema_for(ev.name, ev.schema_yaml)
+                data = [demo_from_event(demos[eid], f"episode {eid}") for eid in ev.episodes]
                 train_skill(
                     lib,
                     ev.name,
-                    [demo_from_event(demos[eid], f"episode {eid}") for eid in ev.episodes],
+                    data,
                     schema=schema,
-                    overwrite=True,
-                    provenance={"source": {"rebuilt_from_events": True}},
+                    overwrite=True,  # clashes with the library were refused above
+                    provenance={"source": {"rebuilt_from": sources_label, "episodes": list(ev.episodes)}},
                     **params,
                 )
-                report.trained.append(ev.name)
+                _record(report.trained, ev.name)
+                report.details[ev.name] = {"n_demos": len(data), "schema": schema is not None}
+                say(f"retrained {ev.name} from {len(data)} demonstration(s)")
             elif isinstance(ev, SkillCombined):
-                schema = parse_schema(ev.schema_yaml) if ev.schema_yaml else None
+                schema = schema_for(ev.name, ev.schema_yaml)
+                frames = [(str(s), str(f)) for s, f in ev.sources]
                 combine_skills(
                     lib,
-                    [(s, f) for s, f in ev.sources],
+                    frames,
                     name=ev.name,
                     manipulate="on" if ev.manipulated else "off",
                     schema=schema,
                     overwrite=True,
                 )
-                report.combined.append(ev.name)
+                _record(report.combined, ev.name)
+                report.details[ev.name] = {"sources": frames, "manipulated": ev.manipulated}
+                say(f"rebuilt {ev.name} from {len(frames)} frame(s)")
             elif isinstance(ev, SchemaGenerated):
                 if lib.exists(ev.skill):
                     skill = lib.load(ev.skill)
@@ -152,13 +268,21 @@ def rebuild_library(
                     ):
                         skill.schema = new
                         lib.save(skill, overwrite=True)
-                        report.schemas_updated.append(ev.skill)
+                        _record(report.schemas_updated, ev.skill)
             elif isinstance(ev, SkillDeleted):
                 if lib.exists(ev.name):
                     lib.delete(ev.name)
                 report.deleted.append(ev.name)
+                say(f"deleted {ev.name}")
         except (SkillError, SchemaError) as exc:
             name = getattr(ev, "name", getattr(ev, "skill", "?"))
             log.warning("could not rebuild %s: %s", name, exc)
             report.failed.append((str(name), str(exc)))
     return report
+
+
+def _record(names: list[str], name: str) -> None:
+    """Keep a name once, at its latest position (a skill trained twice is listed once)."""
+    if name in names:
+        names.remove(name)
+    names.append(name)

@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from services.demo.retrain import RetrainError, retrain
 from services.skills.library import SkillLibrary
+from services.skills.rebuild import RebuildError, rebuild_library
 from shared import objects as catalogue
 
 pytestmark = pytest.mark.slow
@@ -29,9 +29,9 @@ def _random_frames(rng: np.random.Generator) -> list[np.ndarray]:
 
 
 def test_rebuilt_skill_predicts_the_same_trajectories(quick_demo, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]
-    rep = retrain(quick_demo.workdir / "recordings", tmp_path / "skills")
-    assert [t["name"] for t in rep.trained] == ["SkillGraspAndPlace"]
-    assert rep.trained[0]["schema"] is True and rep.trained[0]["n_demos"] == 4
+    rep = rebuild_library(quick_demo.workdir / "recordings", tmp_path / "skills")
+    assert rep.trained == ["SkillGraspAndPlace"] and not rep.failed
+    assert rep.details["SkillGraspAndPlace"] == {"schema": True, "n_demos": 4}
     original = SkillLibrary(quick_demo.workdir / "skills").load("SkillGraspAndPlace")
     rebuilt = SkillLibrary(tmp_path / "skills").load("SkillGraspAndPlace")
     assert rebuilt.schema.to_dict() == original.schema.to_dict()
@@ -89,12 +89,12 @@ def test_retrain_command_line(quick_demo, tmp_path: Path) -> None:  # type: igno
 
 
 def test_retrain_errors_are_clear(tmp_path: Path) -> None:
-    with pytest.raises(RetrainError, match="no such recording"):
-        retrain(tmp_path / "missing", tmp_path / "skills")
+    with pytest.raises(RebuildError, match="no such recording"):
+        rebuild_library(tmp_path / "missing", tmp_path / "skills")
     (tmp_path / "empty").mkdir()
-    with pytest.raises(RetrainError, match="no .mcap"):
-        retrain(tmp_path / "empty", tmp_path / "skills")
+    with pytest.raises(RebuildError, match="no .mcap"):
+        rebuild_library(tmp_path / "empty", tmp_path / "skills")
     (tmp_path / "bad").mkdir()
     (tmp_path / "bad" / "x.mcap").write_bytes(b"not an mcap file at all")
-    with pytest.raises(RetrainError, match="no DemonstrationRecorded"):
-        retrain(tmp_path / "bad", tmp_path / "skills")
+    with pytest.raises(RebuildError, match="no DemonstrationRecorded"):
+        rebuild_library(tmp_path / "bad", tmp_path / "skills")

@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from services.skills.library import SkillLibrary, combine_skills, predict_skill, train_skill
-from services.skills.rebuild import rebuild_library
+from services.skills.rebuild import RebuildError, rebuild_library
 from services.skills.schema import validate_schema
 from services.skills.synthetic import make_skill_demos, random_object_pose
 from shared.eventlog import EpisodeWriter
@@ -117,6 +118,8 @@ def test_rebuild_from_events_reproduces_the_library(tmp_path):
     rebuilt = SkillLibrary(tmp_path / "rebuilt")
     report = rebuild_library(rec, rebuilt)
     assert report.trained == ["SkillGraspAndPlace", "SkillInsertRing", "SkillTemp"]
+    assert report.details["SkillGraspAndPlace"] == {"n_demos": 4, "schema": True}
+    assert report.details["SkillGraspAndCheck"]["manipulated"] is True
     assert report.combined == ["SkillGraspAndCheck"] and report.deleted == ["SkillTemp"]
     assert report.schemas_updated == ["SkillGraspAndPlace"]
     assert [f[0] for f in report.failed] == ["SkillLost"] and "never-recorded" in report.failed[0][1]
@@ -135,3 +138,40 @@ def test_rebuild_from_events_reproduces_the_library(tmp_path):
         predict_skill(original, "SkillInsertRing", frames[1:]).mean,
         predict_skill(rebuilt, "SkillInsertRing", frames[1:]).mean,
     )
+
+
+def test_rebuild_without_training_events_trains_one_skill_per_task_and_refuses_to_overwrite(tmp_path):
+    """Recordings made without the skills service hold only demonstrations: one skill per task
+    (engine defaults, the demo's names); a second run into the same library is refused."""
+    keys = Keys("arm0")
+    rec = tmp_path / "recordings"
+    demos, _ = make_skill_demos("grasp_and_place", 3, seed=2)
+    t = 1000.0
+    for i, d in enumerate(demos):
+        ev = DemonstrationRecorded(
+            episode_id=f"gp-{i}",
+            task="grasp_and_place",
+            t=d.t,
+            pose=d.pose,
+            gripper=d.gripper,
+            frames=[NamedFrame(name=n, pose=p) for n, p in zip(("box", "can"), d.frames, strict=True)],
+        )
+        with EpisodeWriter(rec / f"gp-{i}.mcap", episode={"episode_id": f"gp-{i}"}) as w:
+            t += 1.0
+            w.write_message(keys.event(ev.TYPE), ev, log_time=t)
+    lib = SkillLibrary(tmp_path / "lib")
+    report = rebuild_library(rec, lib)
+    assert report.trained == ["SkillGraspAndPlace"] and not report.failed
+    assert report.details["SkillGraspAndPlace"] == {"n_demos": 3, "schema": False}
+    train_skill(tmp_path / "direct", "SkillGraspAndPlace", demos)
+    rng = np.random.default_rng(5)
+    frames = np.stack(
+        [matrix_to_pose(random_object_pose(rng, c)) for c in ((0.55, 0.2, 0.05), (0.6, -0.1, 0.05))]
+    )
+    assert np.array_equal(
+        predict_skill(lib, "SkillGraspAndPlace", frames).mean,
+        predict_skill(tmp_path / "direct", "SkillGraspAndPlace", frames).mean,
+    )
+    with pytest.raises(RebuildError, match="SkillGraspAndPlace already exists"):
+        rebuild_library(rec, lib)
+    assert rebuild_library(rec, lib, overwrite=True).trained == ["SkillGraspAndPlace"]
