@@ -13,7 +13,9 @@ import argparse
 import importlib
 import logging
 import os
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 
 # Modules whose ``register`` adds commands, in the order they appear in ``--help``.
@@ -27,6 +29,22 @@ COMMAND_MODULES: tuple[str, ...] = (
     "services.recorder.cli",  # recorder, recordings, replay
     "services.viewer.cli",  # view
 )
+
+
+def wait_until_stopped(stop: threading.Event | None = None, poll: float = 0.5) -> None:
+    """Block a long-running command until SIGTERM or Ctrl-C; its ``finally`` then cleans up.
+
+    Pass ``stop`` when the SIGTERM handler must be in place before start-up (so a SIGTERM that
+    arrives while the service is still opening its bus is not lost); otherwise one is installed.
+    """
+    if stop is None:
+        stop = threading.Event()
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    try:
+        while not stop.wait(poll):
+            pass
+    except KeyboardInterrupt:
+        pass
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -19,6 +19,7 @@ from collections.abc import Iterator
 from typing import Any
 
 from services.skills.schema import SchemaError, validate_schema
+from shared.cli import wait_until_stopped
 from shared.messages import (
     AgentMessage,
     CaptureRequest,
@@ -312,9 +313,5 @@ def run_service(args: argparse.Namespace) -> int:
         bus.queryable(bus.keys.agent_say, SayRequest, say)
         log.info("agent ready on %s (backend %s)", bus.keys.agent_say, args.backend)
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
-        try:
-            while not stop.wait(0.5):
-                pass
-        except KeyboardInterrupt:
-            pass
+        wait_until_stopped(stop)
     return 0

@@ -7,6 +7,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from shared.cli import wait_until_stopped
+
 DEFAULT_DIR = "recordings"
 
 
@@ -63,10 +65,7 @@ def run_recorder(args: argparse.Namespace) -> int:
         logging.getLogger("skillweave.recorder").info("recording %s into %s/", bus.keys.all, args.dir)
         print(f"recorder: recording {bus.keys.all} into {args.dir}/ (Ctrl-C stops)", flush=True)
         try:
-            while not stop.wait(0.5):
-                pass
-        except KeyboardInterrupt:
-            pass
+            wait_until_stopped(stop)
         finally:
             service.close()
     return 0

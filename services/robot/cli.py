@@ -11,6 +11,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from shared.cli import wait_until_stopped
+
 TASK_NAMES = ("grasp_and_place", "grasp_and_pour", "insert_ring")
 
 
@@ -110,10 +112,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
             flush=True,
         )
         try:
-            while not stop.wait(0.5):
-                pass
-        except KeyboardInterrupt:
-            pass
+            wait_until_stopped(stop)
         finally:
             service.close()
     return 0

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from shared.bus import Bus
+from shared.cli import wait_until_stopped
 from shared.messages import (
     CombineRequest,
     CompatRequest,
@@ -248,9 +249,5 @@ def main(args: argparse.Namespace) -> int:
             "(Ctrl-C stops)",
             flush=True,
         )
-        try:
-            while not stop.wait(0.5):
-                pass
-        except KeyboardInterrupt:
-            pass
+        wait_until_stopped(stop)
     return 0

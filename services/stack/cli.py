@@ -9,6 +9,8 @@ from __future__ import annotations
 import argparse
 from typing import Any
 
+from shared.cli import wait_until_stopped
+
 
 def register(sub: Any) -> None:
     p = sub.add_parser("router", help="run a Zenoh router in this Python process (stands in for zenohd)")
@@ -66,10 +68,7 @@ def cmd_router(args: argparse.Namespace) -> int:
         f"router {session.zid()} listening on {conf.get_json('listen/endpoints')} (Ctrl-C stops)", flush=True
     )
     try:
-        while not stop.wait(0.5):
-            pass
-    except KeyboardInterrupt:
-        pass
+        wait_until_stopped(stop)
     finally:
         session.close()
     return 0
