@@ -28,7 +28,20 @@ MAX_MESSAGE_BYTES = 64 * 1024 * 1024
 
 _EXT_NDARRAY = 1
 _ALLOWED_DTYPES = frozenset(
-    ["bool", "uint8", "int8", "uint16", "int16", "uint32", "int32", "uint64", "int64", "float16", "float32", "float64"]
+    [
+        "bool",
+        "uint8",
+        "int8",
+        "uint16",
+        "int16",
+        "uint32",
+        "int32",
+        "uint64",
+        "int64",
+        "float16",
+        "float32",
+        "float64",
+    ]
 )
 
 M = TypeVar("M", bound=Message)
@@ -71,12 +84,16 @@ def _ext_hook(code: int, data: bytes) -> Any:
         raise DecodeError(f"malformed array shape {shape!r}")
     count = int(np.prod(shape)) if shape else 1
     if count > MAX_ARRAY_ELEMENTS:
-        raise DecodeError(f"array of {count} elements exceeds the limit {MAX_ARRAY_ELEMENTS}", kind="oversized")
+        raise DecodeError(
+            f"array of {count} elements exceeds the limit {MAX_ARRAY_ELEMENTS}", kind="oversized"
+        )
     offset = unpacker.tell()
     body = data[offset:]
     dtype = np.dtype(dtype_name)
     if len(body) != count * dtype.itemsize:
-        raise DecodeError(f"array body is {len(body)} bytes, shape {shape} of {dtype_name} needs {count * dtype.itemsize}")
+        raise DecodeError(
+            f"array body is {len(body)} bytes, shape {shape} of {dtype_name} needs {count * dtype.itemsize}"
+        )
     return np.frombuffer(body, dtype=dtype).reshape(shape).copy()
 
 
@@ -99,9 +116,13 @@ def decode_envelope(data: bytes | bytearray | memoryview) -> Envelope:
     """Decode the envelope only; the payload stays a dict (arrays already numpy)."""
     raw = bytes(data)
     if len(raw) > MAX_MESSAGE_BYTES:
-        raise DecodeError(f"message of {len(raw)} bytes exceeds the limit {MAX_MESSAGE_BYTES}", kind="oversized")
+        raise DecodeError(
+            f"message of {len(raw)} bytes exceeds the limit {MAX_MESSAGE_BYTES}", kind="oversized"
+        )
     try:
-        obj = msgpack.unpackb(raw, raw=False, ext_hook=_ext_hook, strict_map_key=True, max_bin_len=MAX_MESSAGE_BYTES)
+        obj = msgpack.unpackb(
+            raw, raw=False, ext_hook=_ext_hook, strict_map_key=True, max_bin_len=MAX_MESSAGE_BYTES
+        )
     except DecodeError:
         raise
     except Exception as exc:  # noqa: BLE001 - msgpack raises many types for garbage

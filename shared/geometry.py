@@ -27,13 +27,13 @@ _EPS = 1e-12
 
 def normalize_quat(q: ArrayLike) -> FloatArray:
     """Unit quaternion(s) with ``qw >= 0`` (canonical sign, so equal rotations compare equal)."""
-    q = np.asarray(q, dtype=np.float64)
-    n = np.linalg.norm(q, axis=-1, keepdims=True)
+    qa = np.asarray(q, dtype=np.float64)
+    n = np.linalg.norm(qa, axis=-1, keepdims=True)
     if np.any(n < _EPS):
         raise ValueError("quaternion of zero length")
-    q = q / n
-    sign = np.where(q[..., 3:4] < 0.0, -1.0, 1.0)
-    return q * sign
+    unit = qa / n
+    sign = np.where(unit[..., 3:4] < 0.0, -1.0, 1.0)
+    return np.asarray(unit * sign, dtype=np.float64)
 
 
 def quat_to_matrix(q: ArrayLike) -> FloatArray:
@@ -225,7 +225,9 @@ class Pose:
         if not np.all(np.isfinite(a)):
             raise ValueError("pose contains non-finite numbers")
         q = normalize_quat(a[3:7])
-        return cls((float(a[0]), float(a[1]), float(a[2])), (float(q[0]), float(q[1]), float(q[2]), float(q[3])))
+        return cls(
+            (float(a[0]), float(a[1]), float(a[2])), (float(q[0]), float(q[1]), float(q[2]), float(q[3]))
+        )
 
     @classmethod
     def from_matrix(cls, T: ArrayLike) -> Pose:

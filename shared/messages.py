@@ -19,10 +19,12 @@ from __future__ import annotations
 import time
 import uuid
 from collections.abc import Callable
-from typing import Annotated, Any, ClassVar, Literal
+from typing import Annotated, Any, ClassVar, Literal, TypeAlias
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, PlainValidator, WithJsonSchema
+from pydantic import BaseModel, ConfigDict, Field, GetCoreSchemaHandler, GetJsonSchemaHandler
+from pydantic.json_schema import JsonSchemaValue
+from pydantic_core import CoreSchema, core_schema
 
 # ---------------------------------------------------------------------------------------
 # numpy arrays as pydantic fields
@@ -32,7 +34,10 @@ from pydantic import BaseModel, ConfigDict, Field, PlainSerializer, PlainValidat
 MAX_ARRAY_ELEMENTS = 8_000_000
 
 
-def _array_validator(dtype: str, shape: tuple[int | None, ...] | None, finite: bool) -> Callable[[Any], Any]:
+Shape = tuple[int | None, ...]
+
+
+def _array_validator(dtype: str, shape: Shape | None, finite: bool) -> Callable[[Any], np.ndarray]:
     np_dtype = np.dtype(dtype)
 
     def validate(value: Any) -> np.ndarray:
@@ -52,7 +57,10 @@ def _array_validator(dtype: str, shape: tuple[int | None, ...] | None, finite: b
         if arr.size > MAX_ARRAY_ELEMENTS:
             raise ValueError(f"array of {arr.size} elements exceeds the limit {MAX_ARRAY_ELEMENTS}")
         if shape is not None:
-            if arr.ndim != len(shape) or any(s is not None and s != a for s, a in zip(shape, arr.shape, strict=False)):
+            wrong = arr.ndim != len(shape) or any(
+                s is not None and s != a for s, a in zip(shape, arr.shape, strict=False)
+            )
+            if wrong:
                 want = "(" + ", ".join("N" if s is None else str(s) for s in shape) + ")"
                 raise ValueError(f"array of shape {arr.shape} where {want} is expected")
         if finite and np_dtype.kind == "f" and not np.all(np.isfinite(arr)):
@@ -62,21 +70,38 @@ def _array_validator(dtype: str, shape: tuple[int | None, ...] | None, finite: b
     return validate
 
 
-def Array(dtype: str = "float64", shape: tuple[int | None, ...] | None = None, finite: bool = True) -> Any:
-    """A numpy-array field type: ``q: Array("float64", (7,))``.
+class ArraySpec:
+    """pydantic metadata for a numpy-array field: ``q: Annotated[np.ndarray, ArraySpec("float64", (7,))]``.
 
     Lists are accepted and converted; JSON serialisation gives nested lists; msgpack keeps
-    the raw bytes (the codec handles ``np.ndarray``).
+    the raw bytes (the codec handles ``np.ndarray``). ``None`` in ``shape`` is a wildcard.
     """
-    return Annotated[
-        np.ndarray,
-        PlainValidator(_array_validator(dtype, shape, finite)),
-        PlainSerializer(lambda a: a.tolist(), when_used="json"),
-        WithJsonSchema({"type": "array", "description": f"ndarray dtype={dtype} shape={shape}"}),
-    ]
+
+    def __init__(self, dtype: str = "float64", shape: tuple[int | None, ...] | None = None,
+                 finite: bool = True) -> None:
+        self.dtype, self.shape, self.finite = dtype, shape, finite
+        self._validate = _array_validator(dtype, shape, finite)
+
+    def __get_pydantic_core_schema__(self, source: Any, handler: GetCoreSchemaHandler) -> CoreSchema:
+        return core_schema.no_info_plain_validator_function(
+            self._validate,
+            serialization=core_schema.plain_serializer_function_ser_schema(
+                lambda a: a.tolist(), when_used="json"
+            ),
+        )
+
+    def __get_pydantic_json_schema__(
+        self, schema: CoreSchema, handler: GetJsonSchemaHandler
+    ) -> JsonSchemaValue:
+        return {"type": "array", "description": f"ndarray dtype={self.dtype} shape={self.shape}"}
 
 
-PoseArray = Array("float64", (7,))  # [x, y, z, qx, qy, qz, qw]
+def Array(dtype: str = "float64", shape: tuple[int | None, ...] | None = None, finite: bool = True) -> Any:
+    """The same field type built at run time (for code that makes models dynamically)."""
+    return Annotated[np.ndarray, ArraySpec(dtype, shape, finite)]
+
+
+PoseArray: TypeAlias = Annotated[np.ndarray, ArraySpec("float64", (7,))]  # [x, y, z, qx, qy, qz, qw]
 
 # ---------------------------------------------------------------------------------------
 # Base classes and the registry
@@ -154,7 +179,7 @@ class SceneObject(BaseModel):
     name: str  # unique in the scene, e.g. "cracker_box" or "master_chef_can_2"
     object_class: str  # catalogue name (shared/objects.py) or "unknown"
     pose: PoseArray
-    size: Array("float64", (3,))  # bounding box extents (m) in the object frame
+    size: Annotated[np.ndarray, ArraySpec("float64", (3,))]  # bounding box extents (m) in the object frame
     confidence: float = Field(ge=0.0, le=1.0)
     symmetry: str = "none"  # "none" | "cylindrical" | ...
     source: Literal["detected", "declared", "ground_truth"] = "detected"
@@ -177,9 +202,9 @@ RobotMode = Literal["idle", "hold", "zero_gravity", "teach", "execute", "estop"]
 class RobotState(Message):
     TYPE: ClassVar[str] = "RobotState"
     t_sim: float  # simulated (or hardware) time, s
-    q: Array("float64", (7,))
-    dq: Array("float64", (7,))
-    tau: Array("float64", (7,))
+    q: Annotated[np.ndarray, ArraySpec("float64", (7,))]
+    dq: Annotated[np.ndarray, ArraySpec("float64", (7,))]
+    tau: Annotated[np.ndarray, ArraySpec("float64", (7,))]
     ee_pose: PoseArray
     gripper: float = Field(ge=0.0, le=1.0)  # opening: 0 closed, 1 open
     mode: RobotMode
@@ -191,10 +216,10 @@ class Trajectory(BaseModel):
     """Time-stamped end-effector targets in the base frame."""
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, arbitrary_types_allowed=True)
-    t: Array("float64", (None,))  # seconds from start, increasing
-    pose: Array("float64", (None, 7))
-    gripper: Array("float64", (None,))  # 0 closed .. 1 open
-    position_cov: Array("float64", (None, 3, 3)) | None = None
+    t: Annotated[np.ndarray, ArraySpec("float64", (None,))]  # seconds from start, increasing
+    pose: Annotated[np.ndarray, ArraySpec("float64", (None, 7))]
+    gripper: Annotated[np.ndarray, ArraySpec("float64", (None,))]  # 0 closed .. 1 open
+    position_cov: Annotated[np.ndarray, ArraySpec("float64", (None, 3, 3))] | None = None
 
 
 class ExecuteRequest(Message):
@@ -291,9 +316,10 @@ class CameraImage(Message):
     TYPE: ClassVar[str] = "CameraImage"
     image_id: str = Field(default_factory=lambda: uuid.uuid4().hex)
     stamp: float
-    rgb: Array("uint8", (None, None, 3))
-    depth: Array("float32", (None, None), finite=False) | None = None  # metres; 0 or NaN = no return
-    intrinsics: Array("float64", (3, 3))
+    rgb: Annotated[np.ndarray, ArraySpec("uint8", (None, None, 3))]
+    # metres; 0 or NaN = no return
+    depth: Annotated[np.ndarray, ArraySpec("float32", (None, None), finite=False)] | None = None
+    intrinsics: Annotated[np.ndarray, ArraySpec("float64", (3, 3))]
     camera_pose: PoseArray  # camera (OpenCV convention) in the base frame
 
 
@@ -346,15 +372,15 @@ class PredictRequest(Message):
 class PredictReply(Reply):
     TYPE: ClassVar[str] = "PredictReply"
     trajectory: Trajectory | None = None
-    mean: Array("float64", (None, None)) | None = None
-    cov: Array("float64", (None, None, None)) | None = None
+    mean: Annotated[np.ndarray, ArraySpec("float64", (None, None))] | None = None
+    cov: Annotated[np.ndarray, ArraySpec("float64", (None, None, None))] | None = None
 
 
 class DemonstrationData(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, arbitrary_types_allowed=True)
-    t: Array("float64", (None,))
-    pose: Array("float64", (None, 7))
-    gripper: Array("float64", (None,)) | None = None
+    t: Annotated[np.ndarray, ArraySpec("float64", (None,))]
+    pose: Annotated[np.ndarray, ArraySpec("float64", (None, 7))]
+    gripper: Annotated[np.ndarray, ArraySpec("float64", (None,))] | None = None
     frames: list[NamedFrame]
     episode_id: str | None = None
 
@@ -484,10 +510,10 @@ class DemonstrationRecorded(Event):
     TYPE: ClassVar[str] = "DemonstrationRecorded"
     episode_id: str
     task: str
-    t: Array("float64", (None,))
-    pose: Array("float64", (None, 7))
-    gripper: Array("float64", (None,))
-    q: Array("float64", (None, 7)) | None = None
+    t: Annotated[np.ndarray, ArraySpec("float64", (None,))]
+    pose: Annotated[np.ndarray, ArraySpec("float64", (None, 7))]
+    gripper: Annotated[np.ndarray, ArraySpec("float64", (None,))]
+    q: Annotated[np.ndarray, ArraySpec("float64", (None, 7))] | None = None
     frames: list[NamedFrame]  # in object order for the task
     scene: Scene | None = None
     scene_source: Literal["perception", "ground_truth"] = "ground_truth"

@@ -73,7 +73,9 @@ class SkillSchema:
         for f in self.fields:
             if f.name == bare:
                 return f
-        raise SchemaError(f"skill {self.action_name} has no field {name!r} (fields: {', '.join(self.field_names)})")
+        raise SchemaError(
+            f"skill {self.action_name} has no field {name!r} (fields: {', '.join(self.field_names)})"
+        )
 
     def frame_index(self, name: str) -> int:
         return self.field_names.index(self.field(name).name)
@@ -103,14 +105,19 @@ def validate_schema(data: Any) -> SkillSchema:
         raise SchemaError(f"a schema must be a mapping, got {type(data).__name__}")
     unknown = [k for k in data if k not in REQUIRED_KEYS + OPTIONAL_KEYS]
     if unknown:
-        raise SchemaError(f"unknown key(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(REQUIRED_KEYS + OPTIONAL_KEYS)}")
+        raise SchemaError(
+            f"unknown key(s) {', '.join(map(repr, unknown))}; "
+            f"allowed: {', '.join(REQUIRED_KEYS + OPTIONAL_KEYS)}"
+        )
     for key in REQUIRED_KEYS:
         if key not in data:
             raise SchemaError(f"missing mandatory field: {key}")
 
     name = data["action_name"]
     if not isinstance(name, str) or not _SKILL_NAME.fullmatch(name):
-        raise SchemaError(f"action_name {name!r} must be CamelCase and start with 'Skill' (e.g. SkillGraspAndPlace)")
+        raise SchemaError(
+            f"action_name {name!r} must be CamelCase and start with 'Skill' (e.g. SkillGraspAndPlace)"
+        )
     if len(name) > MAX_NAME_LENGTH:
         raise SchemaError(f"action_name is {len(name)} characters; at most {MAX_NAME_LENGTH}")
 
@@ -133,7 +140,10 @@ def validate_schema(data: Any) -> SkillSchema:
             raise SchemaError(f"possible_fields[{key!r}] must be a mapping with 'type' and 'description'")
         bad = [k for k in val if k not in FIELD_KEYS]
         if bad:
-            raise SchemaError(f"possible_fields[{key!r}] has unknown key(s) {', '.join(map(repr, bad))}; allowed: type, description")
+            raise SchemaError(
+                f"possible_fields[{key!r}] has unknown key(s) {', '.join(map(repr, bad))}; "
+                "allowed: type, description"
+            )
         if val.get("type") != "str":
             raise SchemaError(f"possible_fields[{key!r}]['type'] must be 'str'")
         desc = val.get("description")
@@ -164,8 +174,12 @@ def validate_schema(data: Any) -> SkillSchema:
     if not isinstance(synonyms, list) or not all(isinstance(s, str) and s.strip() for s in synonyms):
         raise SchemaError("field 'synonyms' must be a list of non-empty strings")
 
-    return SkillSchema(action_name=name, explanation=" ".join(explanation.split()), fields=tuple(ordered),
-                       synonyms=tuple(s.strip() for s in synonyms))
+    return SkillSchema(
+        action_name=name,
+        explanation=" ".join(explanation.split()),
+        fields=tuple(ordered),
+        synonyms=tuple(s.strip() for s in synonyms),
+    )
 
 
 def parse_schema(text: str) -> SkillSchema:

@@ -13,7 +13,6 @@ import httpx
 import msgpack
 import numpy as np
 import pytest
-from tests.viewer.viewer_messages import make_demo, make_image, make_plan, make_scene, make_states
 
 from services.viewer.rrd import summarize_rrd
 from shared import codec
@@ -22,6 +21,7 @@ from shared.cli import main
 from shared.eventlog import EpisodeWriter
 from shared.keys import Keys
 from shared.messages import ExecutionFinished, PlanComputed, Trajectory
+from tests.viewer.viewer_messages import make_demo, make_image, make_plan, make_scene, make_states
 
 REPO = Path(__file__).resolve().parents[2]
 

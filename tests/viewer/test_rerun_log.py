@@ -7,7 +7,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 from rerun.chunk import RrdReader
-from tests.viewer.viewer_messages import make_demo, make_image, make_plan, make_scene, make_states, rotated_covariances
 
 from services.viewer.rerun_log import (
     RerunLogger,
@@ -19,6 +18,14 @@ from services.viewer.rerun_log import (
 from services.viewer.rrd import blueprint_views, summarize_rrd
 from shared.geometry import quat_to_matrix
 from shared.messages import ExecutionFinished, ExecutionProgress, ServiceStatus
+from tests.viewer.viewer_messages import (
+    make_demo,
+    make_image,
+    make_plan,
+    make_scene,
+    make_states,
+    rotated_covariances,
+)
 
 
 def save_and_log(path: Path, messages: list, **logger_kwargs: object) -> RerunLogger:
