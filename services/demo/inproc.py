@@ -146,7 +146,8 @@ class SimBench:
             rng = np.random.default_rng([seed, k])
             k += 1
             attempts += 1
-            random_task_scene(self.world, task, rng)
+            # the how-manieth accepted demonstration: a pour is shown on both sides in turn
+            random_task_scene(self.world, task, rng, demo_index=len(runs))
             self.robot.set_mode("hold")
             perceived = self.perceive()
             missing = [o for o in TASK_FRAMES[task] if o not in perceived]
@@ -244,11 +245,12 @@ def execute_prediction(
 
 def random_eval_scene(bench: SimBench, task: str, rng: np.random.Generator) -> dict[str, FloatArray]:
     """A novel scene: wider placements and yaws than the demonstrations, inside the workspace."""
-    from services.demo.scenes import lay_out
+    from services.demo.scenes import lay_out, pour_scene
 
-    layout = {"insert_ring": "ring_in_gripper", "grasp_and_place": "box_cans", "grasp_and_pour": "box_cans"}[
-        task
-    ]
+    if task == "grasp_and_pour":
+        bench.world.reset_arm()
+        return pour_scene(bench.world, rng)
+    layout = {"insert_ring": "ring_in_gripper", "grasp_and_place": "box_cans"}[task]
     return lay_out(bench.world, bench.robot if task == "insert_ring" else None, layout, rng)
 
 
@@ -299,7 +301,8 @@ def run_episode(bench: SimBench, task: str, skill: Any, index: int, seed: int) -
         watched,
         pour_over="master_chef_can" if task == "grasp_and_pour" else None,
     )
-    ok, detail = task_success(bench.world, task, truth, max_z)
+    # for the pour: the largest tilt counted while the box was over the can (tracked above)
+    ok, detail = task_success(bench.world, task, truth, max_z, bench.pour_tilt)
     if task == "grasp_and_pour":
         ok, detail = pour_success(bench, truth, ok, detail, pred)
     ok = ok and reason == "completed"

@@ -11,7 +11,7 @@ The path is planned from the object poses at the start (:func:`plan_task`) as wa
 by minimum-jerk segments, and varies between demonstrations the way people do (seeded): overall
 speed ×0.8–1.25, per-segment timing ±10 %, approach height +0–4 cm, a sideways bulge of up to
 4 cm on transport segments, grasp height ±5 mm, place offset ±8 mm, grasp yaw ±2°, pour tilt
-75–100°.
+100–120° (past the vertical, as one empties a box).
 
 Tasks (:data:`TASKS`):
 
@@ -108,7 +108,7 @@ class Variation:
             grasp_height=float(rng.uniform(-0.005, 0.005)),
             place_offset=(float(rng.uniform(-0.008, 0.008)), float(rng.uniform(-0.008, 0.008))),
             yaw=float(np.deg2rad(rng.uniform(-2.0, 2.0))),
-            tilt=float(np.deg2rad(rng.uniform(75, 100))),
+            tilt=float(np.deg2rad(rng.uniform(100, 120))),
         )
 
 
@@ -157,14 +157,43 @@ def plan_grasp_and_place(scene: Mapping[str, FloatArray], start: FloatArray, v: 
 def pour_approach_direction(box: ArrayLike) -> FloatArray:
     """Horizontal unit vector the hand moves along to grasp the box from its narrow side.
 
-    Along the box's long horizontal axis, away from the robot's centre line (y = 0): a
-    horizontal hand pointing sideways is what the iiwa reaches at table height.
+    Always the same face relative to the box's **task frame** (``shared.objects.task_frame``,
+    yaw canonical in [0, π)): the hand moves along the frame's −y, which points into the half
+    plane away from the robot (x ≥ 0), so the gripper reaches forwards or sideways, never back
+    towards the base. Of the two equal-looking narrow faces the canonical frame picks one, so
+    every demonstration approaches the same way in the frame the skill is learned in (choosing
+    by the box's place in the world gave +y in some demonstrations and −y in others, and the
+    learned orientation averaged the two).
     """
+    frame = catalogue.task_frame("cracker_box", np.asarray(box, float))
+    yaw = _yaw_of(frame)
+    return np.array([np.sin(yaw), -np.cos(yaw)])
+
+
+#: Where the side grasp and pour is feasible for this arm (measured: ``check_trajectory`` on
+#: :func:`plan_grasp_and_pour`, slowed down, from home, with the 3° joint margin): the more the
+#: hand has to point forwards (``θ`` from the ±y axis), the further out the box must stand,
+#: else joint 4 (the elbow) folds to its limit; also a little further out beyond |y| 0.13 m.
+#: x ≥ 0.44 + 0.24·θ (+0.3·(|y| − 0.13)) was the boundary; :func:`pour_reachable` adds 2 cm.
+POUR_REACH = {"x0": 0.46, "per_rad": 0.24, "y_knee": 0.13, "per_m_y": 0.3}
+
+
+def pour_reachable(box: ArrayLike) -> bool:
+    """Whether the side grasp, carry and pour of a box standing at ``box`` is inside the measured
+    feasible area (:data:`POUR_REACH`); boxes whose grasped face looks away from the centre line
+    (the hand would come from outside) were not measured and count as unreachable."""
     b = np.asarray(box, float)
-    yaw = _yaw_of(b)
-    ay = np.array([-np.sin(yaw), np.cos(yaw)])
+    ay = pour_approach_direction(b)
     side = 1.0 if b[1] >= 0 else -1.0
-    return ay if ay[1] * side >= 0 else -ay
+    if ay[1] * side < 0:
+        return False
+    theta = float(np.arcsin(np.clip(abs(ay[0]), 0.0, 1.0)))
+    x_min = (
+        POUR_REACH["x0"]
+        + POUR_REACH["per_rad"] * theta
+        + POUR_REACH["per_m_y"] * max(0.0, abs(float(b[1])) - POUR_REACH["y_knee"])
+    )
+    return bool(b[0] >= x_min)
 
 
 def side_quat(approach_yaw: float) -> FloatArray:
@@ -184,8 +213,6 @@ def plan_grasp_and_pour(scene: Mapping[str, FloatArray], start: FloatArray, v: V
     q_side = side_quat(approach_yaw)
     grasp_z = box[2] + 0.62 * H + v.grasp_height
     depth = sy / 2 - 0.025  # site 25 mm in from the box's edge: the palm (31 mm behind) stays clear
-    # the box's top tips towards ay × z when the wrist turns; keep the top over the can
-    top_dir = np.array([ay[1], -ay[0]])
     centre = box[:2]
     grasp_xy = centre - ay * depth
     pre_xy = centre - ay * (sy / 2 + 0.07 + v.approach_height * 0.3)
@@ -193,8 +220,10 @@ def plan_grasp_and_pour(scene: Mapping[str, FloatArray], start: FloatArray, v: V
     grasp = _pose([grasp_xy[0], grasp_xy[1], grasp_z], q_side)
     lift_z = TABLE_Z + can_h + 0.07 + H * 0.4 + v.approach_height * 0.5
     lift = _pose([grasp_xy[0], grasp_xy[1], lift_z], q_side)
-    # over the can: box centre above the can rim, then tilt about the gripper approach axis
-    over_xy = can[:2] + np.asarray(v.place_offset) - top_dir * 0.3 * H - ay * depth
+    # over the can: the hand above the can's centre (the same place in the can's frame whatever
+    # the box's yaw, so the container frame is consistent across demonstrations), then tilt
+    # about the gripper approach axis; the box's centre stays within ~65 mm of the can's axis
+    over_xy = can[:2] + np.asarray(v.place_offset)
     over = _pose([over_xy[0], over_xy[1], lift_z], q_side)
     tilt_axis = np.array([ay[0], ay[1], 0.0])
     q_tilt = (Rotation.from_rotvec(tilt_axis * v.tilt) * Rotation.from_quat(q_side)).as_quat()
@@ -535,8 +564,20 @@ def ring_contact_gaps(world: World, unit_pose: ArrayLike) -> dict[str, float]:
     return out
 
 
-def random_task_scene(world: World, task: str, rng: np.random.Generator) -> dict[str, FloatArray]:
-    """A random scene for ``task`` (arm at home); for insert_ring also puts the ring in the gripper."""
+def random_task_scene(
+    world: World, task: str, rng: np.random.Generator, demo_index: int | None = None
+) -> dict[str, FloatArray]:
+    """A random scene for ``task`` (arm at home); for insert_ring also puts the ring in the gripper.
+
+    ``demo_index`` (the how-manieth demonstration of a series) lets a grasp-and-pour teacher show
+    the task on both sides of the robot in turn (even: +y, odd: −y), as a person teaching a
+    skill meant for both sides would; without it the side is drawn at random. Why it matters:
+    the container's task frame has no yaw (an upright cylinder), so the box's place relative to
+    the can and the hand's yaw over it differ in sign between the two sides; demonstrations from
+    one side only make that frame confident of the wrong sign for the other, and the fused
+    prediction leaves both frames' means (measured: 4 demonstrations on +y, grasp predicted 0.3 m
+    below the table for boxes on −y).
+    """
     world.reset_arm()
     if task == "insert_ring":
         # the plate faces the robot's centre line: the ring is pushed sideways, away from it
@@ -561,7 +602,11 @@ def random_task_scene(world: World, task: str, rng: np.random.Generator) -> dict
         # as a person sets up a side grasp: box turned roughly sideways, a free corridor for the hand
         for _ in range(100):
             side = float(rng.choice([-1.0, 1.0]))
-            yaw = float(rng.uniform(-0.35, 0.35))
+            if demo_index is not None:
+                side = 1.0 if demo_index % 2 == 0 else -1.0
+            # turned so that the task frame's −y (the face the teacher always grasps) points
+            # away from the centre line: yaw −side·(3°…23°), clear of the canonical yaw's cut at 0
+            yaw = -side * float(rng.uniform(0.06, 0.40))
             box = np.r_[
                 rng.uniform(0.45, 0.62),
                 side * rng.uniform(0.06, 0.16),
@@ -571,6 +616,8 @@ def random_task_scene(world: World, task: str, rng: np.random.Generator) -> dict
                 np.sin(yaw / 2),
                 np.cos(yaw / 2),
             ]
+            if not pour_reachable(box):  # the elbow would fold to its limit
+                continue
             # the can beyond the box, away from the centre line the forearm sweeps through
             can_y = (0.22, 0.36) if side > 0 else (-0.36, -0.22)
             poses = world.random_scene(

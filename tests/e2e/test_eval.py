@@ -33,6 +33,18 @@ def test_grasp_and_place_smoke() -> None:
     assert all(catalogue.get(n) for n in r.scene)
 
 
+def test_grasp_and_pour_smoke() -> None:
+    """The learned pour on novel scenes: the physics sees the box tilted past 90° over the can."""
+    rep = evaluate("grasp_and_pour", episodes=3, seed=1)
+    assert rep.task == "grasp_and_pour" and rep.demos == 4
+    assert rep.successes + sum(rep.failures.values()) == 3
+    assert rep.successes >= 2, [r.detail for r in rep.results]
+    for r in rep.results:
+        if r.success:
+            tilt = float(r.detail.rsplit("max tilt over the can ", 1)[1].rstrip("°"))
+            assert tilt > 90.0 and "upright" in r.detail
+
+
 def test_eval_command_line_errors() -> None:
     with pytest.raises(EvalError, match="unknown skill"):
         resolve_skill("juggle")

@@ -196,3 +196,85 @@ def test_estop_during_a_demonstration_stops_the_teacher_and_the_arm() -> None:
     p = driver.state().ee_pose[:3].copy()
     robot.run_for(1.0)
     assert np.linalg.norm(driver.state().ee_pose[:3] - p) < 0.001
+
+
+def _box(x: float, y: float, yaw: float) -> np.ndarray:
+    return np.array([x, y, 0.001, 0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)])
+
+
+def test_the_pour_grasp_approaches_the_same_face_in_the_box_task_frame() -> None:
+    """Demonstrations must agree in the frame the skill is learned in: the hand always moves along
+    the box task frame's −y, whatever the box's place or yaw, and the two equal-looking yaws
+    (yaw, yaw + π) give the same approach; it never points back at the robot's base."""
+    from services.robot.teacher import pour_approach_direction
+    from shared.geometry import quat_to_matrix
+    from shared.objects import task_frame
+
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        box = _box(rng.uniform(0.35, 0.7), rng.uniform(-0.35, 0.35), rng.uniform(-np.pi, np.pi))
+        ay = pour_approach_direction(box)
+        R = quat_to_matrix(task_frame("cracker_box", box)[3:])
+        local = R.T @ np.r_[ay, 0.0]
+        assert np.allclose(local, [0.0, -1.0, 0.0], atol=1e-9)
+        assert ay[0] >= -1e-9
+        flipped = box.copy()
+        yaw = 2 * np.arctan2(box[5], box[6]) + np.pi
+        flipped[3:] = [0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)]
+        assert np.allclose(pour_approach_direction(flipped), ay, atol=1e-9)
+
+
+def test_teacher_pour_scenes_grasp_the_face_towards_the_centre_line_within_measured_reach() -> None:
+    from services.robot.teacher import pour_approach_direction, pour_reachable
+
+    world = World(TASK_OBJECTS["grasp_and_pour"])
+    for k in range(8):
+        scene = random_task_scene(world, "grasp_and_pour", np.random.default_rng(700 + k), demo_index=k)
+        box = scene["cracker_box"]
+        assert np.sign(box[1]) == (1.0 if k % 2 == 0 else -1.0)  # both sides in turn
+        ay = pour_approach_direction(box)
+        assert ay[1] * np.sign(box[1]) > 0.9  # the hand comes from the centre-line side
+        assert pour_reachable(box)
+
+
+def test_pour_reachability_rule_matches_the_safety_checks() -> None:
+    """``pour_reachable`` is a measured boundary: just inside it the teacher's path (slowed down)
+    passes every safety check from home; 5 cm nearer the base the elbow (joint 4) hits its limit."""
+    from services.robot.safety import check_trajectory
+    from services.robot.teacher import POUR_REACH, plan_grasp_and_pour, pour_reachable
+    from services.robot.trajectory import Trajectory
+    from services.robot.world import home_pose
+
+    world = World(TASK_OBJECTS["grasp_and_pour"])
+    driver = MuJoCoDriver(world)
+    world.reset_arm()
+    q0 = world.q().copy()
+
+    def check(box: np.ndarray) -> object:
+        can = _box(box[0], box[1] + np.sign(box[1]) * 0.2, 0.0)
+        wps = plan_grasp_and_pour({"cracker_box": box, "master_chef_can": can}, home_pose(), Variation())
+        t, poses, grip, g = [0.0], [home_pose()], [1.0], 1.0
+        for w in wps:
+            t.append(t[-1] + 3 * w.duration)
+            poses.append(w.pose)
+            grip.append(g)
+            if w.gripper is not None:
+                g = w.gripper
+                t.append(t[-1] + 1.0)
+                poses.append(w.pose)
+                grip.append(g)
+        return check_trajectory(Trajectory.from_arrays(t, np.array(poses), np.array(grip)), driver, q0)
+
+    for side in (1.0, -1.0):
+        for theta in (0.05, 0.4, 0.7):
+            y = side * 0.08
+            x_min = POUR_REACH["x0"] + POUR_REACH["per_rad"] * theta
+            inside = _box(x_min + 0.005, y, -side * theta)
+            assert pour_reachable(inside)
+            assert check(inside) is None, (side, theta, check(inside))
+            near = _box(x_min - 0.05, y, -side * theta)
+            assert not pour_reachable(near)
+            rej = check(near)
+            assert rej is not None and rej.code == "joint_limits", (side, theta, rej)
+    # the other face (the hand would come from outside, towards the centre line) was not measured
+    assert not pour_reachable(_box(0.6, 0.1, 0.3))
