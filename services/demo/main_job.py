@@ -170,18 +170,9 @@ class Stack:
     def start(self, name: str) -> None:
         (self.workdir / "logs").mkdir(parents=True, exist_ok=True)
         log = open(self.workdir / "logs" / f"{name}.log", "wb")  # noqa: SIM115 - closed in stop()
-        if name == "robot":  # the robot node with the sim-only verbs (services/demo/simverbs.py)
-            argv = [
-                sys.executable,
-                "-m",
-                "services.demo.simverbs",
-                "--robot-id",
-                self.robot_id,
-                "--speed",
-                str(self.speed),
-            ]
-        else:
-            argv = [sys.executable, "-m", "shared.cli", "--robot-id", self.robot_id, *self.command(name)]
+        # every service as `skillweave up` and compose start it (the robot node serves the
+        # sim-only layout verb and ground-truth events itself: its driver is the simulation)
+        argv = [sys.executable, "-m", "shared.cli", "--robot-id", self.robot_id, *self.command(name)]
         proc = subprocess.Popen(
             argv,
             stdout=log,

@@ -1,100 +1,22 @@
-"""Predicted trajectories made executable: brought to rest at the end, slowed to the robot's limits.
+"""Moved to :mod:`services.robot.timing` (the robot service retimes predicted trajectories
+itself); kept as a re-export for the in-process evaluation (``services.demo.inproc``)."""
 
-Why: a skill predicts with the demonstrations' mean duration; generalised to objects farther
-apart than in the demonstrations, the same duration means higher speeds, which the robot's
-safety check rightly refuses (0.5 m/s, 1.5 rad/s, 2 m/s²). And a demonstration recording ends
-while the hand still retreats, so the prediction ends in motion. Uniform time scaling keeps the
-path (and where along it the gripper acts) and only slows it down.
-"""
+from services.robot.timing import (
+    RETIME_ACCELERATION,
+    RETIME_ANGULAR,
+    RETIME_SPEED,
+    come_to_rest,
+    prepare_execution,
+    resample,
+    retime,
+)
 
-from __future__ import annotations
-
-import numpy as np
-from numpy.typing import NDArray
-
-FloatArray = NDArray[np.float64]
-
-#: Speeds a predicted trajectory is slowed to before execution (the safety limits are 0.5 m/s and
-#: 1.5 rad/s; a skill generalised to objects farther apart than in the demonstrations covers
-#: more distance in the demonstrations' mean duration).
-RETIME_SPEED = 0.30  # m/s
-RETIME_ANGULAR = 0.9  # rad/s
-RETIME_ACCELERATION = 0.8  # m/s² (limit 2.0)
-
-
-def retime(
-    t: FloatArray,
-    poses: FloatArray,
-    max_speed: float = RETIME_SPEED,
-    max_angular: float = RETIME_ANGULAR,
-    max_acceleration: float = RETIME_ACCELERATION,
-) -> FloatArray:
-    """Times ``t`` stretched uniformly so the path's peak speeds stay under the limits.
-
-    The path (and its gripper timing along it) is unchanged; only slower when needed.
-    """
-    t = np.asarray(t, float)
-    p = np.asarray(poses, float)
-    dt = np.diff(t)
-    v = np.linalg.norm(np.diff(p[:, :3], axis=0), axis=1) / dt
-    dots = np.abs(np.sum(p[1:, 3:] * p[:-1, 3:], axis=1)) / (
-        np.linalg.norm(p[1:, 3:], axis=1) * np.linalg.norm(p[:-1, 3:], axis=1)
-    )
-    w = 2 * np.arccos(np.clip(dots, -1.0, 1.0)) / dt
-    # accelerations, with the start and end reached from and brought to rest in one interval
-    # (the robot's spline starts and ends at rest, so a trajectory ending in motion brakes there)
-    vel = np.diff(p[:, :3], axis=0) / dt[:, None]
-    vel = np.vstack([np.zeros(3), vel, np.zeros(3)])
-    dts = np.r_[dt[0], 0.5 * (dt[1:] + dt[:-1]), dt[-1]]
-    acc = float(np.max(np.linalg.norm(np.diff(vel, axis=0), axis=1) / dts))
-    factor = max(
-        1.0, float(v.max()) / max_speed, float(w.max()) / max_angular, float(np.sqrt(acc / max_acceleration))
-    )
-    return (t - t[0]) * factor
-
-
-def come_to_rest(
-    t: FloatArray, poses: FloatArray, gripper: FloatArray, deceleration: float = 0.4
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Append a braking tail when a trajectory ends in motion (a demonstration recording stops
-    while the hand still retreats): the last velocity ramps down to zero at ``deceleration``,
-    so the robot's spline does not have to stop within one sample interval."""
-    t = np.asarray(t, float)
-    p = np.asarray(poses, float)
-    g = np.asarray(gripper, float)
-    v_end = (p[-1, :3] - p[-2, :3]) / (t[-1] - t[-2])
-    speed = float(np.linalg.norm(v_end))
-    if speed < 1e-3:
-        return t, p, g
-    tau = max(0.3, speed / deceleration)
-    s = np.linspace(0.0, 1.0, 12)[1:]
-    tail = np.repeat(p[-1:], len(s), axis=0)
-    tail[:, :3] = p[-1, :3] + np.outer(s - s**2 / 2, v_end * tau)
-    return np.r_[t, t[-1] + s * tau], np.vstack([p, tail]), np.r_[g, np.full(len(s), g[-1])]
-
-
-def prepare_execution(
-    t: FloatArray, poses: FloatArray, gripper: FloatArray
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """A predicted trajectory as it is sent to the robot: brought to rest, then slowed if needed."""
-    t2, p2, g2 = come_to_rest(t, poses, gripper)
-    return resample(retime(t2, p2), p2, g2)
-
-
-def resample(
-    t: FloatArray, poses: FloatArray, gripper: FloatArray, dt: float = 0.01
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """The trajectory every ``dt`` seconds (cubic positions, slerped orientations, the gripper
-    command held from the previous sample): uniform density, as a recorded motion has, so the
-    robot's reference is built the same way whatever the skill's point count."""
-    from scipy.interpolate import CubicSpline
-    from scipy.spatial.transform import Rotation, Slerp
-
-    t = np.asarray(t, float)
-    ts = np.arange(0.0, t[-1] - t[0] + 0.5 * dt, dt)
-    ts[-1] = t[-1] - t[0]
-    tt = t - t[0]
-    pos = CubicSpline(tt, np.asarray(poses, float)[:, :3], bc_type="clamped", axis=0)(ts)
-    quat = Slerp(tt, Rotation.from_quat(np.asarray(poses, float)[:, 3:]))(ts).as_quat()
-    idx = np.clip(np.searchsorted(tt, ts, side="right") - 1, 0, len(tt) - 1)
-    return ts, np.hstack([pos, quat]), np.asarray(gripper, float)[idx]
+__all__ = [
+    "RETIME_ACCELERATION",
+    "RETIME_ANGULAR",
+    "RETIME_SPEED",
+    "come_to_rest",
+    "prepare_execution",
+    "resample",
+    "retime",
+]

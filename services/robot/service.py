@@ -23,13 +23,26 @@ Bus (keys from :mod:`shared.keys`):
   ``run`` a simulated teacher for N demonstrations, or ``start``/``pause``/``resume``/``stop``/
   ``cancel``/``gripper_open``/``gripper_close`` for a hand-guided one), ``robot/home`` and
   ``robot/sim_scene`` (simulator ground truth, answered from a snapshot, never blocking);
+- simulation only (the driver is the MuJoCo simulation): the queryable ``robot/sim_layout``
+  (:class:`SimLayoutRequest` → :class:`SimSceneReply`: a new random scene,
+  :func:`services.robot.layouts.lay_out`, laid out in the control thread with the arm at home)
+  and :class:`GroundTruthScene` events — the simulator's true object poses after each layout and
+  0.8 s of simulated time after each execution ends (objects at rest), so outcomes can be judged
+  from the recordings by physics;
 - subscribes ``robot/target`` (:class:`TargetPose`, streamed targets within 5 cm of the hand):
   tracked in mode ``streaming``; when none arrives for 0.2 s of simulated time the robot holds;
 - watches every liveliness token: when the process that commanded the current execution
   disappears, the robot aborts and holds.
 
 The scene at the start of a demonstration comes from perception (``perception/capture``) when
-it answers within 3 s, else from the simulator's true object poses, flagged ``ground_truth``.
+it answers within its timeout, else from the simulator's true object poses, flagged
+``ground_truth``. Before asking, the service refreshes what perception syncs its copy of the
+world from (the object snapshot of ``robot/sim_scene`` and the joint state): a demonstration's
+scene is laid out just before, with no control cycle in between to publish it.
+
+An execution request that names a skill (a predicted trajectory) is brought to rest and slowed
+to the limits (:func:`services.robot.timing.prepare_execution`) before the safety checks; a
+bare trajectory (``skillweave robot execute FILE``) is checked as sent.
 """
 
 from __future__ import annotations
@@ -47,7 +60,9 @@ import numpy as np
 
 from services.robot.arm import Demonstration, ExecutionRejected, Robot, RobotError, RobotEvent
 from services.robot.driver import MuJoCoDriver
+from services.robot.layouts import LayoutError, lay_out
 from services.robot.teacher import TASK_OBJECTS, TASKS, random_task_scene, run_simulated_demonstration
+from services.robot.timing import prepare_execution
 from services.robot.world import World, home_pose
 from shared import objects as catalogue
 from shared.bus import Bus, BusError
@@ -66,6 +81,7 @@ from shared.messages import (
     ExecutionProgress,
     ExecutionStarted,
     GripperRequest,
+    GroundTruthScene,
     ModeRequest,
     NamedFrame,
     Reply,
@@ -73,6 +89,7 @@ from shared.messages import (
     Scene,
     SceneObject,
     SceneReply,
+    SimLayoutRequest,
     SimSceneReply,
     StopRequest,
     TargetPose,
@@ -84,6 +101,11 @@ log = logging.getLogger("skillweave.robot")
 
 STATE_PERIOD = 0.01  # s simulated between RobotState messages (100 Hz)
 COMMAND_TIMEOUT = 5.0  # s a verb waits for the control thread
+LAYOUT_TIMEOUT = 20.0  # s ``robot/sim_layout`` waits for the control thread (a ring layout solves IK)
+#: s of simulated time the objects get to come to rest after an execution before they are judged
+SETTLE_BEFORE_TRUTH = 0.8
+#: s of wall time a refreshed joint state gets to reach perception before a capture is asked for
+STATE_REACHES_PERCEPTION = 0.05
 DEFAULT_OBJECTS = tuple(catalogue.CATALOGUE)
 #: frames of each task in object order (what TP-KMP learns relative to)
 TASK_FRAMES: dict[str, tuple[str, ...]] = {
@@ -147,6 +169,9 @@ class RobotService:
                 ],
             )
         self.robot = Robot(self.driver)
+        #: sim-only verbs and facts (layouts, ground truth) exist when the arm is the simulation
+        self.simulated = isinstance(self.driver, MuJoCoDriver)
+        self._truth_due: list[tuple[float, str, str]] = []  # (t_sim due, reason, execution id)
         self._commands: queue.Queue[tuple[Callable[[], Any], Future[Any]]] = queue.Queue()
         self._stop = threading.Event()
         self._lock = threading.Lock()
@@ -170,6 +195,8 @@ class RobotService:
         bus.queryable(k.robot_teach, TeachRequest, self._h_teach)
         bus.queryable(k.robot_home, Empty, self._h_home)
         bus.queryable(k.robot_scene, Empty, self._h_scene)
+        if self.simulated:
+            bus.queryable(k.robot_sim_layout, SimLayoutRequest, self._h_sim_layout)
         bus.subscribe(k.robot_target, TargetPose, self._on_target, queue_size=100)
         bus.watch_alive(None, self._on_alive)
         self._thread = threading.Thread(target=self._loop, name="robot-control", daemon=True)
@@ -226,6 +253,7 @@ class RobotService:
             self._last_state_t = self.driver.time
             self._publish_state()
         self._drain_events()
+        self._emit_due_truth()
         self._pace()
 
     def _loop(self) -> None:
@@ -299,6 +327,9 @@ class RobotService:
                 )
             else:
                 self.bus.emit(ExecutionAborted(execution_id=d["execution_id"], reason=d["reason"]))
+            if self.simulated:  # judged once the objects had time to come to rest
+                reason = "execution finished" if d["ok"] else "execution aborted"
+                self._truth_due.append((self.driver.time + SETTLE_BEFORE_TRUTH, reason, d["execution_id"]))
             ep = self._exec_episode.pop(d["execution_id"], None)
             if ep is not None:
                 outcome: Any = "completed" if d["ok"] else "aborted"
@@ -310,14 +341,67 @@ class RobotService:
         elif ev.kind == "mode":
             log.info("mode %s -> %s (%s)", d["previous"], d["mode"], d["reason"])
 
+    # -- simulation only: ground truth and layouts ---------------------------------------------
+    def truth_event(self, reason: str, execution_id: str | None = None) -> GroundTruthScene:
+        """The simulator's true object poses now (for judging outcomes by physics)."""
+        return GroundTruthScene(
+            reason=reason,
+            execution_id=execution_id,
+            t_sim=float(self.driver.time),
+            objects=scene_from_poses(self.world.object_poses(), "ground_truth").objects,
+        )
+
+    def _emit_due_truth(self) -> None:
+        due = self._truth_due
+        while due and self.driver.time >= due[0][0]:
+            _, reason, ex_id = due.pop(0)
+            try:
+                self.bus.emit(self.truth_event(reason, ex_id))
+            except Exception:  # noqa: BLE001 - never stop the arm for a report
+                log.exception("could not publish the ground truth")
+
+    def _h_sim_layout(self, req: SimLayoutRequest) -> Reply:
+        if self.teach_running or self.robot.recorder is not None:
+            return Reply(ok=False, error="a demonstration is running; lay out the scene after it")
+        if self.robot.mode in ("executing", "streaming"):
+            return Reply(ok=False, error="the arm is moving; stop it first")
+
+        def do() -> dict[str, np.ndarray]:
+            poses = lay_out(self.world, self.robot, req.layout, np.random.default_rng(req.seed))
+            self.robot.impedance.posture = self.world.q().copy()
+            with self._lock:
+                self._snapshot = self.world.object_poses()
+            self.bus.emit(self.truth_event("layout"))
+            return poses
+
+        try:
+            poses = self._call(do, timeout=LAYOUT_TIMEOUT)
+        except (LayoutError, RuntimeError) as exc:
+            return Reply(ok=False, error=str(exc))
+        return SimSceneReply(objects=scene_from_poses(poses, "ground_truth").objects)
+
     # -- demonstrations ------------------------------------------------------------------------
+    def _refresh_for_capture(self) -> None:
+        """Publish the world as it is now: a demonstration's scene was laid out just before, and
+        no control cycle has stepped since to publish it, so perception (which syncs its copy of
+        the world from ``robot/sim_scene`` and the joint state) would otherwise see the previous
+        scene."""
+        self.robot.state = self.driver.state()
+        with self._lock:
+            self._snapshot = self.world.object_poses()
+        self._publish_state()
+
     def capture_scene(self) -> tuple[dict[str, np.ndarray], Scene, str]:
         """Object poses at a demonstration's start: perception if it answers, else ground truth."""
+        self._refresh_for_capture()
         truth = self.world.object_poses()
         if self.use_perception:
+            time.sleep(STATE_REACHES_PERCEPTION)  # the refreshed state reaches perception's subscriber
             try:
                 reply = self.bus.get(
-                    self.bus.keys.perception_capture, CaptureRequest(), SceneReply,
+                    self.bus.keys.perception_capture,
+                    CaptureRequest(),
+                    SceneReply,
                     timeout=timeout("perception.capture"),
                 )
                 if reply.scene is not None and reply.scene.objects:
@@ -446,10 +530,11 @@ class RobotService:
         tr = req.trajectory
 
         def do() -> tuple[str, float]:
+            t, poses, gripper = self._timed_for_execution(req)
             ex = self.robot.execute(
-                tr.t,
-                tr.pose,
-                tr.gripper,
+                t,
+                poses,
+                gripper,
                 commander=req.commander,
                 execution_id=req.execution_id,
                 retime=req.retime,
@@ -489,6 +574,34 @@ class RobotService:
                 )
             )
         return ExecuteReply(execution_id=ex_id)
+
+    @staticmethod
+    def _timed_for_execution(req: ExecuteRequest) -> tuple[Any, Any, Any]:
+        """A skill's prediction brought to rest and slowed to the limits
+        (:func:`services.robot.timing.prepare_execution`) instead of being refused for the
+        demonstrations' pace; anything else (no skill named, or too malformed to time: the
+        checks then say why) as sent."""
+        tr = req.trajectory
+        t = np.asarray(tr.t, float)
+        poses = np.asarray(tr.pose, float)
+        gripper = np.asarray(tr.gripper, float)
+        if (
+            req.skill
+            and t.ndim == 1
+            and len(t) >= 3
+            and poses.shape == (len(t), 7)
+            and gripper.shape == (len(t),)
+            and np.all(np.isfinite(poses))
+            and np.all(np.isfinite(t))
+            and np.all(np.diff(t) > 0)
+        ):
+            before = float(t[-1] - t[0])
+            t, poses, gripper = prepare_execution(t, poses, gripper)
+            log.info(
+                "prediction of %s timed for the limits: %.1f s -> %.1f s", req.skill, before, float(t[-1])
+            )
+            return t, poses, gripper
+        return tr.t, tr.pose, tr.gripper
 
     def _h_home(self, _req: Empty) -> Reply:
         home = home_pose()

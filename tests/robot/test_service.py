@@ -364,3 +364,81 @@ def test_execute_a_trajectory_file_from_the_command_line(
     np.savez(fast, t=t * 0.5, pose=pose_fast, gripper=np.ones(41))
     out = _cli(robot_id, port, "robot", "execute", str(fast))
     assert out.returncode == 1 and "speed" in out.stderr
+
+
+def test_predicted_trajectories_are_timed_for_the_limits_and_judged_by_ground_truth(
+    robot_process: tuple[str, int],
+) -> None:
+    """A trajectory too fast for the limits (0.79 m/s, limit 0.5) is refused as a bare trajectory
+    but executed when it is a skill's prediction (slowed down to 0.3 m/s); 0.8 s of simulated time after it
+    ends, the simulator's true object poses are published for that execution."""
+    from shared.messages import ExecutionFinished, GroundTruthScene
+
+    robot_id, _ = robot_process
+    truths: list[GroundTruthScene] = []
+    started: list[ExecutionStarted] = []
+    finished: list[ExecutionFinished] = []
+    with Bus("test_timing", robot_id) as bus:
+        bus.subscribe(bus.keys.event("GroundTruthScene"), GroundTruthScene, truths.append)
+        bus.subscribe(bus.keys.event("ExecutionStarted"), ExecutionStarted, started.append)
+        bus.subscribe(bus.keys.event("ExecutionFinished"), ExecutionFinished, finished.append)
+        time.sleep(0.3)
+        start = _collect_states(bus, 0.3)[-1]
+        t = np.linspace(0.0, 0.6, 41)
+        pose = np.tile(start.ee_pose, (41, 1))
+        pose[:, 1] += 0.3 * (1 - np.cos(np.pi * t / 0.6)) / 2  # 0.3 m in 0.6 s: 0.79 m/s peak
+        traj = Trajectory(t=t, pose=pose, gripper=np.ones(41))
+        with pytest.raises(RemoteError, match="speed"):
+            bus.get(bus.keys.robot_execute, ExecuteRequest(trajectory=traj, commander="test"), ExecuteReply)
+        reply = bus.get(
+            bus.keys.robot_execute,
+            ExecuteRequest(trajectory=traj, commander="test", skill="SkillSlide", episode=False),
+            ExecuteReply,
+        )
+        ex_id = reply.execution_id
+        deadline = time.monotonic() + 40
+        while not any(tr.execution_id == ex_id for tr in truths) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        end = _collect_states(bus, 0.3)[-1]
+    run = [s for s in started if s.execution_id == ex_id]
+    done = [f for f in finished if f.execution_id == ex_id]
+    truth = [tr for tr in truths if tr.execution_id == ex_id]
+    assert run and run[0].duration > 1.2, "the prediction was not slowed down (0.6 s sent)"
+    assert done and done[0].max_error_mm < 20.0
+    assert np.linalg.norm(end.ee_pose[:2] - pose[-1, :2]) < 0.01  # arrived where it was sent
+    assert truth and truth[0].reason == "execution finished" and truth[0].objects
+    assert truth[0].t_sim >= end.t_sim - 5.0 and truth[0].t_sim > start.t_sim + run[0].duration
+
+
+def test_sim_layout_lays_out_a_scene_and_publishes_its_ground_truth(robot_process: tuple[str, int]) -> None:
+    from services.robot.layouts import EVAL_X, EVAL_Y
+    from shared.messages import Empty, GroundTruthScene, SimLayoutRequest, SimSceneReply
+
+    robot_id, _ = robot_process
+    truths: list[GroundTruthScene] = []
+    with Bus("test_layout", robot_id) as bus:
+        bus.subscribe(bus.keys.event("GroundTruthScene"), GroundTruthScene, truths.append)
+        _collect_states(bus, 0.3)  # the session sees the robot's traffic (as the other tests do)
+        reply = bus.get(
+            bus.keys.robot_sim_layout, SimLayoutRequest(layout="box_can", seed=11), SimSceneReply, timeout=30
+        )
+        laid = {o.name: np.asarray(o.pose) for o in reply.objects}
+        deadline = time.monotonic() + 5
+        while not any(tr.reason == "layout" for tr in truths) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        snapshot = bus.get(bus.keys.robot_scene, Empty(), SimSceneReply)
+        again = bus.get(
+            bus.keys.robot_sim_layout, SimLayoutRequest(layout="box_can", seed=12), SimSceneReply, timeout=30
+        )
+    for name in ("cracker_box", "master_chef_can"):
+        x, y = laid[name][:2]
+        assert EVAL_X[0] - 1e-6 <= x <= EVAL_X[1] + 1e-6 and EVAL_Y[0] - 1e-6 <= y <= EVAL_Y[1] + 1e-6
+    truth = [tr for tr in truths if tr.reason == "layout"]
+    assert truth, "no GroundTruthScene after the layout"
+    published = {o.name: np.asarray(o.pose) for o in truth[0].objects}
+    seen = {o.name: np.asarray(o.pose) for o in snapshot.objects}
+    for name in ("cracker_box", "master_chef_can"):
+        assert np.linalg.norm(published[name][:3] - laid[name][:3]) < 1e-6
+        assert np.linalg.norm(seen[name][:3] - laid[name][:3]) < 0.005  # at rest where it was put
+    moved = {o.name: np.asarray(o.pose) for o in again.objects}
+    assert np.linalg.norm(moved["cracker_box"][:2] - laid["cracker_box"][:2]) > 0.01  # a new scene
