@@ -166,9 +166,10 @@ def pour_scene(world: Any, rng: np.random.Generator) -> dict[str, FloatArray]:
         can = upright(bx + rng.uniform(*POUR_CAN_DX), by + side * rng.uniform(*POUR_CAN_BEYOND), 0.0)
         if not (pour_reachable(box) and in_reach(box) and in_reach(can) and _corridor_clear(box, can)):
             continue
-        if np.hypot(*(box[:2] - can[:2])) < world.footprint_radius("cracker_box") + world.footprint_radius(
-            "master_chef_can"
-        ) + 0.02:
+        if (
+            np.hypot(*(box[:2] - can[:2]))
+            < world.footprint_radius("cracker_box") + world.footprint_radius("master_chef_can") + 0.02
+        ):
             continue
         fixed = {"cracker_box": box, "master_chef_can": can}
         rest = names[2:]

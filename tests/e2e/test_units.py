@@ -86,8 +86,54 @@ def test_layouts_are_new_random_scenes() -> None:
     assert set(a) == {"cracker_box", "master_chef_can", "potted_meat_can"}
     assert np.linalg.norm(a["cracker_box"][:2] - b["cracker_box"][:2]) > 1e-3
     for p in a.values():
-        assert 0.37 < p[0] < 0.73 and abs(p[1]) < 0.36 and abs(p[2]) < 0.01
+        # inside the measured reachable area: 0.43–0.70 m from the base axis, |y| ≤ 0.40 m
+        assert 0.425 < np.hypot(p[0], p[1]) < 0.705 and abs(p[1]) < 0.405 and abs(p[2]) < 0.01
     with pytest.raises(LayoutError, match="unknown layout"):
         lay_out(world, None, "moon", np.random.default_rng(0))
     with pytest.raises(LayoutError, match="does not hold"):
         lay_out(world, None, "ring_in_gripper", np.random.default_rng(0))
+
+
+def test_box_layouts_cover_the_reachable_area_beyond_the_demonstrated_rectangle() -> None:
+    """40 layouts: every object inside the measured reach; some beyond the teacher's x 0.42–0.68,
+    y ±0.30 (nearer the base or further sideways), yaws all round."""
+    from services.demo.scenes import PLACE_REACH_R, in_reach, reachable_scene
+    from services.robot.world import World
+
+    world = World(("cracker_box", "master_chef_can"))
+    rng = np.random.default_rng(4)
+    beyond, yaws = 0, []
+    for _ in range(40):
+        poses = reachable_scene(world, rng, ["cracker_box", "master_chef_can"])
+        for p in poses.values():
+            assert in_reach(p), p
+            assert PLACE_REACH_R[0] - 0.005 < np.hypot(p[0], p[1]) < PLACE_REACH_R[1] + 0.005
+            beyond += not (0.42 <= p[0] <= 0.68 and abs(p[1]) <= 0.30)
+        yaws.append(2 * np.arctan2(poses["cracker_box"][5], poses["cracker_box"][6]))
+    assert beyond >= 8
+    assert np.ptp(np.mod(yaws, np.pi)) > 2.5
+
+
+def test_pour_scenes_are_novel_reachable_and_keep_the_hand_corridor_free() -> None:
+    from services.demo.scenes import in_reach, pour_scene
+    from services.robot.teacher import _corridor_clear, pour_approach_direction, pour_reachable
+    from services.robot.world import World
+
+    world = World(("cracker_box", "master_chef_can", "potted_meat_can"))
+    rng = np.random.default_rng(5)
+    thetas, sides, beyond = [], set(), 0
+    for _ in range(30):
+        s = pour_scene(world, rng)
+        box, can = s["cracker_box"], s["master_chef_can"]
+        assert pour_reachable(box) and in_reach(box) and in_reach(can)
+        assert _corridor_clear(box, can) and _corridor_clear(box, s["potted_meat_can"])
+        assert abs(can[1]) > abs(box[1]) + 0.1  # the can beyond the box, away from the centre line
+        ay = pour_approach_direction(box)
+        thetas.append(np.degrees(np.arcsin(abs(ay[0]))))
+        sides.add(float(np.sign(box[1])))
+        # the teacher's boxes stood at x 0.45–0.62, |y| 0.06–0.16
+        beyond += not (0.45 <= box[0] <= 0.62 and 0.06 <= abs(box[1]) <= 0.16)
+    assert sides == {-1.0, 1.0}
+    # the teacher turned the box 3.4°–23°; the evaluation goes beyond that
+    assert max(thetas) > 25.0 and min(thetas) < 6.0
+    assert beyond >= 8
