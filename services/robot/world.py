@@ -56,6 +56,7 @@ import importlib.util
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -108,11 +109,35 @@ RING_SEAT = np.array([0.020, 0.0, 0.13])  # ring spans x 0.010..0.030, 10 mm in 
 _R = catalogue.RING_OUTER_RADIUS
 _CONTACT_R = 0.004
 _PIN_R = 0.005
-_PIN_ANGLE = np.deg2rad(277.5)  # opposite the midpoint of the two contacts
-CONTACT_ANGLES = (np.deg2rad(90.0), np.deg2rad(105.0))  # thesis 5.2.3: opposite the pin, 15° aside
+# Thesis 5.2.3: two fixed contacts 15° apart and the spring-loaded pin opposite them. The pattern
+# is turned so that the pin sits straight below the ring (its slide axis vertical) and the two
+# contacts 7.5° either side of the top: the pin's push and the ring's weight then both act along
+# the bisector of the contacts, so a released ring is pressed into the V of the two contacts and
+# centred there, whichever contact it touched first.
+_PIN_ANGLE = np.deg2rad(270.0)
+CONTACT_ANGLES = (np.deg2rad(82.5), np.deg2rad(97.5))
 PIN_TRAVEL = (-0.016, 0.008)  # m of the pin's slide joint about the seated position
 PIN_STIFFNESS = 100.0  # N/m: light enough for a 750 N/m impedance to press it
-PIN_SPRINGREF = 0.033  # m above the seated position: preload 2.5 N at rest, 3.3 N seated (ring 2 N)
+#: m above the seated position: 3.2 N at rest, 4 N seated, 5.2 N pressed 12 mm (the ring weighs
+#: 2 N), light enough for the 750 N/m impedance to press it
+PIN_SPRINGREF = 0.040
+#: unit x of the ball pairs of the two contacts (the seated ring spans x 0.010..0.030)
+CONTACT_BALL_X = (0.014, 0.026)
+#: Measuring tips. The two contacts: hardened, polished steel balls, sliding friction 0.1
+#: (overriding the ring's 1.0 by priority). The pin's anvil: sideways friction 0.005, as the
+#: free-rolling ball of a ball-transfer plunger has (its ball large against the ring's sideways
+#: offsets, so modelled flat). Both stiffer than MuJoCo's default contact (time constant 10 ms,
+#: not 20: ~0.01 mm penetration instead of ~0.2 mm). With friction 0.6 and soft contacts (the
+#: former model) a released ring stayed where it landed, 0.5–0.8 mm short of one contact; with
+#: these the spring pulls it into the V from 3 mm aside (tests/robot/test_world.py).
+_CONTACT_TIP: dict[str, Any] = dict(
+    friction=[0.1, 0.005, 0.0001],
+    condim=4,
+    priority=1,
+    solref=[0.01, 1.0],
+    solimp=[0.95, 0.99, 0.001, 0.5, 2.0],
+)
+_PIN_TIP: dict[str, Any] = {**_CONTACT_TIP, "friction": [0.005, 0.005, 0.0001]}
 
 
 def _assets_root() -> Path:
@@ -269,19 +294,20 @@ def _add_measurement_unit(spec: mujoco.MjSpec, pos: list[float], quat: list[floa
             condim=4,
         )
     # two fixed contact pins near the top of the measurement circle, protruding from the plate (-x)
+    # Each is a pair of hardened balls along x (a measuring tip touches the ring at points, and a
+    # sphere–cylinder contact is exact where two parallel cylinders rock on one contact point).
     for tag, ang in zip(("a", "b"), CONTACT_ANGLES, strict=True):
         y = RING_SEAT[1] + (_R + _CONTACT_R) * np.cos(ang)
         z = RING_SEAT[2] + (_R + _CONTACT_R) * np.sin(ang)
-        unit.add_geom(
-            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-            name=f"{name}/contact_{tag}",
-            size=[_CONTACT_R, 0.015, 0],  # x 0.010..0.040: over the seated ring only
-            pos=[0.025, y, z],
-            quat=[0.7071068, 0, 0.7071068, 0],
-            rgba=[0.85, 0.7, 0.2, 1],
-            friction=[0.6, 0.005, 0.0001],
-            condim=4,
-        )
+        for k, x in enumerate(CONTACT_BALL_X):
+            unit.add_geom(
+                type=mujoco.mjtGeom.mjGEOM_SPHERE,
+                name=f"{name}/contact_{tag}{k}",
+                size=[_CONTACT_R, 0, 0],
+                pos=[x, y, z],
+                rgba=[0.85, 0.7, 0.2, 1],
+                **_CONTACT_TIP,
+            )
     # spring-loaded measurement pin at the bottom, sliding vertically, pushing the ring up
     py = RING_SEAT[1] + (_R + _PIN_R) * np.cos(_PIN_ANGLE)
     pz = RING_SEAT[2] + (_R + _PIN_R) * np.sin(_PIN_ANGLE)
@@ -296,16 +322,28 @@ def _add_measurement_unit(spec: mujoco.MjSpec, pos: list[float], quat: list[floa
         springref=PIN_SPRINGREF,
         damping=[3.0, 0, 0],
     )
+    # the tip: in front a round nose (x -0.008..0.008) where stage 1 engages and presses the pin;
+    # under the seated ring a flat-topped anvil (x 0.008..0.031, 12 mm across) whose face stays
+    # horizontal, so it pushes the ring straight up wherever the ring sits sideways and only the
+    # V of the two contacts centres it
     pin.add_geom(
         type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-        name=f"{name}/pin_tip",
-        size=[_PIN_R, 0.023, 0],  # x -0.008..0.038: short in front, so the hand clears it
-        pos=[0.015, 0, 0],
+        name=f"{name}/pin_tip_nose",
+        size=[_PIN_R, 0.008, 0],
+        pos=[0.0, 0, 0],
         quat=[0.7071068, 0, 0.7071068, 0],
         rgba=[0.9, 0.3, 0.2, 1],
-        friction=[0.6, 0.005, 0.0001],
-        condim=4,
-        mass=0.02,
+        mass=0.01,
+        **_PIN_TIP,
+    )
+    pin.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_BOX,
+        name=f"{name}/pin_tip_anvil",
+        size=[0.0115, 0.006, _PIN_R],
+        pos=[0.0195, 0, 0],
+        rgba=[0.9, 0.3, 0.2, 1],
+        mass=0.01,
+        **_PIN_TIP,
     )
     pin.add_geom(
         type=mujoco.mjtGeom.mjGEOM_BOX,

@@ -20,6 +20,7 @@ from services.robot.teacher import (
     task_success,
 )
 from services.robot.world import RING_SEAT, World
+from shared.geometry import relative_pose
 
 
 @pytest.mark.slow
@@ -82,24 +83,29 @@ def test_pour_and_ring_insertion_succeed_in_random_scenes(task: str) -> None:
     assert sum(r.success for r in runs) >= 5, details
 
 
-def test_the_ring_cannot_be_pushed_straight_in_without_pressing_the_pin() -> None:
+def test_the_ring_jams_on_the_pin_when_pushed_straight_in_and_the_two_stage_motion_seats_it() -> None:
+    """Thesis 5.2.3: the pin, standing 8 mm into the seated ring's circle, must be pressed first.
+
+    Pushed straight in at the seat's height the ring's face meets the pin's nose: the hand ends
+    at its 40 N limit, jammed (in this model, forced at that limit, the ring can ride over the
+    nose, so what is asserted is the jam, not that it can never get in). The two-stage motion
+    from the same start seats it with well under half that force.
+    """
     world = World(TASK_OBJECTS["insert_ring"])
     driver = MuJoCoDriver(world)
     robot = Robot(driver)
     scene = random_task_scene(world, "insert_ring", np.random.default_rng(7))
     unit = scene["ring_measurement_unit"]
     place_ring_in_gripper(world, robot, unit)
-    # one-stage attempt: line up at the seat's height in front of the contacts and push straight in
-    straight = [
-        Waypoint(ring_grip_pose(unit, RING_SEAT + np.array([-0.10, 0.0, 0.0])), 2.0),
-        Waypoint(ring_grip_pose(unit, RING_SEAT + np.array([-0.025, 0.0, 0.0])), 1.2),
-        Waypoint(ring_grip_pose(unit, RING_SEAT), 1.4, gripper=1.0, dwell=0.5),
-        Waypoint(ring_grip_pose(unit, RING_SEAT + np.array([-0.10, 0.0, 0.0])), 1.2),
-    ]
     robot.set_mode("zero_gravity")
-    SimulatedTeacher(robot, driver).guide(straight)
-    robot.set_mode("hold")
-    robot.run_for(0.5)
+    teacher = SimulatedTeacher(robot, driver)
+    teacher.guide([Waypoint(ring_grip_pose(unit, RING_SEAT + np.array([-0.10, 0.0, 0.0])), 2.0)])
+    line_up = teacher.guide([Waypoint(ring_grip_pose(unit, RING_SEAT + np.array([-0.025, 0.0, 0.0])), 1.2)])
+    push = teacher.guide([Waypoint(ring_grip_pose(unit, RING_SEAT), 1.4)])
+    assert push.peak_force > 35.0, push  # jammed against the pin's nose at the hand's limit
+    assert line_up.peak_force > 15.0, line_up  # the nose already stops the ring's face
+    face_x = relative_pose(unit, world.object_pose("bearing_ring"))[0]  # ring frame origin: its face
+    assert face_x < 0.0, f"the ring's front face reached unit x {face_x * 1000:.1f} mm"
     ok, detail = task_success(world, "insert_ring", scene, 0.0)
     assert not ok, detail
     # while the two-stage motion from the same start seats it on all three points
@@ -108,6 +114,7 @@ def test_the_ring_cannot_be_pushed_straight_in_without_pressing_the_pin() -> Non
         world, driver, robot, "insert_ring", np.random.default_rng(7), scene=scene
     )
     assert run.success, run.detail
+    assert run.outcome.peak_force < 20.0, run.outcome
 
 
 @pytest.mark.slow

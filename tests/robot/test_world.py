@@ -90,3 +90,45 @@ def test_camera_sees_the_table_and_checkerboard_hook_attaches() -> None:
     geomid = np.array([-1], dtype=np.int32)
     dist = mujoco.mj_ray(w.model, w.data, cam[:3], ray_dir, None, 1, -1, geomid)
     assert 0.5 < dist < 3.0
+
+
+def _ring_touching(world: W.World, unit: np.ndarray, contact: int, dy: float) -> None:
+    """Put the ring at rest against one contact pin, ``dy`` sideways of the seat, on the pin."""
+    L = W._R + W._CONTACT_R
+    ang = W.CONTACT_ANGLES[contact]
+    # centre offset (y, z) from the seat on the circle of radius L about that contact pin
+    dz = L * np.sin(ang) - np.sqrt(L**2 - (dy - L * np.cos(ang)) ** 2) - 2e-5
+    centre = unit[:3] + W.RING_SEAT + np.array([0.0, dy, dz])
+    axis = np.array([1.0, 0.0, 0.0])  # unit at yaw 0: its x is the world x
+    R = np.stack([[0.0, 0.0, 1.0], np.cross(axis, [0.0, 0.0, 1.0]), axis], axis=1)
+    from scipy.spatial.transform import Rotation
+
+    origin = centre - axis * objects.RING_WIDTH / 2
+    world.place({"bearing_ring": np.r_[origin, Rotation.from_matrix(R).as_quat()]})
+    pin = world.model.joint("ring_measurement_unit/pin_slide")
+    world.data.qpos[pin.qposadr[0]] = dz - 2e-5  # the pin's anvil just under the ring
+    world.data.qvel[:] = 0.0
+    mujoco.mj_forward(world.model, world.data)
+
+
+@pytest.mark.parametrize("contact,dy", [(0, 0.003), (0, 0.0015), (1, -0.0015), (1, -0.003)])
+def test_a_released_ring_is_pulled_home_onto_both_contacts(contact: int, dy: float) -> None:
+    """Thesis 5.2.3: released roughly in place, the spring pulls the ring into its final position.
+
+    The ring starts at rest against one contact, 1.5–3 mm sideways (0.4–0.8 mm from the other,
+    where the insert-ring failures used to stay); after 1.5 s it touches both and the pin.
+    """
+    from services.robot.teacher import ring_contact_gaps
+
+    world = W.World(("bearing_ring", "ring_measurement_unit"))
+    unit = np.array([0.55, 0.15, W.TABLE_Z, 0.0, 0.0, 0.0, 1.0])
+    world.place({"ring_measurement_unit": unit})
+    _ring_touching(world, unit, contact, dy)
+    before = ring_contact_gaps(world, unit)
+    other = "ab"[1 - contact]
+    assert before[other] > 0.0003, before
+    world.settle(1.5)
+    after = ring_contact_gaps(world, unit)
+    assert max(abs(after["a"]), abs(after["b"])) < 0.0001, after  # both within 0.1 mm
+    assert after["depth"] > 0.018, after  # still fully over the contacts
+    assert world.contacts_between("bearing_ring", "ring_measurement_unit/pin_tip") > 0
