@@ -411,7 +411,7 @@ def test_predicted_trajectories_are_timed_for_the_limits_and_judged_by_ground_tr
 
 
 def test_sim_layout_lays_out_a_scene_and_publishes_its_ground_truth(robot_process: tuple[str, int]) -> None:
-    from services.robot.layouts import EVAL_X, EVAL_Y
+    from services.robot.layouts import PLACE_REACH_R
     from shared.messages import Empty, GroundTruthScene, SimLayoutRequest, SimSceneReply
 
     robot_id, _ = robot_process
@@ -431,8 +431,8 @@ def test_sim_layout_lays_out_a_scene_and_publishes_its_ground_truth(robot_proces
             bus.keys.robot_sim_layout, SimLayoutRequest(layout="box_can", seed=12), SimSceneReply, timeout=30
         )
     for name in ("cracker_box", "master_chef_can"):
-        x, y = laid[name][:2]
-        assert EVAL_X[0] - 1e-6 <= x <= EVAL_X[1] + 1e-6 and EVAL_Y[0] - 1e-6 <= y <= EVAL_Y[1] + 1e-6
+        r = float(np.hypot(*laid[name][:2]))  # inside the measured reachable area (settled: ±5 mm)
+        assert PLACE_REACH_R[0] - 0.005 <= r <= PLACE_REACH_R[1] + 0.005, (name, laid[name])
     truth = [tr for tr in truths if tr.reason == "layout"]
     assert truth, "no GroundTruthScene after the layout"
     published = {o.name: np.asarray(o.pose) for o in truth[0].objects}
