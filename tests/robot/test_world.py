@@ -115,8 +115,9 @@ def _ring_touching(world: W.World, unit: np.ndarray, contact: int, dy: float) ->
 def test_a_released_ring_is_pulled_home_onto_both_contacts(contact: int, dy: float) -> None:
     """Thesis 5.2.3: released roughly in place, the spring pulls the ring into its final position.
 
-    The ring starts at rest against one contact, 1.5–3 mm sideways (0.4–0.8 mm from the other,
-    where the insert-ring failures used to stay); after 1.5 s it touches both and the pin.
+    The ring starts at rest against one contact, 1.5–3 mm sideways and over 0.3 mm from the other
+    (the old model, friction 0.6 and soft contacts, left such a ring 0.4–1.1 mm off); after 1.5 s
+    it touches both and the pin.
     """
     from services.robot.teacher import ring_contact_gaps
 
