@@ -23,11 +23,17 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
+from services.perception.declared import DeclaredObject
 from services.perception.system import Capture, PerceptionSystem, scene_changed
 from shared.bus import Bus, BusError
 from shared.messages import CaptureRequest, RobotState, Scene, SceneReply, SimSceneReply
 
 log = logging.getLogger(__name__)
+
+#: a simulator pose below this height (m) is a fixture parked off the table (on the floor)
+OFF_TABLE_Z = -0.05
 
 
 class PerceptionService:
@@ -38,6 +44,8 @@ class PerceptionService:
             raise ValueError("period must be >= 0 (0 = capture only on request)")
         self.bus = bus
         self.system = system
+        #: the declarations as configured (declared.yaml); in simulation they follow the simulator
+        self.declared_config = list(system.declared)
         self.period = period
         self.sync_timeout = sync_timeout
         self._render_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="perception-render")
@@ -83,6 +91,28 @@ class PerceptionService:
             gripper=state.gripper if state is not None else None,
             objects={n: p for n, p in poses.items() if n in known},
         )
+        self._follow_declared(poses)
+
+    def _follow_declared(self, sim_poses: dict[str, Any]) -> None:
+        """In simulation a declared fixture's configured pose is where the simulator put it.
+
+        A person who moves the measurement unit updates its declaration; the simulator's layouts
+        move (or park) it, so the declaration follows the simulator's pose, and a fixture parked
+        off the table (the simulator reports it below the table) is not declared. A declaration
+        the simulator says nothing about stays as configured. Detection never uses these poses.
+        """
+        updated: list[DeclaredObject] = []
+        for d in self.declared_config:
+            pose = sim_poses.get(d.object_class)
+            if pose is None:
+                updated.append(d)
+            elif float(np.asarray(pose)[2]) > OFF_TABLE_Z:
+                updated.append(DeclaredObject(d.name, d.object_class, np.asarray(pose, dtype=float)))
+        def key(ds: list[DeclaredObject]) -> list[tuple[str, list[float]]]:
+            return [(d.name, d.pose.tolist()) for d in ds]
+
+        if key(updated) != key(self.system.declared):
+            self.system.set_declared(updated)
 
     def capture(self) -> Capture:
         """Sync, render and perceive, always on the one render thread.

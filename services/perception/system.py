@@ -163,16 +163,19 @@ class PerceptionSystem:
     ) -> None:
         self.camera = camera
         self.calibration = calibration
-        self.declared = list(declared or [])
         intr = camera.intrinsics
         self.intrinsics = scaled_intrinsics(calibration.intrinsics, intr.width, intr.height)
-        ws = workspace or Workspace()
-        ws = Workspace(
+        self._workspace = workspace or Workspace()
+        self.perceiver = perceiver or ScenePerceiver(segmenter=TableSegmenter(self._workspace))
+        self.set_declared(list(declared or []))
+
+    def set_declared(self, declared: list[DeclaredObject]) -> None:
+        """Declare fixed objects: reported as declared, and the camera's points inside them ignored."""
+        self.declared = list(declared)
+        ws = self._workspace
+        self.perceiver.segmenter.workspace = Workspace(
             ws.x, ws.y, ws.z, ws.max_height, tuple(ws.exclude) + tuple(declared_exclusions(self.declared))
         )
-        self.perceiver = perceiver or ScenePerceiver(segmenter=TableSegmenter(ws))
-        if perceiver is not None:
-            self.perceiver.segmenter.workspace = ws
 
     def process(self, frame: Frame) -> Capture:
         """Run the pipeline on one frame (what ``capture`` does after rendering)."""

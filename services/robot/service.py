@@ -63,7 +63,7 @@ from services.robot.driver import MuJoCoDriver
 from services.robot.layouts import LayoutError, lay_out
 from services.robot.teacher import TASK_OBJECTS, TASKS, random_task_scene, run_simulated_demonstration
 from services.robot.timing import prepare_execution
-from services.robot.world import World, home_pose
+from services.robot.world import World, home_pose, park_pose
 from shared import objects as catalogue
 from shared.bus import Bus, BusError
 from shared.keys import timeout
@@ -671,6 +671,11 @@ class RobotService:
     def _h_scene(self, _req: Empty) -> Reply:
         with self._lock:
             snap = dict(self._snapshot)
+        # Fixtures (declared, never detected) are reported even when parked off the table, so a
+        # renderer's copy of the world and the fixture's declaration follow where it really is.
+        for name in self.world.object_names:
+            if name not in snap and not catalogue.get(name).detectable:
+                snap[name] = park_pose(name)
         return SimSceneReply(objects=scene_from_poses(snap).objects)
 
     def _on_alive(self, service: str, alive: bool) -> None:
