@@ -297,13 +297,14 @@ class SimLayoutRequest(Message):
     """Lay out a new random scene in the simulator (simulation only; the demo and tests use it).
 
     ``layout`` names a scene family: ``box_cans`` (cracker box, coffee can, meat can),
-    ``box_can`` (cracker box and coffee can), ``ring`` (bearing ring in its holder and the
-    measurement unit), ``ring_in_gripper`` (the unit, the ring already held). Objects are placed
+    ``box_can`` (cracker box and coffee can), ``pour`` (box and coffee can laid out for
+    grasp-and-pour: the box's grasped face free, the can beyond it), ``ring`` (bearing ring and
+    the measurement unit), ``ring_in_gripper`` (the unit, the ring already held). Objects are placed
     upright at random inside the workspace with every yaw; the arm goes home first.
     """
 
     TYPE: ClassVar[str] = "SimLayoutRequest"
-    layout: Literal["box_cans", "box_can", "ring", "ring_in_gripper"] = "box_cans"
+    layout: Literal["box_cans", "box_can", "pour", "ring", "ring_in_gripper"] = "box_cans"
     seed: int = 0
 
 

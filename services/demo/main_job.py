@@ -90,7 +90,7 @@ class Turn:
 
 FULL_TURNS = [
     Turn("place the cracker box on the coffee can", "box_cans", "motion", "grasp_and_place"),
-    Turn("pour the crackers into the coffee can", "box_cans", "motion", "grasp_and_pour"),
+    Turn("pour the crackers into the coffee can", "pour", "motion", "grasp_and_pour"),
     Turn("put the crackers on the can", "box_cans", "clarification"),
     Turn("water the plants", "box_cans", "no_skill"),
     Turn(

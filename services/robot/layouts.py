@@ -1,9 +1,4 @@
-"""Randomised scene layouts of the simulated world (simulation only): what the robot's
-``robot/sim_layout`` verb runs in its control thread (:mod:`services.robot.service`).
-
-They live in the robot package because the robot node serves them and must not depend on the
-demo; ``services/demo/scenes.py`` (the demo's in-process evaluation) holds the same functions
-until it re-exports these (``tests/robot/test_layouts.py`` checks that both agree).
+"""New randomised scenes for evaluation and the demo's conversation (simulation only).
 
 Placements go beyond what the demonstrations saw, inside what the arm can reach for the task:
 
@@ -25,7 +20,8 @@ Placements go beyond what the demonstrations saw, inside what the arm can reach 
 - the measurement unit: x 0.45–0.64, |y| 0.04–0.26, ±20° about facing the centre line (the
   teacher x 0.48–0.60, |y| 0.08–0.22, ±14°).
 
-:func:`lay_out` is what the robot's ``sim_layout`` verb runs in its control thread.
+:func:`lay_out` is what the robot's ``sim_layout`` verb runs in its control thread; the in-process
+evaluation (``services/demo``) uses the same functions.
 """
 
 from __future__ import annotations
@@ -56,6 +52,7 @@ EVAL_UNIT_YAW = (-0.35, 0.35)  # rad about facing the centre line (±20°; the t
 LAYOUTS: dict[str, tuple[str, ...]] = {
     "box_cans": ("cracker_box", "master_chef_can", "potted_meat_can"),
     "box_can": ("cracker_box", "master_chef_can"),
+    "pour": ("cracker_box", "master_chef_can"),
     "ring_in_gripper": ("ring_measurement_unit", "bearing_ring"),
     "ring": ("ring_measurement_unit", "bearing_ring"),
 }
@@ -108,6 +105,8 @@ def lay_out(world: Any, robot: Any | None, layout: str, rng: np.random.Generator
     world.reset_arm()
     if robot is not None:
         robot.set_mode("hold")
+    if layout == "pour":
+        return pour_scene(world, rng)
     if layout == "ring_in_gripper":
         from services.robot.teacher import place_ring_in_gripper
 

@@ -471,7 +471,8 @@ class RobotService:
                 rng = np.random.default_rng([req.seed, k])
                 if self.robot.mode == "estop":
                     break
-                random_task_scene(self.world, task, rng)  # a new scene: the arm is reset to home
+                # a new scene (the arm is reset to home); the index lets a teacher alternate sides
+                random_task_scene(self.world, task, rng, demo_index=k)
                 self.robot.set_mode("hold")
                 ep, poses, _scene, source = self._begin_episode(task)
                 try:
