@@ -121,19 +121,7 @@ def evaluate(
     t2 = time.perf_counter()
     report.train_s = t2 - t1
     say(f"trained {model.name} in {report.train_s:.1f} s; evaluating on {episodes} new scenes")
-    failures: Counter[str] = Counter()
-    for i in range(episodes):
-        r = inproc.run_episode(bench, task, model, i, seed)
-        report.results.append(r)
-        if r.success:
-            report.successes += 1
-        else:
-            failures[r.reason] += 1
-        say(
-            f"  episode {i + 1}/{episodes}: {'success' if r.success else 'FAILED'} — {r.detail} "
-            f"({r.seconds:.1f} s)"
-        )
-    report.failures = dict(failures)
+    _run_episodes(report, episodes, lambda i: inproc.run_episode(bench, task, model, i, seed), say)
     report.eval_s = time.perf_counter() - t2
     return report
 
@@ -190,9 +178,18 @@ def evaluate_combined(
     report.compatibility = {"verdict": compat.verdict, "reasons": list(compat.reasons)}
     say(f"combined {skill.name}: compatibility {compat.verdict} ({'; '.join(compat.reasons)})")
     t2 = time.perf_counter()
+    _run_episodes(report, episodes, lambda i: inproc.run_combined_episode(bench, skill, i, seed), say)
+    report.eval_s = time.perf_counter() - t2
+    return report
+
+
+def _run_episodes(
+    report: EvalReport, episodes: int, run_one: Callable[[int], Any], say: Callable[[str], None]
+) -> None:
+    """Run episode 0..N-1, collect results, count successes and failures by reason."""
     failures: Counter[str] = Counter()
     for i in range(episodes):
-        r = inproc.run_combined_episode(bench, skill, i, seed)
+        r = run_one(i)
         report.results.append(r)
         if r.success:
             report.successes += 1
@@ -203,8 +200,6 @@ def evaluate_combined(
             f"({r.seconds:.1f} s)"
         )
     report.failures = dict(failures)
-    report.eval_s = time.perf_counter() - t2
-    return report
 
 
 def format_report(rep: EvalReport) -> str:

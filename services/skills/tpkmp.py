@@ -404,22 +404,8 @@ class TPKMP:
         self.n_jobs = n_jobs
 
     def hyperparameters(self) -> dict[str, Any]:
-        return {
-            "n_components": self.n_components,
-            "n_points": self.n_points,
-            "lam": self.lam,
-            "lam_c": self.lam if self.lam_c is None else self.lam_c,
-            "kernel": self.kernel,
-            "length_scale": self.length_scale,
-            "kernel_variance": self.kernel_variance,
-            "samples_per_demo": self.samples_per_demo,
-            "cov_shrinkage": self.cov_shrinkage,
-            "reg_covar": self.reg_covar,
-            "max_iter": self.max_iter,
-            "tol": self.tol,
-            "gmm_init": self.gmm_init,
-            "seed": self.seed,
-        }
+        """:meth:`get_params` with λ_c resolved (it defaults to λ)."""
+        return {**self.get_params(), "lam_c": self.lam if self.lam_c is None else self.lam_c}
 
     # -- training -------------------------------------------------------------------------
     def fit(self, demos: Sequence[Demonstration]) -> TPKMP:
