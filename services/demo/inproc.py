@@ -266,6 +266,14 @@ def classify(reason: str, ok: bool, detail: str) -> str:
     return "task not achieved"
 
 
+def _task_frames(perceived: Mapping[str, FloatArray], objects: Sequence[str]) -> list[FloatArray] | str:
+    """The skill's frames (task frames of the perceived objects, in order), or what was not detected."""
+    missing = [o for o in objects if o not in perceived]
+    if missing:
+        return f"not detected: {missing}"
+    return [catalogue.task_frame(o, perceived[o]) for o in objects]
+
+
 def run_episode(bench: SimBench, task: str, skill: Any, index: int, seed: int) -> EpisodeResult:
     """One evaluation episode of a single-task skill on a new scene."""
     from services.robot.teacher import task_success
@@ -276,18 +284,10 @@ def run_episode(bench: SimBench, task: str, skill: Any, index: int, seed: int) -
     bench.robot.set_mode("hold")
     perceived = bench.perceive()
     scene_json = {k: np.round(v, 4).tolist() for k, v in truth.items()}
-    missing = [o for o in TASK_FRAMES[task] if o not in perceived]
-    if missing:
-        return EpisodeResult(
-            index,
-            False,
-            "perception missed an object",
-            f"not detected: {missing}",
-            scene_json,
-            {},
-            time.perf_counter() - t0,
-        )
-    frames = [catalogue.task_frame(o, perceived[o]) for o in TASK_FRAMES[task]]
+    frames = _task_frames(perceived, TASK_FRAMES[task])
+    if isinstance(frames, str):
+        return EpisodeResult(index, False, "perception missed an object", frames, scene_json, {},
+                             time.perf_counter() - t0)
     pred = skill.predict(frames)
     watched = {"insert_ring": "bearing_ring"}.get(task, "cracker_box")
     from services.demo.timing import prepare_execution
@@ -369,18 +369,10 @@ def run_combined_episode(bench: SimBench, skill: Any, index: int, seed: int) -> 
     truth = lay_out(bench.world, bench.robot, "ring", rng)
     perceived = bench.perceive()
     scene_json = {k: np.round(v, 4).tolist() for k, v in truth.items()}
-    missing = [o for o in COMBINED_OBJECTS if o not in perceived]
-    if missing:
-        return EpisodeResult(
-            index,
-            False,
-            "perception missed an object",
-            f"not detected: {missing}",
-            scene_json,
-            {},
-            time.perf_counter() - t0,
-        )
-    frames = [catalogue.task_frame(o, perceived[o]) for o in COMBINED_OBJECTS]
+    frames = _task_frames(perceived, COMBINED_OBJECTS)
+    if isinstance(frames, str):
+        return EpisodeResult(index, False, "perception missed an object", frames, scene_json, {},
+                             time.perf_counter() - t0)
     pred = skill.predict(frames)
     t_exec, p_exec, g_exec = prepare_execution(pred.t, pred.poses, pred.gripper)
     reason, max_z = execute_prediction(bench, t_exec, p_exec, g_exec, "bearing_ring")
