@@ -64,6 +64,8 @@ class SceneObject:
     description: str
     friction: tuple[float, float, float] = (1.0, 0.005, 0.0001)
     extra: dict[str, float] = field(default_factory=dict)
+    #: a fixture other objects rest on (its top is their support, not the table)
+    support: bool = False
 
     @property
     def mesh_path(self) -> Path | None:
@@ -84,6 +86,12 @@ class SceneObject:
 RING_OUTER_RADIUS = 0.030
 RING_INNER_RADIUS = 0.022
 RING_WIDTH = 0.020
+# The ring holder: a post the ring lies on, flat, waiting to be picked (an industrial part waits in
+# a fixture, not on the bare table). Narrower than the ring (a 3 mm ledge under its bore), so
+# fingers closing on the ring's outside pass the post with 5 mm to spare, and tall enough that
+# fingertips reaching past the ring's bottom face stay well above the table.
+HOLDER_RADIUS = 0.025
+HOLDER_HEIGHT = 0.045
 
 CATALOGUE: dict[str, SceneObject] = {
     o.name: o
@@ -189,6 +197,22 @@ CATALOGUE: dict[str, SceneObject] = {
             detectable=False,
             description="ring measurement unit: measurement plate facing -x, a spring-loaded pin at the "
             "bottom and two contact pins at the top; placed by declaration, never detected",
+        ),
+        SceneObject(
+            name="ring_holder",
+            object_class="ring_holder",
+            ycb_id=None,
+            mass=1.5,
+            size=(2 * HOLDER_RADIUS, 2 * HOLDER_RADIUS, HOLDER_HEIGHT),
+            symmetry="cylindrical",
+            color=(0.20, 0.28, 0.45, 1.0),
+            synonyms=("ring holder", "holder", "ring stand", "ring post", "fixture", "post"),
+            attributes=("blue", "metal", "fixed", "industrial"),
+            detectable=False,
+            description="ring holder: a 50 mm post, 45 mm tall, on which a bearing ring lies flat to be "
+            "picked; placed by declaration, never detected",
+            extra={"radius": HOLDER_RADIUS, "height": HOLDER_HEIGHT},
+            support=True,
         ),
     )
 }
@@ -349,6 +373,9 @@ def _load_mesh_cached(name: str) -> tuple[NDArray[np.float64], NDArray[np.int32]
         verts = recentre(verts)
     elif name == "bearing_ring":
         verts, faces = _annulus_mesh(RING_OUTER_RADIUS, RING_INNER_RADIUS, RING_WIDTH)
+    elif name == "ring_holder":
+        verts, faces = _annulus_mesh(HOLDER_RADIUS, 0.0, HOLDER_HEIGHT)
+        verts, faces = merge_vertices(verts[faces])
     elif name == "ring_measurement_unit":
         parts = [_box_mesh(lo, hi) for lo, hi in measurement_unit_boxes()]
         offs = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])

@@ -245,7 +245,7 @@ def execute_prediction(
 
 def random_eval_scene(bench: SimBench, task: str, rng: np.random.Generator) -> dict[str, FloatArray]:
     """A novel scene: wider placements and yaws than the demonstrations, inside the workspace."""
-    from services.demo.scenes import lay_out, pour_scene
+    from services.robot.layouts import lay_out, pour_scene
 
     if task == "grasp_and_pour":
         bench.world.reset_arm()
@@ -290,7 +290,7 @@ def run_episode(bench: SimBench, task: str, skill: Any, index: int, seed: int) -
                              time.perf_counter() - t0)
     pred = skill.predict(frames)
     watched = {"insert_ring": "bearing_ring"}.get(task, "cracker_box")
-    from services.demo.timing import prepare_execution
+    from services.robot.timing import prepare_execution
 
     t_exec, p_exec, g_exec = prepare_execution(pred.t, pred.poses, pred.gripper)
     reason, max_z = execute_prediction(
@@ -360,8 +360,8 @@ COMBINED_OBJECTS = ("bearing_ring", "ring_measurement_unit")
 def run_combined_episode(bench: SimBench, skill: Any, index: int, seed: int) -> EpisodeResult:
     """One episode of the combined skill: pick the ring from the table, insert it in the unit."""
     from services.demo.main_job import judge_seated
-    from services.demo.scenes import lay_out
-    from services.demo.timing import prepare_execution
+    from services.robot.layouts import lay_out
+    from services.robot.timing import prepare_execution
     from services.robot.teacher import task_success
 
     t0 = time.perf_counter()

@@ -5,3 +5,5 @@
 objects:
   - name: ring_measurement_unit
     pose: [0.60, 0.30, 0.0, 0.0, 0.0, 0.0, 1.0]
+  - name: ring_holder
+    pose: [0.45, -0.25, 0.0, 0.0, 0.0, 0.0, 1.0]

@@ -19,6 +19,8 @@ Placements go beyond what the demonstrations saw, inside what the arm can reach 
   area), the meat can anywhere off the hand's path.
 - the measurement unit: x 0.45–0.64, |y| 0.04–0.26, ±20° about facing the centre line (the
   teacher x 0.48–0.60, |y| 0.08–0.22, ±14°).
+- the ring holder (``ring``): x 0.40–0.64, |y| ≤ 0.30, any yaw, its axis at least 10 cm beyond
+  the unit's footprint circle; the ring lies flat on it, any yaw, up to 2 mm off its axis.
 
 :func:`lay_out` is what the robot's ``sim_layout`` verb runs in its control thread; the in-process
 evaluation (``services/demo``) uses the same functions.
@@ -33,8 +35,10 @@ from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 
-EVAL_X = (0.38, 0.72)  # the bearing ring lying on the table (the ``ring`` layout)
-EVAL_Y = (-0.35, 0.35)
+#: the ring holder (the ``ring`` layout): where the combined skill picks the ring from
+HOLDER_X = (0.40, 0.64)
+HOLDER_Y = (-0.30, 0.30)
+HOLDER_GAP = 0.10  # m at least between the holder's axis and the unit's footprint circle
 PLACE_X = (0.30, 0.70)  # the bounding box of the reachable area below
 PLACE_Y = (-0.40, 0.40)
 #: m from the base axis (z) where the box tasks' objects are reachable (measured, see above)
@@ -54,7 +58,7 @@ LAYOUTS: dict[str, tuple[str, ...]] = {
     "box_can": ("cracker_box", "master_chef_can"),
     "pour": ("cracker_box", "master_chef_can"),
     "ring_in_gripper": ("ring_measurement_unit", "bearing_ring"),
-    "ring": ("ring_measurement_unit", "bearing_ring"),
+    "ring": ("ring_measurement_unit", "bearing_ring", "ring_holder"),
 }
 
 
@@ -118,19 +122,48 @@ def lay_out(world: Any, robot: Any | None, layout: str, rng: np.random.Generator
         place_ring_in_gripper(world, robot, unit)
         return world.object_poses()
     if layout == "ring":
-        # the unit as for insert_ring, the ring lying flat on the table in front of the robot
+        # the unit as for insert_ring, the ring lying flat on its holder somewhere else in reach
         unit = random_unit_pose(rng, world)
-        poses = world.random_scene(
-            rng, ["bearing_ring"], fixed={"ring_measurement_unit": unit}, x_range=EVAL_X, y_range=EVAL_Y
-        )
-        poses["ring_measurement_unit"] = world.object_pose("ring_measurement_unit")
+        world.park([n for n in world.object_names if n not in ("ring_measurement_unit", "ring_holder")])
+        world.place({"ring_measurement_unit": unit, "ring_holder": ring_holder_pose(rng, unit)})
+        world.place({"bearing_ring": ring_on_holder(world.object_pose("ring_holder"), rng)})
+        world.settle(0.3)
         if robot is not None:
             robot.set_mode("hold")
-        return dict(poses)
+        return world.object_poses()
     poses = reachable_scene(world, rng, list(LAYOUTS[layout]))
     if robot is not None:
         robot.set_mode("hold")
     return dict(poses)
+
+
+def ring_holder_pose(rng: np.random.Generator, unit: FloatArray) -> FloatArray:
+    """A ring-holder pose in the holder range, clear of the measurement unit (and of the plate's
+    front, where the hand brings the ring in)."""
+    from services.robot.world import TABLE_Z
+    from shared import objects as catalogue
+
+    sx, sy, _ = catalogue.get("ring_measurement_unit").size
+    unit_r = 0.5 * float(np.hypot(sx, sy))
+    for _ in range(500):
+        xy = np.array([rng.uniform(*HOLDER_X), rng.uniform(*HOLDER_Y)])
+        if np.hypot(*(xy - unit[:2])) >= unit_r + HOLDER_GAP:
+            yaw = float(rng.uniform(-np.pi, np.pi))
+            return np.r_[xy, TABLE_Z, 0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)]
+    raise LayoutError("no place for the ring holder clear of the measurement unit")
+
+
+def ring_on_holder(holder: FloatArray, rng: np.random.Generator, slack: float = 0.002) -> FloatArray:
+    """The bearing ring lying flat on the holder's post: any yaw, up to ``slack`` off its axis
+    (as a person drops it on), resting on the post's top."""
+    from shared import objects as catalogue
+
+    yaw = float(rng.uniform(-np.pi, np.pi))
+    off = rng.uniform(-slack, slack, 2)
+    return np.r_[
+        holder[0] + off[0], holder[1] + off[1], holder[2] + catalogue.HOLDER_HEIGHT + 0.0005,
+        0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2),
+    ]
 
 
 def in_reach(pose: FloatArray) -> bool:

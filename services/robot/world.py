@@ -15,7 +15,8 @@ API (for the robot service, perception's renderer and tests)
   are parked off the table until placed.
 - ``world.model`` / ``world.data`` — the ``mujoco.MjModel`` / ``mujoco.MjData``.
 - ``world.place({name: pose})`` — put objects at poses (velocities zeroed, kinematics updated).
-  The measurement unit is a fixed (mocap) body: placing it moves it; it never falls.
+  The measurement unit and the ring holder are fixed (mocap) bodies: placing one moves it; it
+  never falls.
 - ``world.random_scene(rng, names=None, fixed=None)`` — sample upright, non-overlapping,
   reachable poses on the table (footprint circles at least :data:`MIN_GAP` apart), place them,
   let them settle, and return the true poses.
@@ -229,6 +230,18 @@ def _add_object(spec: mujoco.MjSpec, name: str, pose_in: ArrayLike | None) -> No
     quat = _wxyz(pose[3:7]) if pose is not None else [1.0, 0.0, 0.0, 0.0]
     if name == "ring_measurement_unit":
         _add_measurement_unit(spec, pos, quat)
+        return
+    if name == "ring_holder":
+        holder = spec.worldbody.add_body(name=name, pos=pos, quat=quat, mocap=True)
+        holder.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+            name=f"{name}/post",
+            size=[catalogue.HOLDER_RADIUS, catalogue.HOLDER_HEIGHT / 2, 0],
+            pos=[0, 0, catalogue.HOLDER_HEIGHT / 2],
+            rgba=list(obj.color),
+            friction=list(obj.friction),
+            condim=4,
+        )
         return
     body = spec.worldbody.add_body(name=name, pos=pos, quat=quat)
     body.add_freejoint(name=f"{name}/free")

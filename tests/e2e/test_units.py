@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.demo.timing import RETIME_SPEED, come_to_rest, prepare_execution, retime
+from services.robot.timing import RETIME_SPEED, come_to_rest, prepare_execution, retime
 from shared import objects as catalogue
 
 
@@ -77,7 +77,7 @@ def test_come_to_rest_brakes_a_moving_end() -> None:
 
 
 def test_layouts_are_new_random_scenes() -> None:
-    from services.demo.scenes import LayoutError, lay_out
+    from services.robot.layouts import LayoutError, lay_out
     from services.robot.world import World
 
     world = World(("cracker_box", "master_chef_can", "potted_meat_can"))
@@ -97,7 +97,7 @@ def test_layouts_are_new_random_scenes() -> None:
 def test_box_layouts_cover_the_reachable_area_beyond_the_demonstrated_rectangle() -> None:
     """40 layouts: every object inside the measured reach; some beyond the teacher's x 0.42–0.68,
     y ±0.30 (nearer the base or further sideways), yaws all round."""
-    from services.demo.scenes import PLACE_REACH_R, in_reach, reachable_scene
+    from services.robot.layouts import PLACE_REACH_R, in_reach, reachable_scene
     from services.robot.world import World
 
     world = World(("cracker_box", "master_chef_can"))
@@ -115,7 +115,7 @@ def test_box_layouts_cover_the_reachable_area_beyond_the_demonstrated_rectangle(
 
 
 def test_pour_scenes_are_novel_reachable_and_keep_the_hand_corridor_free() -> None:
-    from services.demo.scenes import in_reach, pour_scene
+    from services.robot.layouts import in_reach, pour_scene
     from services.robot.teacher import _corridor_clear, pour_approach_direction, pour_reachable
     from services.robot.world import World
 
