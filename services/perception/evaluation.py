@@ -270,3 +270,122 @@ def evaluate_robot_world(
         ids = {id(d) for d in matched if d is not None}
         ev.spurious += sum(1 for d in dets if id(d) not in ids and d.object_class != "unknown")
     return ev
+
+
+@dataclass
+class RestingResult:
+    """One layout with an object resting on a declared support fixture, as perceived."""
+
+    seed: int
+    true_pose: FloatArray
+    visible: float  # fraction of the object's pixels not hidden by other objects
+    detected: bool  # reported under its own name (confidence >= the threshold)
+    error: FloatArray  # (3,) reported minus true position (m); NaN when not detected
+    tilt: float  # rad between the reported and the true z axis; NaN when not detected
+    support_declared: bool  # the fixture is in the scene, as a declared object
+    unknown: int  # unknown detections other than the object's own (remnants of the fixture, say)
+    others: dict[str, float] = field(default_factory=dict)  # other objects' translation errors (m)
+
+
+def evaluate_on_support(
+    system: Any,
+    seeds: list[int],
+    layout: str = "ring",
+    name: str = "bearing_ring",
+    support: str = "ring_holder",
+    extra: tuple[str, ...] = (),
+    measure_visibility: bool = True,
+    on_table: bool = False,
+) -> list[RestingResult]:
+    """Lay out ``layout`` per seed in the system camera's world, perceive, score ``name``.
+
+    The non-detectable objects on the table are declared at the simulator's poses, as the
+    in-process evaluation and the perception service do (``PerceptionSystem.set_declared``).
+    ``extra`` catalogue objects are then placed at random on the free table (the world's own
+    non-overlap rule) and scored by translation in ``others``. ``on_table`` is the baseline:
+    the support is taken away and the object lies on the table where the support stood.
+    """
+    import mujoco
+
+    from services.perception.declared import DeclaredObject
+    from services.robot.layouts import lay_out
+    from shared import objects as catalogue
+    from shared.geometry import quat_to_matrix
+
+    cam = system.camera
+    world = cam.world
+    m = world.model
+    body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
+    geoms = [g for g in range(m.ngeom) if m.geom_bodyid[g] == body]
+    out = []
+    for seed in seeds:
+        rng = np.random.default_rng(seed)
+        truth = lay_out(world, None, layout, rng)
+        if extra:
+            world.random_scene(rng, names=list(extra), fixed=truth)
+            truth = world.object_poses()
+        if on_table:
+            lowered = np.array(truth[name], dtype=np.float64)
+            lowered[2] = truth[support][2] + 0.0005
+            world.park([support])
+            world.place({name: lowered})
+            world.settle(0.2)
+            truth = world.object_poses()
+        fixtures = [n for n in truth if not catalogue.get(n).detectable]
+        declared = [DeclaredObject(n, n, np.asarray(truth[n], float)) for n in fixtures]
+        system.set_declared(declared)
+        cap = system.capture()
+        vis = 1.0
+        if measure_visibility:
+            in_scene = int(np.isin(cam.camera.render_segmentation(world.data), geoms).sum())
+            world.park([o for o in truth if o != name])
+            alone = int(np.isin(cam.camera.render_segmentation(world.data), geoms).sum())
+            world.place(truth)
+            vis = in_scene / alone if alone else 0.0
+        true = np.asarray(truth[name], dtype=np.float64)
+        (det,) = match(cap.detections, [(name, true)])
+        r = RestingResult(
+            seed,
+            true,
+            vis,
+            det is not None and det.object_class == name,
+            np.full(3, math.nan),
+            math.nan,
+            any(o.object_class == support and o.source == "declared" for o in cap.scene.objects),
+            sum(d.object_class == "unknown" and d is not det for d in cap.detections),
+        )
+        if det is not None and r.detected:
+            r.error = np.asarray(det.pose[:3] - true[:3], dtype=np.float64)
+            z_det, z_true = quat_to_matrix(det.pose[3:])[:, 2], quat_to_matrix(true[3:])[:, 2]
+            r.tilt = math.acos(float(np.clip(z_det @ z_true, -1.0, 1.0)))
+        for o in extra:
+            (d,) = match(cap.detections, [(o, truth[o])])
+            r.others[o] = math.nan
+            if d is not None and d.object_class == o:
+                r.others[o] = float(np.linalg.norm(d.pose[:3] - truth[o][:3]))
+        out.append(r)
+    return out
+
+
+def resting_summary(rows: list[RestingResult], min_visible: float = 0.5) -> dict[str, float]:
+    """Detection rate (of objects at least ``min_visible`` visible) and position errors (mm)."""
+    sel = [r for r in rows if r.visible >= min_visible]
+    hit = [r for r in sel if r.detected]
+    out: dict[str, float] = {
+        "layouts": len(rows),
+        "visible": len(sel),
+        "detected": len(hit),
+        "rate": len(hit) / max(1, len(sel)),
+    }
+    if hit:
+        e = np.abs(np.array([r.error for r in hit])) * 1e3
+        n = np.linalg.norm(e, axis=1)
+        out.update(
+            median_mm=float(np.median(n)),
+            p95_mm=float(np.percentile(n, 95)),
+            max_mm=float(n.max()),
+            max_xy_mm=float(np.hypot(e[:, 0], e[:, 1]).max()),
+            max_z_mm=float(e[:, 2].max()),
+            max_tilt_deg=float(np.degrees(max(r.tilt for r in hit))),
+        )
+    return out

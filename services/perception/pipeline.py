@@ -10,6 +10,12 @@ Why clusters are explained greedily: objects closer than the clustering distance
 into one cluster; the best model is fitted first, the points it explains are taken away, and
 what remains is clustered and identified again. A mug's handle can split off as its own small
 cluster: small clusters lying on an already posed model are absorbed by it.
+
+Objects resting on a declared support fixture (the bearing ring lying on the ring holder's
+post) are handled in one place, :meth:`ScenePerceiver.predict`: each cluster whose lowest
+points lie on a support's top is moved down by the support's height, identified and posed
+exactly as an object on the table (height above the support, upright prior with its bottom on
+the support's top), and its pose is raised back by that height.
 """
 
 from __future__ import annotations
@@ -31,7 +37,14 @@ from services.perception.pose import (
     footprint_rectangle,
     upright_transform,
 )
-from services.perception.segmentation import Cluster, TableScene, TableSegmenter, Workspace
+from services.perception.segmentation import (
+    Cluster,
+    Support,
+    TableScene,
+    TableSegmenter,
+    Workspace,
+    resting_support,
+)
 from shared.geometry import invert_transform, matrix_to_pose
 
 FloatArray = NDArray[np.float64]
@@ -78,6 +91,9 @@ class ScenePerceiver:
         max_split_depth: int = 3,
         small_piece_points: int = 150,
         yaw_support: float = 0.45,
+        support_below: float = 0.005,
+        support_above: float = 0.012,
+        support_margin: float = 0.015,
     ) -> None:
         self.library = library or ModelLibrary()
         self.segmenter = segmenter or TableSegmenter(workspace)
@@ -89,6 +105,9 @@ class ScenePerceiver:
         self.max_split_depth = max_split_depth
         self.small_piece_points = small_piece_points
         self.yaw_support = yaw_support
+        self.support_below = support_below
+        self.support_above = support_above
+        self.support_margin = support_margin
         self.timings: dict[str, float] = {}
         self.table: TableScene | None = None
 
@@ -165,17 +184,16 @@ class ScenePerceiver:
         self.table = table
         t2 = time.perf_counter()
         view = DepthView.build(depth, intrinsics, invert_transform(table.table_in_base) @ camera_in_base)
-        fits: list[tuple[PoseFit, Cluster, float]] = []
-        unknown: list[Cluster] = []
-        for cl in table.clusters:
-            start = len(fits)
-            self._explain(cl, view, fits, unknown, 0)
-            if len(fits) - start > 1:
-                fits[start:] = self._share_points(cl, fits[start:], view)
-        fits = self._merge_duplicates(fits, view)
-        unknown = self._absorb(unknown, fits, view)
+        fits: list[tuple[PoseFit, Cluster, float, FloatArray]] = []
+        unknown: list[tuple[Cluster, FloatArray]] = []
+        for height, clusters in self._by_support(table):
+            # everything below happens in the frame of what these clusters rest on
+            frame = table.table_in_base @ upright_transform(0.0, 0.0, 0.0, height)
+            f, u = self._explain_all(clusters, view.raised(height))
+            fits.extend((fit, cl, conf, frame) for fit, cl, conf in f)
+            unknown.extend((cl, frame) for cl in u)
         t3 = time.perf_counter()
-        dets = self._detections(fits, unknown, table.table_in_base)
+        dets = self._detections(fits, unknown)
         self.timings = {
             "backproject_ms": (t1 - t0) * 1e3,
             "segment_ms": (t2 - t1) * 1e3,
@@ -183,6 +201,40 @@ class ScenePerceiver:
             "total_ms": (time.perf_counter() - t0) * 1e3,
         }
         return dets
+
+    def _by_support(self, table: TableScene) -> list[tuple[float, list[Cluster]]]:
+        """Clusters grouped by what they rest on, each moved down to it: ``(height, clusters)``.
+
+        The table comes first (height 0, clusters as segmented); a cluster on a support's top
+        is lowered by the support's height so that it stands at z = 0 like an object on the
+        table, and cluster height, candidates and the upright prior all apply unchanged.
+        """
+        on_table: list[Cluster] = []
+        raised: dict[Support, list[Cluster]] = {}
+        for cl in table.clusters:
+            s = resting_support(
+                cl, table.supports, self.support_below, self.support_above, self.support_margin
+            )
+            if s is None:
+                on_table.append(cl)
+            else:
+                lowered = cl.points - np.array([0.0, 0.0, s.top])
+                raised.setdefault(s, []).append(Cluster(lowered, cl.colors))
+        return [(0.0, on_table)] + [(s.top, cls) for s, cls in raised.items()]
+
+    def _explain_all(
+        self, clusters: list[Cluster], view: DepthView
+    ) -> tuple[list[tuple[PoseFit, Cluster, float]], list[Cluster]]:
+        """Identify and pose the clusters standing on one surface (its frame: z = 0 on it)."""
+        fits: list[tuple[PoseFit, Cluster, float]] = []
+        unknown: list[Cluster] = []
+        for cl in clusters:
+            start = len(fits)
+            self._explain(cl, view, fits, unknown, 0)
+            if len(fits) - start > 1:
+                fits[start:] = self._share_points(cl, fits[start:], view)
+        fits = self._merge_duplicates(fits, view)
+        return fits, self._absorb(unknown, fits, view)
 
     def _best_fit(self, cl: Cluster, view: DepthView) -> tuple[PoseFit, float] | None:
         best: tuple[PoseFit, float] | None = None
@@ -334,8 +386,11 @@ class ScenePerceiver:
         return keep
 
     def _detections(
-        self, fits: list[tuple[PoseFit, Cluster, float]], unknown: list[Cluster], table_in_base: FloatArray
+        self,
+        fits: list[tuple[PoseFit, Cluster, float, FloatArray]],
+        unknown: list[tuple[Cluster, FloatArray]],
     ) -> list[Detection]:
+        """Fits and unknown clusters, each in the frame of what it rests on, as base-frame detections."""
         dets: list[Detection] = []
         counts: dict[str, int] = {}
 
@@ -344,8 +399,8 @@ class ScenePerceiver:
             return name if counts[name] == 1 else f"{name}_{counts[name]}"
 
         fits = sorted(fits, key=lambda f: (f[0].model.name, f[0].transform[0, 3], f[0].transform[1, 3]))
-        for fit, cl, conf in fits:
-            T = table_in_base @ fit.transform
+        for fit, cl, conf, frame in fits:
+            T = frame @ fit.transform
             details = {"fitness": fit.fitness, "rmse_mm": fit.rmse * 1e3}
             if fit.visibility is not None:
                 details.update(
@@ -369,22 +424,23 @@ class ScenePerceiver:
                     )
                 )
             else:
-                dets.append(self._unknown(cl, table_in_base, unique, conf, fit.model.name, details))
-        for cl in unknown:
-            dets.append(self._unknown(cl, table_in_base, unique, 0.0, None, {}))
+                dets.append(self._unknown(cl, frame, unique, conf, fit.model.name, details))
+        for cl, frame in unknown:
+            dets.append(self._unknown(cl, frame, unique, 0.0, None, {}))
         return dets
 
     def _unknown(
         self,
         cl: Cluster,
-        table_in_base: FloatArray,
+        frame: FloatArray,
         unique: object,
         conf: float,
         candidate: str | None,
         details: dict[str, float],
     ) -> Detection:
+        """A cluster no model explains: its footprint box on what it rests on (``frame``)."""
         cx, cy, w, l, ang = footprint_rectangle(cl.points)
-        T = table_in_base @ upright_transform(cx, cy, ang)
+        T = frame @ upright_transform(cx, cy, ang)
         name = unique("unknown")  # type: ignore[operator]
         return Detection(
             name,

@@ -53,6 +53,18 @@ class DepthView:
         near = np.asarray(cv2.erode(far, np.ones((3, 3), np.uint8)), dtype=np.float32)
         return cls(depth, intrinsics, camera_in_table, near)
 
+    def raised(self, height: float) -> DepthView:
+        """The same view in a frame ``height`` above the table frame (a support's top).
+
+        Objects resting on a support fixture are posed in a frame whose z = 0 is the support's
+        top; their free-space checks must project from there.
+        """
+        if height == 0.0:
+            return self
+        lower = np.eye(4)
+        lower[2, 3] = -height
+        return DepthView(self.depth, self.intrinsics, lower @ self.camera_in_table, self.depth_near)
+
 
 @dataclass(frozen=True)
 class Visibility:
@@ -170,6 +182,10 @@ class UprightPoseEstimator:
         tree = self._tree(model)
         x, y = T[0, 3], T[1, 3]
         yaw = math.atan2(T[1, 0], T[0, 0])
+        # A round body's yaw is not observable (its yaw column is a mix of the x and y ones): a
+        # free yaw then takes big arbitrary steps about the table origin that drag x, y away
+        # (the bearing ring seen by ~80 points walked 0.6 m off). Round bodies are fitted in x, y.
+        free_yaw = model.yaw_symmetry != "cylindrical" or len(model.yaw_feature) > 0
         for _ in range(iterations):
             c, s = math.cos(yaw), math.sin(yaw)
             # observed points in the object frame
@@ -189,9 +205,13 @@ class UprightPoseEstimator:
             # increment applied on the left: m -> Rz(dθ) m + dt
             J = np.stack([nt[:, 0], nt[:, 1], nt[:, 1] * mt[:, 0] - nt[:, 0] * mt[:, 1]], axis=1)
             w = 1.0 / np.maximum(1.0, np.abs(r) / (0.3 * max_dist))  # Huber-like weights
-            A = J.T @ (J * w[:, None]) + 1e-6 * np.eye(3)
-            b = J.T @ (w * r)
-            d = np.linalg.solve(A, b)
+            if free_yaw:
+                A = J.T @ (J * w[:, None]) + 1e-6 * np.eye(3)
+                b = J.T @ (w * r)
+                d = np.linalg.solve(A, b)
+            else:
+                A2 = J[:, :2].T @ (J[:, :2] * w[:, None]) + 1e-6 * np.eye(2)
+                d = np.append(np.linalg.solve(A2, J[:, :2].T @ (w * r)), 0.0)
             dth = float(np.clip(d[2], -0.3, 0.3))
             cd, sd = math.cos(dth), math.sin(dth)
             x, y = cd * x - sd * y + d[0], sd * x + cd * y + d[1]

@@ -4,6 +4,10 @@ Measured parameters (field notes): 5 mm voxels, RANSAC plane with an 8 mm thresh
 eps 15 mm. The table is found in a crop of the workspace so the floor (a larger plane further
 away) never wins; regions the pipeline is told to ignore (the robot's base, declared objects)
 are cut out before clustering, so they are neither detected nor reported as unknown.
+
+Declared *support* fixtures (the ring holder) are where objects rest instead of on the table:
+their top, in the table frame, is handed to the pipeline with the clusters
+(:attr:`TableScene.supports`), and :func:`resting_support` says which cluster lies on one.
 """
 
 from __future__ import annotations
@@ -21,6 +25,25 @@ FloatArray = NDArray[np.float64]
 
 
 @dataclass(frozen=True)
+class Support:
+    """The top of a fixture other objects rest on: its footprint box (x, y) and top height z.
+
+    In a :class:`Workspace` the frame is the robot base, in a :class:`TableScene` the table
+    frame (``top`` is then the height above the table plane).
+    """
+
+    lo: tuple[float, float]
+    hi: tuple[float, float]
+    top: float
+
+    def covers(self, xy: FloatArray, margin: float = 0.0) -> NDArray[np.bool_]:
+        """Per point (N, 2): inside the footprint grown by ``margin``."""
+        xy = np.asarray(xy, dtype=np.float64)
+        lo, hi = np.asarray(self.lo) - margin, np.asarray(self.hi) + margin
+        return np.all((xy >= lo) & (xy <= hi), axis=1)
+
+
+@dataclass(frozen=True)
 class Workspace:
     """Where the table and its objects can be, in the robot base frame (metres)."""
 
@@ -31,6 +54,8 @@ class Workspace:
     max_height: float = 0.30
     #: Axis-aligned boxes (lo, hi corners, base frame) whose points are ignored.
     exclude: tuple[tuple[tuple[float, float, float], tuple[float, float, float]], ...] = field(default=())
+    #: Tops of declared fixtures objects rest on (base frame): objects there are posed on them.
+    supports: tuple[Support, ...] = field(default=())
 
 
 @dataclass(frozen=True)
@@ -57,6 +82,67 @@ class TableScene:
     plane_inliers: int
     clusters: list[Cluster]
     n_points: int  # voxelised points in the workspace
+    #: Tops of support fixtures standing on this table, in the table frame.
+    supports: tuple[Support, ...] = ()
+
+
+def supports_in_table(
+    supports: tuple[Support, ...], table_in_base: FloatArray, min_height: float, max_height: float
+) -> tuple[Support, ...]:
+    """Base-frame support tops in the table frame; those not standing on this table are dropped.
+
+    A fixture parked off the table (top below the plane), one flush with the table (nothing it
+    carries is told apart from the table's objects), one above the objects' height range, or
+    one with non-finite numbers supports nothing: it is ignored rather than failing the scene.
+    """
+    inv = invert_transform(table_in_base)
+    out = []
+    for s in supports:
+        corners = np.array(
+            [[x, y, s.top] for x in (s.lo[0], s.hi[0]) for y in (s.lo[1], s.hi[1])], dtype=np.float64
+        )
+        if not np.all(np.isfinite(corners)) or s.lo[0] > s.hi[0] or s.lo[1] > s.hi[1]:
+            continue
+        local = corners @ inv[:3, :3].T + inv[:3, 3]
+        top = float(local[:, 2].mean())
+        if not min_height < top < max_height:
+            continue
+        lo, hi = local[:, :2].min(axis=0), local[:, :2].max(axis=0)
+        out.append(Support((float(lo[0]), float(lo[1])), (float(hi[0]), float(hi[1])), top))
+    return tuple(out)
+
+
+def resting_support(
+    cluster: Cluster,
+    supports: tuple[Support, ...],
+    below: float = 0.005,
+    above: float = 0.012,
+    margin: float = 0.015,
+    low_band: float = 0.005,
+) -> Support | None:
+    """The support (table frame) ``cluster`` rests on, or ``None`` when it stands on the table.
+
+    Its lowest points (the 5th percentile of height, and those within ``low_band`` above it)
+    must lie at the support's top (from ``below`` under it to ``above`` over it: the fixture's
+    own points up to a few mm over its top were cut away, and the camera may not see the
+    object's very bottom) and mostly over its footprint grown by ``margin`` (an object may
+    overhang its support). An object standing on the table next to a fixture has its lowest
+    points near the table, far below the top. Of several matches the nearest top wins.
+    """
+    if not supports or len(cluster.points) == 0:
+        return None
+    z = cluster.points[:, 2]
+    z_low = float(np.percentile(z, 5))
+    low = cluster.points[z <= z_low + low_band, :2]
+    best: Support | None = None
+    for s in supports:
+        if not s.top - below <= z_low <= s.top + above:
+            continue
+        if float(np.mean(s.covers(low, margin))) < 0.5:
+            continue
+        if best is None or abs(z_low - s.top) < abs(z_low - best.top):
+            best = s
+    return best
 
 
 def table_frame(normal: FloatArray, d: float) -> FloatArray:
@@ -173,4 +259,5 @@ class TableSegmenter:
                 if m.sum() >= self.min_cluster_points:
                     clusters.append(Cluster(lp[m], lc[m]))
         clusters.sort(key=lambda cl: -len(cl.points))
-        return TableScene(T, len(inliers), clusters, len(vp))
+        supports = supports_in_table(self.workspace.supports, T, self.min_height, self.workspace.max_height)
+        return TableScene(T, len(inliers), clusters, len(vp), supports)

@@ -28,7 +28,7 @@ from services.perception.camera import CameraIntrinsics
 from services.perception.declared import DeclaredObject
 from services.perception.pipeline import Detection, ScenePerceiver
 from services.perception.segmentation import TableSegmenter, Workspace
-from services.perception.source import Frame, SimulatedCamera, declared_exclusions
+from services.perception.source import Frame, SimulatedCamera, declared_workspace
 from shared import objects as catalogue
 from shared.geometry import matrix_to_pose, quat_to_matrix, rotation_angle, yaw_matrix
 from shared.messages import CameraImage, Scene, SceneObject
@@ -170,12 +170,13 @@ class PerceptionSystem:
         self.set_declared(list(declared or []))
 
     def set_declared(self, declared: list[DeclaredObject]) -> None:
-        """Declare fixed objects: reported as declared, and the camera's points inside them ignored."""
+        """Declare fixed objects: reported as declared, and the camera's points inside them ignored.
+
+        Declared support fixtures (the ring holder) also tell the pipeline where objects may
+        rest above the table, so the ring lying on the holder is posed on the holder's top.
+        """
         self.declared = list(declared)
-        ws = self._workspace
-        self.perceiver.segmenter.workspace = Workspace(
-            ws.x, ws.y, ws.z, ws.max_height, tuple(ws.exclude) + tuple(declared_exclusions(self.declared))
-        )
+        self.perceiver.segmenter.workspace = declared_workspace(self._workspace, self.declared)
 
     def process(self, frame: Frame) -> Capture:
         """Run the pipeline on one frame (what ``capture`` does after rendering)."""

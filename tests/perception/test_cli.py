@@ -45,7 +45,8 @@ def test_calibrate_writes_a_file_the_scene_command_uses(tmp_path: Path) -> None:
     for name, e in scene["offline"]["errors"].items():
         assert e["translation_mm"] < 5.0 and e["rotation_deg"] < 5.0, (name, e)
     assert [o["object_class"] for o in scene["objects"] if o["source"] == "declared"] == [
-        "ring_measurement_unit"
+        "ring_measurement_unit",
+        "ring_holder",
     ]
 
     res = run("scene", "--sim-seed", "11", "--objects", "3", "--calibration", str(out))

@@ -11,14 +11,16 @@ from services.perception.declared import DeclaredObjectError, load_declared, par
 from services.perception.system import declared_to_message
 
 
-def test_shipped_declaration_holds_the_measurement_unit() -> None:
+def test_shipped_declaration_holds_the_measurement_unit_and_the_ring_holder() -> None:
     decl = load_declared()
-    assert [d.object_class for d in decl] == ["ring_measurement_unit"]
+    assert [d.object_class for d in decl] == ["ring_measurement_unit", "ring_holder"]
     msg = declared_to_message(decl[0])
     assert msg.source == "declared" and msg.confidence == 1.0
     from shared import objects
 
     assert np.allclose(msg.size, objects.get("ring_measurement_unit").size)
+    # the holder is a support (objects rest on its top), from the catalogue, not the YAML
+    assert [objects.get(d.object_class).support for d in decl] == [False, True]
 
 
 @pytest.mark.parametrize(

@@ -184,8 +184,9 @@ def test_service_answers_without_robot_with_a_clear_error_then_serves_scenes(ser
             assert e.translation < 0.005 and e.rotation < math.radians(5), (name, e)
             assert o.confidence >= 0.7
         declared = [o for o in scene.objects if o.source == "declared"]
-        assert [o.object_class for o in declared] == ["ring_measurement_unit"]
-        assert {o.object_class for o in scene.objects} <= {*truth, "ring_measurement_unit"}  # no extras
+        assert [o.object_class for o in declared] == ["ring_measurement_unit", "ring_holder"]
+        fixtures = {"ring_measurement_unit", "ring_holder"}
+        assert {o.object_class for o in scene.objects} <= {*truth, *fixtures}  # no extras
         # the requested scene was also published, with its image
         deadline = time.time() + 5
         while time.time() < deadline and not (scenes and images):
@@ -220,6 +221,6 @@ def test_service_rejects_a_malformed_request_and_keeps_serving(service, truth) -
     assert replies and replies[0].ok is not None
     from shared import codec
 
-    err = codec.decode(replies[0].ok.payload.to_bytes())
+    err = codec.decode(replies[0].ok.payload.to_bytes(), Reply)
     assert isinstance(err, Reply) and not err.ok and "invalid request" in (err.error or "")
     assert proc.poll() is None  # still running
