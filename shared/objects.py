@@ -402,6 +402,15 @@ def load_mesh(name: str) -> tuple[NDArray[np.float64], NDArray[np.int32]]:
 # ---------------------------------------------------------------------------------------
 
 
+#: Yaw of an upright cylinder's task frame (its own yaw cannot be seen). π/2: x along the robot's
+#: y axis, the line the fingers close along at the home pose (joint 7 at the middle of its range).
+#: Why it matters: a top grasp taught on a box closes along the task frame's x, so on a ring lying
+#: flat it closes along the robot's y; the side grip at the measurement unit (either side of the
+#: robot) closes along its x, 90° away either way. With 0 one side needed a 180° turn, and two
+#: frames' orientations that far apart fuse into no rotation at all (their 6D means cancel).
+UPRIGHT_CYLINDER_YAW = float(np.pi / 2)
+
+
 def task_frame(name: str, pose: ArrayLike) -> NDArray[np.float64]:
     """The frame a skill is taught and predicted in for object ``name`` at ``pose``.
 
@@ -413,7 +422,7 @@ def task_frame(name: str, pose: ArrayLike) -> NDArray[np.float64]:
     object's own x for an upright object, for an object whose axis lies horizontal (a ring on its
     edge) the horizontal direction across its diameter. Its yaw is made canonical for symmetric
     objects so that equal-looking poses give one frame: π-periodic for boxes and rings on edge,
-    0 for upright cylinders (perception cannot see their yaw).
+    :data:`UPRIGHT_CYLINDER_YAW` for upright cylinders (perception cannot see their yaw).
 
     ``name`` may be a scene name with a numeric suffix (``master_chef_can_2``).
     """
@@ -442,7 +451,7 @@ def task_frame(name: str, pose: ArrayLike) -> NDArray[np.float64]:
         axis = np.cross([0.0, 0.0, 1.0], R[:, 2])
     yaw = float(np.arctan2(axis[1], axis[0])) if np.hypot(axis[0], axis[1]) > 1e-9 else 0.0
     if obj.symmetry == "cylindrical" and upright:
-        yaw = 0.0
+        yaw = UPRIGHT_CYLINDER_YAW
     elif obj.symmetry in ("box", "cylindrical"):
         yaw = float(np.mod(yaw, np.pi))
     return np.array([top[0], top[1], top[2], 0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)])

@@ -17,8 +17,6 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from services.demo import inproc
 
 #: what ``--skill`` accepts → the teaching task (or the combination)
@@ -138,8 +136,7 @@ def evaluate_combined(
     from services.skills.library import combine_skills
 
     say = progress or (lambda _m: None)
-    objects = ("cracker_box", "master_chef_can", "bearing_ring", "ring_measurement_unit")
-    bench = inproc.SimBench(objects, perception=perception)
+    bench = inproc.SimBench(inproc.COMBINED_WORLD, perception=perception)
     report = EvalReport(inproc.COMBINED_NAME, "grasp_and_insert", episodes, 10, seed, perception)
     lib = library or Path(tempfile.mkdtemp(prefix="skillweave-eval-"))
     t0 = time.perf_counter()
@@ -147,22 +144,9 @@ def evaluate_combined(
     say(f"teaching grasp_and_place with {n} simulated demonstrations (seed {seed})")
     runs = bench.teach("grasp_and_place", n, seed, progress=say)
     inproc.train("grasp_and_place", inproc.demonstrations_from_runs("grasp_and_place", runs), lib)
-    # insert-ring in the thesis' form: hold the ring somewhere for the first half, then insert
     n = inproc.DEFAULT_DEMOS["insert_ring"]
-    say(f"teaching insert_ring (hold first, then insert) with {n} simulated demonstrations")
-    ir_runs: list[Any] = []
-    k = 0
-    while len(ir_runs) < n and k < 3 * n:
-        run = inproc.run_hold_first_insert_demo(bench, np.random.default_rng([seed, 500 + k]))
-        k += 1
-        say(
-            f"  demonstration {len(ir_runs) + 1}/{n} of insert_ring: {'ok' if run.success else 'FAILED'} "
-            f"({run.detail})"
-        )
-        if run.success:
-            ir_runs.append(run)
-    if len(ir_runs) < n:
-        raise inproc.EvalError(f"only {len(ir_runs)} of {n} insert-ring demonstrations succeeded")
+    say(f"teaching insert_ring with {n} simulated demonstrations (seed {seed})")
+    ir_runs = bench.teach("insert_ring", n, seed, progress=say)
     inproc.train("insert_ring", inproc.demonstrations_from_runs("insert_ring", ir_runs), lib)
     t1 = time.perf_counter()
     report.teach_s = t1 - t0

@@ -109,19 +109,14 @@ class SimBench:
         if not self.use_perception:
             return truth
         from services.perception.declared import DeclaredObject
-        from services.perception.segmentation import Workspace
-        from services.perception.source import declared_exclusions
 
         system = self._perception()
-        declared = [
-            DeclaredObject(n, n, np.asarray(p, float))
-            for n, p in truth.items()
-            if not catalogue.get(n).detectable
-        ]
-        system.declared = declared
-        ws = system.perceiver.segmenter.workspace
-        system.perceiver.segmenter.workspace = Workspace(
-            ws.x, ws.y, ws.z, ws.max_height, tuple(declared_exclusions(declared))
+        system.set_declared(
+            [
+                DeclaredObject(n, n, np.asarray(p, float))
+                for n, p in truth.items()
+                if not catalogue.get(n).detectable
+            ]
         )
         cam = system.camera
         cam.sync(q=self.world.q(), gripper=self.world.gripper_width() / 0.08, objects=truth)
@@ -355,14 +350,17 @@ COMBINED_SOURCES = [
 ]
 COMBINED_NAME = "SkillGraspAndInsertRing"
 COMBINED_OBJECTS = ("bearing_ring", "ring_measurement_unit")
+#: the world of the combined skill's episodes: the ring lies on its holder, the box tasks' objects
+#: are there to teach grasp-and-place
+COMBINED_WORLD = ("cracker_box", "master_chef_can", "bearing_ring", "ring_measurement_unit", "ring_holder")
 
 
 def run_combined_episode(bench: SimBench, skill: Any, index: int, seed: int) -> EpisodeResult:
-    """One episode of the combined skill: pick the ring from the table, insert it in the unit."""
+    """One episode of the combined skill: pick the ring from its holder, insert it in the unit."""
     from services.demo.main_job import judge_seated
     from services.robot.layouts import lay_out
-    from services.robot.timing import prepare_execution
     from services.robot.teacher import task_success
+    from services.robot.timing import prepare_execution
 
     t0 = time.perf_counter()
     rng = np.random.default_rng([seed, 20_000 + index])
@@ -389,51 +387,3 @@ def run_combined_episode(bench: SimBench, skill: Any, index: int, seed: int) -> 
         {k: np.round(v, 4).tolist() for k, v in perceived.items()},
         time.perf_counter() - t0,
     )
-
-
-def run_hold_first_insert_demo(bench: SimBench, rng: np.random.Generator, hold_fraction: float = 0.5) -> Any:
-    """An insert-ring demonstration in the thesis' 5.2.3 form: for the first half the teacher holds
-    the ring (gripper closed) at a pose that differs between demonstrations, then inserts it.
-
-    Why: the single frame (the unit) then has a large spread in the first half and a small one in
-    the second, which is what lets "grasp the ring (first half) + insert (second half)" combine
-    without covariance manipulation. Returns the teacher's :class:`DemoRun`.
-    """
-    from services.robot.teacher import (
-        DemoRun,
-        Variation,
-        Waypoint,
-        place_ring_in_gripper,
-        plan_task,
-        random_task_scene,
-        task_success,
-        teacher_for,
-    )
-
-    world, robot, driver = bench.world, bench.robot, bench.driver
-    scene = random_task_scene(world, "insert_ring", rng)
-    robot.set_mode("hold")
-    place_ring_in_gripper(world, robot, scene["ring_measurement_unit"])
-    variation = Variation.draw(rng)
-    start = driver.state().ee_pose.copy()
-    insert = plan_task("insert_ring", scene, start, variation)
-    t_insert = sum(w.duration for w in insert) / variation.speed
-    from scipy.spatial.transform import Rotation
-
-    hold = start.copy()
-    hold[:3] += rng.uniform([-0.08, -0.08, 0.0], [0.08, 0.08, 0.10])
-    turn = Rotation.from_rotvec(rng.normal(size=3) / np.sqrt(3) * np.deg2rad(rng.uniform(20, 40)))
-    hold[3:] = (turn * Rotation.from_quat(start[3:])).as_quat()
-    t_hold = max(t_insert * hold_fraction / (1.0 - hold_fraction), 3.0)
-    prefix = [Waypoint(hold, 1.5), Waypoint(hold, 0.3, dwell=max(t_hold - 1.8, 0.5))]
-    watched = [world.object_pose("bearing_ring")[2]]
-    robot.start_demonstration("insert_ring", scene, False, metadata={"teacher": "simulated, hold first"})
-    outcome = teacher_for(robot, driver).guide(
-        prefix + insert, variation.speed, (1.0, 1.0, *variation.timing)
-    )
-    demo = robot.stop_demonstration()
-    if demo is None:
-        raise EvalError("the insert-ring demonstration recorded nothing")
-    robot.run_for(0.5)
-    ok, detail = task_success(world, "insert_ring", scene, watched[0])
-    return DemoRun(demo, outcome, ok, detail, dict(scene), variation)

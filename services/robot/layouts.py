@@ -18,9 +18,11 @@ Placements go beyond what the demonstrations saw, inside what the arm can reach 
   otherwise), the can 0.12–0.28 m beyond the box and ±0.10 m along x (within the reachable
   area), the meat can anywhere off the hand's path.
 - the measurement unit: x 0.45–0.64, |y| 0.04–0.26, ±20° about facing the centre line (the
-  teacher x 0.48–0.60, |y| 0.08–0.22, ±14°).
-- the ring holder (``ring``): x 0.40–0.64, |y| ≤ 0.30, any yaw, its axis at least 10 cm beyond
-  the unit's footprint circle; the ring lies flat on it, any yaw, up to 2 mm off its axis.
+  teacher x 0.48–0.60, |y| 0.08–0.22, ±14°); for ``ring_in_gripper`` the ring held flat as just
+  picked up in front of it (``services.robot.teacher.RING_PICK_EVAL``, wider than taught).
+- the ring holder (``ring``): x 0.40–0.64, |y| ≤ 0.30 inside the reachable area, any yaw, its
+  axis at least 10 cm beyond the unit's footprint circle; the ring lies flat on it, any yaw, up
+  to 2 mm off its axis.
 
 :func:`lay_out` is what the robot's ``sim_layout`` verb runs in its control thread; the in-process
 evaluation (``services/demo``) uses the same functions.
@@ -112,14 +114,17 @@ def lay_out(world: Any, robot: Any | None, layout: str, rng: np.random.Generator
     if layout == "pour":
         return pour_scene(world, rng)
     if layout == "ring_in_gripper":
-        from services.robot.teacher import place_ring_in_gripper
+        from services.robot.driver import MuJoCoDriver
+        from services.robot.teacher import RING_PICK_EVAL, draw_ring_pick, place_ring_in_gripper
 
         if robot is None:
             raise LayoutError("the ring_in_gripper layout needs the robot (to close the gripper)")
         unit = random_unit_pose(rng, world)
         world.park([n for n in world.object_names if n != "ring_measurement_unit"])
         world.place({"ring_measurement_unit": unit})
-        place_ring_in_gripper(world, robot, unit)
+        # the ring held flat as just picked up, somewhere in front of the unit (wider than taught)
+        pick = draw_ring_pick(MuJoCoDriver(world), unit, world.q(), rng, RING_PICK_EVAL)
+        place_ring_in_gripper(world, robot, unit, pick)
         return world.object_poses()
     if layout == "ring":
         # the unit as for insert_ring, the ring lying flat on its holder somewhere else in reach
@@ -138,8 +143,8 @@ def lay_out(world: Any, robot: Any | None, layout: str, rng: np.random.Generator
 
 
 def ring_holder_pose(rng: np.random.Generator, unit: FloatArray) -> FloatArray:
-    """A ring-holder pose in the holder range, clear of the measurement unit (and of the plate's
-    front, where the hand brings the ring in)."""
+    """A ring-holder pose in the holder range and inside the reachable area of the top grasp
+    (:data:`PLACE_REACH_R`; nearer the base joint 4 folds to its limit), clear of the unit."""
     from services.robot.world import TABLE_Z
     from shared import objects as catalogue
 
@@ -147,7 +152,7 @@ def ring_holder_pose(rng: np.random.Generator, unit: FloatArray) -> FloatArray:
     unit_r = 0.5 * float(np.hypot(sx, sy))
     for _ in range(500):
         xy = np.array([rng.uniform(*HOLDER_X), rng.uniform(*HOLDER_Y)])
-        if np.hypot(*(xy - unit[:2])) >= unit_r + HOLDER_GAP:
+        if np.hypot(*(xy - unit[:2])) >= unit_r + HOLDER_GAP and in_reach(np.r_[xy, 0.0]):
             yaw = float(rng.uniform(-np.pi, np.pi))
             return np.r_[xy, TABLE_Z, 0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2)]
     raise LayoutError("no place for the ring holder clear of the measurement unit")

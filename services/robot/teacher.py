@@ -10,16 +10,18 @@ before closing or opening it waits until the hand has settled (< 3 mm, < 2°).
 The path is planned from the object poses at the start (:func:`plan_task`) as waypoints joined
 by minimum-jerk segments, and varies between demonstrations the way people do (seeded): overall
 speed ×0.8–1.25, per-segment timing ±10 %, approach height +0–4 cm, a sideways bulge of up to
-4 cm on transport segments, grasp height ±5 mm, place offset ±8 mm, grasp yaw ±2°, pour tilt
-100–120° (past the vertical, as one empties a box).
+4 cm on transport segments, grasp height ±5 mm, place offset ±8 mm, grasp yaw ±2°, a turn of
+12–35° either way while carrying a box to place it, pour tilt 100–120° (past the vertical, as
+one empties a box).
 
 Tasks (:data:`TASKS`):
 
 - ``grasp_and_place`` — top grasp of ``cracker_box``, set it on ``master_chef_can``.
 - ``grasp_and_pour`` — side grasp of ``cracker_box`` (fingers on its cover and back), carry it
   over ``master_chef_can``, tilt to pour, tilt back, set it down where it was.
-- ``insert_ring`` — ``bearing_ring`` already in the gripper: approach the measurement unit,
-  press the spring-loaded pin down, slip under the two contacts, rise onto them, release.
+- ``insert_ring`` — ``bearing_ring`` already in the gripper, held flat as just picked up in front
+  of the unit: hold it there a moment, bring it to the measurement unit turning it into the side
+  grip, press the spring-loaded pin down, slip under the two contacts, rise onto them, release.
 """
 
 from __future__ import annotations
@@ -96,6 +98,7 @@ class Variation:
     place_offset: tuple[float, float] = (0.0, 0.0)
     yaw: float = 0.0
     tilt: float = np.deg2rad(90.0)
+    carry_turn: float = 0.0
 
     @classmethod
     def draw(cls, rng: np.random.Generator) -> Variation:
@@ -109,6 +112,7 @@ class Variation:
             place_offset=(float(rng.uniform(-0.008, 0.008)), float(rng.uniform(-0.008, 0.008))),
             yaw=float(np.deg2rad(rng.uniform(-2.0, 2.0))),
             tilt=float(np.deg2rad(rng.uniform(100, 120))),
+            carry_turn=float(np.deg2rad(rng.uniform(12.0, 35.0)) * rng.choice([-1.0, 1.0])),
         )
 
 
@@ -128,19 +132,30 @@ def _bulge(a: ArrayLike, b: ArrayLike, amount: float, sign: float) -> FloatArray
     return np.zeros(3) if n < 1e-6 else side / n * amount * sign
 
 
+#: m below an object's top where the top grasp puts the end-effector site (the pads' centre line).
+#: Why 10 mm: the skill carries this depth to every object it is used on (thesis 5.3: the grasp is
+#: learned relative to the object's frame), and 10 mm is the middle of the 20 mm bearing ring lying
+#: flat — exactly where insert-ring holds it (site at the ring's centre, fingertips 0.8 mm past its
+#: face) — so "the grasp of grasp-and-place + insert-ring" holds the ring as insert-ring expects.
+#: On the 213 mm cracker box the pads still cover 14 mm of its sides (80 N of friction for 4 N).
+TOP_GRASP_DEPTH = 0.010
+
+
 def plan_grasp_and_place(scene: Mapping[str, FloatArray], start: FloatArray, v: Variation) -> list[Waypoint]:
     box, can = scene["cracker_box"], scene["master_chef_can"]
     H = catalogue.get("cracker_box").size[2]
     can_h = catalogue.get("master_chef_can").size[2]
     yaw = grasp_yaw(_yaw_of(box) + v.yaw)  # fingers across the box's 72 mm side
     q_grasp = top_down_quat(yaw)
-    grasp_z = box[2] + H - 0.021 + v.grasp_height  # palm 31 mm above the site clears the top
+    grasp_z = box[2] + H - TOP_GRASP_DEPTH + v.grasp_height  # palm 31 mm above the site clears the top
     above_box = _pose([box[0], box[1], box[2] + H + v.approach_height], q_grasp)
     grasp = _pose([box[0], box[1], grasp_z], q_grasp)
     carry_z = TABLE_Z + can_h + (grasp_z - box[2]) + 0.035 + v.approach_height * 0.5
     lift = _pose([box[0], box[1], carry_z], q_grasp)
     place_xy = can[:2] + np.asarray(v.place_offset)
-    q_place = q_grasp
+    # a person carrying the box turns it a little on the way (any yaw sits on a can): the box's
+    # frame is sure of the hand while grasping, and of its orientation only then
+    q_place = top_down_quat(yaw + v.carry_turn)
     over_can = _pose([place_xy[0], place_xy[1], carry_z], q_place)
     place = _pose([place_xy[0], place_xy[1], can[2] + can_h + (grasp_z - box[2]) + 0.006], q_place)
     retreat = _pose([place_xy[0], place_xy[1], carry_z + 0.05], q_place)
@@ -259,29 +274,50 @@ def ring_grip_pose(unit: ArrayLike, ring_centre_local: ArrayLike) -> FloatArray:
     return _pose(c, side_quat(yaw_u))
 
 
+#: s the teacher holds the just-picked ring still before bringing it to the unit (a person takes
+#: hold of the arm, then moves). Why it matters: the unit's frame is unsure of the hand for the
+#: first half of the motion and sure of it in the second (the insertion), which is what lets the
+#: grasp of another skill take the first half of a combination (thesis 5.4, design TPKMP.md).
+RING_HOLD_S = 9.0
+
+
 def plan_insert_ring(scene: Mapping[str, FloatArray], start: FloatArray, v: Variation) -> list[Waypoint]:
+    """Hold the ring where it was picked, lift it, bring it to the unit turning it into the side
+    grip, then the two-stage insertion: press the pin down in front of the contacts, slip under
+    them, rise onto them, release, back off."""
     unit = scene["ring_measurement_unit"]
     seat = RING_SEAT
     # stage 1 in front of the contacts, over the pin's front part; then press, slip, rise
     x1 = seat[0] - 0.022
     press_z = seat[2] - 0.012
-    far = ring_grip_pose(
-        unit, [x1 - 0.07 - v.approach_height * 0.3, 0.0, seat[2] + 0.03 + v.approach_height * 0.2]
-    )
+    lifted = np.asarray(start, float).copy()
+    lifted[2] += 0.05 + v.approach_height * 0.3
+    far_local = [x1 - 0.07 - v.approach_height * 0.3, 0.0, seat[2] + 0.03 + v.approach_height * 0.2]
+    far = ring_grip_pose(unit, far_local)
+    # above the far pose, still flat in the hand: the turn into the side grip happens here, in
+    # front of the unit, where the wrist has room (turned while carried, the wrist met joint 6's
+    # limit on the way from wherever the ring was picked)
+    pre = ring_pick_pose(unit, [far_local[0] - seat[0], 0.0], float(far[2] - TABLE_Z) + 0.06)
     hover = ring_grip_pose(unit, [x1, 0.0, seat[2] + 0.013])
     press = ring_grip_pose(unit, [x1, 0.0, press_z])
     slip = ring_grip_pose(unit, [seat[0], 0.0, press_z])
     seated = ring_grip_pose(unit, [seat[0], 0.0, seat[2] + 0.001])
     back = ring_grip_pose(unit, [seat[0] - 0.08, 0.0, seat[2] + 0.001])
     up = ring_grip_pose(unit, [seat[0] - 0.12, 0.0, seat[2] + 0.12])
+    turned = pre.copy()
+    turned[3:] = far[3:]
     return [
-        Waypoint(far, 2.4, bulge=_bulge(start, far, v.bulge, v.bulge_dir)),
+        Waypoint(np.asarray(start, float).copy(), 0.3, dwell=RING_HOLD_S),
+        Waypoint(lifted, 1.2),
+        Waypoint(pre, 2.6, bulge=_bulge(lifted, pre, v.bulge, v.bulge_dir)),
+        Waypoint(turned, 1.6),
+        Waypoint(far, 1.2),
         Waypoint(hover, 1.4, settle=True),
         Waypoint(press, 1.2, settle=True),
         Waypoint(slip, 1.4, settle=True),
         Waypoint(seated, 0.8, gripper=1.0, settle=True, dwell=0.5),
-        Waypoint(back, 1.2),
-        Waypoint(up, 1.2),
+        Waypoint(back, 1.0),
+        Waypoint(up, 1.0),
     ]
 
 
@@ -433,39 +469,110 @@ _RING_SEEDS = [
     for s1 in (1.0, -1.0)
     for s5 in (1.0, -1.0)
 ]
+#: Where an insert-ring demonstration starts: the ring just picked up, lying flat in the hand
+#: (gripper pointing down), in front of the unit's plate. Ranges in the unit frame about
+#: :data:`RING_SEAT` (x towards the plate, y along it); z is the end-effector's height above the
+#: table. The evaluation draws from :data:`RING_PICK_EVAL`, wider.
+RING_PICK_TEACH = {"x": (-0.24, -0.16), "y": (-0.08, 0.08), "z": (0.10, 0.16), "yaw": (-1.05, 1.05)}
+RING_PICK_EVAL = {"x": (-0.28, -0.12), "y": (-0.12, 0.12), "z": (0.09, 0.19), "yaw": (-1.3, 1.3)}
+
+
+#: rad a start configuration keeps from every joint limit (the safety check's 3° and room to move)
+START_JOINT_MARGIN = float(np.deg2rad(10.0))
+
+
+def grip_configuration(
+    driver: MuJoCoDriver, ee: ArrayLike, q_now: ArrayLike, margin: float = START_JOINT_MARGIN
+) -> FloatArray | None:
+    """A joint configuration ``margin`` inside the limits with the end-effector at ``ee``;
+    None: unreachable so (a start at 2° from joint 4's limit passes the IK and fails the
+    safety check, which keeps 3°)."""
+    from services.robot.kinematics import solve_ik
+
+    jl = driver.joint_limits
+    for seed in [np.asarray(q_now, float), *_RING_SEEDS]:
+        res = solve_ik(driver, np.asarray(ee, float), seed, iterations=300, respect_limits=True)
+        if res.converged and np.all(res.q > jl[:, 0] + margin) and np.all(res.q < jl[:, 1] - margin):
+            return res.q
+    return None
 
 
 def ring_start_configuration(
     driver: MuJoCoDriver, unit_pose: ArrayLike, q_now: ArrayLike
 ) -> FloatArray | None:
-    """Joint configuration holding the ring at the start of ``insert_ring`` (None: unreachable)."""
-    from services.robot.kinematics import solve_ik
-
-    ee = ring_grip_pose(unit_pose, RING_START_LOCAL)
-    for seed in [np.asarray(q_now, float), *_RING_SEEDS]:
-        res = solve_ik(driver, ee, seed, iterations=300, respect_limits=True)
-        if res.converged:
-            return res.q
-    return None
+    """Joint configuration holding the ring in the side grip in front of the unit (None: unreachable)."""
+    return grip_configuration(driver, ring_grip_pose(unit_pose, RING_START_LOCAL), q_now)
 
 
-def place_ring_in_gripper(world: World, robot: Robot, unit_pose: ArrayLike) -> None:
-    """Start of ``insert_ring``: the ring held across its diameter in front of the unit, at rest."""
-    ee = ring_grip_pose(unit_pose, RING_START_LOCAL)
-    q_start = ring_start_configuration(robot.driver, unit_pose, world.q())  # type: ignore[arg-type]
+def ring_pick_pose(unit_pose: ArrayLike, offset: ArrayLike, height: float, yaw: float = 0.0) -> FloatArray:
+    """End-effector pose holding the ring flat (gripper pointing down) as just picked up.
+
+    ``offset`` (2,) is the unit-frame (x, y) offset from the seat, ``height`` the end-effector's
+    height above the table. With ``yaw`` 0 the fingers close along the same line as in the side
+    grip at the unit (:func:`ring_grip_pose`), so turning into that grip is a pure 90° pitch
+    about it; ``yaw`` (rad) turns the hand about the vertical from there. A ring is round: a
+    person picks it at whatever angle the hand comes, so demonstrations start at many yaws —
+    which keeps the unit's frame from being sure of the hand's orientation before the
+    insertion, where a combination gives the grasp of another skill the say.
+    """
+    u = np.asarray(unit_pose, float)
+    off = np.asarray(offset, float)
+    R_u = quat_to_matrix(u[3:])
+    p = u[:3] + R_u @ (RING_SEAT + np.array([off[0], off[1], 0.0]))
+    x0 = quat_to_matrix(side_quat(float(np.arctan2(R_u[1, 0], R_u[0, 0]))))[:, 0]
+    c, s_ = np.cos(yaw), np.sin(yaw)
+    x = np.array([c * x0[0] - s_ * x0[1], s_ * x0[0] + c * x0[1], 0.0])
+    z = np.array([0.0, 0.0, -1.0])
+    R = np.stack([x, np.cross(z, x), z], axis=1)
+    return _pose([p[0], p[1], TABLE_Z + height], Rotation.from_matrix(R).as_quat())
+
+
+def draw_ring_pick(
+    driver: MuJoCoDriver,
+    unit_pose: ArrayLike,
+    q_now: ArrayLike,
+    rng: np.random.Generator,
+    ranges: Mapping[str, tuple[float, float]] = RING_PICK_TEACH,
+    tries: int = 30,
+) -> FloatArray:
+    """A reachable just-picked pose (:func:`ring_pick_pose`) drawn from ``ranges``."""
+    for _ in range(tries):
+        ee = ring_pick_pose(
+            unit_pose,
+            (rng.uniform(*ranges["x"]), rng.uniform(*ranges["y"])),
+            float(rng.uniform(*ranges["z"])),
+            float(rng.uniform(*ranges.get("yaw", (0.0, 0.0)))),
+        )
+        if grip_configuration(driver, ee, q_now) is not None:
+            return ee
+    raise RuntimeError("no reachable pose to hold the picked ring at in front of this unit")
+
+
+def place_ring_in_gripper(
+    world: World, robot: Robot, unit_pose: ArrayLike, grip: ArrayLike | None = None
+) -> None:
+    """Put the ring in the closed gripper, at rest, the hand at ``grip`` (an end-effector pose;
+    default: the side grip in front of the unit, :data:`RING_START_LOCAL`).
+
+    The ring is held across its diameter with its axis along the gripper's approach axis and its
+    centre at the end-effector site, as insert-ring holds it (and as a top grasp 10 mm below the
+    top of a ring lying flat picks it, :data:`TOP_GRASP_DEPTH`).
+    """
+    ee = np.asarray(grip, float) if grip is not None else ring_grip_pose(unit_pose, RING_START_LOCAL)
+    q_start = grip_configuration(robot.driver, ee, world.q())  # type: ignore[arg-type]
     if q_start is None:
-        raise RuntimeError("the start of insert_ring is not reachable")
+        raise RuntimeError("the pose holding the ring is not reachable")
     world.reset_arm(q_start, gripper_open=True)
     R_ee = quat_to_matrix(ee[3:])
-    # the ring's axis (its frame's z) along the unit's x, its frame x up
-    R_u = quat_to_matrix(np.asarray(unit_pose, float)[3:])
-    z = R_u[:, 0]
-    x = np.array([0.0, 0.0, 1.0])
-    y = np.cross(z, x)
-    ring_R = np.stack([x, y, z], axis=1)
+    # the ring's axis (its frame's z) along the approach axis, pointing back towards the palm
+    # when the gripper points down (a ring picked up lying flat stays z-up), else forwards
+    a = R_ee[:, 2]
+    z = -a if a[2] < -0.5 else a
+    x = R_ee[:, 0] - (R_ee[:, 0] @ z) * z
+    x /= np.linalg.norm(x)
+    ring_R = np.stack([x, np.cross(z, x), z], axis=1)
     w = catalogue.RING_WIDTH
-    centre = ee[:3]
-    ring_origin = centre - z * (w / 2)  # ring frame origin is its bottom face centre
+    ring_origin = ee[:3] - z * (w / 2)  # ring frame origin is its bottom face centre
     world.place({"bearing_ring": np.r_[ring_origin, Rotation.from_matrix(ring_R).as_quat()]})
     # fingers just clear of the ring so they clamp it before it can fall
     f = catalogue.RING_OUTER_RADIUS + 0.001
@@ -659,7 +766,9 @@ def run_simulated_demonstration(
         scene = random_task_scene(world, task, rng)
     scene = {k: np.asarray(v, float) for k, v in scene.items()}
     if task == "insert_ring":
-        place_ring_in_gripper(world, robot, scene["ring_measurement_unit"])
+        unit = scene["ring_measurement_unit"]
+        pick = draw_ring_pick(driver, unit, world.q(), rng)
+        place_ring_in_gripper(world, robot, unit, pick)
     variation = Variation.draw(rng)
     plan = plan_task(task, scene, driver.state().ee_pose, variation)
     watched = TASK_OBJECTS[task][0]

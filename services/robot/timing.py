@@ -23,7 +23,10 @@ FloatArray = NDArray[np.float64]
 #: more distance in the demonstrations' mean duration).
 RETIME_SPEED = 0.30  # m/s
 RETIME_ANGULAR = 0.9  # rad/s
-RETIME_ACCELERATION = 0.8  # m/s² (limit 2.0)
+RETIME_ACCELERATION = 0.8  # m/s² (limit 3.0)
+#: peaks on the spline the robot follows (half the safety limits 3 m/s² and 8 rad/s²)
+SPLINE_ACCELERATION = 1.5  # m/s²
+SPLINE_ANGULAR_ACCELERATION = 4.0  # rad/s²
 
 
 def retime(
@@ -78,11 +81,96 @@ def come_to_rest(
 
 
 def prepare_execution(
-    t: FloatArray, poses: FloatArray, gripper: FloatArray
+    t: FloatArray,
+    poses: FloatArray,
+    gripper: FloatArray,
+    max_speed: float = RETIME_SPEED,
+    max_angular: float = RETIME_ANGULAR,
+    max_acceleration: float = SPLINE_ACCELERATION,
+    max_angular_acceleration: float = SPLINE_ANGULAR_ACCELERATION,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """A predicted trajectory as it is sent to the robot: brought to rest, then slowed if needed."""
+    """A predicted trajectory as it is sent to the robot: brought to rest, slowed where needed.
+
+    The slow-down is a local time warp (:func:`services.robot.trajectory.retime`) measured on
+    the spline the robot follows — the one the safety check samples — for speed, angular speed,
+    and linear and **angular** acceleration: parts that are slow enough keep the demonstrated
+    pace, fast parts are stretched, the path and where along it the gripper acts stay. Why not
+    one uniform factor: a combined skill moves fast only where it hands over between two
+    frames' parts (measured: 0.8 m/s for ~1 s of a 13 s prediction); stretching everything
+    threefold for that second made a 13 s skill last 40–80 s. And finite differences of the
+    prediction's samples underestimate what the spline through them does (refusals at
+    8.2–13 rad/s² of angular acceleration were measured that way).
+    """
+    from services.robot.trajectory import Trajectory, TrajectorySampler
+    from services.robot.trajectory import retime as warp
+
     t2, p2, g2 = come_to_rest(t, poses, gripper)
-    return resample(retime(t2, p2), p2, g2)
+    traj = warp(
+        Trajectory.from_arrays(*hold_while_gripping(*resample(t2, p2, g2))),
+        max_speed,
+        max_angular,
+        max_acceleration,
+        max_angular_acceleration,
+        margin=1.0,
+        iterations=10,
+    )
+    # measured again on the robot's own spline of the 100 Hz samples; if the warp's iterations
+    # left a peak, a last uniform stretch (accelerations fall with its square) ends it
+    t3, p3, g3 = resample(traj.t, traj.poses, traj.gripper)  # 100 Hz, as the robot builds it
+    sampler = TrajectorySampler(Trajectory.from_arrays(t3, p3, g3))
+    _ts, _pos, vel, acc = sampler.dense(0.01)
+    _q, om, alpha = sampler.angular(0.01)
+    k = max(
+        1.0,
+        float(np.max(np.linalg.norm(vel, axis=1))) / max_speed,
+        float(np.max(np.linalg.norm(om, axis=1))) / max_angular,
+        float(np.sqrt(np.max(np.linalg.norm(acc, axis=1)) / max_acceleration)),
+        float(np.sqrt(np.max(np.linalg.norm(alpha, axis=1)) / max_angular_acceleration)),
+    )
+    return t3 * k, p3, g3
+
+
+#: s the hand keeps still when the gripper command changes (the fingers take ~0.3 s to close or
+#: open at their 20 N limit)
+GRIPPER_DWELL = 0.4
+
+
+def hold_while_gripping(
+    t: FloatArray, poses: FloatArray, gripper: FloatArray, dwell: float = GRIPPER_DWELL, dt: float = 0.01
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """The trajectory with the hand held still for ``dwell`` s wherever the gripper command
+    switches (open ↔ closed at 0.5), as a person waits for a grip before pulling.
+
+    Why: a prediction averages demonstrations whose release happened at slightly different
+    times, so its retreat can begin while the fingers are still opening; measured on a combined
+    skill, a seated ring was dragged 10 mm back out of the unit by fingers still touching it.
+    """
+    t = np.asarray(t, float)
+    p = np.asarray(poses, float)
+    g = np.asarray(gripper, float)
+    closed = g < 0.5
+    switches = np.flatnonzero(closed[1:] != closed[:-1]) + 1
+    if len(switches) == 0 or dwell <= 0:
+        return t, p, g
+    n = max(int(round(dwell / dt)), 1)
+    ts, ps, gs = [], [], []
+    prev = 0
+    shift = 0.0
+    for k in switches.tolist():
+        ts.append(t[prev:k] + shift)
+        ps.append(p[prev:k])
+        gs.append(g[prev:k])
+        # the pose where the command switches, held (new command) for the dwell
+        base = t[k - 1] + shift
+        ts.append(base + dt * np.arange(1, n + 1))
+        ps.append(np.repeat(p[k - 1 : k], n, axis=0))
+        gs.append(np.full(n, g[k]))
+        shift += n * dt
+        prev = k
+    ts.append(t[prev:] + shift)
+    ps.append(p[prev:])
+    gs.append(g[prev:])
+    return np.concatenate(ts), np.concatenate(ps), np.concatenate(gs)
 
 
 def resample(

@@ -19,6 +19,7 @@ from scipy.interpolate import CubicSpline
 from scipy.spatial.transform import Rotation, RotationSpline, Slerp
 
 from services.robot.control import CartesianTarget
+from shared.geometry import quat_angle
 
 FloatArray = NDArray[np.float64]
 
@@ -264,14 +265,18 @@ def retime(
         )
         # a reference that ends (or starts) moving would be stopped by the spline's clamped end
         # within one knot: ease out (in) over the last (first) 0.5 s instead
-        v_in = float(np.linalg.norm((cur.poses[1, :3] - cur.poses[0, :3]) / (cur.t[1] - cur.t[0])))
-        v_out = float(np.linalg.norm((cur.poses[-1, :3] - cur.poses[-2, :3]) / (cur.t[-1] - cur.t[-2])))
+        # (the turn as well: a prediction that starts turning meets the approach, which ends at
+        # rest, with an angular-acceleration spike; measured 8.8 rad/s² at that junction)
         ease = np.ones(len(ts))
         window = min(0.5, cur.duration / 4)
-        for v_end, u in ((v_out, (ts - (cur.duration - window)) / window), (v_in, (window - ts) / window)):
-            if v_end > 0.02:
+        for i, j, u in ((-2, -1, (ts - (cur.duration - window)) / window), (0, 1, (window - ts) / window)):
+            dt_end = float(cur.t[j] - cur.t[i])
+            v_end = float(np.linalg.norm(cur.poses[j, :3] - cur.poses[i, :3])) / dt_end
+            w_end = float(quat_angle(cur.poses[i, 3:], cur.poses[j, 3:])) / dt_end
+            fast = max(v_end / 0.01, w_end / 0.05)
+            if v_end > 0.02 or w_end > 0.1:
                 uu = np.clip(u, 0.0, 1.0)
-                ease = np.maximum(ease, 1.0 + (v_end / 0.01 - 1.0) * uu**2)
+                ease = np.maximum(ease, 1.0 + (fast - 1.0) * uu**2)
         if np.all(f <= 1.0 / margin) and np.all(ease <= 1.0):
             return cur
         f = gaussian_filter1d(maximum_filter1d(f, size=21, mode="nearest"), sigma=8, mode="nearest")

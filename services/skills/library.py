@@ -705,7 +705,9 @@ def combine_skills(
         cov_shrinkage=shrink,
         gripper_follows_pose=gripper_follows_pose,
     )
-    duration = float(np.mean([s.model.duration_ for s, _, _ in resolved]))
+    # the longest source's duration: every part then runs at most as fast as it was demonstrated
+    # (the mean sped an 18 s insertion up to 15 s, and its spring-loaded press failed at that pace)
+    duration = float(max(s.model.duration_ for s, _, _ in resolved))
     params = resolved[0][0].model.get_params()
     params["n_points"] = new_frames[0].kmp.n_points_
     model = TPKMP.from_frames(new_frames, duration, **params)

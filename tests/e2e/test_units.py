@@ -19,9 +19,10 @@ def test_task_frame_is_the_top_centre_of_the_standing_box() -> None:
     # a box turned by 180° looks the same and gets the same frame
     g = catalogue.task_frame("cracker_box", _yaw_pose(0.5, 0.1, 0.0, 0.3 + np.pi))
     np.testing.assert_allclose(np.abs(g), np.abs(f), atol=1e-9)
-    # an upright cylinder's yaw is not observable: always 0
+    # an upright cylinder's yaw is not observable: always π/2 (x along the robot's y)
     c = catalogue.task_frame("master_chef_can_2", _yaw_pose(0.4, 0.0, 0.0, 1.1))
-    np.testing.assert_allclose(c, [0.4, 0.0, 0.1402, 0, 0, 0, 1], atol=1e-9)
+    h = np.sqrt(0.5)
+    np.testing.assert_allclose(c, [0.4, 0.0, 0.1402, 0, 0, h, h], atol=1e-9)
     # the unit keeps its yaw (no symmetry)
     u = catalogue.task_frame("ring_measurement_unit", _yaw_pose(0.55, -0.2, 0.0, 1.2))
     unit_h = catalogue.get("ring_measurement_unit").size[2]
