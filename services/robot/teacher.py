@@ -490,11 +490,17 @@ def grip_configuration(
     from services.robot.kinematics import solve_ik
 
     jl = driver.joint_limits
-    for seed in [np.asarray(q_now, float), *_RING_SEEDS]:
+    q0 = np.asarray(q_now, float)
+    turned = [q0 + np.r_[np.zeros(6), a] for a in (-np.pi / 2, np.pi / 2, -np.pi / 4, np.pi / 4)]
+    best: FloatArray | None = None
+    for seed in [q0, *turned, *_RING_SEEDS]:
         res = solve_ik(driver, np.asarray(ee, float), seed, iterations=300, respect_limits=True)
         if res.converged and np.all(res.q > jl[:, 0] + margin) and np.all(res.q < jl[:, 1] - margin):
-            return res.q
-    return None
+            # the solution nearest where the arm is: from the same branch of the wrist (a
+            # flipped wrist, joint 6 < 0 from home, reached joint 5's or 2's limit later on)
+            if best is None or np.linalg.norm(res.q - q0) < np.linalg.norm(best - q0):
+                best = res.q
+    return best
 
 
 def ring_start_configuration(

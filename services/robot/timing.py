@@ -101,7 +101,7 @@ def prepare_execution(
     prediction's samples underestimate what the spline through them does (refusals at
     8.2–13 rad/s² of angular acceleration were measured that way).
     """
-    from services.robot.trajectory import Trajectory, TrajectorySampler
+    from services.robot.trajectory import Trajectory
     from services.robot.trajectory import retime as warp
 
     t2, p2, g2 = come_to_rest(t, poses, gripper)
@@ -114,20 +114,7 @@ def prepare_execution(
         margin=1.0,
         iterations=10,
     )
-    # measured again on the robot's own spline of the 100 Hz samples; if the warp's iterations
-    # left a peak, a last uniform stretch (accelerations fall with its square) ends it
-    t3, p3, g3 = resample(traj.t, traj.poses, traj.gripper)  # 100 Hz, as the robot builds it
-    sampler = TrajectorySampler(Trajectory.from_arrays(t3, p3, g3))
-    _ts, _pos, vel, acc = sampler.dense(0.01)
-    _q, om, alpha = sampler.angular(0.01)
-    k = max(
-        1.0,
-        float(np.max(np.linalg.norm(vel, axis=1))) / max_speed,
-        float(np.max(np.linalg.norm(om, axis=1))) / max_angular,
-        float(np.sqrt(np.max(np.linalg.norm(acc, axis=1)) / max_acceleration)),
-        float(np.sqrt(np.max(np.linalg.norm(alpha, axis=1)) / max_angular_acceleration)),
-    )
-    return t3 * k, p3, g3
+    return traj.t, traj.poses, traj.gripper
 
 
 #: s the hand keeps still when the gripper command changes (the fingers take ~0.3 s to close or

@@ -241,8 +241,9 @@ def retime(
     A smooth time warp: at every instant the needed slow-down factor is the largest of
     speed / (margin · limit) and sqrt(acceleration / (margin · limit)) (linear and angular),
     widened and smoothed over ~0.2 s so the warp itself adds little acceleration; new time is
-    the integral of that factor, and the path is resampled every 50 ms of new time. Repeated
-    until the reference respects the limits. Parts that were slow enough keep their pace, so a
+    the integral of that factor, and the path is resampled every 10 ms of new time. Repeated
+    until the reference respects the limits (if it has not after ``iterations``, the result is
+    stretched uniformly by the worst remaining factor). Parts that were slow enough keep their pace, so a
     prediction that hops between two frames in half a second becomes a motion the arm can
     follow instead of a rejection. The gripper switches at the same points of the path.
     """
@@ -250,7 +251,7 @@ def retime(
 
     cur = traj
     step = 0.01
-    for _ in range(iterations):
+    for it in range(iterations):
         sampler = TrajectorySampler(cur)
         ts, _pos, vel, acc = sampler.dense(step)
         _q, om, al = sampler.angular(step)
@@ -279,10 +280,18 @@ def retime(
                 ease = np.maximum(ease, 1.0 + (fast - 1.0) * uu**2)
         if np.all(f <= 1.0 / margin) and np.all(ease <= 1.0):
             return cur
+        if it == iterations - 1:
+            # the warp has not settled: one uniform stretch by the worst factor ends it
+            # (speeds fall with it, accelerations with its square)
+            k = max(1.0, float(np.max(f)))
+            return Trajectory(t=cur.t * k, poses=cur.poses, gripper=cur.gripper)
         f = gaussian_filter1d(maximum_filter1d(f, size=21, mode="nearest"), sigma=8, mode="nearest")
         f = np.maximum(f, 1.0) * ease
         tau = np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(ts))])
-        n = max(int(np.ceil(tau[-1] / 0.05)), 2)
+        # resampled densely (every 10 ms, as a recording): the robot's sampler then builds the
+        # same spline from it whether or not an approach segment is put in front of it (a sparse
+        # trajectory behind a dense approach is re-knotted, and its peaks move)
+        n = max(int(np.ceil(tau[-1] / 0.01)), 2)
         tau_grid = np.linspace(0.0, tau[-1], n + 1)
         src = np.interp(tau_grid, tau, ts)
         src[-1] = cur.duration

@@ -7,6 +7,7 @@ import pytest
 
 from services.robot.arm import Robot
 from services.robot.driver import MuJoCoDriver
+from services.robot.layouts import lay_out
 from services.robot.teacher import (
     TASK_OBJECTS,
     SimulatedTeacher,
@@ -167,10 +168,11 @@ def test_a_skill_learned_from_five_teacher_demonstrations_works_in_new_scenes(
     results = []
     watched = world.model.body(TASK_OBJECTS[task][0]).id
     for k in range(3):
-        scene = random_task_scene(world, task, np.random.default_rng(900 + k))
+        # new scenes where the arm can do the task (services.robot.layouts: the measured
+        # reachable area; the ring held as just picked up, from a wider range than taught)
         robot = Robot(driver)
-        if task == "insert_ring":
-            place_ring_in_gripper(world, robot, scene["ring_measurement_unit"])
+        layout = "ring_in_gripper" if task == "insert_ring" else "box_can"
+        scene = lay_out(world, robot, layout, np.random.default_rng(900 + k))
         pred = model.predict(np.stack([task_frame(n, scene[n]) for n in names]))
         robot.execute(pred.t, pred.poses, pred.gripper, retime=True)
         lift = 0.0
