@@ -287,3 +287,74 @@ def test_pour_reachability_rule_matches_the_safety_checks() -> None:
             assert rej is not None and rej.code == "joint_limits", (side, theta, rej)
     # the other face (the hand would come from outside, towards the centre line) was not measured
     assert not pour_reachable(_box(0.6, 0.1, 0.3))
+
+
+@pytest.mark.parametrize("unit_yaw", [np.pi / 2 + 0.2, -np.pi / 2 - 0.3])
+def test_ring_pick_pose_turns_into_the_side_grip_by_a_pure_90_degree_pitch(unit_yaw: float) -> None:
+    from scipy.spatial.transform import Rotation
+
+    from services.robot.teacher import RING_START_LOCAL, ring_pick_pose
+    from shared.geometry import quat_angle, quat_to_matrix
+
+    unit = np.array(
+        [0.55, 0.15 * np.sign(unit_yaw), 0.0, 0.0, 0.0, np.sin(unit_yaw / 2), np.cos(unit_yaw / 2)]
+    )
+    pick = ring_pick_pose(unit, (-0.20, 0.03), 0.13)
+    grip = ring_grip_pose(unit, RING_START_LOCAL)
+    Rp, Rg = quat_to_matrix(pick[3:]), quat_to_matrix(grip[3:])
+    np.testing.assert_allclose(Rp[:, 0], Rg[:, 0], atol=1e-9)  # fingers close along the same line
+    np.testing.assert_allclose(Rp[:, 2], [0.0, 0.0, -1.0], atol=1e-9)  # pointing down
+    assert np.degrees(quat_angle(pick[3:], grip[3:])) == pytest.approx(90.0, abs=1e-6)
+    turn = Rotation.from_matrix(Rp.T @ Rg).as_rotvec()  # in the hand's frame: about its x only
+    np.testing.assert_allclose(turn, [np.pi / 2, 0.0, 0.0], atol=1e-9)
+    # where: the seat plus the offset in the unit's frame, at the asked height above the table
+    c, s = np.cos(unit_yaw), np.sin(unit_yaw)
+    off = RING_SEAT[:2] + np.array([-0.20, 0.03])
+    np.testing.assert_allclose(
+        pick[:3], [0.55 + c * off[0] - s * off[1], unit[1] + s * off[0] + c * off[1], 0.13]
+    )
+    # yaw turns the hand about the vertical from there, still pointing down
+    turned = ring_pick_pose(unit, (-0.20, 0.03), 0.13, yaw=0.7)
+    Rt = quat_to_matrix(turned[3:])
+    assert np.degrees(np.arccos(np.clip(Rt[:, 0] @ Rp[:, 0], -1, 1))) == pytest.approx(
+        np.degrees(0.7), abs=1e-6
+    )
+    assert np.cross(Rp[:, 0], Rt[:, 0])[2] > 0  # counter-clockwise seen from above
+    np.testing.assert_allclose(Rt[:, 2], [0.0, 0.0, -1.0], atol=1e-9)
+    np.testing.assert_allclose(turned[:3], pick[:3], atol=1e-12)
+
+
+def test_grip_configuration_is_inside_the_margin_and_reaches_the_pose() -> None:
+    from services.robot.kinematics import solve_ik
+    from services.robot.teacher import START_JOINT_MARGIN, grip_configuration, ring_pick_pose
+    from services.robot.world import HOME_Q
+    from shared.geometry import quat_to_matrix
+
+    world = World(("ring_measurement_unit",))
+    driver = MuJoCoDriver(world)
+    jl = driver.joint_limits
+    for unit_yaw in (np.pi / 2 + 0.2, -np.pi / 2 - 0.3):
+        unit = np.array(
+            [0.55, 0.15 * np.sign(unit_yaw), 0.0, 0.0, 0.0, np.sin(unit_yaw / 2), np.cos(unit_yaw / 2)]
+        )
+        for yaw in (0.0, 0.9):
+            ee = ring_pick_pose(unit, (-0.20, 0.03), 0.13, yaw)
+            q = grip_configuration(driver, ee, HOME_Q)
+            assert q is not None
+            assert np.all(q > jl[:, 0] + START_JOINT_MARGIN) and np.all(q < jl[:, 1] - START_JOINT_MARGIN)
+            pos, R, _ = driver.forward_kinematics(q)
+            assert np.linalg.norm(pos - ee[:3]) < 0.001
+            cos_err = (np.trace(R.T @ quat_to_matrix(ee[3:])) - 1) / 2
+            assert np.degrees(np.arccos(np.clip(cos_err, -1, 1))) < 0.5
+            # the nearest solution: no farther from where the arm is than the one found from there
+            own = solve_ik(driver, ee, HOME_Q, iterations=300, respect_limits=True)
+            if own.converged:
+                assert np.linalg.norm(q - HOME_Q) <= np.linalg.norm(own.q - HOME_Q) + 1e-9
+    # the margin decides: this pose's solution keeps 28° from every limit, none keeps 60°
+    ee = ring_pick_pose(np.array([0.55, 0.15, 0.0, 0.0, 0.0, np.sin(0.8), np.cos(0.8)]), (-0.2, 0.0), 0.13)
+    q = grip_configuration(driver, ee, HOME_Q, margin=np.deg2rad(20.0))
+    assert (
+        q is not None and np.all(q > jl[:, 0] + np.deg2rad(20.0)) and np.all(q < jl[:, 1] - np.deg2rad(20.0))
+    )
+    assert grip_configuration(driver, ee, HOME_Q, margin=np.deg2rad(60.0)) is None
+    assert grip_configuration(driver, np.r_[1.4, 0.0, 0.3, ee[3:]], HOME_Q) is None  # out of reach

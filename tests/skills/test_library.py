@@ -199,3 +199,27 @@ def test_combine_refuses_an_incompatible_pair_in_auto(library):
         check_compatibility(library, [("SkillNope", "self.x")])
     with pytest.raises(FrameError, match="no field 'self.cup'"):
         check_compatibility(library, [("SkillGraspAndPlace", "self.cup")])
+
+
+def test_combined_skill_lasts_as_long_as_its_longest_source(tmp_path, rng):
+    lib = SkillLibrary(tmp_path)
+    train_skill(
+        lib,
+        "SkillGraspAndPlace",
+        make_skill_demos("grasp_and_place", 3, seed=1, duration=10.0)[0],
+        schema=GP_SCHEMA,
+    )
+    train_skill(
+        lib, "SkillInsertRing", make_skill_demos("insert", 3, seed=3, duration=16.0)[0], schema=INSERT_SCHEMA
+    )
+    assert lib.load("SkillGraspAndPlace").model.duration_ == pytest.approx(10.0)
+    assert lib.load("SkillInsertRing").model.duration_ == pytest.approx(16.0)
+    pair = [("SkillGraspAndPlace", "self.object_to_grasp"), ("SkillInsertRing", "self.measurement_unit")]
+    skill, _ = combine_skills(lib, pair)
+    assert skill.model.duration_ == pytest.approx(16.0)  # the longest, not the mean 13 s
+    assert lib.load(skill.name).model.duration_ == pytest.approx(16.0)  # and so stored
+    pred = predict_skill(lib, skill.name, _frames(rng))
+    assert pred.t[-1] == pytest.approx(16.0)
+    # whichever source comes first
+    rev, _ = combine_skills(lib, pair[::-1], name="SkillInsertThenGrasp", manipulate="off")
+    assert rev.model.duration_ == pytest.approx(16.0)
