@@ -280,13 +280,15 @@ def retime(
                 ease = np.maximum(ease, 1.0 + (fast - 1.0) * uu**2)
         if np.all(f <= 1.0 / margin) and np.all(ease <= 1.0):
             return cur
-        if it == iterations - 1:
-            # the warp has not settled: one uniform stretch by the worst factor ends it
-            # (speeds fall with it, accelerations with its square)
-            k = max(1.0, float(np.max(f)))
-            return Trajectory(t=cur.t * k, poses=cur.poses, gripper=cur.gripper)
-        f = gaussian_filter1d(maximum_filter1d(f, size=21, mode="nearest"), sigma=8, mode="nearest")
-        f = np.maximum(f, 1.0) * ease
+        last = it == iterations - 1
+        if last:
+            # the warp has not settled: one uniform stretch by the worst factor ends it (speeds
+            # fall with it, accelerations with its square), resampled densely like every pass
+            f = np.full(len(ts), max(1.0, float(np.max(f))))
+        else:
+            f = gaussian_filter1d(maximum_filter1d(f, size=21, mode="nearest"), sigma=8, mode="nearest")
+            # the ease is a floor, not a second factor: a fast start is slowed once
+            f = np.maximum(np.maximum(f, 1.0), ease)
         tau = np.concatenate([[0.0], np.cumsum(0.5 * (f[1:] + f[:-1]) * np.diff(ts))])
         # resampled densely (every 10 ms, as a recording): the robot's sampler then builds the
         # same spline from it whether or not an approach segment is put in front of it (a sparse
@@ -299,4 +301,6 @@ def retime(
         quat = sampler._rot(src).as_quat()
         gi = np.clip(np.searchsorted(cur.t, src, side="right") - 1, 0, len(cur.t) - 1)
         cur = Trajectory(t=tau_grid, poses=np.hstack([pos, quat]), gripper=cur.gripper[gi])
+        if last:
+            return cur
     return cur

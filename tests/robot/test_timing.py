@@ -204,14 +204,10 @@ def test_prediction_that_starts_turning_passes_the_safety_check_behind_the_appro
     assert acc <= SPLINE_ACCELERATION * TOL and angular_acc <= SPLINE_ANGULAR_ACCELERATION * TOL
 
 
-# -- known defects (strict: these fail today; remove the mark when fixed) ---------------------
+# -- found by these tests and fixed in trajectory.retime -------------------------------------
+# (the ease used to multiply the limit factor, and the fallback stretch kept sparse samples)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="trajectory.retime multiplies the start/end ease by the limit factor (f * ease), both "
-    "measured on the unslowed motion: the 2.8 s fast prediction becomes 113.5 s, peak 0.04 rad/s",
-)
 def test_a_fast_start_is_not_slowed_far_beyond_the_targets() -> None:
     t, poses, g = _fast_prediction()
     t2, p2, g2 = prepare_execution(t, poses, g)
@@ -221,12 +217,6 @@ def test_a_fast_start_is_not_slowed_far_beyond_the_targets() -> None:
     assert _peaks(Trajectory.from_arrays(t2, p2, g2))[1] > 0.2 * RETIME_ANGULAR
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="retime's fallback stretch (not settled after `iterations`) keeps the 10 ms samples at "
-    "10·k ms: the sampler then knots them differently (sparse input), and its peaks move "
-    "(angular acceleration 17.6 rad/s² on its own, linear 9.7 m/s² behind an approach)",
-)
 def test_the_uniform_fallback_respects_the_targets_it_was_stretched_for() -> None:
     t, poses, g = _fast_prediction()
     traj = Trajectory.from_arrays(*hold_while_gripping(*resample(*come_to_rest(t, poses, g))))
