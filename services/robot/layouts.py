@@ -78,12 +78,15 @@ def random_unit_pose(rng: np.random.Generator, world: Any | None = None) -> Floa
     if world is not None:
         try:
             from services.robot.driver import MuJoCoDriver
-            from services.robot.teacher import ring_start_configuration
+            from services.robot.teacher import insertion_reachable, ring_start_configuration
 
             driver = MuJoCoDriver(world)
 
             def reach(u: FloatArray) -> bool:
-                return ring_start_configuration(driver, u, world.q()) is not None
+                q = world.q()
+                return ring_start_configuration(driver, u, q) is not None and insertion_reachable(
+                    driver, u, q
+                )
         except ImportError:
             reach = None
     unit = np.zeros(7)
@@ -166,8 +169,13 @@ def ring_on_holder(holder: FloatArray, rng: np.random.Generator, slack: float = 
     yaw = float(rng.uniform(-np.pi, np.pi))
     off = rng.uniform(-slack, slack, 2)
     return np.r_[
-        holder[0] + off[0], holder[1] + off[1], holder[2] + catalogue.HOLDER_HEIGHT + 0.0005,
-        0.0, 0.0, np.sin(yaw / 2), np.cos(yaw / 2),
+        holder[0] + off[0],
+        holder[1] + off[1],
+        holder[2] + catalogue.HOLDER_HEIGHT + 0.0005,
+        0.0,
+        0.0,
+        np.sin(yaw / 2),
+        np.cos(yaw / 2),
     ]
 
 

@@ -20,8 +20,9 @@ Tasks (:data:`TASKS`):
 - ``grasp_and_pour`` — side grasp of ``cracker_box`` (fingers on its cover and back), carry it
   over ``master_chef_can``, tilt to pour, tilt back, set it down where it was.
 - ``insert_ring`` — ``bearing_ring`` already in the gripper, held flat as just picked up in front
-  of the unit: hold it there a moment, bring it to the measurement unit turning it into the side
-  grip, press the spring-loaded pin down, slip under the two contacts, rise onto them, release.
+  of the unit: hold it there (9 s), carry it flat over the approach pose, turn it into the side
+  grip on the way down to it, press the spring-loaded pin down, slip under the two contacts,
+  rise onto them, release.
 """
 
 from __future__ import annotations
@@ -282,9 +283,10 @@ RING_HOLD_S = 9.0
 
 
 def plan_insert_ring(scene: Mapping[str, FloatArray], start: FloatArray, v: Variation) -> list[Waypoint]:
-    """Hold the ring where it was picked, lift it, bring it to the unit turning it into the side
-    grip, then the two-stage insertion: press the pin down in front of the contacts, slip under
-    them, rise onto them, release, back off."""
+    """Hold the ring where it was picked, lift it, carry it flat to 10 cm above the approach
+    pose, turn it into the side grip on the way down to that pose, then the two-stage
+    insertion: press the pin down in front of the contacts, slip under them, rise onto them,
+    release, back off."""
     unit = scene["ring_measurement_unit"]
     seat = RING_SEAT
     # stage 1 in front of the contacts, over the pin's front part; then press, slip, rise
@@ -294,24 +296,22 @@ def plan_insert_ring(scene: Mapping[str, FloatArray], start: FloatArray, v: Vari
     lifted[2] += 0.05 + v.approach_height * 0.3
     far_local = [x1 - 0.07 - v.approach_height * 0.3, 0.0, seat[2] + 0.03 + v.approach_height * 0.2]
     far = ring_grip_pose(unit, far_local)
-    # above the far pose, still flat in the hand: the turn into the side grip happens here, in
-    # front of the unit, where the wrist has room (turned while carried, the wrist met joint 6's
-    # limit on the way from wherever the ring was picked)
-    pre = ring_pick_pose(unit, [far_local[0] - seat[0], 0.0], float(far[2] - TABLE_Z) + 0.06)
+    # 10 cm above the far pose, still flat in the hand; the turn into the side grip happens on the
+    # way down from there to the far pose, in front of the unit (turned while carried from
+    # wherever the ring was picked, or in place up there, the wrist met joint 6's limit: 6 of 10
+    # and 2 of 10 of the combined skill's executions refused)
+    pre = ring_pick_pose(unit, [far_local[0] - seat[0], 0.0], float(far[2] - TABLE_Z) + 0.10)
     hover = ring_grip_pose(unit, [x1, 0.0, seat[2] + 0.013])
     press = ring_grip_pose(unit, [x1, 0.0, press_z])
     slip = ring_grip_pose(unit, [seat[0], 0.0, press_z])
     seated = ring_grip_pose(unit, [seat[0], 0.0, seat[2] + 0.001])
     back = ring_grip_pose(unit, [seat[0] - 0.08, 0.0, seat[2] + 0.001])
     up = ring_grip_pose(unit, [seat[0] - 0.12, 0.0, seat[2] + 0.12])
-    turned = pre.copy()
-    turned[3:] = far[3:]
     return [
         Waypoint(np.asarray(start, float).copy(), 0.3, dwell=RING_HOLD_S),
         Waypoint(lifted, 1.2),
         Waypoint(pre, 2.6, bulge=_bulge(lifted, pre, v.bulge, v.bulge_dir)),
-        Waypoint(turned, 1.6),
-        Waypoint(far, 1.2),
+        Waypoint(far, 2.8),
         Waypoint(hover, 1.4, settle=True),
         Waypoint(press, 1.2, settle=True),
         Waypoint(slip, 1.4, settle=True),

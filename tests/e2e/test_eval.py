@@ -86,3 +86,22 @@ def test_eval_json_output() -> None:
     assert doc["episodes"] == 1 and doc["perception"] is False
     assert doc["successes"] + sum(doc["failures"].values()) == 1
     assert "successful" in proc.stdout
+
+
+def test_grasp_and_insert_combination_picks_the_ring_from_its_holder_and_seats_it() -> None:
+    """The demo's combination (grasp frame of grasp-and-place + insert-ring, no new
+    demonstration) on novel scenes, perception posing the ring on its holder: seated by physics."""
+    rep = evaluate("grasp_and_insert", episodes=4, seed=1)
+    assert rep.task == "grasp_and_insert" and rep.demos == 10
+    assert rep.compatibility["verdict"] in ("compatible", "needs_manipulation")
+    assert rep.successes + sum(rep.failures.values()) == 4
+    assert rep.successes >= 3, [r.detail for r in rep.results]
+    for r in rep.results:
+        truth, seen = np.asarray(r.scene["bearing_ring"]), np.asarray(r.perceived["bearing_ring"])
+        # the ring lies on the holder (45 mm up) and perception poses it there
+        assert abs(truth[2] - catalogue.HOLDER_HEIGHT) < 0.002
+        assert np.linalg.norm(truth[:3] - seen[:3]) < 0.004
+        if r.success:
+            lifted = float(r.detail.split("ring lifted ", 1)[1].split(" mm", 1)[0])
+            off = float(r.detail.split("ring centre ", 1)[1].split(" mm", 1)[0])
+            assert lifted > 100.0 and off < 6.0 and "ring on the pin: True" in r.detail
