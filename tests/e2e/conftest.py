@@ -1,4 +1,5 @@
-"""One run of ``skillweave demo --quick`` shared by the end-to-end tests (it is the slow part).
+"""One run each of ``skillweave demo --quick`` and ``skillweave demo`` shared by the end-to-end tests
+(they are the slow part).
 
 The demo runs as a real process that starts the real stack as processes; the tests then read
 what it left behind — MCAP recordings, the skill library, the ``.rrd`` — and judge from those,
@@ -44,19 +45,28 @@ class DemoResult:
         return out
 
 
-@pytest.fixture(scope="session")
-def quick_demo(tmp_path_factory: pytest.TempPathFactory) -> Iterator[DemoResult]:
-    workdir = tmp_path_factory.mktemp("demo")
+def _run_demo(workdir: Path, *flags: str) -> DemoResult:
     env = dict(os.environ)
     env["SKILLWEAVE_BUS_PORT"] = str(free_port())
     proc = subprocess.run(
-        [sys.executable, "-m", "shared.cli", "demo", "--quick", "--seed", "3", "--workdir", str(workdir)],
+        [sys.executable, "-m", "shared.cli", "demo", *flags, "--workdir", str(workdir)],
         cwd=REPO,
         env=env,
         capture_output=True,
         text=True,
-        timeout=900,
+        timeout=1500,
     )
     summary_path = workdir / "demo.json"
     summary = json.loads(summary_path.read_text()) if summary_path.exists() else {}
-    yield DemoResult(workdir, proc.returncode, proc.stdout + proc.stderr, summary)
+    return DemoResult(workdir, proc.returncode, proc.stdout + proc.stderr, summary)
+
+
+@pytest.fixture(scope="session")
+def quick_demo(tmp_path_factory: pytest.TempPathFactory) -> Iterator[DemoResult]:
+    yield _run_demo(tmp_path_factory.mktemp("demo"), "--quick", "--seed", "3")
+
+
+@pytest.fixture(scope="session")
+def full_demo(tmp_path_factory: pytest.TempPathFactory) -> Iterator[DemoResult]:
+    """The whole main job (three skills taught, six turns), as the README's first command runs it."""
+    yield _run_demo(tmp_path_factory.mktemp("demo_full"), "--seed", "1")
