@@ -19,45 +19,13 @@ from numpy.typing import NDArray
 FloatArray = NDArray[np.float64]
 
 #: Speeds a predicted trajectory is slowed to before execution (the safety limits are 0.5 m/s and
-#: 1.5 rad/s; a skill generalised to objects farther apart than in the demonstrations covers
+#: 2 rad/s; a skill generalised to objects farther apart than in the demonstrations covers
 #: more distance in the demonstrations' mean duration).
 RETIME_SPEED = 0.30  # m/s
 RETIME_ANGULAR = 0.9  # rad/s
-RETIME_ACCELERATION = 0.8  # m/s² (limit 3.0)
 #: peaks on the spline the robot follows (half the safety limits 3 m/s² and 8 rad/s²)
 SPLINE_ACCELERATION = 1.5  # m/s²
 SPLINE_ANGULAR_ACCELERATION = 4.0  # rad/s²
-
-
-def retime(
-    t: FloatArray,
-    poses: FloatArray,
-    max_speed: float = RETIME_SPEED,
-    max_angular: float = RETIME_ANGULAR,
-    max_acceleration: float = RETIME_ACCELERATION,
-) -> FloatArray:
-    """Times ``t`` stretched uniformly so the path's peak speeds stay under the limits.
-
-    The path (and its gripper timing along it) is unchanged; only slower when needed.
-    """
-    t = np.asarray(t, float)
-    p = np.asarray(poses, float)
-    dt = np.diff(t)
-    v = np.linalg.norm(np.diff(p[:, :3], axis=0), axis=1) / dt
-    dots = np.abs(np.sum(p[1:, 3:] * p[:-1, 3:], axis=1)) / (
-        np.linalg.norm(p[1:, 3:], axis=1) * np.linalg.norm(p[:-1, 3:], axis=1)
-    )
-    w = 2 * np.arccos(np.clip(dots, -1.0, 1.0)) / dt
-    # accelerations, with the start and end reached from and brought to rest in one interval
-    # (the robot's spline starts and ends at rest, so a trajectory ending in motion brakes there)
-    vel = np.diff(p[:, :3], axis=0) / dt[:, None]
-    vel = np.vstack([np.zeros(3), vel, np.zeros(3)])
-    dts = np.r_[dt[0], 0.5 * (dt[1:] + dt[:-1]), dt[-1]]
-    acc = float(np.max(np.linalg.norm(np.diff(vel, axis=0), axis=1) / dts))
-    factor = max(
-        1.0, float(v.max()) / max_speed, float(w.max()) / max_angular, float(np.sqrt(acc / max_acceleration))
-    )
-    return (t - t[0]) * factor
 
 
 def come_to_rest(

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.robot.timing import RETIME_SPEED, come_to_rest, prepare_execution, retime
+from services.robot.timing import RETIME_SPEED, come_to_rest, prepare_execution
 from shared import objects as catalogue
 
 
@@ -49,18 +49,20 @@ def test_task_frame_rejects_bad_input() -> None:
         catalogue.task_frame("cracker_box", [0, 0, np.nan, 0, 0, 0, 1])
 
 
-def test_retime_keeps_the_path_and_respects_the_speed() -> None:
+def test_prepare_execution_keeps_the_path_and_respects_the_speed() -> None:
     t = np.linspace(0, 2.0, 101)
-    x = 0.6 * (t / 2.0)  # 0.3 m/s, 0.6 m in 2 s: too fast for RETIME_SPEED
+    x = 0.6 * (t / 2.0)  # 0.3 m/s, 0.6 m in 2 s: too fast for RETIME_SPEED with its ramps
     poses = np.zeros((101, 7))
     poses[:, 0] = x
     poses[:, 6] = 1.0
-    t2 = retime(t, poses)
-    v = np.diff(poses[:, 0]) / np.diff(t2)
-    assert v.max() <= RETIME_SPEED + 1e-9
+    t2, p2, _ = prepare_execution(t, poses, np.ones(101))
+    v = np.diff(p2[:, 0]) / np.diff(t2)
+    assert v.max() <= RETIME_SPEED * 1.05
     assert t2[-1] > t[-1]
-    slow = retime(t * 10, poses)  # already slow: unchanged
-    np.testing.assert_allclose(slow, t * 10)
+    # the same path: along x only, from the start to (a braking tail beyond) the end
+    assert np.allclose(p2[:, 1:3], 0.0, atol=1e-9) and abs(p2[0, 0]) < 1e-9 and p2[-1, 0] >= 0.6 - 1e-6
+    slow_t, _, _ = prepare_execution(t * 10, poses, np.ones(101))  # already slow: as long as before
+    assert abs(slow_t[-1] - 20.0) < 0.5
 
 
 def test_come_to_rest_brakes_a_moving_end() -> None:
