@@ -151,7 +151,10 @@ def plan_grasp_and_place(scene: Mapping[str, FloatArray], start: FloatArray, v: 
     grasp_z = box[2] + H - TOP_GRASP_DEPTH + v.grasp_height  # palm 31 mm above the site clears the top
     above_box = _pose([box[0], box[1], box[2] + H + v.approach_height], q_grasp)
     grasp = _pose([box[0], box[1], grasp_z], q_grasp)
-    carry_z = TABLE_Z + can_h + (grasp_z - box[2]) + 0.035 + v.approach_height * 0.5
+    # the box's bottom 24 mm (+ half the approach variation) over the can's top: the hand carries
+    # at the height it did with the 21 mm grasp (11 mm higher, cans at the far edge of the
+    # reachable area were out of reach at carry height)
+    carry_z = TABLE_Z + can_h + (grasp_z - box[2]) + 0.024 + v.approach_height * 0.5
     lift = _pose([box[0], box[1], carry_z], q_grasp)
     place_xy = can[:2] + np.asarray(v.place_offset)
     # a person carrying the box turns it a little on the way (any yaw sits on a can): the box's

@@ -278,7 +278,16 @@ def retime(
             if v_end > 0.02 or w_end > 0.1:
                 uu = np.clip(u, 0.0, 1.0)
                 ease = np.maximum(ease, 1.0 + (fast - 1.0) * uu**2)
-        if np.all(f <= 1.0 / margin) and np.all(ease <= 1.0):
+        # settled when every peak is within its limit (f is relative to margin · limit, and for
+        # accelerations it is a square root: within the limit means f ≤ 1/√margin, not 1/margin,
+        # which let accelerations through at 1.25× their limit)
+        within = max(
+            float(np.max(np.linalg.norm(vel, axis=1))) / max_speed,
+            float(np.max(np.linalg.norm(om, axis=1))) / max_angular_speed,
+            float(np.max(np.linalg.norm(acc, axis=1))) / max_acceleration,
+            float(np.max(np.linalg.norm(al, axis=1))) / max_angular_acceleration,
+        )
+        if within <= 1.0 and np.all(ease <= 1.0):
             return cur
         last = it == iterations - 1
         if last:
