@@ -166,23 +166,34 @@ def evaluate_scenes(
                 vis = [1.0] * len(placements)
         finally:
             cam.close()
-        matched = match(dets, placements)
-        for (name, pose), det, v in zip(placements, matched, vis, strict=True):
-            r = ObjectResult(seed, name, pose, v)
-            if det is not None:
-                r.detected_as = det.object_class
-                r.confidence = det.confidence
-                r.yaw_known = det.yaw_known
-                r.details = dict(det.details)
-                if det.object_class == name:
-                    e = pose_error(
-                        perceiver.library[name], pose_to_matrix(det.pose), pose_to_matrix(pose), det.yaw_known
-                    )
-                    r.translation, r.rotation, r.add_s = e.translation, e.rotation, e.add_s
-            ev.results.append(r)
-        ids = {id(d) for d in matched if d is not None}
-        ev.spurious += sum(1 for d in dets if id(d) not in ids and d.object_class != "unknown")
+        score_scene(ev, seed, placements, dets, vis, perceiver.library)
     return ev
+
+
+def score_scene(
+    ev: Evaluation,
+    seed: int,
+    placements: list[tuple[str, FloatArray]],
+    dets: list[Detection],
+    vis: list[float],
+    library: Any,
+) -> None:
+    """Match one scene's detections to its true placements and add the per-object results
+    (name, confidence, pose error for the correctly named) and the spurious count to ``ev``."""
+    matched = match(dets, placements)
+    for (name, pose), det, v in zip(placements, matched, vis, strict=True):
+        r = ObjectResult(seed, name, pose, v)
+        if det is not None:
+            r.detected_as = det.object_class
+            r.confidence = det.confidence
+            r.yaw_known = det.yaw_known
+            r.details = dict(det.details)
+            if det.object_class == name:
+                e = pose_error(library[name], pose_to_matrix(det.pose), pose_to_matrix(pose), det.yaw_known)
+                r.translation, r.rotation, r.add_s = e.translation, e.rotation, e.add_s
+        ev.results.append(r)
+    ids = {id(d) for d in matched if d is not None}
+    ev.spurious += sum(1 for d in dets if id(d) not in ids and d.object_class != "unknown")
 
 
 def edge_rows(ev: Evaluation, layout: TableTop | None = None, margin: float = 0.06) -> list[ObjectResult]:
@@ -250,25 +261,7 @@ def evaluate_robot_world(
                 vis.append(in_scene / alone if alone else 0.0)
         else:
             vis = [1.0] * len(names)
-        matched = match(dets, placements)
-        for (name, pose), det, v in zip(placements, matched, vis, strict=True):
-            r = ObjectResult(seed, name, pose, v)
-            if det is not None:
-                r.detected_as = det.object_class
-                r.confidence = det.confidence
-                r.yaw_known = det.yaw_known
-                r.details = dict(det.details)
-                if det.object_class == name:
-                    e = pose_error(
-                        system.perceiver.library[name],
-                        pose_to_matrix(det.pose),
-                        pose_to_matrix(pose),
-                        det.yaw_known,
-                    )
-                    r.translation, r.rotation, r.add_s = e.translation, e.rotation, e.add_s
-            ev.results.append(r)
-        ids = {id(d) for d in matched if d is not None}
-        ev.spurious += sum(1 for d in dets if id(d) not in ids and d.object_class != "unknown")
+        score_scene(ev, seed, placements, dets, vis, system.perceiver.library)
     return ev
 
 

@@ -76,19 +76,14 @@ def random_unit_pose(rng: np.random.Generator, world: Any | None = None) -> Floa
 
     reach: Any = None
     if world is not None:
-        try:
-            from services.robot.driver import MuJoCoDriver
-            from services.robot.teacher import insertion_reachable, ring_start_configuration
+        from services.robot.driver import MuJoCoDriver
+        from services.robot.teacher import ring_start_configuration
 
-            driver = MuJoCoDriver(world)
+        driver = MuJoCoDriver(world)
 
-            def reach(u: FloatArray) -> bool:
-                q = world.q()
-                return ring_start_configuration(driver, u, q) is not None and insertion_reachable(
-                    driver, u, q
-                )
-        except ImportError:
-            reach = None
+        def reach(u: FloatArray) -> bool:
+            return ring_start_configuration(driver, u, world.q()) is not None
+
     unit = np.zeros(7)
     for _ in range(60):
         side = float(rng.choice([-1.0, 1.0]))
