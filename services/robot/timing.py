@@ -2,9 +2,10 @@
 
 Why: a skill predicts with the demonstrations' mean duration; generalised to objects farther
 apart than in the demonstrations, the same duration means higher speeds, which the robot's
-safety check rightly refuses (0.5 m/s, 1.5 rad/s, 2 m/s²). And a demonstration recording ends
-while the hand still retreats, so the prediction ends in motion. Uniform time scaling keeps the
-path (and where along it the gripper acts) and only slows it down.
+safety check rightly refuses (0.5 m/s, 2 rad/s, 3 m/s², 8 rad/s²). And a demonstration
+recording ends while the hand still retreats, so the prediction ends in motion. A local time
+warp keeps the path (and where along it the gripper acts) and only slows down what is too fast;
+the hand is held still while the gripper switches.
 
 The robot service applies :func:`prepare_execution` to every execution request that names the
 skill it was predicted from, before the safety checks (:mod:`services.robot.service`); the
