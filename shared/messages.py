@@ -432,6 +432,7 @@ class SayRequest(Message):
     text: str = Field(max_length=4000)
     dry_run: bool = False
     session: str = "default"
+    wait: bool = True  # False: answer once the robot accepted a motion ("accepted, still running")
 
 
 class SayReply(Reply):
