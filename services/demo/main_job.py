@@ -500,7 +500,7 @@ class DemoRun:
         else:
             reply = self.bus.get(
                 self.bus.keys.agent_say,
-                SayRequest(text=turn.prompt, session=f"demo{k}"),
+                SayRequest(text=turn.prompt, session=f"demo{k}", wait=False),  # it follows the motion itself
                 SayReply,
                 timeout=240.0,
                 raise_on_error=False,
