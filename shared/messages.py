@@ -502,7 +502,8 @@ class EpisodeStarted(Event):
 class EpisodeStopped(Event):
     TYPE: ClassVar[str] = "EpisodeStopped"
     episode_id: str
-    outcome: Literal["completed", "cancelled", "aborted", "failed"]
+    #: ``interrupted``: written by the recorder when the episode's producer died mid-episode.
+    outcome: Literal["completed", "cancelled", "aborted", "failed", "interrupted"]
     reason: str = ""
 
 
