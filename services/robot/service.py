@@ -285,7 +285,7 @@ class RobotService:
             gripper=float(np.clip(s.gripper_width / 0.08, 0.0, 1.0)),
             mode=mode,  # type: ignore[arg-type]
             execution_id=ex.id if ex is not None else None,
-            episode_id=self._episode["id"] if self._episode else None,
+            episode_id=self._episode["id"] if self._episode else self._exec_episode.get(ex.id if ex else ""),
         )
         self.bus.publish(self.bus.keys.robot_state, msg, drop_if_congested=True)
         self.states_published += 1
@@ -564,7 +564,6 @@ class RobotService:
         )
         if req.episode:
             ep = f"exec_{ex_id}"
-            self._exec_episode[ex_id] = ep
             self.bus.emit(
                 EpisodeStarted(
                     episode_id=ep,
@@ -574,6 +573,7 @@ class RobotService:
                     scene_source="ground_truth",
                 )
             )
+            self._exec_episode[ex_id] = ep  # after the start: a state naming it never precedes it
         return ExecuteReply(execution_id=ex_id)
 
     @staticmethod
