@@ -40,7 +40,7 @@ import os
 import threading
 import time
 import weakref
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -82,6 +82,37 @@ BASE_FRAME = "base"
 EE_FRAME = "ee"
 CAMERA_FRAME = "camera"  # OpenCV convention (x right, y down, z forward), as CameraImage.camera_pose
 PROFILE = "skillweave"
+MCAP_MAGIC = b"\x89MCAP0\r\n"
+_HEADER_OPCODE = 0x01  # the record every MCAP file starts with, right after the magic
+
+
+class RecordingError(ValueError):
+    """A file that cannot be read as a recording (the message names the file and says why)."""
+
+
+class NotMcapError(RecordingError):
+    """A file that is not MCAP at all (empty, too short, or another format): nothing to repair."""
+
+
+def check_mcap(path: str | os.PathLike[str]) -> None:
+    """Raise :class:`NotMcapError` unless ``path`` is MCAP: the magic, then a Header record
+    (or nothing yet: a writer killed as it started).
+
+    Why a check of its own: the mcap readers answer a foreign or tiny file with a
+    ``struct.error`` traceback, or read it as an empty torn recording (and tools then
+    suggested ``repair``); a file that is not MCAP has to be told apart from an MCAP file
+    whose end is torn. ``FileNotFoundError``/``OSError`` for a file that cannot be opened.
+    """
+    with open(path, "rb") as f:
+        head = f.read(len(MCAP_MAGIC) + 1)
+    if not head:
+        raise NotMcapError(f"{path} is empty (0 bytes): not an MCAP file")
+    size = os.path.getsize(path)
+    if head[: len(MCAP_MAGIC)] != MCAP_MAGIC:
+        raise NotMcapError(f"{path} is not an MCAP file ({size} bytes, does not start with the MCAP magic)")
+    if len(head) > len(MCAP_MAGIC) and head[-1] != _HEADER_OPCODE:
+        raise NotMcapError(f"{path} is not an MCAP file ({size} bytes: the MCAP magic, then no MCAP header)")
+
 
 # ---------------------------------------------------------------------------------------
 # Schemas
@@ -728,6 +759,7 @@ def read_envelopes(
 
     Reads complete files through their index and crashed ones tolerantly (see :func:`read_records`).
     """
+    check_mcap(path)
     want_types = set(types) if types else None
     want_keys = set(keys) if keys else None
 
@@ -738,6 +770,7 @@ def read_envelopes(
         return (want_types is None or t in want_types) and (want_keys is None or ch.topic in want_keys)
 
     indexed = False
+    yielded = 0
     try:
         with open(path, "rb") as f:
             reader = make_reader(f)
@@ -750,10 +783,14 @@ def read_envelopes(
                 for _schema, ch, msg in reader.iter_messages(topics=topics, log_time_order=True):
                     if keep(ch):
                         yield _logged(ch, msg)
+                        yielded += 1
                 return
-    except (McapError, ValueError, EOFError, OSError, KeyError):
-        if indexed:
-            raise
+    except Exception as exc:  # noqa: BLE001 - zstd/struct/CRC errors of a damaged file
+        if indexed:  # closed cleanly, then damaged: say so instead of a zstd traceback
+            raise RecordingError(
+                f"{path} is damaged (after {yielded} messages: {type(exc).__name__}: {exc}); "
+                "`skillweave recordings repair` recovers its readable part"
+            ) from None
     contents = read_records(path)
     rows: list[tuple[McapMessage, McapChannel]] = []
     for m in contents.messages:
@@ -807,26 +844,41 @@ def recording_files(paths: str | os.PathLike[str] | Iterable[str | os.PathLike[s
 
 
 def load_demonstrations(
-    paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str]], *, task: str | None = None
+    paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
+    *,
+    task: str | None = None,
+    on_error: Callable[[Path, RecordingError], None] | None = None,
 ) -> list[DemonstrationRecorded]:
     """Every valid ``DemonstrationRecorded`` event in the recordings (files or directories).
 
     Sorted by log time; duplicates of one episode id (e.g. a file and its repaired copy)
-    are kept once. ``task`` filters by task name. Crashed files are read tolerantly.
+    are kept once. ``task`` filters by task name. Crashed files are read tolerantly; a file
+    that is not MCAP or is damaged is skipped (one bad file must not hide the others) and
+    reported to ``on_error(path, error)`` (default: a logged warning) so callers can say which.
     """
     found: list[tuple[float, DemonstrationRecorded]] = []
     seen: set[str] = set()
     for path in recording_files(paths):
-        for logged in read_messages(path, types=[DemonstrationRecorded.TYPE]):
-            demo = logged.message
+        try:
+            demos = [
+                (logged.log_time, logged.envelope.id, logged.message)
+                for logged in read_messages(path, types=[DemonstrationRecorded.TYPE])
+            ]
+        except RecordingError as exc:
+            if on_error is not None:
+                on_error(path, exc)
+            else:
+                log.warning("skipping %s", exc)
+            continue
+        for log_time, envelope_id, demo in demos:
             assert isinstance(demo, DemonstrationRecorded)
             if task is not None and demo.task != task:
                 continue
-            ident = f"{demo.episode_id}:{logged.envelope.id}"
+            ident = f"{demo.episode_id}:{envelope_id}"
             if ident in seen:
                 continue
             seen.add(ident)
-            found.append((logged.log_time, demo))
+            found.append((log_time, demo))
     found.sort(key=lambda x: x[0])
     return [d for _, d in found]
 
@@ -840,8 +892,10 @@ def summarize(path: str | os.PathLike[str]) -> dict[str, Any]:
     """Channels with counts, time span, episode metadata, whether the file was closed cleanly.
 
     A closed file is summarised from its summary section (fast, whatever its size); a torn
-    one by reading every complete record.
+    one by reading every complete record. Raises :class:`NotMcapError` for a file that is
+    not MCAP (a torn MCAP file is summarised, ``complete`` False: that one ``repair`` fixes).
     """
+    check_mcap(path)
     fast = _summary_section(path)
     if fast is not None:
         schemas, channels_by_id, counts, t_min, t_max, metadata = fast
@@ -913,7 +967,7 @@ def _summary_section(
                 return None
             stats = summary.statistics
             metadata = list(reader.iter_metadata())
-    except (McapError, ValueError, EOFError, OSError, KeyError):
+    except Exception:  # noqa: BLE001 - struct/zstd errors of a torn tail: read it tolerantly instead
         return None
     empty = stats.message_count == 0
     return (
@@ -938,20 +992,26 @@ class RepairReport:
     last_log_time: float | None
 
 
-def repair(source: str | os.PathLike[str], output: str | os.PathLike[str]) -> RepairReport:
+def repair(
+    source: str | os.PathLike[str], output: str | os.PathLike[str], *, force: bool = False
+) -> RepairReport:
     """Write a valid, indexed MCAP with every complete record of ``source`` (which may be torn).
 
-    Raises ``ValueError`` for a file that is not MCAP at all, or ``FileNotFoundError``.
+    Raises :class:`NotMcapError` (a ``ValueError``) for a file that is not MCAP at all,
+    ``FileNotFoundError``, and ``FileExistsError`` when ``output`` exists and ``force`` is
+    not set (a repair must never silently replace a recording).
     """
     source, output = Path(source), Path(output)
     if not source.exists():
         raise FileNotFoundError(f"no such file: {source}")
     if source.resolve() == output.resolve():
         raise ValueError("repair writes a new file: give an output path other than the source")
-    with open(source, "rb") as f:
-        magic = f.read(8)
-    if magic != b"\x89MCAP0\r\n":
-        raise ValueError(f"{source} is not an MCAP file (bad magic {magic!r})")
+    try:
+        check_mcap(source)
+    except NotMcapError as exc:
+        raise NotMcapError(f"{exc}; repair only recovers MCAP files whose end is torn") from None
+    if output.exists() and not force:
+        raise FileExistsError(f"{output} exists; pass --force to overwrite it")
     contents = read_records(source)
     output.parent.mkdir(parents=True, exist_ok=True)
     tmp = output.with_name(output.name + ".tmp")

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +32,7 @@ def register(sub: Any) -> None:
     rp = rs.add_parser("repair", help="recover a file whose writer was killed into a valid MCAP")
     rp.add_argument("file")
     rp.add_argument("-o", "--output", help="output file (default FILE with .repaired.mcap)")
+    rp.add_argument("--force", action="store_true", help="overwrite the output file if it exists")
     rp.set_defaults(func=cmd_repair)
 
     pl = sub.add_parser("replay", help="republish a recording on the bus with its original timing")
@@ -71,6 +73,12 @@ def run_recorder(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fail(message: str) -> int:
+    """One line on stderr and exit status 1: what a user gets instead of a traceback."""
+    print(message, file=sys.stderr)
+    return 1
+
+
 def _fmt_time(t: float | None) -> str:
     import time
 
@@ -83,16 +91,20 @@ def cmd_list(args: argparse.Namespace) -> int:
 
     directory = Path(args.dir)
     if not directory.is_dir():
-        print(f"no recordings directory {directory}/")
-        return 1
+        return _fail(f"recordings list: no recordings directory {directory}/")
     files = sorted(directory.glob("*.mcap"))
     if not args.json:
         print(f"{'episode':40} {'kind':13} {'task':16} {'start':19} {'secs':>7} {'msgs':>7}  file")
+    unreadable = 0
     for path in files:
         try:
             s = summarize(path)
-        except (OSError, ValueError) as exc:
-            print(f"{path}: unreadable ({exc})")
+        except (OSError, ValueError) as exc:  # not MCAP, a folder, no permission: listed, never fatal
+            unreadable += 1
+            if args.json:
+                print(json.dumps({"path": str(path), "unreadable": True, "error": str(exc)}))
+            else:
+                print(f"{'-':40} {'unreadable':13} {'-':16} {'-':19} {'-':>7} {'-':>7}  {path.name}: {exc}")
             continue
         info = info_from_summary(path, s)
         if args.json:
@@ -106,6 +118,8 @@ def cmd_list(args: argparse.Namespace) -> int:
             )
     if not files:
         print(f"(no .mcap files in {directory}/)")
+    elif unreadable and not args.json:
+        print(f"({unreadable} of {len(files)} files are not readable recordings)")
     return 0
 
 
@@ -113,14 +127,12 @@ def cmd_show(args: argparse.Namespace) -> int:
     from shared.eventlog import summarize
 
     path = Path(args.file)
-    if not path.exists():
-        print(f"no such file: {path}")
-        return 1
+    if not path.is_file():
+        return _fail(f"recordings show: no such file: {path}")
     try:
         s = summarize(path)
-    except (OSError, ValueError) as exc:
-        print(f"{path}: not a readable MCAP file ({exc})")
-        return 1
+    except (OSError, ValueError) as exc:  # NotMcapError says what the file is not
+        return _fail(f"recordings show: {exc}")
     if args.json:
         print(json.dumps(s))
         return 0
@@ -144,10 +156,9 @@ def cmd_repair(args: argparse.Namespace) -> int:
     src = Path(args.file)
     out = Path(args.output) if args.output else src.with_name(src.stem + ".repaired.mcap")
     try:
-        report = repair(src, out)
-    except (OSError, ValueError) as exc:
-        print(f"cannot repair {src}: {exc}")
-        return 1
+        report = repair(src, out, force=args.force)
+    except (OSError, ValueError) as exc:  # FileExistsError: -o names a file and --force is not given
+        return _fail(f"recordings repair: cannot repair {src}: {exc}")
     state = "was closed cleanly" if report.was_complete else f"was torn ({report.stopped_because})"
     print(
         f"{src} {state}: wrote {report.output} with {report.envelopes} messages "
@@ -161,19 +172,21 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
     from services.recorder.replay import remap_key, replay
     from shared.bus import Bus
-    from shared.eventlog import read_envelopes
+    from shared.eventlog import RecordingError, check_mcap, read_envelopes
 
     path = Path(args.file)
-    if not path.exists():
-        print(f"no such file: {path}")
-        return 1
+    if not path.is_file():
+        return _fail(f"replay: no such file: {path}")
+    try:  # before the bus opens: a file that is no recording needs no session
+        check_mcap(path)
+        first = next(iter(read_envelopes(path)), None)
+    except (OSError, RecordingError) as exc:
+        return _fail(f"replay: {exc}")
+    if first is None:
+        return _fail(f"replay: {path} holds no messages")
     stop = threading.Event()
     with Bus.from_args("replay", args) as bus:
         robot_id = None if args.keep_robot_id else bus.keys.robot_id
-        first = next(iter(read_envelopes(path)), None)
-        if first is None:
-            print(f"replay: {path} holds no messages")
-            return 1
         if args.wait > 0 and not bus.wait_matching(remap_key(first.key, robot_id), timeout=args.wait):
             print(
                 f"replay: nobody subscribes to {remap_key(first.key, robot_id)} yet; replaying anyway",
@@ -191,6 +204,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
             stop.set()
             print("replay: stopped")
             return 130
+        except (OSError, RecordingError) as exc:  # damaged further in than the first message
+            return _fail(f"replay: {exc}")
     print(
         f"replay: published {stats.published} messages ({stats.skipped} skipped) over {stats.duration:.2f} s "
         f"for {stats.recording_span:.2f} s of recording; worst lateness {stats.max_lateness * 1000:.1f} ms"

@@ -6,6 +6,13 @@ old one as ``interrupted``. Everything outside an episode goes to a session file
 ``<dir>/<UTC stamp>_session.mcap`` opened on first use. A recorder restarted mid-episode
 learns of the running episode from ``RobotState.episode_id`` and records the rest of it into
 ``<stamp>_resumed_<episode_id>.mcap`` (reads of the episode merge its files).
+
+Each episode remembers its *producer*: the envelope ``source`` of its ``EpisodeStarted``
+(or of the ``RobotState`` it was resumed from). When the producer dies mid-episode nobody
+will ever send its ``EpisodeStopped``; :meth:`Recorder.interrupt` (called by the service
+when the producer's liveliness token goes) then writes one itself, ``outcome="interrupted"``
+with envelope source ``recorder``, and closes the file, so what follows lands in the
+session file instead of growing a dead episode.
 The service (``service.py``) feeds this from the bus; tests and tools can feed it directly.
 """
 
@@ -21,7 +28,14 @@ from pathlib import Path
 from typing import Any
 
 from shared import codec
-from shared.eventlog import EPISODE_METADATA, EpisodeWriter, read_messages, summarize
+from shared.eventlog import (
+    EPISODE_METADATA,
+    EpisodeWriter,
+    RecordingError,
+    read_messages,
+    summarize,
+)
+from shared.keys import Keys
 from shared.messages import (
     Envelope,
     EpisodeInfo,
@@ -36,6 +50,10 @@ from shared.messages import (
 log = logging.getLogger(__name__)
 
 _SAFE = re.compile(r"[^A-Za-z0-9_.-]+")
+
+#: Envelope ``source`` of the records the recorder writes itself (an ``EpisodeStopped`` it
+#: wrote for an episode whose producer died): never confused with the producer's own.
+RECORDER_SOURCE = "recorder"
 
 
 def _stamp(t: float) -> str:
@@ -60,10 +78,14 @@ class Recorder:
         self._lock = threading.RLock()
         self.episode: EpisodeWriter | None = None
         self.episode_id: str | None = None
+        #: Who emitted the open episode's start (envelope source), and the key its stop goes on.
+        self.episode_source: str | None = None
+        self._stop_key: str | None = None
         self.session: EpisodeWriter | None = None
         self.written = 0
         self._stopped: dict[str, None] = {}  # episode ids seen stopping (ordered: oldest dropped first)
         self._summaries: dict[Path, tuple[float, int, dict[str, Any]]] = {}
+        self.unreadable: dict[Path, str] = {}  # files in the directory that are not recordings
 
     # -- writing ----------------------------------------------------------------------------
     def _open(self, name: str, episode: dict[str, Any]) -> EpisodeWriter:
@@ -93,9 +115,7 @@ class Recorder:
         with self._lock:
             if isinstance(message, EpisodeStarted):
                 if self.episode is not None:
-                    self._close_episode(
-                        {"outcome": "interrupted", "reason": f"episode {message.episode_id} started"}
-                    )
+                    self._interrupt_locked(f"interrupted: episode {message.episode_id} started", t)
                 kind = message.kind
                 self.episode = self._open(
                     f"{_stamp(t)}_{kind}_{safe_name(message.episode_id)}.mcap",
@@ -108,6 +128,8 @@ class Recorder:
                     },
                 )
                 self.episode_id = message.episode_id
+                self.episode_source = envelope.source
+                self._stop_key = _stop_key(key)
                 self.episode.write_raw(key, raw, log_time=t, envelope=envelope, message=message)
             elif (
                 isinstance(message, EpisodeStopped)
@@ -123,24 +145,74 @@ class Recorder:
                     and message.episode_id
                     and message.episode_id not in self._stopped
                 ):
-                    self._resume(message.episode_id, t)
+                    self._resume(message, envelope.source, _stop_key(key), t)
                 writer = self.episode if self.episode is not None else self._session()
                 writer.write_raw(key, raw, log_time=t, envelope=envelope, message=message)
             if isinstance(message, EpisodeStopped):
-                self._stopped[message.episode_id] = None
-                while len(self._stopped) > 10_000:
-                    del self._stopped[next(iter(self._stopped))]
+                self._mark_stopped(message.episode_id)
             self.written += 1
 
-    def _resume(self, episode_id: str, t: float) -> None:
+    def _mark_stopped(self, episode_id: str) -> None:
+        """Remember a finished episode, so a late ``RobotState`` naming it never resumes it."""
+        self._stopped[episode_id] = None
+        while len(self._stopped) > 10_000:
+            del self._stopped[next(iter(self._stopped))]
+
+    def _resume(self, state: RobotState, source: str, stop_key: str, t: float) -> None:
         """The robot says an episode is running that this recorder never saw start (it was
-        restarted mid-episode): record the rest into a continuation file of that episode."""
+        restarted mid-episode): record the rest into a continuation file of that episode.
+
+        The kind is what the state tells: teaching is a demonstration, a running execution
+        an execution (the robot reports the execution's episode id while it runs)."""
+        episode_id = state.episode_id or ""
+        kind = "demonstration" if state.mode == "teach" else "execution" if state.execution_id else "resumed"
         log.warning("episode %s is running but its start was not seen: recording the rest of it", episode_id)
         self.episode = self._open(
             f"{_stamp(t)}_resumed_{safe_name(episode_id)}.mcap",
-            {"episode_id": episode_id, "kind": "resumed", "resumed": "true", "start": f"{t:.6f}"},
+            {
+                "episode_id": episode_id,
+                "kind": kind,
+                "resumed": "true",
+                "execution_id": state.execution_id,
+                "start": f"{t:.6f}",
+            },
         )
         self.episode_id = episode_id
+        self.episode_source = source
+        self._stop_key = stop_key
+
+    def interrupt(self, producer: str, reason: str, *, log_time: float | None = None) -> str | None:
+        """Close the open episode if ``producer`` started it (its liveliness is gone): an
+        ``EpisodeStopped(outcome="interrupted")`` from ``recorder`` goes into the file first.
+
+        Returns the id of the episode closed, or None when the open episode (if any) is
+        somebody else's. ``log_time`` (default now) is when the producer was seen to go.
+        """
+        with self._lock:
+            if self.episode is None or self.episode_source != producer:
+                return None
+            return self._interrupt_locked(reason, time.time() if log_time is None else log_time)
+
+    def _interrupt_locked(self, reason: str, t: float) -> str | None:
+        episode, episode_id = self.episode, self.episode_id
+        if episode is None or episode_id is None:
+            return None
+        t = max(t, episode.last_log_time or t)  # keeps the stop last in log-time order
+        stopped = EpisodeStopped(episode_id=episode_id, outcome="interrupted", reason=reason)
+        try:
+            episode.write_raw(
+                self._stop_key or Keys("arm0").event(EpisodeStopped.TYPE),
+                codec.encode(stopped, source=RECORDER_SOURCE),
+                log_time=t,
+                message=stopped,
+            )
+        except Exception:  # noqa: BLE001 - the file is still closed below
+            log.exception("could not write the interrupted stop of %s", episode_id)
+        self._close_episode(
+            {"outcome": "interrupted", "reason": reason, "end": f"{t:.6f}", "closed_by": RECORDER_SOURCE}
+        )
+        self._mark_stopped(episode_id)
+        return episode_id
 
     def _session(self) -> EpisodeWriter:
         if self.session is None:
@@ -158,6 +230,8 @@ class Recorder:
             log.info("closed %s (%d messages, %s)", self.episode.path, self.episode.count, end.get("outcome"))
         self.episode = None
         self.episode_id = None
+        self.episode_source = None
+        self._stop_key = None
 
     def flush(self) -> None:
         with self._lock:
@@ -197,8 +271,11 @@ class Recorder:
             try:
                 s = self._summary(path)
             except (OSError, ValueError) as exc:
-                log.warning("cannot read %s: %s", path, exc)
+                if path not in self.unreadable:  # once per file, not on every listing
+                    log.warning("cannot read %s: %s", path, exc)
+                self.unreadable[path] = str(exc)
                 continue
+            self.unreadable.pop(path, None)
             out.append(info_from_summary(path, s))
         return out
 
@@ -210,11 +287,17 @@ class Recorder:
             if info.episode_id == episode_id or Path(info.path).stem == episode_id
         ]
         if not paths:
+            bad = [err for path, err in self.unreadable.items() if path.stem == episode_id]
+            if bad:  # the file is there but is not a recording: say that, not "no recording"
+                raise RecordingError(bad[0])
             raise KeyError(f"no recording of episode {episode_id!r} in {self.directory}")
         return paths
 
     def read(self, request: ReadEpisodeRequest) -> ReadEpisodeReply:
-        """The episode's messages in log-time order, across all its files."""
+        """The episode's messages in log-time order, across all its files.
+
+        Raises ``KeyError`` for an unknown episode, :class:`RecordingError` for a file of it
+        that cannot be read (not MCAP, or damaged)."""
         paths = self.find(request.episode_id)
         messages: list[dict[str, Any]] = []
         truncated = False
@@ -232,6 +315,13 @@ class Recorder:
                 }
             )
         return ReadEpisodeReply(messages=messages, truncated=truncated)
+
+
+def _stop_key(key: str) -> str:
+    """Where the episode's ``EpisodeStopped`` travels: ``sw/<robot_id>/events/EpisodeStopped``
+    of the robot id the episode's own messages came on."""
+    parts = key.split("/")
+    return Keys(parts[1] if len(parts) > 2 else "arm0").event(EpisodeStopped.TYPE)
 
 
 def info_from_writer(w: EpisodeWriter) -> EpisodeInfo:
@@ -262,4 +352,4 @@ def info_from_summary(path: Path, s: dict[str, Any]) -> EpisodeInfo:
     )
 
 
-__all__ = ["EPISODE_METADATA", "Recorder", "info_from_summary", "safe_name"]
+__all__ = ["EPISODE_METADATA", "RECORDER_SOURCE", "Recorder", "info_from_summary", "safe_name"]

@@ -1,37 +1,157 @@
 """The recorder node: everything on ``sw/<robot_id>/**`` into MCAP; list/read queryables.
 
-Thin on purpose: routing and files are :class:`services.recorder.recorder.Recorder`.
+Thin on purpose: routing and files are :class:`services.recorder.recorder.Recorder`. What
+the node adds is the bus side:
+
+- **a handler that never dies**: whatever one message does to :meth:`Recorder.record`, the
+  exception is caught here, counted (:attr:`RecorderService.failures`), logged and reported
+  as an ``ErrorEvent``; the next message is recorded as usual;
+- **episodes of dead producers are closed**: it watches every liveliness token of the
+  robot id; when the token of the service that started the open episode goes (a robot
+  killed mid-execution sends no ``EpisodeStopped``, ever), it waits until the messages
+  that service sent before dying are written, then lets the recorder close the episode as
+  ``interrupted`` (:meth:`Recorder.interrupt`).
 """
 
 from __future__ import annotations
 
 import logging
 import os
+import threading
+import time
 from typing import Any
 
 from services.recorder.recorder import Recorder
 from shared.bus import Bus, Received
+from shared.eventlog import RecordingError
 from shared.messages import Empty, EpisodeListReply, ReadEpisodeReply, ReadEpisodeRequest, Reply
 
 log = logging.getLogger(__name__)
 
 
 class RecorderService:
-    """Subscribes to everything of one robot id and answers ``recorder/episodes`` and ``recorder/read``."""
+    """Subscribes to everything of one robot id and answers ``recorder/episodes`` and ``recorder/read``.
 
-    def __init__(self, bus: Bus, directory: str | os.PathLike[str], **recorder_kwargs: Any) -> None:
+    ``drain_timeout``: the longest a producer's death waits for its queued messages to be
+    written before its episode is closed anyway (a backlog that large is itself a fault).
+    """
+
+    #: Seconds between looks at the queue while a producer's death waits for its messages.
+    TICK = 0.05
+
+    def __init__(
+        self,
+        bus: Bus,
+        directory: str | os.PathLike[str],
+        *,
+        drain_timeout: float = 5.0,
+        **recorder_kwargs: Any,
+    ) -> None:
         self.bus = bus
         self.recorder = Recorder(directory, **recorder_kwargs)
-        self.failures = 0
+        self.drain_timeout = drain_timeout
+        self.failures = 0  # messages whose recording raised (each counted, logged, reported)
+        self.last_failure: str | None = None
+        self.interrupted: list[tuple[str, str, float]] = []  # (episode id, producer, unix time closed)
+        self._lock = threading.Lock()
+        self._busy = False  # the worker is inside record()
+        self._done_at = 0.0  # receive time of the last message handled
+        self._gone: list[tuple[str, float]] = []  # (service, unix time its token went)
+        self._wake = threading.Event()
+        self._stop = threading.Event()
         self.subscription = bus.subscribe_received(bus.keys.all, self._on_message, queue_size=200_000)
         bus.queryable(bus.keys.recorder_episodes, Empty, self._episodes)
         bus.queryable(bus.keys.recorder_read, ReadEpisodeRequest, self._read)
+        self._monitor = threading.Thread(target=self._monitor_loop, name="recorder-liveliness", daemon=True)
+        self._monitor.start()
+        bus.watch_alive(None, self._on_alive)
 
+    # -- recording ------------------------------------------------------------------------
     def _on_message(self, rec: Received) -> None:
-        self.recorder.record(
-            rec.key, rec.raw, envelope=rec.envelope, message=rec.message, log_time=rec.received_at
-        )
+        self._busy = True
+        try:
+            self.recorder.record(
+                rec.key, rec.raw, envelope=rec.envelope, message=rec.message, log_time=rec.received_at
+            )
+        except Exception as exc:  # noqa: BLE001 - one message must never stop the recording
+            self._failed(rec.key, exc)
+        finally:
+            self._done_at = rec.received_at
+            self._busy = False
 
+    def _failed(self, key: str, exc: Exception) -> None:
+        with self._lock:
+            self.failures += 1
+            first = self.failures == 1
+        self.last_failure = f"{type(exc).__name__}: {exc}"
+        if first:
+            log.exception("could not record a message on %s (recording goes on)", key)
+        else:
+            log.warning("could not record a message on %s: %s", key, self.last_failure)
+        self.bus.counters.add("handler_errors")
+        try:  # an ErrorEvent (rate-limited by the bus), which this recorder records too
+            self.bus._report_invalid(key, "handler", f"recorder: {self.last_failure}")
+        except Exception:  # noqa: BLE001 - reporting must never raise
+            log.exception("could not report the failure")
+
+    # -- producers that die ---------------------------------------------------------------
+    def _on_alive(self, service: str, alive: bool) -> None:
+        if alive:
+            return
+        with self._lock:
+            self._gone.append((service, time.time()))
+        self._wake.set()
+
+    def _drained(self, since: float, idle: list[int]) -> bool:
+        """Everything received before ``since`` is written: a later message was handled, or
+        the queue was seen empty and the worker idle on two looks a tick apart with nothing
+        received between them (a message being decoded would show as a changed count)."""
+        if self._done_at >= since:
+            return True
+        if self.subscription.pending() == 0 and not self._busy:
+            idle.append(self.subscription.received)
+            return len(idle) >= 2 and idle[-1] == idle[-2]
+        idle.clear()
+        return False
+
+    def _monitor_loop(self) -> None:
+        idle: dict[tuple[str, float], list[int]] = {}
+        while not self._stop.is_set():
+            with self._lock:
+                pending = list(self._gone)
+            if not pending:
+                self._wake.wait(1.0)
+                self._wake.clear()
+                continue
+            for item in pending:
+                service, gone_at = item
+                waits = idle.setdefault(item, [])
+                if not self._drained(gone_at, waits) and time.time() - gone_at < self.drain_timeout:
+                    continue
+                with self._lock:
+                    self._gone.remove(item)
+                idle.pop(item, None)
+                self._close_episode_of(service, gone_at)
+            self._stop.wait(self.TICK)
+
+    def _close_episode_of(self, service: str, gone_at: float) -> None:
+        try:
+            episode = self.recorder.interrupt(
+                service, f"interrupted: {service} is gone (its liveliness token went)", log_time=gone_at
+            )
+        except Exception as exc:  # noqa: BLE001 - the monitor thread must live on
+            self._failed(f"alive/{service}", exc)
+            return
+        if episode is not None:
+            self.interrupted.append((episode, service, time.time()))
+            log.warning(
+                "episode %s closed as interrupted: its producer %s died %.2f s ago",
+                episode,
+                service,
+                time.time() - gone_at,
+            )
+
+    # -- queryables -----------------------------------------------------------------------
     def _episodes(self, _req: Empty) -> Reply:
         return EpisodeListReply(episodes=self.recorder.episodes())
 
@@ -40,8 +160,13 @@ class RecorderService:
             return self.recorder.read(req)
         except KeyError as exc:
             return ReadEpisodeReply(ok=False, error=str(exc.args[0]))
+        except (RecordingError, OSError) as exc:
+            return ReadEpisodeReply(ok=False, error=f"cannot read episode {req.episode_id!r}: {exc}")
 
     def close(self) -> None:
         """Drain what is queued, then finish the files."""
+        self._stop.set()
+        self._wake.set()
+        self._monitor.join(timeout=2.0)
         self.subscription.close()
         self.recorder.close()
