@@ -33,6 +33,19 @@ from pydantic_core import CoreSchema, core_schema
 #: Upper bound on elements of one array field (a 640x480x3 image is 921,600).
 MAX_ARRAY_ELEMENTS = 8_000_000
 
+#: Largest encoded message of any type (64 MiB); each type has its own, smaller ``MAX_BYTES``.
+MAX_MESSAGE_BYTES = 64 * 1024 * 1024
+
+#: Size limits. Every string field is at most ``MAX_STR`` characters (long enough for any path)
+#: unless it says otherwise; free text has its own limits below. Together with the list lengths
+#: and each type's ``MAX_BYTES`` they bound what one message can make a receiver (and the
+#: recorder, which keeps everything) hold.
+MAX_STR = 4096
+MAX_TEXT = 16_000  # a chat message, an error text
+MAX_REASON = 4000  # why something stopped or was refused
+MAX_YAML = 256 * 1024  # a skill schema
+KiB, MiB = 1024, 1024 * 1024
+
 
 Shape = tuple[int | None, ...]
 
@@ -41,21 +54,16 @@ def _array_validator(dtype: str, shape: Shape | None, finite: bool) -> Callable[
     np_dtype = np.dtype(dtype)
 
     def validate(value: Any) -> np.ndarray:
-        if isinstance(value, np.ndarray):
-            if value.dtype != np_dtype:
-                if value.dtype.kind not in "biuf" or (np_dtype.kind in "iu" and value.dtype.kind == "f"):
-                    raise ValueError(f"array of dtype {value.dtype} where {np_dtype} is expected")
-                value = value.astype(np_dtype)
-            arr = value
-        else:
-            if isinstance(value, (str, bytes, dict)):
-                raise ValueError(f"expected an array of {np_dtype}, got {type(value).__name__}")
-            try:
-                arr = np.asarray(value, dtype=np_dtype)
-            except (TypeError, ValueError) as exc:
-                raise ValueError(f"expected an array of {np_dtype}: {exc}") from None
-        if arr.size > MAX_ARRAY_ELEMENTS:
-            raise ValueError(f"array of {arr.size} elements exceeds the limit {MAX_ARRAY_ELEMENTS}")
+        # pydantic turns only ValueError (and AssertionError) into a ValidationError; numpy raises
+        # OverflowError (a uint8 list holding -1), TypeError, MemoryError or RecursionError (a list
+        # nested deeper than numpy can follow) on hostile input, and any of those escaping here
+        # would escape the codec too and kill whatever thread was decoding.
+        try:
+            arr = _to_array(value, np_dtype)
+        except ValueError:
+            raise
+        except Exception as exc:  # noqa: BLE001 - every conversion failure is a validation error
+            raise ValueError(f"expected an array of {np_dtype}: {type(exc).__name__}: {exc}") from None
         if shape is not None:
             wrong = arr.ndim != len(shape) or any(
                 s is not None and s != a for s, a in zip(shape, arr.shape, strict=False)
@@ -70,6 +78,35 @@ def _array_validator(dtype: str, shape: Shape | None, finite: bool) -> Callable[
     return validate
 
 
+def _to_array(value: Any, np_dtype: np.dtype[Any]) -> np.ndarray:
+    """``value`` (an ndarray, or nested lists as JSON or a hand-written sender gives) as an array
+    of ``np_dtype``, refusing what would change values: floats into integers, integers out of the
+    target's range (numpy would wrap -1 to 255 for an ndarray and raise OverflowError for a list),
+    anything that is not a number."""
+    if isinstance(value, np.ndarray):
+        src = value
+    else:
+        if not isinstance(value, (list, tuple, int, float, bool, np.generic)):
+            raise ValueError(f"expected an array of {np_dtype}, got {type(value).__name__}")
+        src = np.asarray(value)  # dtype inferred: ints stay ints, so the range check below sees them
+    if src.size > MAX_ARRAY_ELEMENTS:
+        raise ValueError(f"array of {src.size} elements exceeds the limit {MAX_ARRAY_ELEMENTS}")
+    if src.dtype == np_dtype:
+        return src
+    kind = src.dtype.kind
+    if kind not in "biuf":
+        raise ValueError(f"array of {src.dtype} where {np_dtype} is expected (elements must be numbers)")
+    if np_dtype.kind in "iub":
+        if kind == "f":
+            raise ValueError(f"array of dtype {src.dtype} where {np_dtype} is expected")
+        if src.size:
+            lo, hi = (0, 1) if np_dtype.kind == "b" else (np.iinfo(np_dtype).min, np.iinfo(np_dtype).max)
+            if int(src.min()) < lo or int(src.max()) > hi:
+                raise ValueError(f"values {int(src.min())}..{int(src.max())} do not fit {np_dtype}")
+    with np.errstate(over="ignore", invalid="ignore"):  # float64 -> float32 overflow: inf, caught as such
+        return src.astype(np_dtype)
+
+
 class ArraySpec:
     """pydantic metadata for a numpy-array field: ``q: Annotated[np.ndarray, ArraySpec("float64", (7,))]``.
 
@@ -77,8 +114,9 @@ class ArraySpec:
     the raw bytes (the codec handles ``np.ndarray``). ``None`` in ``shape`` is a wildcard.
     """
 
-    def __init__(self, dtype: str = "float64", shape: tuple[int | None, ...] | None = None,
-                 finite: bool = True) -> None:
+    def __init__(
+        self, dtype: str = "float64", shape: tuple[int | None, ...] | None = None, finite: bool = True
+    ) -> None:
         self.dtype, self.shape, self.finite = dtype, shape, finite
         self._validate = _array_validator(dtype, shape, finite)
 
@@ -96,6 +134,15 @@ class ArraySpec:
         return {"type": "array", "description": f"ndarray dtype={self.dtype} shape={self.shape}"}
 
 
+def bus_model_config(**extra: Any) -> ConfigDict:
+    """Config of every model on the bus: unknown fields, NaN/inf and over-long strings are errors."""
+    conf = ConfigDict(
+        extra="forbid", allow_inf_nan=False, arbitrary_types_allowed=True, str_max_length=MAX_STR
+    )
+    conf.update(extra)  # type: ignore[typeddict-item]
+    return conf
+
+
 def Array(dtype: str = "float64", shape: tuple[int | None, ...] | None = None, finite: bool = True) -> Any:
     """The same field type built at run time (for code that makes models dynamically)."""
     return Annotated[np.ndarray, ArraySpec(dtype, shape, finite)]
@@ -111,18 +158,28 @@ MESSAGE_TYPES: dict[str, type[Message]] = {}
 
 
 class Message(BaseModel):
-    """Base of every bus payload."""
+    """Base of every bus payload.
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, arbitrary_types_allowed=True, frozen=False)
+    ``MAX_BYTES`` is the largest encoded envelope of this type: :func:`shared.codec.encode`
+    refuses to send a bigger one and :func:`shared.codec.decode` refuses to accept one, so one
+    sender cannot make every receiver (and the recorder) hold megabytes of chat text. Types that
+    carry bulk data (images, trajectories, demonstrations, episode reads) raise it.
+    """
+
+    model_config = bus_model_config(frozen=False)
 
     TYPE: ClassVar[str] = ""
     VERSION: ClassVar[int] = 1
     #: Older versions the decoder still accepts for this type.
     ACCEPTS: ClassVar[tuple[int, ...]] = ()
+    #: Largest encoded message (envelope included) of this type, bytes.
+    MAX_BYTES: ClassVar[int] = 1 * MiB
 
     @classmethod
     def __pydantic_init_subclass__(cls, **kwargs: Any) -> None:
         super().__pydantic_init_subclass__(**kwargs)
+        if not 0 < cls.MAX_BYTES <= MAX_MESSAGE_BYTES:
+            raise TypeError(f"{cls.__name__}.MAX_BYTES must be in 1..{MAX_MESSAGE_BYTES}")
         name = cls.__dict__.get("TYPE") or ""
         if name:
             if name in MESSAGE_TYPES and MESSAGE_TYPES[name] is not cls:
@@ -135,15 +192,20 @@ class Event(Message):
 
 
 class Envelope(BaseModel):
-    """What travels on the wire around every payload."""
+    """What travels on the wire around every payload.
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    Strict: the version must be an integer (not ``"1"``, not ``True``), the type and id strings,
+    ``created`` a finite number. A lax envelope would let two senders mean different things by
+    the same bytes, and the recorder would keep the ambiguity forever.
+    """
 
-    type: str
-    version: int
-    id: str = Field(default_factory=lambda: uuid.uuid4().hex)
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
+
+    type: str = Field(min_length=1, max_length=128)
+    version: int = Field(ge=0, le=2**31 - 1)
+    id: str = Field(default_factory=lambda: uuid.uuid4().hex, max_length=256)
     created: float = Field(default_factory=time.time)  # unix seconds at the sender
-    source: str = ""
+    source: str = Field(default="", max_length=256)
     payload: dict[str, Any]
 
 
@@ -152,7 +214,7 @@ class Reply(Message):
 
     TYPE: ClassVar[str] = "Reply"
     ok: bool = True
-    error: str | None = None
+    error: str | None = Field(default=None, max_length=MAX_TEXT)
 
 
 class Empty(Message):
@@ -166,8 +228,14 @@ class Empty(Message):
 # ---------------------------------------------------------------------------------------
 
 
+#: A list of task frames (one per object of a skill) is at most this long.
+MAX_FRAMES = 64
+#: A scene holds at most this many objects.
+MAX_OBJECTS = 1000
+
+
 class NamedFrame(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, arbitrary_types_allowed=True)
+    model_config = bus_model_config()
     name: str
     pose: PoseArray
 
@@ -175,7 +243,7 @@ class NamedFrame(BaseModel):
 class SceneObject(BaseModel):
     """One object as perception (or a declaration, or the simulator) reports it, in the base frame."""
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, arbitrary_types_allowed=True)
+    model_config = bus_model_config()
     name: str  # unique in the scene, e.g. "cracker_box" or "master_chef_can_2"
     object_class: str  # catalogue name (shared/objects.py) or "unknown"
     pose: PoseArray
@@ -187,9 +255,9 @@ class SceneObject(BaseModel):
 
 
 class ToolCall(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = bus_model_config()
     name: str
-    arguments: dict[str, Any] = Field(default_factory=dict)
+    arguments: dict[str, Any] = Field(default_factory=dict, max_length=256)
 
 
 # ---------------------------------------------------------------------------------------
@@ -201,6 +269,7 @@ RobotMode = Literal["idle", "hold", "zero_gravity", "teach", "execute", "estop"]
 
 class RobotState(Message):
     TYPE: ClassVar[str] = "RobotState"
+    MAX_BYTES: ClassVar[int] = 64 * KiB
     t_sim: float  # simulated (or hardware) time, s
     q: Annotated[np.ndarray, ArraySpec("float64", (7,))]
     dq: Annotated[np.ndarray, ArraySpec("float64", (7,))]
@@ -215,7 +284,7 @@ class RobotState(Message):
 class Trajectory(BaseModel):
     """Time-stamped end-effector targets in the base frame."""
 
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, arbitrary_types_allowed=True)
+    model_config = bus_model_config()
     t: Annotated[np.ndarray, ArraySpec("float64", (None,))]  # seconds from start, increasing
     pose: Annotated[np.ndarray, ArraySpec("float64", (None, 7))]
     gripper: Annotated[np.ndarray, ArraySpec("float64", (None,))]  # 0 closed .. 1 open
@@ -224,6 +293,8 @@ class Trajectory(BaseModel):
 
 class ExecuteRequest(Message):
     TYPE: ClassVar[str] = "ExecuteRequest"
+    #: the robot refuses long or dense trajectories by its own limits (points, duration) too
+    MAX_BYTES: ClassVar[int] = 16 * MiB
     trajectory: Trajectory
     execution_id: str = Field(default_factory=lambda: uuid.uuid4().hex)
     skill: str | None = None
@@ -235,7 +306,7 @@ class ExecuteRequest(Message):
 class ExecuteReply(Reply):
     TYPE: ClassVar[str] = "ExecuteReply"
     execution_id: str | None = None
-    reasons: list[str] = Field(default_factory=list)
+    reasons: list[str] = Field(default_factory=list, max_length=256)
 
 
 class ExecutionProgress(Message):
@@ -259,8 +330,9 @@ class GripperRequest(Message):
 
 class StopRequest(Message):
     TYPE: ClassVar[str] = "StopRequest"
+    MAX_BYTES: ClassVar[int] = 64 * KiB
     source: str = "cli"
-    reason: str = ""
+    reason: str = Field(default="", max_length=MAX_REASON)
 
 
 class TargetPose(Message):
@@ -290,7 +362,7 @@ class SimSceneReply(Reply):
     """Ground-truth object poses from the simulator (simulation only)."""
 
     TYPE: ClassVar[str] = "SimSceneReply"
-    objects: list[SceneObject] = Field(default_factory=list)
+    objects: list[SceneObject] = Field(default_factory=list, max_length=MAX_OBJECTS)
 
 
 class SimLayoutRequest(Message):
@@ -315,6 +387,7 @@ class SimLayoutRequest(Message):
 
 class CameraImage(Message):
     TYPE: ClassVar[str] = "CameraImage"
+    MAX_BYTES: ClassVar[int] = 32 * MiB  # 640x480 RGB-D is 2.1 MiB
     image_id: str = Field(default_factory=lambda: uuid.uuid4().hex)
     stamp: float
     rgb: Annotated[np.ndarray, ArraySpec("uint8", (None, None, 3))]
@@ -327,7 +400,7 @@ class CameraImage(Message):
 class Scene(Message):
     TYPE: ClassVar[str] = "Scene"
     stamp: float
-    objects: list[SceneObject] = Field(default_factory=list)
+    objects: list[SceneObject] = Field(default_factory=list, max_length=MAX_OBJECTS)
     camera_pose: PoseArray | None = None
     image_id: str | None = None
 
@@ -339,6 +412,7 @@ class CaptureRequest(Message):
 
 class SceneReply(Reply):
     TYPE: ClassVar[str] = "SceneReply"
+    MAX_BYTES: ClassVar[int] = 32 * MiB  # may carry the image
     scene: Scene | None = None
     image: CameraImage | None = None
 
@@ -349,63 +423,67 @@ class SceneReply(Reply):
 
 
 class SkillInfo(BaseModel):
-    model_config = ConfigDict(extra="forbid", populate_by_name=True)
+    model_config = bus_model_config(populate_by_name=True)
     name: str
     schema_: dict[str, Any] = Field(alias="schema")
-    n_frames: int
-    combined_from: list[str] = Field(default_factory=list)
+    n_frames: int = Field(ge=0)
+    combined_from: list[str] = Field(default_factory=list, max_length=MAX_FRAMES)
     created: str | None = None
 
 
 class SkillListReply(Reply):
     TYPE: ClassVar[str] = "SkillListReply"
-    skills: list[SkillInfo] = Field(default_factory=list)
+    MAX_BYTES: ClassVar[int] = 16 * MiB
+    skills: list[SkillInfo] = Field(default_factory=list, max_length=100_000)
 
 
 class PredictRequest(Message):
     TYPE: ClassVar[str] = "PredictRequest"
     skill: str
-    frames: list[NamedFrame]  # in object order
+    frames: list[NamedFrame] = Field(max_length=MAX_FRAMES)  # in object order
     n_points: int | None = Field(default=None, ge=2, le=20000)
     duration: float | None = Field(default=None, gt=0.0)  # seconds; default: the demonstrations' mean
 
 
 class PredictReply(Reply):
     TYPE: ClassVar[str] = "PredictReply"
+    MAX_BYTES: ClassVar[int] = 32 * MiB  # 20,000 points with a 9x9 covariance each: 17 MB
     trajectory: Trajectory | None = None
     mean: Annotated[np.ndarray, ArraySpec("float64", (None, None))] | None = None
     cov: Annotated[np.ndarray, ArraySpec("float64", (None, None, None))] | None = None
 
 
 class DemonstrationData(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, arbitrary_types_allowed=True)
+    model_config = bus_model_config()
     t: Annotated[np.ndarray, ArraySpec("float64", (None,))]
     pose: Annotated[np.ndarray, ArraySpec("float64", (None, 7))]
     gripper: Annotated[np.ndarray, ArraySpec("float64", (None,))] | None = None
-    frames: list[NamedFrame]
+    frames: list[NamedFrame] = Field(max_length=MAX_FRAMES)
     episode_id: str | None = None
 
 
 class TrainRequest(Message):
     TYPE: ClassVar[str] = "TrainRequest"
+    MAX_BYTES: ClassVar[int] = MAX_MESSAGE_BYTES  # demonstrations travel inside
     name: str
-    demos: list[DemonstrationData] = Field(default_factory=list)
-    episodes: list[str] = Field(default_factory=list)  # recording files/ids to train from instead
-    schema_yaml: str | None = None
-    hyper: dict[str, float | int | str] = Field(default_factory=dict)
+    demos: list[DemonstrationData] = Field(default_factory=list, max_length=10_000)
+    # recording files/ids to train from instead
+    episodes: list[str] = Field(default_factory=list, max_length=100_000)
+    schema_yaml: str | None = Field(default=None, max_length=MAX_YAML)
+    hyper: dict[str, float | int | str] = Field(default_factory=dict, max_length=256)
 
 
 class CombineRequest(Message):
     TYPE: ClassVar[str] = "CombineRequest"
-    sources: list[tuple[str, str]]  # (skill name, "self.field") in frame order
+    sources: list[tuple[str, str]] = Field(max_length=MAX_FRAMES)  # (skill name, "self.field") in frame order
     name: str | None = None
     manipulate: Literal["auto", "on", "off"] = "auto"
-    schema_yaml: str | None = None
+    schema_yaml: str | None = Field(default=None, max_length=MAX_YAML)
 
 
 class CompatRequest(Message):
     TYPE: ClassVar[str] = "CompatRequest"
-    sources: list[tuple[str, str]]
+    sources: list[tuple[str, str]] = Field(max_length=MAX_FRAMES)
 
 
 class NameRequest(Message):
@@ -419,7 +497,8 @@ class DataReply(Reply):
     """A reply carrying a JSON-able document (skill report, compatibility analysis...)."""
 
     TYPE: ClassVar[str] = "DataReply"
-    data: dict[str, Any] = Field(default_factory=dict)
+    MAX_BYTES: ClassVar[int] = 16 * MiB
+    data: dict[str, Any] = Field(default_factory=dict, max_length=100_000)
 
 
 # ---------------------------------------------------------------------------------------
@@ -429,6 +508,7 @@ class DataReply(Reply):
 
 class SayRequest(Message):
     TYPE: ClassVar[str] = "SayRequest"
+    MAX_BYTES: ClassVar[int] = 64 * KiB
     text: str = Field(max_length=4000)
     dry_run: bool = False
     session: str = "default"
@@ -437,15 +517,16 @@ class SayRequest(Message):
 
 class SayReply(Reply):
     TYPE: ClassVar[str] = "SayReply"
-    tool_calls: list[ToolCall] = Field(default_factory=list)
-    messages: list[str] = Field(default_factory=list)
-    executed: list[dict[str, Any]] = Field(default_factory=list)
+    tool_calls: list[ToolCall] = Field(default_factory=list, max_length=256)
+    messages: list[Annotated[str, Field(max_length=MAX_TEXT)]] = Field(default_factory=list, max_length=1000)
+    executed: list[dict[str, Any]] = Field(default_factory=list, max_length=1000)
 
 
 class AgentMessage(Message):
     TYPE: ClassVar[str] = "AgentMessage"
+    MAX_BYTES: ClassVar[int] = 64 * KiB
     role: Literal["user", "robot", "system"]
-    text: str
+    text: str = Field(max_length=MAX_TEXT)
     session: str = "default"
 
 
@@ -455,32 +536,36 @@ class AgentMessage(Message):
 
 
 class EpisodeInfo(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
+    model_config = bus_model_config()
     episode_id: str
     path: str
     kind: str
     task: str | None = None
     start: float | None = None
     end: float | None = None
-    messages: int = 0
+    messages: int = Field(default=0, ge=0)
     complete: bool = True
 
 
 class EpisodeListReply(Reply):
     TYPE: ClassVar[str] = "EpisodeListReply"
-    episodes: list[EpisodeInfo] = Field(default_factory=list)
+    MAX_BYTES: ClassVar[int] = 16 * MiB
+    episodes: list[EpisodeInfo] = Field(default_factory=list, max_length=1_000_000)
 
 
 class ReadEpisodeRequest(Message):
     TYPE: ClassVar[str] = "ReadEpisodeRequest"
     episode_id: str
-    types: list[str] = Field(default_factory=list)  # message TYPE names to include; empty = all
+    # message TYPE names to include; empty = all
+    types: list[str] = Field(default_factory=list, max_length=1000)
     limit: int = Field(default=10000, ge=1, le=1_000_000)
 
 
 class ReadEpisodeReply(Reply):
     TYPE: ClassVar[str] = "ReadEpisodeReply"
-    messages: list[dict[str, Any]] = Field(default_factory=list)  # {"key", "type", "log_time", "payload"}
+    MAX_BYTES: ClassVar[int] = MAX_MESSAGE_BYTES
+    # {"key", "type", "log_time", "payload"}
+    messages: list[dict[str, Any]] = Field(default_factory=list, max_length=1_000_000)
     truncated: bool = False
 
 
@@ -504,20 +589,21 @@ class EpisodeStopped(Event):
     episode_id: str
     #: ``interrupted``: written by the recorder when the episode's producer died mid-episode.
     outcome: Literal["completed", "cancelled", "aborted", "failed", "interrupted"]
-    reason: str = ""
+    reason: str = Field(default="", max_length=MAX_REASON)
 
 
 class DemonstrationRecorded(Event):
     """A whole demonstration, as training needs it; written into the demonstration's episode."""
 
     TYPE: ClassVar[str] = "DemonstrationRecorded"
+    MAX_BYTES: ClassVar[int] = 16 * MiB  # 100,000 samples with joints: 13 MB
     episode_id: str
     task: str
     t: Annotated[np.ndarray, ArraySpec("float64", (None,))]
     pose: Annotated[np.ndarray, ArraySpec("float64", (None, 7))]
     gripper: Annotated[np.ndarray, ArraySpec("float64", (None,))]
     q: Annotated[np.ndarray, ArraySpec("float64", (None, 7))] | None = None
-    frames: list[NamedFrame]  # in object order for the task
+    frames: list[NamedFrame] = Field(max_length=MAX_FRAMES)  # in object order for the task
     scene: Scene | None = None
     scene_source: Literal["perception", "ground_truth"] = "ground_truth"
 
@@ -528,27 +614,28 @@ class GroundTruthScene(Event):
     by physics rather than by what any program believed it did."""
 
     TYPE: ClassVar[str] = "GroundTruthScene"
-    reason: str  # "layout" | "execution finished" | "execution aborted"
+    reason: str = Field(max_length=MAX_REASON)  # "layout" | "execution finished" | "execution aborted"
     execution_id: str | None = None
     t_sim: float = 0.0
-    objects: list[SceneObject] = Field(default_factory=list)
+    objects: list[SceneObject] = Field(default_factory=list, max_length=MAX_OBJECTS)
 
 
 class SkillTrained(Event):
     TYPE: ClassVar[str] = "SkillTrained"
     name: str
-    n_demos: int
-    episodes: list[str] = Field(default_factory=list)
-    hyper: dict[str, float | int | str] = Field(default_factory=dict)
-    schema_yaml: str | None = None  # the schema stored with it (lets a rebuild from the log reproduce it)
+    n_demos: int = Field(ge=0)
+    episodes: list[str] = Field(default_factory=list, max_length=100_000)
+    hyper: dict[str, float | int | str] = Field(default_factory=dict, max_length=256)
+    # the schema stored with it (lets a rebuild from the log reproduce it)
+    schema_yaml: str | None = Field(default=None, max_length=MAX_YAML)
 
 
 class SkillCombined(Event):
     TYPE: ClassVar[str] = "SkillCombined"
     name: str
-    sources: list[tuple[str, str]]
+    sources: list[tuple[str, str]] = Field(max_length=MAX_FRAMES)
     manipulated: bool
-    schema_yaml: str | None = None
+    schema_yaml: str | None = Field(default=None, max_length=MAX_YAML)
 
 
 class SkillDeleted(Event):
@@ -559,30 +646,32 @@ class SkillDeleted(Event):
 class SchemaGenerated(Event):
     TYPE: ClassVar[str] = "SchemaGenerated"
     skill: str
-    schema_yaml: str
-    attempts: int
+    schema_yaml: str = Field(max_length=MAX_YAML)
+    attempts: int = Field(ge=0)
     backend: str
 
 
 class CommandReceived(Event):
     TYPE: ClassVar[str] = "CommandReceived"
-    text: str
+    MAX_BYTES: ClassVar[int] = 64 * KiB
+    text: str = Field(max_length=MAX_TEXT)
     session: str = "default"
 
 
 class ToolCallMade(Event):
     TYPE: ClassVar[str] = "ToolCallMade"
     call: ToolCall
-    attempt: int = 1
+    attempt: int = Field(default=1, ge=0)
     valid: bool = True
-    error: str | None = None
+    error: str | None = Field(default=None, max_length=MAX_TEXT)
     session: str = "default"
 
 
 class PlanComputed(Event):
     TYPE: ClassVar[str] = "PlanComputed"
+    MAX_BYTES: ClassVar[int] = 16 * MiB
     skill: str
-    frames: list[NamedFrame]
+    frames: list[NamedFrame] = Field(max_length=MAX_FRAMES)
     trajectory: Trajectory
 
 
@@ -591,7 +680,7 @@ class ExecutionStarted(Event):
     execution_id: str
     skill: str | None = None
     duration: float
-    n_points: int
+    n_points: int = Field(ge=0)
 
 
 class ExecutionFinished(Event):
@@ -605,36 +694,57 @@ class ExecutionFinished(Event):
 class ExecutionAborted(Event):
     TYPE: ClassVar[str] = "ExecutionAborted"
     execution_id: str
-    reason: str
+    reason: str = Field(max_length=MAX_REASON)
 
 
 class ExecutionRejected(Event):
     TYPE: ClassVar[str] = "ExecutionRejected"
     execution_id: str
-    reasons: list[str]
+    reasons: list[str] = Field(max_length=256)
 
 
 class EStopTriggered(Event):
     TYPE: ClassVar[str] = "EStopTriggered"
+    MAX_BYTES: ClassVar[int] = 64 * KiB
     source: str
-    reason: str = ""
+    reason: str = Field(default="", max_length=MAX_REASON)
 
 
 class ErrorEvent(Event):
     """Something invalid arrived or failed; the process that saw it keeps running."""
 
     TYPE: ClassVar[str] = "ErrorEvent"
+    MAX_BYTES: ClassVar[int] = 64 * KiB
     source: str  # the service that saw it
     key: str = ""
-    kind: str  # e.g. "decode", "validation", "handler", "version"
-    error: str
+    kind: str  # e.g. "decode", "validation", "handler", "version", "oversized", "internal"
+    error: str = Field(max_length=MAX_REASON)
 
 
 class ServiceStatus(Message):
+    """1 Hz counters of one process, and whether it is ready and all its worker threads live."""
+
     TYPE: ClassVar[str] = "ServiceStatus"
+    MAX_BYTES: ClassVar[int] = 64 * KiB
     service: str
     uptime: float
-    received: int = 0
-    invalid: int = 0
-    dropped: int = 0
-    published: int = 0
+    received: int = Field(default=0, ge=0)
+    invalid: int = Field(default=0, ge=0)
+    dropped: int = Field(default=0, ge=0)
+    published: int = Field(default=0, ge=0)
+    handler_errors: int = Field(default=0, ge=0)
+    ready: bool = True
+    healthy: bool = True  # False once a worker thread (subscriber, service loop) has died
+    dead_workers: list[str] = Field(default_factory=list, max_length=256)
+
+
+class HealthReply(Reply):
+    """The answer of ``sw/<id>/<service>/health``, which every service's Bus serves.
+
+    ``status.ready``: the service said it answers its verbs (perception: once a capture worked).
+    ``status.healthy``: no worker thread died. ``skillweave health SERVICE`` passes when both hold.
+    """
+
+    TYPE: ClassVar[str] = "HealthReply"
+    MAX_BYTES: ClassVar[int] = 64 * KiB
+    status: ServiceStatus | None = None
