@@ -20,7 +20,7 @@ from services.skills.schema import SchemaError, SkillSchema, parse_schema
 from shared.messages import SceneObject, ToolCall
 
 from .backends import Backend, Proposal, TurnContext, image_data_url
-from .executor import PortError, RobotPort, run_skill
+from .executor import ACCEPTED, EXECUTED, PortError, RobotPort, run_skill
 from .openai_client import BackendError, RawToolCall
 from .schema_gen import SchemaGenerationError, SchemaGenerator
 from .tools import STATIC_TOOLS, ToolRegistry
@@ -42,6 +42,12 @@ class TurnResult:
     outcome: str = "message"
     attempts: int = 0
     rejected: list[str] = field(default_factory=list)  # validation errors of rejected attempts
+
+    @property
+    def failed(self) -> bool:
+        """Whether the turn failed: planning gave up, or an action (a motion, stop, start) did not
+        happen as asked. A reply says ``ok`` only when this is false."""
+        return self.outcome == "failed" or any(e.get("status") == "failed" for e in self.executed)
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -85,7 +91,10 @@ class Agent:
         scene: Sequence[SceneObject] | None = None,
         image: bytes | None = None,
         dry_run: bool = False,
+        wait: bool = True,
     ) -> TurnResult:
+        """Plan and act on one request. ``wait=False``: a motion is reported once the robot has
+        accepted it ("still running") instead of when it has finished."""
         self._emit("CommandReceived", {"text": text, "session": self.session})
         result = TurnResult()
         if scene is None:
@@ -105,14 +114,14 @@ class Agent:
             image_data_url=image_data_url(image) if image else None,
             max_attempts=self.max_attempts,
         )
-        self._turn(ctx, result, dry_run)
+        self._turn(ctx, result, dry_run, wait)
         return self._done(text, result)
 
     def _done(self, text: str, result: TurnResult) -> TurnResult:
         self.history.append((text, result))
         return result
 
-    def _turn(self, ctx: TurnContext, result: TurnResult, dry_run: bool) -> None:
+    def _turn(self, ctx: TurnContext, result: TurnResult, dry_run: bool, wait: bool = True) -> None:
         accepted = self._propose_valid(ctx, result)
         if accepted is None:
             return
@@ -125,7 +134,7 @@ class Agent:
         combined: str | None = None
         for raw, call in valid:
             result.tool_calls.append(call.call)
-            outcome = self._act(call, ctx, result, dry_run)
+            outcome = self._act(call, ctx, result, dry_run, wait)
             records.append((raw, outcome))
             if call.name == "CombineSkills" and outcome.startswith("created "):
                 combined = outcome.split()[1]
@@ -144,7 +153,7 @@ class Agent:
                 continuation=True,
             )
             if not any(c.name == combined for _, c in valid):
-                self._turn(again, result, dry_run)
+                self._turn(again, result, dry_run, wait)
 
     def _propose_valid(
         self, ctx: TurnContext, result: TurnResult
@@ -200,7 +209,9 @@ class Agent:
         return None
 
     # -- acting -----------------------------------------------------------------------------
-    def _act(self, call: ValidatedCall, ctx: TurnContext, result: TurnResult, dry_run: bool) -> str:
+    def _act(
+        self, call: ValidatedCall, ctx: TurnContext, result: TurnResult, dry_run: bool, wait: bool = True
+    ) -> str:
         args = call.call.arguments
         if call.name == "TellUserAMessage":
             result.messages.append(args["message"])
@@ -233,14 +244,25 @@ class Agent:
             )
             return f"{call.name} chosen; no robot connected"
         try:
-            record = run_skill(self.port, call.name, call.frames, dry_run)
+            record = run_skill(self.port, call.name, call.frames, dry_run, wait=wait)
         except PortError as exc:
             result.messages.append(f"I could not carry out {call.name}: {exc}")
-            result.executed.append({"skill": call.name, "status": "failed", "error": str(exc)})
+            result.executed.append({**exc.details, "skill": call.name, "status": "failed", "error": str(exc)})
             return f"failed: {exc}"
         result.executed.append(record)
-        result.messages.append(f"{'Planned' if dry_run else 'Done'}: {call.name} with {objects}.")
-        return str(record.get("status", "done"))
+        status = str(record.get("status", ""))
+        if dry_run:
+            result.messages.append(f"Planned: {call.name} with {objects}.")
+        elif status == EXECUTED:  # "Done" only for a motion the robot reported finished
+            result.messages.append(f"Done: {call.name} with {objects}.")
+        elif status == ACCEPTED:
+            result.messages.append(
+                f"Started {call.name} with {objects}: the robot accepted it and is still moving "
+                f"(execution {record.get('execution_id')})."
+            )
+        else:
+            result.messages.append(f"{call.name} with {objects}: {status or 'no outcome reported'}.")
+        return status or "done"
 
     def _confirmed(self, what: str, result: TurnResult) -> bool:
         if self.confirm is None:

@@ -41,6 +41,17 @@ def _skills_arg(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _motion_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--motion-margin",
+        type=float,
+        default=30.0,
+        metavar="S",
+        help="seconds beyond a motion's duration (and beyond its last progress) to wait for the robot "
+        "to report its end before calling it failed and stopping the robot (default 30)",
+    )
+
+
 def register(subparsers: Any) -> None:
     say = subparsers.add_parser("say", help="tell the robot what to do, once")
     say.add_argument("text", help="the request in plain language")
@@ -53,6 +64,7 @@ def register(subparsers: Any) -> None:
     _skills_arg(say)
     say.add_argument("--dry-run", action="store_true", help="predict but do not move the robot")
     say.add_argument("--confirm", action="store_true", help="ask before any motion")
+    _motion_arg(say)
     _backend_args(say)
     say.set_defaults(func=cmd_say)
 
@@ -61,11 +73,13 @@ def register(subparsers: Any) -> None:
     _skills_arg(chat)
     chat.add_argument("--dry-run", action="store_true", help="predict but do not move the robot")
     chat.add_argument("--confirm", action="store_true", help="ask before any motion")
+    _motion_arg(chat)
     _backend_args(chat)
     chat.set_defaults(func=cmd_chat)
 
     agent = subparsers.add_parser("agent", help="run the agent service (queryable 'say' on the bus)")
     _skills_arg(agent)
+    _motion_arg(agent)
     _backend_args(agent)
     agent.set_defaults(func=cmd_agent)
 
@@ -237,8 +251,7 @@ def cmd_say(args: argparse.Namespace) -> int:
     except (ValueError, SchemaError, BackendError) as exc:
         return _err(str(exc))
     _print_result(result, args.json)
-    failed = result.outcome == "failed" or any(e.get("status") == "failed" for e in result.executed)
-    return 1 if failed else 0
+    return 1 if result.failed else 0
 
 
 def cmd_chat(args: argparse.Namespace) -> int:

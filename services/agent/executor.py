@@ -15,7 +15,15 @@ from shared.messages import NamedFrame, SceneObject
 
 
 class PortError(RuntimeError):
-    """A service the agent depends on failed or refused; the message says which and why."""
+    """A service the agent depends on failed or refused; the message says which and why.
+
+    ``details`` carries facts a caller may want beside the words (e.g. the execution id and
+    how it ended: ``{"execution_id": ..., "outcome": "aborted"}``).
+    """
+
+    def __init__(self, message: str, details: dict[str, Any] | None = None) -> None:
+        super().__init__(message)
+        self.details: dict[str, Any] = dict(details or {})
 
 
 class RobotPort(Protocol):
@@ -23,7 +31,11 @@ class RobotPort(Protocol):
 
     def predict(self, skill: str, frames: list[NamedFrame]) -> dict[str, Any]: ...
 
-    def execute(self, skill: str, prediction: dict[str, Any]) -> dict[str, Any]: ...
+    def execute(self, skill: str, prediction: dict[str, Any], wait: bool = True) -> dict[str, Any]:
+        """Run the motion; with ``wait`` return only once it finished (status ``executed``) and
+        raise :class:`PortError` when it was refused, aborted or never reported an end;
+        without, return once the robot accepted it (status ``accepted, still running``)."""
+        ...
 
     def stop(self) -> dict[str, Any]: ...
 
@@ -46,8 +58,17 @@ def frames_of(objects: Sequence[SceneObject]) -> list[NamedFrame]:
     return out
 
 
-def run_skill(port: RobotPort, skill: str, objects: Sequence[SceneObject], dry_run: bool) -> dict[str, Any]:
-    """Predict the motion from the objects' poses and, unless ``dry_run``, execute it."""
+#: ``status`` of a motion the robot finished (what "Done" may be said of).
+EXECUTED = "executed"
+#: ``status`` of a motion the robot accepted when the caller asked not to wait for its end.
+ACCEPTED = "accepted, still running"
+
+
+def run_skill(
+    port: RobotPort, skill: str, objects: Sequence[SceneObject], dry_run: bool, wait: bool = True
+) -> dict[str, Any]:
+    """Predict the motion from the objects' poses and, unless ``dry_run``, execute it
+    (waiting for its outcome unless ``wait`` is false)."""
     frames = frames_of(objects)
     prediction = port.predict(skill, frames)
     record: dict[str, Any] = {
@@ -58,7 +79,7 @@ def run_skill(port: RobotPort, skill: str, objects: Sequence[SceneObject], dry_r
     if dry_run:
         record["status"] = "predicted (dry run, not executed)"
         return record
-    result = port.execute(skill, prediction)
+    result = port.execute(skill, prediction, wait=wait)
     record.update(result)
-    record.setdefault("status", "executed")
+    record.setdefault("status", EXECUTED if wait else ACCEPTED)
     return record

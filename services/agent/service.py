@@ -12,9 +12,11 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import logging
 import signal
 import threading
+import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -32,7 +34,9 @@ from shared.messages import (
     ExecuteRequest,
     ExecutionAborted,
     ExecutionFinished,
+    ExecutionProgress,
     ExecutionRejected,
+    ExecutionStarted,
     ModeRequest,
     NamedFrame,
     PredictReply,
@@ -50,7 +54,7 @@ from shared.messages import (
     ToolCallMade,
 )
 
-from .executor import PortError
+from .executor import ACCEPTED, EXECUTED, PortError
 
 log = logging.getLogger(__name__)
 
@@ -65,16 +69,101 @@ def _png(rgb: Any) -> bytes | None:
         return None
 
 
+class ExecutionWatch:
+    """What became of one execution: its outcome event, its progress, the robot's liveliness.
+
+    Subscribes at construction (so it must be made before the request is sent) and keeps
+    only what concerns ``execution_id``. :meth:`wait` returns the outcome as a dict with
+    ``event``: one of the three outcome events (with their fields), ``"robot gone"`` (the
+    robot's token disappeared and no outcome followed within ``GONE_GRACE_S``) or
+    ``"timeout"`` (with ``waited_s`` and ``duration_s``).
+    """
+
+    #: After the robot's token goes, an outcome already in flight may still arrive.
+    GONE_GRACE_S = 0.5
+
+    def __init__(self, bus: Any, execution_id: str, robot_service: str = "robot") -> None:
+        self.bus = bus
+        self.execution_id = execution_id
+        self._cond = threading.Condition()
+        self.outcome: dict[str, Any] | None = None
+        self.started_duration: float | None = None  # the robot's duration (after its retiming)
+        self.fraction = -1.0
+        self.advanced_at: float | None = None  # monotonic time the progress last moved on
+        self.robot_seen = False
+        self.robot_lost_at: float | None = None
+        self._subs = [
+            bus.subscribe(bus.keys.event(t.TYPE), t, self._on_event)
+            for t in (ExecutionStarted, ExecutionFinished, ExecutionAborted, ExecutionRejected)
+        ]
+        self._subs.append(
+            bus.subscribe(bus.keys.robot_progress, ExecutionProgress, self._on_progress, queue_size=10)
+        )
+        self._alive = bus.session.liveliness().declare_subscriber(
+            bus.keys.alive(robot_service), self._on_alive, history=True
+        )
+
+    def _on_event(self, ev: Any) -> None:
+        if getattr(ev, "execution_id", None) != self.execution_id:
+            return
+        with self._cond:
+            if isinstance(ev, ExecutionStarted):
+                self.started_duration = float(ev.duration)
+            elif self.outcome is None:
+                self.outcome = {"event": ev.TYPE, **ev.model_dump(mode="json")}
+            self._cond.notify_all()
+
+    def _on_progress(self, p: ExecutionProgress) -> None:
+        if p.execution_id != self.execution_id:
+            return
+        with self._cond:
+            if p.fraction > self.fraction:
+                self.fraction = p.fraction
+                self.advanced_at = time.monotonic()
+                self._cond.notify_all()
+
+    def _on_alive(self, sample: Any) -> None:
+        import zenoh
+
+        with self._cond:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self.robot_seen, self.robot_lost_at = True, None
+            elif self.robot_seen and self.robot_lost_at is None:
+                self.robot_lost_at = time.monotonic()
+            self._cond.notify_all()
+
+    def wait(self, planned_s: float, time_scale: float = 1.0, margin_s: float = 30.0) -> dict[str, Any]:
+        """Block until the outcome, the robot's loss, or the deadline (see the class docstring)."""
+        t0 = time.monotonic()
+        with self._cond:
+            while True:
+                if self.outcome is not None:
+                    return self.outcome
+                now = time.monotonic()
+                if self.robot_lost_at is not None and now - self.robot_lost_at >= self.GONE_GRACE_S:
+                    return {"event": "robot gone", "waited_s": now - t0}
+                duration = self.started_duration if self.started_duration is not None else planned_s
+                deadline = t0 + max(0.0, duration) * time_scale + margin_s
+                if self.advanced_at is not None:
+                    deadline = max(deadline, self.advanced_at + margin_s)
+                if now >= deadline:
+                    return {"event": "timeout", "waited_s": now - t0, "duration_s": duration}
+                self._cond.wait(min(0.1, deadline - now))
+
+    def close(self) -> None:
+        for sub in self._subs:
+            sub.close()
+        with contextlib.suppress(Exception):  # the session may be closing
+            self._alive.undeclare()
+
+
 class BusPort:
     """The other services, reached over the bus."""
 
-    def __init__(
-        self, bus: Any, wait: bool = True, wait_margin_s: float = 30.0, time_scale: float = 1.0
-    ) -> None:
+    def __init__(self, bus: Any, wait_margin_s: float = 30.0, time_scale: float = 1.0) -> None:
         from shared.bus import BusError
 
         self.bus = bus
-        self.wait = wait
         self.wait_margin_s = wait_margin_s
         self.time_scale = time_scale  # simulated seconds -> wall seconds (robot speed below real time)
         self.keys = bus.keys
@@ -101,53 +190,92 @@ class BusPort:
             raise PortError(f"the skill engine returned no trajectory for {skill}")
         return {"n_points": int(len(reply.trajectory.t)), "trajectory": reply.trajectory}
 
-    def execute(self, skill: str, prediction: dict[str, Any]) -> dict[str, Any]:
-        """Send the trajectory and wait for its outcome.
+    def execute(self, skill: str, prediction: dict[str, Any], wait: bool = True) -> dict[str, Any]:
+        """Send the trajectory and, with ``wait``, report what really happened to it.
 
-        The robot aborts and holds when the commanding process disappears, so the commander
-        (this process) stays until the execution has finished, been aborted or rejected, or
-        ``wait_margin_s`` past the trajectory's duration (then the robot is asked to stop).
+        The robot answers ``robot/execute`` as soon as it has *accepted* the motion; how it
+        ends arrives later as an event. So this waits for ``ExecutionFinished`` (success),
+        ``ExecutionAborted`` or ``ExecutionRejected`` of this execution id, and gives up when
+        the robot's liveliness token goes away mid-motion or when no outcome came within the
+        motion's duration (the robot's own figure from ``ExecutionStarted``, else the
+        trajectory's) × ``time_scale`` + ``wait_margin_s`` — a deadline that moves on while
+        ``robot/progress`` shows the motion advancing (a robot running slower than wall time
+        is not cut off). On a timeout the robot is asked to stop. Every failure is a
+        :class:`PortError` in words a person understands, with the execution id in ``details``.
+
+        The robot aborts and holds when its commander disappears, so the commander (this
+        process) must stay until the outcome; ``wait=False`` is for a commander that stays
+        anyway (the agent service) and a caller that follows the events itself.
         """
+        from shared.bus import BusError, RemoteError
+
         traj = prediction["trajectory"]
         req = ExecuteRequest(trajectory=traj, skill=skill, commander=self.bus.service)
-        done = threading.Event()
-        outcome: dict[str, Any] = {}
-
-        def on_event(kind: str) -> Any:
-            def handle(ev: Any) -> None:
-                if getattr(ev, "execution_id", None) == req.execution_id and not done.is_set():
-                    outcome.update({"event": kind, **ev.model_dump(mode="json")})
-                    done.set()
-
-            return handle
-
-        subs = [
-            self.bus.subscribe(self.keys.event(t.TYPE), t, on_event(t.TYPE))
-            for t in (ExecutionFinished, ExecutionAborted, ExecutionRejected)
-        ]
+        ex_id = req.execution_id
+        details: dict[str, Any] = {"execution_id": ex_id}
+        watch = ExecutionWatch(self.bus, ex_id)  # listening before the request: no event is missed
         try:
-            reply = self._get(self.keys.robot_execute, req, ExecuteReply)
-            duration = float(traj.t[-1] - traj.t[0]) if len(traj.t) else 0.0
-            if not self.wait:
-                return {"status": "accepted by the robot", "execution_id": reply.execution_id}
-            if not done.wait(duration * self.time_scale + self.wait_margin_s):
-                self.stop()
+            try:
+                self.bus.get(self.keys.robot_execute, req, ExecuteReply)
+            except RemoteError as exc:
+                reasons = list(getattr(exc.reply, "reasons", None) or []) or [
+                    (exc.reply.error if exc.reply is not None else None) or str(exc)
+                ]
                 raise PortError(
-                    f"execution {reply.execution_id} did not finish within "
-                    f"{duration * self.time_scale + self.wait_margin_s:.0f} s; the robot was stopped"
-                )
+                    f"the robot refused {skill}: {'; '.join(reasons)}", {**details, "outcome": "rejected"}
+                ) from None
+            except BusError as exc:
+                # it may still start (a late acceptance): ask it to stop rather than leave it unwatched
+                stopped = self._stop_quietly()
+                raise PortError(
+                    f"the robot did not accept {skill} ({exc}); "
+                    + ("I asked it to stop" if stopped else "and it does not answer a stop either"),
+                    {**details, "outcome": "no answer"},
+                ) from None
+            if not wait:
+                return {"status": ACCEPTED, "execution_id": ex_id}
+            planned = float(traj.t[-1] - traj.t[0]) if len(traj.t) else 0.0
+            outcome = watch.wait(planned, self.time_scale, self.wait_margin_s)
         finally:
-            for sub in subs:
-                sub.close()
-        if outcome["event"] == "ExecutionFinished":
+            watch.close()
+        kind = outcome["event"]
+        if kind == "ExecutionFinished":
             return {
-                "status": "executed",
-                "execution_id": req.execution_id,
+                "status": EXECUTED,
+                "execution_id": ex_id,
+                "duration": outcome.get("duration"),
                 "rms_error_mm": outcome.get("rms_error_mm"),
                 "max_error_mm": outcome.get("max_error_mm"),
             }
-        reason = outcome.get("reason") or "; ".join(outcome.get("reasons") or []) or outcome["event"]
-        raise PortError(f"the robot did not complete {skill}: {reason}")
+        if kind == "ExecutionAborted":
+            raise PortError(
+                f"the robot stopped {skill} before the end: {outcome.get('reason') or 'no reason given'}",
+                {**details, "outcome": "aborted"},
+            )
+        if kind == "ExecutionRejected":
+            why = "; ".join(outcome.get("reasons") or []) or "no reason given"
+            raise PortError(f"the robot refused {skill}: {why}", {**details, "outcome": "rejected"})
+        if kind == "robot gone":
+            raise PortError(
+                f"the robot went offline while doing {skill} (its process stopped answering); "
+                "it never reported the motion finished",
+                {**details, "outcome": "robot gone"},
+            )
+        stopped = self._stop_quietly()
+        raise PortError(
+            f"the robot did not report the end of {skill} within {outcome['waited_s']:.0f} s "
+            f"(the motion takes {outcome['duration_s']:.1f} s); "
+            + ("I asked it to stop" if stopped else "it does not answer a stop either"),
+            {**details, "outcome": "timeout"},
+        )
+
+    def _stop_quietly(self) -> bool:
+        try:
+            self.stop()
+        except PortError as exc:
+            log.warning("could not stop the robot: %s", exc)
+            return False
+        return True
 
     def stop(self) -> dict[str, Any]:
         self._get(
@@ -265,52 +393,86 @@ def bus_agent(args: argparse.Namespace, confirm: Any = None, service: str = "cli
     from .cli import build_agent
 
     with Bus.from_args(service, args) as bus:
-        port = BusPort(bus)
+        port = BusPort(bus, wait_margin_s=_margin(args))
         agent = build_agent(args, port=port, confirm=confirm, events=_event_sink(bus))
         _refresh(agent, port)
         yield agent
 
 
+def _margin(args: argparse.Namespace) -> float:
+    return float(getattr(args, "motion_margin", None) or 30.0)
+
+
+def say_reply(result: Any) -> SayReply:
+    """The reply to ``agent/say``: ``ok`` only when nothing failed (a motion counts once the robot
+    reported it finished, or accepted it when the caller asked not to wait); ``error`` is the
+    agent's last words then, which say what went wrong."""
+    failed = bool(result.failed)
+    return SayReply(
+        ok=not failed,
+        error=(result.messages[-1] if result.messages else "failed") if failed else None,
+        tool_calls=result.tool_calls,
+        messages=result.messages,
+        executed=[{k: v for k, v in e.items() if k != "trajectory"} for e in result.executed],
+    )
+
+
+@dataclasses.dataclass
+class _Session:
+    agent: Any
+    lock: threading.Lock = dataclasses.field(default_factory=threading.Lock)
+
+
 def run_service(args: argparse.Namespace) -> int:
-    """``skillweave agent``: answer ``say`` queries until SIGINT/SIGTERM."""
+    """``skillweave agent``: answer ``say`` queries until SIGINT/SIGTERM.
+
+    A ``say`` waits for its motion's outcome (unless the request says ``wait: false``), which
+    can take the motion's whole duration; meanwhile a request of the same session (a "stop!")
+    is served at once by a fresh agent of that session instead of queueing behind the motion.
+    """
     from shared.bus import Bus
 
     from .cli import build_agent
 
     stop = threading.Event()
     with Bus.from_args("agent", args) as bus:
-        # the service outlives the motion (it is the commander the robot watches), so it answers
-        # as soon as the robot accepted; the caller follows ExecutionFinished/Aborted events
-        port = BusPort(bus, wait=False)
-        agents: dict[str, Any] = {}
-        lock = threading.Lock()
+        # the service outlives the motion (it is the commander the robot watches), so with
+        # wait=False it may answer once the robot accepted; the caller then follows the events
+        port = BusPort(bus, wait_margin_s=_margin(args))
+        sessions: dict[str, _Session] = {}
+        sessions_lock = threading.Lock()
+
+        def new_agent(session: str) -> Any:
+            agent = build_agent(args, port=port, events=_event_sink(bus))
+            agent.session = session
+            return agent
+
+        def converse(agent: Any, req: SayRequest) -> Any:
+            _refresh(agent, port)
+            bus.publish(
+                bus.keys.agent_messages, AgentMessage(role="user", text=req.text, session=req.session)
+            )
+            result = agent.say(req.text, dry_run=req.dry_run, wait=req.wait)
+            for msg in result.messages:
+                bus.publish(
+                    bus.keys.agent_messages, AgentMessage(role="robot", text=msg, session=req.session)
+                )
+            return result
 
         def say(req: SayRequest) -> SayReply:
-            with lock:
-                agent = agents.get(req.session)
-                if agent is None:
-                    agent = agents[req.session] = build_agent(args, port=port, events=_event_sink(bus))
-                    agent.session = req.session
-                _refresh(agent, port)
-                bus.publish(
-                    bus.keys.agent_messages, AgentMessage(role="user", text=req.text, session=req.session)
-                )
-                result = agent.say(req.text, dry_run=req.dry_run)
-                for msg in result.messages:
-                    bus.publish(
-                        bus.keys.agent_messages, AgentMessage(role="robot", text=msg, session=req.session)
-                    )
-            return SayReply(
-                ok=result.outcome != "failed",
-                error=None
-                if result.outcome != "failed"
-                else (result.messages[-1] if result.messages else "failed"),
-                tool_calls=result.tool_calls,
-                messages=result.messages,
-                executed=[{k: v for k, v in e.items() if k != "trajectory"} for e in result.executed],
-            )
+            with sessions_lock:
+                s = sessions.get(req.session)
+                if s is None:
+                    s = sessions[req.session] = _Session(new_agent(req.session))
+            if s.lock.acquire(blocking=False):
+                try:
+                    return say_reply(converse(s.agent, req))
+                finally:
+                    s.lock.release()
+            log.info("session %s is busy with a motion: a fresh agent answers %r", req.session, req.text)
+            return say_reply(converse(new_agent(req.session), req))
 
-        bus.queryable(bus.keys.agent_say, SayRequest, say)
+        bus.queryable(bus.keys.agent_say, SayRequest, say, workers=4)
         log.info("agent ready on %s (backend %s)", bus.keys.agent_say, args.backend)
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         wait_until_stopped(stop)

@@ -35,7 +35,7 @@ class MemoryPort:
             raise PortError("skills service: no model for this skill")
         return {"n_points": 200, "trajectory": "..."}
 
-    def execute(self, skill: str, prediction: dict[str, Any]) -> dict[str, Any]:
+    def execute(self, skill: str, prediction: dict[str, Any], wait: bool = True) -> dict[str, Any]:
         self.log.append(("execute", skill))
         return {"status": "executed", "execution_id": "e1"}
 

@@ -17,103 +17,21 @@ import time
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Any
 
-import numpy as np
 import pytest
 
 from shared.bus import ENV_PORT, Bus, NoResponder, free_port
 from shared.messages import (
-    CaptureRequest,
-    ExecuteReply,
-    ExecuteRequest,
-    ExecutionAborted,
-    ExecutionFinished,
-    ModeRequest,
-    PredictReply,
     PredictRequest,
-    Reply,
-    RobotState,
     SayReply,
     SayRequest,
-    Scene,
-    SceneReply,
-    ToolCallMade,
-    Trajectory,
 )
 
-from .conftest import SKILLS_DIR, make_scene
+from .conftest import SKILLS_DIR
+from .standin_bus import StandInServices
 
 ROOT = Path(__file__).resolve().parents[2]
 pytestmark = pytest.mark.slow
-
-
-class StandInServices:
-    def __init__(self, bus: Bus) -> None:
-        self.log: list[tuple[str, Any]] = []
-        self.events: list[ToolCallMade] = []
-        self.bus = bus
-        self.abort_next = False
-        k = bus.keys
-        bus.queryable(k.perception_capture, CaptureRequest, self.capture)
-        bus.queryable(k.skills_predict, PredictRequest, self.predict)
-        bus.queryable(k.robot_execute, ExecuteRequest, self.execute)
-        bus.queryable(k.robot_mode, ModeRequest, self.set_mode)
-        self.mode = "hold"
-        self._stop = threading.Event()
-        threading.Thread(target=self._publish_state, daemon=True).start()
-        bus.subscribe(k.event("ToolCallMade"), ToolCallMade, self.events.append)
-
-    def capture(self, req: CaptureRequest) -> SceneReply:
-        self.log.append(("capture", req.include_image))
-        return SceneReply(
-            scene=Scene(
-                stamp=time.time(), objects=make_scene("cracker_box", "master_chef_can", "potted_meat_can")
-            )
-        )
-
-    def predict(self, req: PredictRequest) -> PredictReply:
-        self.log.append(("predict", (req.skill, [f.name for f in req.frames])))
-        n = 50
-        t = np.linspace(0, 5, n)
-        pose = np.tile([0.5, 0.0, 0.3, 0, 0, 0, 1.0], (n, 1))
-        return PredictReply(trajectory=Trajectory(t=t, pose=pose, gripper=np.ones(n)))
-
-    def execute(self, req: ExecuteRequest) -> ExecuteReply:
-        self.log.append(("execute", (req.skill, len(req.trajectory.t), req.commander)))
-        # like the robot: accept now, report the outcome as an event when the motion is done
-        finished: ExecutionFinished | ExecutionAborted = ExecutionFinished(
-            execution_id=req.execution_id, rms_error_mm=1.5, max_error_mm=4.0, duration=5.0
-        )
-        if self.abort_next:
-            finished = ExecutionAborted(execution_id=req.execution_id, reason="tracking error 41 mm > 30 mm")
-        threading.Timer(0.3, self.bus.emit, args=(finished,)).start()
-        return ExecuteReply(execution_id=req.execution_id)
-
-    def set_mode(self, req: ModeRequest) -> Reply:
-        self.log.append(("mode", req.mode))
-        return Reply()
-
-    def _publish_state(self) -> None:
-        while not self._stop.wait(0.05):  # the robot's state stream, 20 Hz here
-            try:
-                self.bus.publish(
-                    self.bus.keys.robot_state,
-                    RobotState(
-                        t_sim=time.time(),
-                        q=np.zeros(7),
-                        dq=np.zeros(7),
-                        tau=np.zeros(7),
-                        ee_pose=np.array([0.5, 0, 0.4, 0, 0, 0, 1.0]),
-                        gripper=1.0,
-                        mode=self.mode,
-                    ),
-                )
-            except Exception:  # noqa: BLE001 - the bus closes at teardown
-                return
-
-    def verbs(self) -> list[str]:
-        return [v for v, _ in self.log]
 
 
 @pytest.fixture()
@@ -157,20 +75,67 @@ def test_agent_service_answers_say_and_drives_the_other_services(bus_env):
         assert [(c.name, c.arguments) for c in reply.tool_calls] == [
             ("SkillGraspAndPour", {"object_to_grasp": "cracker_box", "target_container": "master_chef_can"})
         ]
-        # the service answers once the robot accepted; the execution id lets the caller follow it
-        assert reply.executed[0]["status"] == "accepted by the robot" and reply.executed[0]["execution_id"]
+        # the service answers once the robot reported the motion finished, not when it accepted it
+        done = reply.executed[0]
+        assert reply.ok and done["status"] == "executed" and done["rms_error_mm"] == 1.5, reply
+        assert reply.messages[-1].startswith("Done: SkillGraspAndPour")
         assert services.log == [
             ("capture", False),
             ("predict", ("SkillGraspAndPour", ["cracker_box", "master_chef_can"])),
             ("execute", ("SkillGraspAndPour", 50, "agent")),
         ]
         services.log.clear()
+        # asked not to wait: "accepted, still running", never "Done"; the id lets the caller follow it
+        services.finish_after = 3.0
+        t0 = time.monotonic()
+        early = bus.get(bus.keys.agent_say, SayRequest(text="put the box on the spam", wait=False), SayReply)
+        assert time.monotonic() - t0 < 3.0  # answered before the motion's end
+        assert early.ok and early.executed[0]["status"] == "accepted, still running"
+        assert early.executed[0]["execution_id"] and "still moving" in early.messages[-1]
+        assert not any(m.startswith("Done") for m in early.messages)
+        time.sleep(3.0)  # let that motion end
+        # aborted: ok=false, the reason in words, no "Done"
+        services.outcome, services.finish_after = "abort", 0.3
+        aborted = bus.get(
+            bus.keys.agent_say, SayRequest(text="put the box on the spam"), SayReply, raise_on_error=False
+        )
+        assert not aborted.ok and aborted.executed[0]["status"] == "failed"
+        assert "stopped SkillGraspAndPlace before the end: tracking error 41 mm" in (aborted.error or "")
+        assert aborted.executed[0]["outcome"] == "aborted" and aborted.executed[0]["execution_id"]
+        assert not any(m.startswith("Done") for m in aborted.messages)
+        # refused by the robot: ok=false with its reason
+        services.outcome = "reject"
+        rejected = bus.get(
+            bus.keys.agent_say, SayRequest(text="put the box on the spam"), SayReply, raise_on_error=False
+        )
+        assert not rejected.ok and "refused SkillGraspAndPlace: workspace" in (rejected.error or "")
+        # while a say waits for a long motion, a "stop" of the same session is answered at once
+        services.outcome, services.finish_after = "finish", 8.0
+        services.log.clear()
+        long_reply: list[SayReply] = []
+        waiter = threading.Thread(
+            target=lambda: long_reply.append(
+                bus.get(bus.keys.agent_say, SayRequest(text="put the box on the spam"), SayReply)
+            )
+        )
+        waiter.start()
+        deadline = time.time() + 30
+        while "execute" not in services.verbs() and time.time() < deadline:
+            time.sleep(0.05)
+        t0 = time.monotonic()
+        stopped = bus.get(bus.keys.agent_say, SayRequest(text="stop"), SayReply, timeout=30)
+        stop_s = time.monotonic() - t0
+        assert stopped.ok and [c.name for c in stopped.tool_calls] == ["StopRobot"]
+        assert "stop" in services.verbs() and stop_s < 6.0 and not long_reply, stop_s
+        waiter.join(timeout=40)
+        assert long_reply and long_reply[0].ok and long_reply[0].executed[0]["status"] == "executed"
+        services.finish_after = 0.3
+        services.log.clear()
         dry = bus.get(
             bus.keys.agent_say, SayRequest(text="put the box on the spam", dry_run=True), SayReply, timeout=30
         )
         assert dry.ok and "dry run" in dry.executed[0]["status"]
         assert services.verbs() == ["capture", "predict"]  # never executed
-        services.log.clear()
         services.log.clear()
         talk = bus.get(bus.keys.agent_say, SayRequest(text="hello!"), SayReply, timeout=30)
         assert [c.name for c in talk.tool_calls] == ["TellUserAMessage"] and services.verbs() == ["capture"]
@@ -266,7 +231,7 @@ def test_say_waits_for_the_execution_and_reports_an_abort(bus_env):
     assert ok.returncode == 0, ok.stderr[-2000:]
     done = json.loads(ok.stdout.strip().splitlines()[-1])["executed"][0]
     assert done["status"] == "executed" and done["rms_error_mm"] == 1.5  # it waited for ExecutionFinished
-    services.abort_next = True
+    services.outcome = "abort"
     bad = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
     assert bad.returncode == 1
     out = json.loads(bad.stdout.strip().splitlines()[-1])
