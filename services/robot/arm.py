@@ -15,14 +15,26 @@ Modes (``robot.mode``):
 
 Stop (:meth:`Robot.stop`) engages the brakes until the arm is at rest, then holds there (an
 execution is aborted with reason ``stopped``). Both halt the arm within a few control cycles
-(tests bound it at 10 ms of simulated time). :meth:`Robot.commander_lost` — called when the
-commanding process's liveliness token disappears — aborts an execution or stream and holds.
+(tests bound it at 10 ms of simulated time). From another thread, :meth:`Robot.request_estop`
+and :meth:`Robot.request_stop` set a thread-safe flag that the very next :meth:`Robot.step`
+applies before it computes a torque (whatever loop steps the robot: the service's, a teaching
+run's); :meth:`Robot.wait_applied` says when it has been.
+
+An execution is checked in two parts so that the expensive one can run off the control thread:
+:meth:`Robot.prepare` (pure: limits, retiming, the approach from a given start state, the
+safety checks with IK along the path, the tabulated reference) and :meth:`Robot.start_prepared`
+(control thread, instant: refuses when the arm is no longer where the check started from, in
+e-stop, or busy). :meth:`Robot.execute` does both at once (tests, the in-process evaluation).
+:meth:`Robot.commander_lost` — called when the commanding process's liveliness token
+disappears — aborts an execution or stream and holds.
 
 Events the service publishes are appended to ``robot.events`` (drain it each cycle).
 """
 
 from __future__ import annotations
 
+import threading
+import time
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -38,8 +50,20 @@ from services.robot.control import (
     ZeroGravityController,
 )
 from services.robot.driver import ArmState, RobotDriver
-from services.robot.safety import Rejection, SafetyLimits, check_trajectory
-from services.robot.trajectory import Trajectory, TrajectoryError, TrajectorySampler, point_to_point
+from services.robot.safety import (
+    MAX_PREPARED_DURATION_S,
+    Rejection,
+    SafetyLimits,
+    check_request_size,
+    check_trajectory,
+)
+from services.robot.trajectory import (
+    QUATERNION_NORM_TOLERANCE,
+    Trajectory,
+    TrajectoryError,
+    TrajectorySampler,
+    point_to_point,
+)
 from services.robot.trajectory import retime as retime_trajectory
 from shared.geometry import quat_angle, quat_to_matrix
 
@@ -51,6 +75,10 @@ ABORT_TRACKING_ERROR = 0.05  # m: larger deviation during execution means a coll
 APPROACH_SPEED = 0.10  # m/s of the automatic approach to a trajectory's first pose
 APPROACH_TOLERANCE = 0.005  # m: closer than this, no approach segment is added
 REST_SPEED = 0.002  # m/s: below this the arm counts as halted
+#: how far the arm may have moved between the start of a trajectory's check and its start
+#: (the approach was planned from there) before the check is void
+START_TOLERANCE = 0.002  # m of the end-effector
+START_TOLERANCE_Q = 0.01  # rad of any joint
 
 
 class RobotError(RuntimeError):
@@ -84,6 +112,18 @@ class _Execution:
     commander: str | None
     errors: list[float] = field(default_factory=list)
     last_progress: float = -1.0
+
+
+@dataclass
+class PreparedExecution:
+    """A trajectory checked and tabulated for the control loop, valid from ``q_start``."""
+
+    id: str
+    trajectory: Trajectory  # as it runs: with the approach from the start state
+    sampler: TrajectorySampler
+    commander: str | None
+    q_start: FloatArray
+    ee_start: FloatArray
 
 
 @dataclass
@@ -196,6 +236,13 @@ class Robot:
         self.estop_count = 0
         self.state: ArmState = s
         self.on_cycle: Callable[[Robot], None] | None = None
+        # requests from other threads, applied at the start of the next step
+        self._requests = threading.Condition()
+        self.estop_requested = 0  # count of e-stop requests (a sequence number)
+        self.estop_applied = 0
+        self._estop_source = "unknown"
+        self.stop_requested = 0
+        self.stop_applied = 0
 
     # -- helpers -----------------------------------------------------------------------------
     @staticmethod
@@ -207,6 +254,15 @@ class Robot:
         if mode != self.mode:
             self.events.append(RobotEvent("mode", {"mode": mode, "previous": self.mode, "reason": reason}))
         self.mode = mode
+
+    @property
+    def estop_pending(self) -> bool:
+        """An e-stop was requested and the next step has not applied it yet."""
+        return self.estop_requested > self.estop_applied
+
+    def _refuse_in_estop(self) -> None:
+        if self.mode == "estop" or self.estop_pending:
+            raise RobotError("e-stop is active; reset it first")
 
     def _enter_hold(self, reason: str = "") -> None:
         self._hold = self._target_from_pose(self.driver.state().ee_pose)
@@ -235,8 +291,7 @@ class Robot:
         """Switch to ``hold`` or ``zero_gravity`` (other modes are entered by their commands)."""
         if mode not in ("hold", "zero_gravity"):
             raise RobotError(f"mode {mode!r} cannot be set directly; use hold or zero_gravity")
-        if self.mode == "estop":
-            raise RobotError("e-stop is active; reset it first")
+        self._refuse_in_estop()
         if self._execution is not None:
             self._finish_execution(False, f"mode changed to {mode}")
         self._stream = None
@@ -246,24 +301,114 @@ class Robot:
             self._set_mode("zero_gravity", "requested")
 
     def set_gripper(self, opening: float) -> None:
-        if self.mode == "estop":
-            raise RobotError("e-stop is active; reset it first")
+        self._refuse_in_estop()
         if not np.isfinite(opening) or not 0.0 <= opening <= 1.0:
             raise RobotError(f"gripper opening must be within 0..1, got {opening}")
         self.driver.command_gripper(float(opening))
 
-    def validate(self, traj: Trajectory) -> tuple[Trajectory, Rejection | None]:
-        """The trajectory as it would run (with an approach from here) and its safety verdict."""
-        s = self.driver.state()
-        start = traj.poses[0]
-        dist = float(np.linalg.norm(start[:3] - s.ee_pose[:3]))
-        ang = float(quat_angle(start[3:], s.ee_pose[3:]))
+    def validate(
+        self,
+        traj: Trajectory,
+        start: ArmState | None = None,
+        kinematics: Any = None,
+        cancelled: Callable[[], bool] | None = None,
+    ) -> tuple[Trajectory, Rejection | None]:
+        """The trajectory as it would run (with an approach from ``start``, default: the arm now)
+        and its safety verdict. ``kinematics`` (default: the driver) is what IK runs on; a thread
+        other than the control loop passes a detached copy (:meth:`RobotDriver.kinematics`)."""
+        s = self.driver.state() if start is None else start
+        start_pose = traj.poses[0]
+        dist = float(np.linalg.norm(start_pose[:3] - s.ee_pose[:3]))
+        ang = float(quat_angle(start_pose[3:], s.ee_pose[3:]))
         full = traj
         if dist > APPROACH_TOLERANCE or ang > np.deg2rad(2.0):
             dur = max(1.0, 1.875 * dist / APPROACH_SPEED, 1.875 * ang / 0.5)
-            approach = point_to_point(s.ee_pose, start, dur, gripper=float(traj.gripper[0]))
+            approach = point_to_point(s.ee_pose, start_pose, dur, gripper=float(traj.gripper[0]))
             full = traj.prepend(approach)
-        return full, check_trajectory(full, self.driver, s.q, self.limits)
+        if full.duration > MAX_PREPARED_DURATION_S:
+            return full, Rejection(
+                "too_large",
+                f"the trajectory would run {full.duration:.0f} s with its approach and retiming, "
+                f"beyond the limit of {MAX_PREPARED_DURATION_S:g} s",
+            )
+        kin = self.driver if kinematics is None else kinematics
+        return full, check_trajectory(full, kin, s.q, self.limits, cancelled=cancelled)
+
+    def _refuse_busy(self) -> None:
+        if self.mode == "estop" or self.estop_pending:
+            raise ExecutionRejected(Rejection("estop", "e-stop is active; reset it first"))
+        if self._execution is not None:
+            raise ExecutionRejected(Rejection("busy", f"execution {self._execution.id} is still running"))
+        if self.recorder is not None:
+            raise ExecutionRejected(Rejection("busy", f"demonstration {self.recorder.demo_id} is recording"))
+
+    def prepare(
+        self,
+        t: ArrayLike,
+        poses: ArrayLike,
+        gripper: ArrayLike | None = None,
+        commander: str | None = None,
+        execution_id: str | None = None,
+        retime: bool = False,
+        start: ArmState | None = None,
+        kinematics: Any = None,
+        cancelled: Callable[[], bool] | None = None,
+    ) -> PreparedExecution:
+        """Check a trajectory from ``start`` (default: the arm now) and tabulate its reference;
+        raises :class:`ExecutionRejected`. Touches nothing of the robot when ``start`` and
+        ``kinematics`` are given, so it may run in a worker thread; the hard limits (points,
+        duration, bytes: :func:`services.robot.safety.check_request_size`) come first, then
+        the trajectory's own validity (finite, unit quaternions, increasing time)."""
+        too_big = check_request_size(t, poses, gripper)
+        if too_big is not None:
+            raise ExecutionRejected(too_big)
+        try:
+            traj = Trajectory.from_arrays(t, poses, gripper)
+        except TrajectoryError as exc:
+            raise ExecutionRejected(Rejection("malformed", str(exc))) from None
+        if retime:
+            lim = self.limits
+            traj = retime_trajectory(
+                traj, lim.max_speed, lim.max_angular_speed, lim.max_acceleration, lim.max_angular_acceleration
+            )
+        s = self.driver.state() if start is None else start
+        full, rejection = self.validate(traj, start=s, kinematics=kinematics, cancelled=cancelled)
+        if rejection is not None:
+            raise ExecutionRejected(rejection)
+        return PreparedExecution(
+            id=execution_id or uuid.uuid4().hex[:12],
+            trajectory=full,
+            sampler=TrajectorySampler(full, dt=self.driver.dt),
+            commander=commander,
+            q_start=np.asarray(s.q, float).copy(),
+            ee_start=np.asarray(s.ee_pose, float).copy(),
+        )
+
+    def start_prepared(self, prep: PreparedExecution) -> str:
+        """Start a prepared execution (control thread, instant); refused (``moved``) when the arm
+        is no longer where the check started from, since the approach was planned from there."""
+        self._refuse_busy()
+        s = self.driver.state()
+        dq = float(np.max(np.abs(s.q - prep.q_start)))
+        dx = float(np.linalg.norm(s.ee_pose[:3] - prep.ee_start[:3]))
+        if dq > START_TOLERANCE_Q or dx > START_TOLERANCE:
+            raise ExecutionRejected(
+                Rejection(
+                    "moved",
+                    f"the arm moved {dx * 1000:.1f} mm ({np.degrees(dq):.2f}° at a joint) since the "
+                    "trajectory was checked",
+                )
+            )
+        self._stream = None
+        self._execution = _Execution(prep.id, prep.sampler, s.t, prep.commander)
+        self._set_mode("executing", f"execution {prep.id}")
+        self.events.append(
+            RobotEvent(
+                "execution_started",
+                {"execution_id": prep.id, "duration": prep.trajectory.duration, "commander": prep.commander},
+            )
+        )
+        return prep.id
 
     def execute(
         self,
@@ -278,51 +423,26 @@ class Robot:
 
         ``retime`` slows the trajectory down locally where it exceeds the speed or acceleration
         limits (:func:`services.robot.trajectory.retime`) before it is checked; without it a too
-        fast trajectory is rejected.
+        fast trajectory is rejected. Runs :meth:`prepare` in the calling thread (the bus
+        service prepares in a worker thread instead and only calls :meth:`start_prepared`).
         """
-        if self.mode == "estop":
-            raise ExecutionRejected(Rejection("estop", "e-stop is active; reset it first"))
-        if self._execution is not None:
-            raise ExecutionRejected(Rejection("busy", f"execution {self._execution.id} is still running"))
-        if self.recorder is not None:
-            raise ExecutionRejected(Rejection("busy", f"demonstration {self.recorder.demo_id} is recording"))
-        try:
-            traj = Trajectory.from_arrays(t, poses, gripper)
-        except TrajectoryError as exc:
-            raise ExecutionRejected(Rejection("malformed", str(exc))) from None
-        if retime:
-            lim = self.limits
-            traj = retime_trajectory(
-                traj, lim.max_speed, lim.max_angular_speed, lim.max_acceleration, lim.max_angular_acceleration
-            )
-        full, rejection = self.validate(traj)
-        if rejection is not None:
-            raise ExecutionRejected(rejection)
-        ex_id = execution_id or uuid.uuid4().hex[:12]
-        self._stream = None
-        self._execution = _Execution(
-            ex_id, TrajectorySampler(full, dt=self.driver.dt), self.driver.state().t, commander
-        )
-        self._set_mode("executing", f"execution {ex_id}")
-        self.events.append(
-            RobotEvent(
-                "execution_started",
-                {"execution_id": ex_id, "duration": full.duration, "commander": commander},
-            )
-        )
-        return ex_id
+        self._refuse_busy()
+        return self.start_prepared(self.prepare(t, poses, gripper, commander, execution_id, retime))
 
     def stream_target(
         self, pose: ArrayLike, gripper: float | None = None, commander: str | None = None
     ) -> None:
         """Track one streamed target pose (safety box checked); hold if none follows in ``stale_after`` s."""
-        if self.mode == "estop":
-            raise RobotError("e-stop is active; reset it first")
+        self._refuse_in_estop()
         if self._execution is not None:
             raise RobotError("an execution is running")
         p = np.asarray(pose, dtype=np.float64).reshape(7)
         if not np.all(np.isfinite(p)):
             raise RobotError("target pose contains NaN")
+        qn = float(np.linalg.norm(p[3:]))
+        if abs(qn - 1.0) > QUATERNION_NORM_TOLERANCE:
+            raise RobotError(f"target quaternion has norm {qn:.4g}, not a unit quaternion")
+        p[3:] /= qn
         lo, hi = np.asarray(self.limits.workspace_min), np.asarray(self.limits.workspace_max)
         if np.any(p[:3] < lo) or np.any(p[:3] > hi):
             raise RobotError(f"target {np.round(p[:3], 3).tolist()} is outside the workspace")
@@ -346,6 +466,49 @@ class Robot:
         self._stop_started = self.driver.state().t
         self.driver.set_brakes(True)
         self._set_mode("hold", "stop")
+
+    def request_estop(self, source: str = "unknown") -> int:
+        """Thread-safe: the next :meth:`step` applies an e-stop first thing. Until then every
+        command is refused as if the e-stop were active. Returns its sequence number."""
+        with self._requests:
+            self._estop_source = source
+            self.estop_requested += 1
+            return self.estop_requested
+
+    def request_stop(self) -> int:
+        """Thread-safe: the next :meth:`step` applies :meth:`stop` first thing."""
+        with self._requests:
+            self.stop_requested += 1
+            return self.stop_requested
+
+    def wait_applied(
+        self, kind: str, seq: int, timeout: float, give_up: Callable[[], bool] | None = None
+    ) -> bool:
+        """Wait (another thread) until request ``seq`` of ``kind`` (``estop``/``stop``) has been
+        applied by a step; ``give_up`` is polled every millisecond (e.g. the loop is busy)."""
+        deadline = time.monotonic() + timeout
+        with self._requests:
+            while True:
+                done = (self.estop_applied if kind == "estop" else self.stop_applied) >= seq
+                left = deadline - time.monotonic()
+                if done or left <= 0 or (give_up is not None and give_up()):
+                    return done
+                self._requests.wait(min(left, 0.001))
+
+    def _apply_requests(self) -> None:
+        """Apply e-stop / stop requested from other threads (the start of every step)."""
+        if self.estop_requested == self.estop_applied and self.stop_requested == self.stop_applied:
+            return
+        with self._requests:
+            estop, stop = self.estop_requested, self.stop_requested
+            source = self._estop_source
+        if estop > self.estop_applied:
+            self.estop(source)
+        elif stop > self.stop_applied:
+            self.stop()
+        with self._requests:
+            self.estop_applied, self.stop_applied = estop, stop
+            self._requests.notify_all()
 
     def estop(self, source: str = "unknown") -> None:
         """Emergency stop: brakes on, motors off, commands refused until :meth:`reset_estop`."""
@@ -385,8 +548,7 @@ class Robot:
         ground_truth: bool,
         metadata: dict[str, Any] | None = None,
     ) -> str:
-        if self.mode == "estop":
-            raise RobotError("e-stop is active; reset it first")
+        self._refuse_in_estop()
         if self.recorder is not None:
             raise RobotError(f"demonstration {self.recorder.demo_id} is already recording")
         if self._execution is not None:
@@ -421,6 +583,7 @@ class Robot:
     # -- the control cycle -------------------------------------------------------------------
     def step(self) -> None:
         """One control cycle: compute and send torques, advance the driver, record."""
+        self._apply_requests()
         drv = self.driver
         s = drv.state()
         self.state = s

@@ -53,7 +53,11 @@ def register(sub: Any) -> None:
     demo.add_argument("task", nargs="?", help="task name (for start)")
     demo.set_defaults(func=cmd_demo)
 
-    home = rs.add_parser("home", help="move the arm to its home pose (through the safety checks)")
+    home = rs.add_parser(
+        "home",
+        help="move the arm to its home pose (through the safety checks), supervised by this "
+        "process until it arrives (Ctrl-C: the robot holds)",
+    )
     home.set_defaults(func=cmd_home)
     mode = rs.add_parser("mode", help="hold (also releases an e-stop) or zero_gravity")
     mode.add_argument("mode", choices=("hold", "zero_gravity"))
@@ -69,7 +73,11 @@ def register(sub: Any) -> None:
         "execute", help="execute a trajectory file (.npz or .json with t, pose (N,7), gripper)"
     )
     ex.add_argument("file")
-    ex.add_argument("--wait", action="store_true", help="wait for the result")
+    ex.add_argument(
+        "--wait",
+        action="store_true",
+        help="wait for the result (always: this process is the commander the robot watches)",
+    )
     ex.add_argument(
         "--retime", action="store_true", help="slow down where too fast instead of being rejected"
     )
@@ -261,13 +269,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 
 def cmd_home(args: argparse.Namespace) -> int:
-    from shared.messages import Empty, ExecuteReply
+    """Home as an execution this process commands: the robot watches it, and holds if it goes.
+    (The ``robot/home`` verb moves without a commander only when already near home.)"""
+    import numpy as np
 
-    reply = _verb(args, "robot_home", Empty(), ExecuteReply)
-    if reply is None:
-        return 1
-    print(f"homing (execution {reply.execution_id})")
-    return 0
+    from services.robot.world import home_pose
+    from shared.messages import Trajectory
+
+    home = home_pose()
+    tr = Trajectory(t=np.array([0.0, 0.5]), pose=np.stack([home, home]), gripper=np.ones(2))
+    return _run_execution(args, tr, retime=False, label="homing")
 
 
 def cmd_mode(args: argparse.Namespace) -> int:
@@ -346,19 +357,27 @@ def load_trajectory_file(path: str) -> dict[str, Any]:
 
 
 def cmd_execute(args: argparse.Namespace) -> int:
-    import threading
-
-    from shared.messages import ExecuteReply, ExecuteRequest, ExecutionAborted, ExecutionFinished, Trajectory
+    from shared.messages import Trajectory
 
     try:
         tr = Trajectory(**load_trajectory_file(args.file))
     except (ValueError, TypeError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    return _run_execution(args, tr, retime=args.retime, label="executing")
+
+
+def _run_execution(args: argparse.Namespace, tr: Any, retime: bool, label: str) -> int:
+    """Send ``tr`` with this process as its commander and wait for the result: the robot aborts
+    an execution whose commander leaves the bus, so the process stays until it ends."""
+    import threading
+
+    from shared.messages import ExecuteReply, ExecuteRequest, ExecutionAborted, ExecutionFinished
+
     done = threading.Event()
     result: list[str] = []
     with _connected(args) as bus:
-        req = ExecuteRequest(trajectory=tr, commander="cli", retime=args.retime)
+        req = ExecuteRequest(trajectory=tr, commander=bus.service, retime=retime)
 
         def fin(ev: ExecutionFinished) -> None:
             if ev.execution_id == req.execution_id:
@@ -375,9 +394,8 @@ def cmd_execute(args: argparse.Namespace) -> int:
         reply = _ask(bus, bus.keys.robot_execute, req, ExecuteReply)
         if reply is None:
             return 1
-        print(f"executing {reply.execution_id}")
-        if args.wait:
-            done.wait(float(tr.t[-1] - tr.t[0]) + 30.0)
-            print(result[0] if result else "no result")
-            return 0 if result and result[0].startswith("finished") else 1
-    return 0
+        print(f"{label} (execution {reply.execution_id})", flush=True)
+        # the approach to the first pose (0.1 m/s) and retiming can make it longer than sent
+        done.wait(float(tr.t[-1] - tr.t[0]) * 3.0 + 60.0)
+        print(result[0] if result else "no result")
+        return 0 if result and result[0].startswith("finished") else 1

@@ -98,6 +98,12 @@ class RobotDriver(ABC):
     def forward_kinematics(self, q: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``(position (3,), rotation (3, 3), jacobian (6, 7))`` of the end-effector at ``q``."""
 
+    def kinematics(self) -> Any:
+        """Forward kinematics and joint limits usable from another thread than the control loop's
+        (trajectories are checked in a worker thread). A driver whose ``forward_kinematics``
+        shares state with the control cycle returns a detached copy (MuJoCo does)."""
+        return self
+
 
 class MuJoCoDriver(RobotDriver):
     """The simulated iiwa of a :class:`World`."""
@@ -206,6 +212,12 @@ class MuJoCoDriver(RobotDriver):
         J = self._jacobian(d)
         return d.site_xpos[self.world.ee_site].copy(), d.site_xmat[self.world.ee_site].reshape(3, 3).copy(), J
 
+    def kinematics(self) -> _DetachedKinematics:
+        """A copy with its own ``MjData`` and buffers: ``forward_kinematics`` here writes into
+        ``_kin_data`` and the Jacobian buffers the control cycle also uses, so a worker thread
+        checking a trajectory must not call it."""
+        return _DetachedKinematics(self)
+
     # -- simulation only -------------------------------------------------------------------------
     @property
     def time(self) -> float:
@@ -231,3 +243,31 @@ class MuJoCoDriver(RobotDriver):
 
     def ee_quat(self) -> FloatArray:
         return matrix_to_quat(self.data.site_xmat[self.world.ee_site].reshape(3, 3))
+
+
+class _DetachedKinematics:
+    """Forward kinematics of a :class:`MuJoCoDriver`'s arm on data of its own (thread-safe as
+    long as each thread has its own copy). The model is shared and only read; the objects and
+    fingers stay where they were when the copy was made (the arm's chain does not depend on them)."""
+
+    def __init__(self, driver: MuJoCoDriver) -> None:
+        self.model = driver.model
+        self.joint_limits = driver.joint_limits.copy()
+        self._world = driver.world
+        self._data = mujoco.MjData(self.model)
+        self._data.qpos[:] = driver.data.qpos
+        self._qpos = driver.world.arm_qpos
+        self._site = driver.world.ee_site
+        self._dof = driver.world.arm_dof
+        nv = self.model.nv
+        self._jp = np.zeros((3, nv))
+        self._jr = np.zeros((3, nv))
+
+    def forward_kinematics(self, q: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]:
+        d = self._data
+        d.qpos[self._qpos] = np.asarray(q, dtype=np.float64)
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_comPos(self.model, d)
+        mujoco.mj_jacSite(self.model, d, self._jp, self._jr, self._site)
+        J = np.vstack([self._jp[:, self._dof], self._jr[:, self._dof]])
+        return d.site_xpos[self._site].copy(), d.site_xmat[self._site].reshape(3, 3).copy(), J

@@ -8,15 +8,24 @@ would actually pass through (used by the safety checks before execution).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from services.robot.control import orientation_error
-from services.robot.driver import RobotDriver
 from shared.geometry import quat_to_matrix
 
 FloatArray = NDArray[np.float64]
+
+
+class ArmKinematics(Protocol):
+    """What IK and the safety checks need of an arm: its forward kinematics and joint limits
+    (every :class:`~services.robot.driver.RobotDriver` has them)."""
+
+    joint_limits: FloatArray
+
+    def forward_kinematics(self, q: ArrayLike) -> tuple[FloatArray, FloatArray, FloatArray]: ...
 
 
 @dataclass
@@ -28,7 +37,7 @@ class IKResult:
 
 
 def solve_ik(
-    driver: RobotDriver,
+    driver: ArmKinematics,
     pose: ArrayLike,
     q0: ArrayLike,
     posture: ArrayLike | None = None,

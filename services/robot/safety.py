@@ -2,21 +2,24 @@
 
 Checked on the smooth reference the controller will actually follow (the spline of
 :class:`~services.robot.trajectory.TrajectorySampler` sampled at 100 Hz), in this order:
-workspace box and table clearance, reach from the shoulder, end-effector speed and acceleration
-(linear and angular), and joint limits along the path by inverse kinematics warm-started from the
-current configuration (every 2 cm / 5°), so "reachable" means reachable by this arm from where
-it is, without passing a joint limit.
+finiteness of the whole reference (``not_finite``: a NaN passes every ``<`` and ``>``
+comparison below, so without this an all-NaN reference from a pose at x = 1e308 passed the
+table, workspace, reach and speed checks), workspace box and table clearance, reach from the
+shoulder, end-effector speed and acceleration (linear and angular), and joint limits along the
+path by inverse kinematics warm-started from the current configuration (every 2 cm / 5°), so
+"reachable" means reachable by this arm from where it is, without passing a joint limit.
+Before all of them, :func:`check_request_size` applies the hard limits of one request.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from services.robot.driver import RobotDriver
-from services.robot.kinematics import solve_ik
+from services.robot.kinematics import ArmKinematics, solve_ik
 from services.robot.trajectory import Trajectory, TrajectorySampler
 from services.robot.world import TABLE_Z
 
@@ -38,10 +41,28 @@ class SafetyLimits:
     ik_angle_step: float = np.deg2rad(5.0)
 
 
+#: Hard limits of one execution request, checked before anything else is done with it. Why:
+#: preparing (retiming, splining, IK along the path) costs time and memory in proportion to the
+#: points and the duration — a 200k-point request once froze the control loop for 4 min and grew
+#: the process by 440 MB. The worst request within these limits is prepared in about 2.5 s on
+#: a quiet machine, inside the 4 s the robot gives itself to accept a request
+#: (``services.robot.service.EXECUTE_DEADLINE_S``). A 100 Hz recording of 100 s or a skill's
+#: prediction (a few hundred points, 10–40 s) are well inside.
+MAX_POINTS = 10_000
+#: s from the first to the last point of a request
+MAX_DURATION_S = 120.0
+#: bytes of the request's arrays (t, poses, gripper, covariances: 144 B a point with covariances)
+MAX_TRAJECTORY_BYTES = 2_000_000
+#: s of the prepared reference (after the approach, retiming, gripper dwells), what is tabulated
+#: at the control period and checked by IK
+MAX_PREPARED_DURATION_S = 300.0
+
+
 @dataclass(frozen=True)
 class Rejection:
     code: str  # workspace | table | reach | speed | angular_speed | acceleration | angular_acceleration
-    #           | joint_limits | malformed | busy | estop
+    #           | joint_limits | malformed | not_finite | too_large | busy | estop | commander
+    #           | expired | moved | cancelled
     reason: str
     time: float | None = None  # s into the trajectory where it fails
 
@@ -49,18 +70,70 @@ class Rejection:
         return f"{self.code}: {self.reason}"
 
 
+def check_request_size(*arrays: object) -> Rejection | None:
+    """The hard limits (points, duration, bytes) of a request's arrays ``t, poses, gripper[,
+    covariances]``, checked before any conversion or computation; ``None`` when within."""
+    t = np.asarray(arrays[0]) if arrays else np.zeros(0)
+    n = int(t.shape[0]) if t.ndim >= 1 else int(t.size)
+    if n > MAX_POINTS:
+        return Rejection("too_large", f"{n} points exceed the limit of {MAX_POINTS} points per request")
+    size = sum(int(np.asarray(a).nbytes) for a in arrays if a is not None)
+    if size > MAX_TRAJECTORY_BYTES:
+        return Rejection(
+            "too_large", f"{size} bytes of trajectory exceed the limit of {MAX_TRAJECTORY_BYTES} bytes"
+        )
+    if n >= 2 and t.ndim == 1 and np.issubdtype(t.dtype, np.number):
+        with np.errstate(all="ignore"):
+            span = float(t[-1]) - float(t[0])
+        if not np.isfinite(span):
+            return Rejection("malformed", "the trajectory's times are not finite")
+        if span > MAX_DURATION_S:
+            return Rejection(
+                "too_large",
+                f"a duration of {span:.4g} s exceeds the limit of {MAX_DURATION_S:g} s per request",
+            )
+    return None
+
+
+class Cancelled(Exception):
+    """The check was abandoned because its caller no longer wants the answer."""
+
+
 def check_trajectory(
     traj: Trajectory,
-    driver: RobotDriver,
+    driver: ArmKinematics,
     q_now: ArrayLike,
     limits: SafetyLimits | None = None,
     rate: float = 100.0,
+    cancelled: Callable[[], bool] | None = None,
 ) -> Rejection | None:
-    """``None`` when the trajectory is safe to execute from ``q_now``; else the first :class:`Rejection`."""
+    """``None`` when the trajectory is safe to execute from ``q_now``; else the first :class:`Rejection`.
+
+    ``driver`` only needs forward kinematics and joint limits (a thread of its own may pass a
+    detached copy, :meth:`services.robot.driver.MuJoCoDriver.kinematics`). ``cancelled`` is
+    polled along the IK walk (the long part); when it says so, :class:`Cancelled` is raised.
+    """
     lim = limits or SafetyLimits()
     sampler = TrajectorySampler(traj)
-    ts, pos, vel, acc = sampler.dense(1.0 / rate)
-    quats, omega, alpha = sampler.angular(1.0 / rate)
+    with np.errstate(all="ignore"):  # overflow shows as non-finite values, refused just below
+        ts, pos, vel, acc = sampler.dense(1.0 / rate)
+        quats, omega, alpha = sampler.angular(1.0 / rate)
+    for name, arr in (
+        ("position", pos),
+        ("velocity", vel),
+        ("acceleration", acc),
+        ("orientation", quats),
+        ("angular velocity", omega),
+        ("angular acceleration", alpha),
+    ):
+        bad = ~np.all(np.isfinite(arr), axis=1)
+        if np.any(bad):
+            i = int(np.argmax(bad))
+            return Rejection(
+                "not_finite",
+                f"the reference's {name} is not finite (NaN or infinite) at t = {ts[i]:.2f} s",
+                float(ts[i]),
+            )
     lo, hi = np.asarray(lim.workspace_min), np.asarray(lim.workspace_max)
     below = pos[:, 2] < lo[2]
     if np.any(below):
@@ -109,6 +182,8 @@ def check_trajectory(
     last_p: FloatArray | None = None
     last_q: FloatArray | None = None
     for i in range(len(ts)):
+        if cancelled is not None and i % 50 == 0 and cancelled():
+            raise Cancelled(f"check abandoned at t = {ts[i]:.2f} s")
         if last_p is not None and last_q is not None and i != len(ts) - 1:
             ang = 2 * np.arccos(min(1.0, abs(float(np.dot(quats[i], last_q)))))
             if np.linalg.norm(pos[i] - last_p) < lim.ik_step and ang < lim.ik_angle_step:

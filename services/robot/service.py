@@ -7,8 +7,35 @@ One control thread owns the simulation: it steps the :class:`Robot` at the physi
 (500 Hz simulated), paced to wall time × ``speed`` (``speed=0``: as fast as it goes), publishes
 :class:`~shared.messages.RobotState` every 10 ms of simulated time (100 Hz) and turns robot
 events into bus events. Queryables run in Zenoh's threads and hand their command to the control
-thread (a queue, executed at the start of the next cycle), so the robot is never touched by two
-threads; stop and e-stop take effect at the next cycle (≤ 2 ms simulated).
+thread (a queue, executed at the next cycle), so the robot is never touched by two threads.
+Nothing slow runs on the control thread while the arm is under control:
+
+- **E-stop and stop** set a thread-safe flag (:meth:`Robot.request_estop`) that the very next
+  step applies before it computes a torque (≤ 2 ms simulated); the verb answers once it has
+  been applied (measured with a worst-case request being prepared: see ``tests/robot``). While
+  the control thread is in a long job that does not move the arm under control (a
+  ``sim_layout``, laying out a teaching scene) the verb answers as soon as the flag is set,
+  every command is refused from then on, and the flag is applied before the next control cycle.
+- **Executions are prepared in a worker thread** (``robot-prepare``, one request at a time):
+  hard limits first (points, duration, bytes: :mod:`services.robot.safety`), then retiming, the
+  safety checks with IK along the path on a detached copy of the kinematics, the tabulated
+  reference. The control thread only swaps in the prepared execution, refusing it when the arm
+  moved since the check started (then it is checked once more) or the e-stop is on. Each
+  request carries a deadline (:data:`EXECUTE_DEADLINE_S` after it arrived, inside the caller's
+  5 s): a request not started by then is cancelled and answered ``expired``, and is never
+  started later; e-stop and stop cancel what is being prepared.
+- **Queued commands carry deadlines too**: a verb's command not taken by the control thread
+  within the verb's wait (its :data:`shared.keys.TIMEOUTS` less :data:`VERB_MARGIN_S`) is
+  dropped, and its caller told so; it never runs after the caller gave up.
+- A demonstration's perception capture (up to 10 s) runs in another thread while the control
+  thread keeps stepping (holding the arm).
+
+**Commanders.** A motion (``robot/execute``, ``robot/target``) must name as ``commander`` a
+service whose liveliness token is on the bus (callers pass their own ``Bus`` service name);
+``""`` or a name nobody holds is refused, so every motion has someone the robot watches.
+``robot/home`` carries no commander: it is accepted unsupervised only as a short move (within
+:data:`HOME_UNSUPERVISED_M` and :data:`HOME_UNSUPERVISED_RAD` of home, at most ~3 s at the
+0.1 m/s approach); ``skillweave robot home`` sends a supervised execution instead.
 
 Bus (keys from :mod:`shared.keys`):
 
@@ -47,25 +74,39 @@ bare trajectory (``skillweave robot execute FILE``) is checked as sent.
 
 from __future__ import annotations
 
+import contextlib
+import functools
 import logging
 import queue
+import sys
 import threading
 import time
 import uuid
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future
+from concurrent.futures import TimeoutError as FutureTimeout
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from services.robot.arm import Demonstration, ExecutionRejected, Robot, RobotError, RobotEvent
+from services.robot.arm import (
+    Demonstration,
+    ExecutionRejected,
+    PreparedExecution,
+    Robot,
+    RobotError,
+    RobotEvent,
+)
 from services.robot.driver import MuJoCoDriver
 from services.robot.layouts import LayoutError, lay_out
+from services.robot.safety import Cancelled, Rejection, check_request_size
 from services.robot.teacher import TASK_OBJECTS, TASKS, random_task_scene, run_simulated_demonstration
 from services.robot.timing import prepare_execution
 from services.robot.world import World, home_pose, park_pose
 from shared import objects as catalogue
 from shared.bus import Bus, BusError
+from shared.geometry import quat_angle
 from shared.keys import timeout
 from shared.messages import (
     CaptureRequest,
@@ -100,8 +141,26 @@ from shared.messages import ExecutionRejected as ExecutionRejectedEvent
 log = logging.getLogger("skillweave.robot")
 
 STATE_PERIOD = 0.01  # s simulated between RobotState messages (100 Hz)
-COMMAND_TIMEOUT = 5.0  # s a verb waits for the control thread
+COMMAND_TIMEOUT = 5.0  # s a verb waits for the control thread at most
+#: s a verb's server side leaves of its caller's timeout (shared.keys.TIMEOUTS): a command not
+#: taken by the control thread by then is dropped before the caller gives up, never run later
+VERB_MARGIN_S = 0.5
 LAYOUT_TIMEOUT = 20.0  # s ``robot/sim_layout`` waits for the control thread (a ring layout solves IK)
+#: s after a ``robot/execute`` request arrived by which it must have started or it is refused
+#: (``expired``) and dropped: inside the 5 s callers wait by default (``TIMEOUTS["robot.execute"]``)
+EXECUTE_DEADLINE_S = timeout("robot.execute") - 1.0
+#: s the e-stop / stop verb waits for the control loop to apply the flag before answering
+#: (one cycle is 2 ms; a loaded machine takes longer, and the flag is set whatever happens)
+ESTOP_ACK_WAIT_S = 0.04
+#: s the execute verb waits for a liveliness query when the commander's token was not seen yet
+COMMANDER_QUERY_S = 0.5
+#: ``robot/home`` (no commander) is accepted only as a short move: within this of home
+HOME_UNSUPERVISED_M = 0.15
+HOME_UNSUPERVISED_RAD = float(np.deg2rad(30.0))
+#: s: the GIL switch interval of the robot's process. Why: a worker thread preparing a trajectory
+#: in Python would otherwise hold the GIL for up to 5 ms (the default) each time the control
+#: thread wants it back, halving the 500 Hz loop
+GIL_SWITCH_INTERVAL_S = 0.0005
 #: s of simulated time the objects get to come to rest after an execution before they are judged
 SETTLE_BEFORE_TRUTH = 0.8
 #: s of wall time a refreshed joint state gets to reach perception before a capture is asked for
@@ -120,6 +179,69 @@ _MODE_NAMES = {
     "streaming": "execute",
     "estop": "estop",
 }
+
+
+def _verb_wait(verb: str) -> float:
+    """How long a verb's server side waits for the control thread (see :data:`VERB_MARGIN_S`)."""
+    return max(0.2, min(COMMAND_TIMEOUT, timeout(verb) - VERB_MARGIN_S))
+
+
+def _verb_wait_long(verb: str) -> float:
+    """The same for verbs that wait for long work (no :data:`COMMAND_TIMEOUT` cap)."""
+    return max(0.2, timeout(verb) - VERB_MARGIN_S)
+
+
+class _Command:
+    """A function for the control thread, with a deadline: pending → running | cancelled."""
+
+    __slots__ = ("deadline", "fn", "fut", "lock", "state")
+
+    def __init__(self, fn: Callable[[], Any], deadline: float) -> None:
+        self.fn = fn
+        self.fut: Future[Any] = Future()
+        self.deadline = deadline
+        self.lock = threading.Lock()
+        self.state = "pending"
+
+
+@dataclass
+class _Job:
+    """One execution request on its way through the worker thread to the control thread.
+
+    ``state``: pending → preparing → started | refused | cancelled; ``cancelled`` is final
+    (set by the waiting verb at its deadline, or by e-stop / stop) and the control thread never
+    starts a cancelled or expired job."""
+
+    t: Any
+    pose: Any
+    gripper: Any
+    commander: str | None
+    execution_id: str | None
+    retime: bool
+    skill: str | None
+    deadline: float
+    checked_at: float = 0.0  # when the commander was found alive
+    state: str = "pending"
+    why: str = ""
+    execution: str | None = None
+    duration: float = 0.0
+    rejection: Rejection | None = None
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    done: threading.Event = field(default_factory=threading.Event)
+
+    def cancel(self, why: str) -> bool:
+        """Cancel unless it started already; True when it is (now) cancelled."""
+        with self.lock:
+            if self.state in ("pending", "preparing"):
+                self.state, self.why = "cancelled", why
+            return self.state == "cancelled"
+
+    def dead(self) -> bool:
+        return self.state == "cancelled" or time.monotonic() > self.deadline
+
+
+class _TeachAborted(Exception):
+    """An e-stop during a teaching run: the run stops at once."""
 
 
 def scene_from_poses(poses: dict[str, np.ndarray], source: str = "ground_truth") -> Scene:
@@ -172,7 +294,7 @@ class RobotService:
         #: sim-only verbs and facts (layouts, ground truth) exist when the arm is the simulation
         self.simulated = isinstance(self.driver, MuJoCoDriver)
         self._truth_due: list[tuple[float, str, str]] = []  # (t_sim due, reason, execution id)
-        self._commands: queue.Queue[tuple[Callable[[], Any], Future[Any]]] = queue.Queue()
+        self._commands: queue.Queue[_Command] = queue.Queue()
         self._stop = threading.Event()
         self._lock = threading.Lock()
         self._snapshot: dict[str, np.ndarray] = self.world.object_poses()
@@ -180,6 +302,14 @@ class RobotService:
         self._episode: dict[str, Any] | None = None  # the open episode (demonstration or execution)
         self._exec_episode: dict[str, str] = {}
         self._alive: set[str] = set()
+        self._gone_at: dict[str, float] = {}  # monotonic time each service's token last went
+        self._jobs: queue.Queue[_Job] = queue.Queue()
+        self._active_jobs: set[int] = set()
+        self._job_list: dict[int, _Job] = {}
+        self._jobs_lock = threading.Lock()
+        self._kinematics = self.driver.kinematics()  # the worker's own (thread-safe) copy
+        #: what the control thread does that keeps it from stepping (a layout), or None
+        self.long_job: str | None = None
         self.states_published = 0
         self.teach_jobs: queue.Queue[TeachRequest] = queue.Queue()
         self.teach_running = False
@@ -200,16 +330,21 @@ class RobotService:
         bus.subscribe(k.robot_target, TargetPose, self._on_target, queue_size=100)
         bus.watch_alive(None, self._on_alive)
         self._thread = threading.Thread(target=self._loop, name="robot-control", daemon=True)
+        self._worker = threading.Thread(target=self._prepare_loop, name="robot-prepare", daemon=True)
 
     # -- lifetime ------------------------------------------------------------------------------
     def start(self) -> RobotService:
+        if sys.getswitchinterval() > GIL_SWITCH_INTERVAL_S:
+            sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+        self._worker.start()
         self._thread.start()
         return self
 
     def close(self) -> None:
         self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join(timeout=10.0)
+        for th in (self._thread, self._worker):
+            if th.is_alive():
+                th.join(timeout=10.0)
 
     def __enter__(self) -> RobotService:
         return self.start()
@@ -219,23 +354,60 @@ class RobotService:
 
     # -- the control thread --------------------------------------------------------------------
     def _call(self, fn: Callable[[], Any], timeout: float = COMMAND_TIMEOUT) -> Any:
-        """Run ``fn`` in the control thread at its next cycle and return its result (or raise)."""
+        """Run ``fn`` in the control thread at its next cycle and return its result (or raise).
+
+        Not taken within ``timeout``: dropped (it never runs later) and :class:`TimeoutError`."""
         if threading.current_thread() is self._thread:
             return fn()
-        fut: Future[Any] = Future()
-        self._commands.put((fn, fut))
-        return fut.result(timeout=timeout)
+        cmd = _Command(fn, time.monotonic() + timeout)
+        self._commands.put(cmd)
+        try:
+            return cmd.fut.result(timeout=timeout)
+        except FutureTimeout:
+            with cmd.lock:
+                if cmd.state == "pending":
+                    cmd.state = "cancelled"
+                    busy = f" (busy: {self.long_job})" if self.long_job else ""
+                    raise TimeoutError(
+                        f"the robot's control thread did not take the command within {timeout:.1f} s"
+                        f"{busy}; it was dropped and will not run"
+                    ) from None
+            return cmd.fut.result(timeout=LAYOUT_TIMEOUT)  # running now: its result
+
+    def _post(self, fn: Callable[[], Any]) -> None:
+        """Queue ``fn`` for the control thread without waiting; it is never dropped."""
+        self._commands.put(_Command(fn, float("inf")))
 
     def _run_commands(self) -> None:
         while True:
             try:
-                fn, fut = self._commands.get_nowait()
+                cmd = self._commands.get_nowait()
             except queue.Empty:
                 return
+            with cmd.lock:
+                if cmd.state != "pending":
+                    continue
+                if time.monotonic() > cmd.deadline:
+                    cmd.state = "cancelled"
+                    cmd.fut.set_exception(
+                        TimeoutError("the command expired before the control thread took it")
+                    )
+                    continue
+                cmd.state = "running"
             try:
-                fut.set_result(fn())
+                cmd.fut.set_result(cmd.fn())
             except Exception as exc:  # noqa: BLE001 - the caller gets the error
-                fut.set_exception(exc)
+                cmd.fut.set_exception(exc)
+
+    @contextlib.contextmanager
+    def _long(self, what: str) -> Iterator[None]:
+        """Mark a stretch of the control thread that does not step the robot (e-stop then
+        answers at once, and is applied at the next step)."""
+        self.long_job = what
+        try:
+            yield
+        finally:
+            self.long_job = None
 
     def _pace(self) -> None:
         if self.speed <= 0:
@@ -248,6 +420,8 @@ class RobotService:
 
     def _on_cycle(self, robot: Robot) -> None:
         """Called by the robot every control cycle (also inside teaching runs)."""
+        if self.teach_running and robot.mode == "estop" and threading.current_thread() is self._thread:
+            raise _TeachAborted("e-stop")
         self._run_commands()
         if self.driver.time - self._last_state_t >= STATE_PERIOD - 1e-9:
             self._last_state_t = self.driver.time
@@ -365,9 +539,14 @@ class RobotService:
             return Reply(ok=False, error="a demonstration is running; lay out the scene after it")
         if self.robot.mode in ("executing", "streaming"):
             return Reply(ok=False, error="the arm is moving; stop it first")
+        if self.robot.mode == "estop" or self.robot.estop_pending:
+            return Reply(ok=False, error="e-stop is active; reset it first (skillweave robot mode hold)")
 
         def do() -> dict[str, np.ndarray]:
-            poses = lay_out(self.world, self.robot, req.layout, np.random.default_rng(req.seed))
+            if self.robot.mode in ("executing", "streaming") or self.robot.recorder is not None:
+                raise RobotError("the arm is moving or a demonstration runs; lay out the scene after it")
+            with self._long("sim_layout"):
+                poses = lay_out(self.world, self.robot, req.layout, np.random.default_rng(req.seed))
             self.robot.impedance.posture = self.world.q().copy()
             with self._lock:
                 self._snapshot = self.world.object_poses()
@@ -375,7 +554,7 @@ class RobotService:
             return poses
 
         try:
-            poses = self._call(do, timeout=LAYOUT_TIMEOUT)
+            poses = self._call(do, timeout=min(LAYOUT_TIMEOUT, _verb_wait_long("robot.sim_layout")))
         except (LayoutError, RuntimeError) as exc:
             return Reply(ok=False, error=str(exc))
         return SimSceneReply(objects=scene_from_poses(poses, "ground_truth").objects)
@@ -391,34 +570,71 @@ class RobotService:
             self._snapshot = self.world.object_poses()
         self._publish_state()
 
-    def capture_scene(self) -> tuple[dict[str, np.ndarray], Scene, str]:
-        """Object poses at a demonstration's start: perception if it answers, else ground truth."""
+    def _refreshed_poses(self) -> dict[str, np.ndarray]:
         self._refresh_for_capture()
-        truth = self.world.object_poses()
+        return self.world.object_poses()
+
+    def _perception_scene(
+        self, truth: dict[str, np.ndarray], wait: float
+    ) -> tuple[dict[str, np.ndarray], Scene] | None:
+        """Perception's scene (declared objects from the simulator's ``truth``), or None; any
+        thread but the control thread (it waits up to ``wait`` s)."""
+        time.sleep(STATE_REACHES_PERCEPTION)  # the refreshed state reaches perception's subscriber
+        try:
+            reply = self.bus.get(
+                self.bus.keys.perception_capture,
+                CaptureRequest(),
+                SceneReply,
+                timeout=max(0.1, min(timeout("perception.capture"), wait)),
+            )
+        except BusError as exc:
+            log.info("no scene from perception (%s); using the simulator's ground truth", exc)
+            return None
+        if reply.scene is None or not reply.scene.objects:
+            return None
+        poses: dict[str, np.ndarray] = {o.object_class: np.asarray(o.pose) for o in reply.scene.objects}
+        # declared objects: the simulator knows where it put them
+        for name, pose in truth.items():
+            if not catalogue.get(name).detectable:
+                poses[name] = pose
+        return poses, reply.scene
+
+    def capture_scene(self, wait: float | None = None) -> tuple[dict[str, np.ndarray], Scene, str]:
+        """Object poses at a demonstration's start: perception if it answers, else ground truth.
+
+        In the control thread the robot keeps stepping (holding, e-stop applied) while another
+        thread waits for perception; from any other thread the refresh is handed to the control
+        thread and the wait happens here."""
+        wait = timeout("perception.capture") if wait is None else wait
+        if threading.current_thread() is self._thread:
+            self._refresh_for_capture()
+            truth = self.world.object_poses()
+        else:
+            truth = self._call(self._refreshed_poses)
         if self.use_perception:
-            time.sleep(STATE_REACHES_PERCEPTION)  # the refreshed state reaches perception's subscriber
-            try:
-                reply = self.bus.get(
-                    self.bus.keys.perception_capture,
-                    CaptureRequest(),
-                    SceneReply,
-                    timeout=timeout("perception.capture"),
-                )
-                if reply.scene is not None and reply.scene.objects:
-                    poses: dict[str, np.ndarray] = {
-                        o.object_class: np.asarray(o.pose) for o in reply.scene.objects
-                    }
-                    # declared objects: the simulator knows where it put them
-                    for name, pose in truth.items():
-                        if not catalogue.get(name).detectable:
-                            poses[name] = pose
-                    return poses, reply.scene, "perception"
-            except BusError as exc:
-                log.info("no scene from perception (%s); using the simulator's ground truth", exc)
+            if threading.current_thread() is self._thread:
+                fut: Future[Any] = Future()
+
+                def ask() -> None:
+                    try:
+                        fut.set_result(self._perception_scene(truth, wait))
+                    except Exception as exc:  # noqa: BLE001
+                        fut.set_exception(exc)
+
+                threading.Thread(target=ask, name="robot-capture", daemon=True).start()
+                while not fut.done():
+                    self.robot.step()  # holds the arm; commands, state, e-stop go on
+                got = fut.result()
+            else:
+                got = self._perception_scene(truth, wait)
+            if got is not None:
+                return got[0], got[1], "perception"
         return truth, scene_from_poses(truth), "ground_truth"
 
-    def _begin_episode(self, task: str) -> tuple[str, dict[str, np.ndarray], Scene, str]:
-        poses, scene, source_name = self.capture_scene()
+    def _begin_episode(
+        self, task: str, wait: float | None = None
+    ) -> tuple[str, dict[str, np.ndarray], Scene, str]:
+        poses, scene, source_name = self.capture_scene(wait)
         source: Any = source_name
         ep = f"demo_{task}_{uuid.uuid4().hex[:8]}"
         self.bus.emit(
@@ -469,10 +685,11 @@ class RobotService:
         try:
             for k in range(req.demos):
                 rng = np.random.default_rng([req.seed, k])
-                if self.robot.mode == "estop":
+                if self.robot.mode == "estop" or self.robot.estop_pending:
                     break
                 # a new scene (the arm is reset to home); the index lets a teacher alternate sides
-                random_task_scene(self.world, task, rng, demo_index=k)
+                with self._long("laying out a teaching scene"):
+                    random_task_scene(self.world, task, rng, demo_index=k)
                 self.robot.set_mode("hold")
                 ep, poses, _scene, source = self._begin_episode(task)
                 try:
@@ -486,6 +703,8 @@ class RobotService:
                         scene_ground_truth=source == "ground_truth",
                         on_cycle=self._on_cycle,
                     )
+                except _TeachAborted:
+                    raise
                 except Exception as exc:  # noqa: BLE001
                     log.exception("demonstration failed")
                     self.robot.recorder = None  # discard the partial recording
@@ -500,70 +719,230 @@ class RobotService:
                     run.detail,
                 )
                 self._finish_episode(run.demo, "completed" if run.success else "failed", run.detail)
+        except (_TeachAborted, RobotError) as exc:
+            log.warning("teaching run stopped: %s", exc)
+            self.robot.recorder = None
+            self.driver.clear_hand_wrench()
+            self._finish_episode(None, "aborted", f"teaching stopped: {exc}")
         finally:
             self.teach_running = False
             self.robot.on_cycle = self._on_cycle
 
     # -- verbs -----------------------------------------------------------------------------------
     def _h_mode(self, req: ModeRequest) -> Reply:
+        estops = self.robot.estop_requested  # an e-stop sent after this request wins
+
         def do() -> None:
+            if self.robot.estop_requested != estops:
+                raise RobotError("an e-stop arrived while this request waited; send it again to release")
             if req.mode in ("hold", "idle") and self.robot.mode == "estop":
                 self.robot.reset_estop()
             else:
                 self.robot.set_mode("hold" if req.mode == "idle" else req.mode)
 
-        self._call(do)
+        self._call(do, _verb_wait("robot.mode"))
         return Reply()
 
     def _h_gripper(self, req: GripperRequest) -> Reply:
-        self._call(lambda: self.robot.set_gripper(1.0 if req.action == "open" else 0.0))
+        self._call(
+            lambda: self.robot.set_gripper(1.0 if req.action == "open" else 0.0), _verb_wait("robot.gripper")
+        )
         return Reply()
 
+    def _cancel_jobs(self, why: str) -> None:
+        with self._jobs_lock:
+            jobs = list(self._job_list.values())
+        for job in jobs:
+            job.cancel(why)
+
+    def _flag_and_wait(self, kind: str, seq: int) -> None:
+        """Answer once the control loop applied the flag (or at once while it is in a long job)."""
+        self.robot.wait_applied(kind, seq, ESTOP_ACK_WAIT_S, give_up=lambda: self.long_job is not None)
+
     def _h_stop(self, req: StopRequest) -> Reply:
-        self._call(self.robot.stop)
+        seq = self.robot.request_stop()
+        self._cancel_jobs("stopped")
+        self._flag_and_wait("stop", seq)
         return Reply()
 
     def _h_estop(self, req: StopRequest) -> Reply:
-        self._call(lambda: self.robot.estop(req.source))
+        seq = self.robot.request_estop(req.source)
+        self._cancel_jobs("e-stop")
+        self._flag_and_wait("estop", seq)
         return Reply()
 
-    def _h_execute(self, req: ExecuteRequest) -> Reply:
-        tr = req.trajectory
-
-        def do() -> tuple[str, float]:
-            t, poses, gripper = self._timed_for_execution(req)
-            ex = self.robot.execute(
-                t,
-                poses,
-                gripper,
-                commander=req.commander,
-                execution_id=req.execution_id,
-                retime=req.retime,
-            )
-            running = self.robot._execution
-            return ex, running.sampler.duration if running is not None else float(tr.t[-1] - tr.t[0])
-
+    # -- executions: checked in the worker thread, started by the control thread -----------------
+    def _commander_alive(self, name: str, until: float) -> bool:
+        if name in self._alive:
+            return True
+        wait = min(COMMANDER_QUERY_S, until - time.monotonic())
+        if wait <= 0:
+            return False
         try:
-            ex_id, duration = self._call(do)
+            replies = self.bus.session.liveliness().get(self.bus.keys.alive(name), timeout=wait)
+            return any(r.ok is not None for r in replies)
+        except Exception:  # noqa: BLE001 - a closing session: not alive
+            return False
+
+    def _refused(self, job: _Job | None, execution_id: str | None, rejection: Rejection) -> ExecuteReply:
+        try:
+            self.bus.emit(ExecutionRejectedEvent(execution_id=execution_id or "", reasons=[str(rejection)]))
+        except Exception:  # noqa: BLE001 - the caller gets the reply whatever happens
+            log.exception("could not publish the rejection")
+        return ExecuteReply(
+            ok=False, error=str(rejection), execution_id=execution_id, reasons=[str(rejection)]
+        )
+
+    def _submit(self, job: _Job) -> ExecuteReply | None:
+        """Queue ``job`` for the worker and wait for it until its deadline; an error reply, or
+        None once it started."""
+        with self._jobs_lock:
+            self._job_list[id(job)] = job
+        try:
+            self._jobs.put(job)
+            job.done.wait(max(0.0, job.deadline - time.monotonic()))
+            if not job.done.is_set():
+                job.cancel(f"not started within {EXECUTE_DEADLINE_S:.1f} s of its arrival")
+                job.done.wait(0.5)  # a start in progress finishes, a check notices the cancel
+            with job.lock:
+                state = job.state
+                if state in ("pending", "preparing"):  # still running: it will never start now
+                    job.state = state = "cancelled"
+                    job.why = job.why or f"not started within {EXECUTE_DEADLINE_S:.1f} s of its arrival"
+            if state == "started":
+                return None
+            if state == "cancelled":
+                return self._refused(
+                    job, job.execution_id, Rejection("expired", f"{job.why}; it will not run")
+                )
+            return self._refused(job, job.execution_id, job.rejection or Rejection("refused", job.why))
+        finally:
+            with self._jobs_lock:
+                self._job_list.pop(id(job), None)
+
+    def _prepare_loop(self) -> None:
+        """The worker thread: prepares one request at a time, then hands it to the control thread."""
+        while not self._stop.is_set():
+            try:
+                job = self._jobs.get(timeout=0.2)
+            except queue.Empty:
+                continue
+            try:
+                self._prepare(job)
+            except Exception as exc:  # noqa: BLE001 - never lose the worker
+                log.exception("preparing execution %s failed", job.execution_id)
+                with job.lock:
+                    if job.state in ("pending", "preparing"):
+                        job.state, job.rejection = (
+                            "refused",
+                            Rejection("error", f"{type(exc).__name__}: {exc}"),
+                        )
+            finally:
+                job.done.set()
+
+    def _prepare(self, job: _Job) -> None:
+        with job.lock:
+            if job.state != "pending" or job.dead():
+                job.state = "cancelled"
+                job.why = job.why or "its deadline passed while it waited to be prepared"
+                return
+            job.state = "preparing"
+        try:
+            t, pose, gripper = self._timed_for_execution(job)
+            for attempt in range(2):
+                start = self.robot.state  # the latest step's reading (never mutated afterwards)
+                prep = self.robot.prepare(
+                    t,
+                    pose,
+                    gripper,
+                    commander=job.commander,
+                    execution_id=job.execution_id,
+                    retime=job.retime,
+                    start=start,
+                    kinematics=self._kinematics,
+                    cancelled=job.dead,
+                )
+                try:
+                    swap = functools.partial(self._swap, job, prep)
+                    self._call(swap, timeout=max(0.05, job.deadline - time.monotonic()))
+                    return
+                except ExecutionRejected as exc:
+                    if exc.rejection.code != "moved" or attempt == 1:
+                        raise
+                    log.info("execution %s: %s; checking again", job.execution_id, exc.rejection.reason)
         except ExecutionRejected as exc:
-            self.bus.emit(ExecutionRejectedEvent(execution_id=req.execution_id, reasons=[str(exc.rejection)]))
-            return ExecuteReply(
-                ok=False,
-                error=str(exc.rejection),
-                execution_id=req.execution_id,
-                reasons=[str(exc.rejection)],
+            with job.lock:
+                if job.state == "preparing":
+                    job.state, job.rejection = "refused", exc.rejection
+        except (Cancelled, TimeoutError):
+            with job.lock:
+                if job.state == "preparing":
+                    job.state = "cancelled"
+                    job.why = job.why or f"not started within {EXECUTE_DEADLINE_S:.1f} s of its arrival"
+
+    def _swap(self, job: _Job, prep: PreparedExecution) -> str:
+        """Control thread: start the prepared execution unless its request is dead."""
+        with job.lock:
+            if job.state != "preparing" or time.monotonic() > job.deadline:
+                if job.state == "preparing":
+                    job.state = "cancelled"
+                    job.why = f"not started within {EXECUTE_DEADLINE_S:.1f} s of its arrival"
+                raise Cancelled(job.why)
+            c = job.commander
+            if c is not None and c not in self._alive and self._gone_at.get(c, -1.0) >= job.checked_at:
+                raise ExecutionRejected(Rejection("commander", f"commander {c!r} left the bus"))
+            ex_id = self.robot.start_prepared(prep)
+            job.state, job.execution = "started", ex_id
+            job.duration = prep.sampler.duration
+            return ex_id
+
+    def _h_execute(self, req: ExecuteRequest) -> Reply:
+        arrived = time.monotonic()
+        tr = req.trajectory
+        too_big = check_request_size(tr.t, tr.pose, tr.gripper, tr.position_cov)
+        if too_big is not None:
+            return self._refused(None, req.execution_id, too_big)
+        job = _Job(
+            t=tr.t,
+            pose=tr.pose,
+            gripper=tr.gripper,
+            commander=req.commander,
+            execution_id=req.execution_id,
+            retime=req.retime,
+            skill=req.skill,
+            deadline=arrived + EXECUTE_DEADLINE_S,
+        )
+        if not req.commander:
+            return self._refused(
+                job,
+                req.execution_id,
+                Rejection("commander", "a motion needs a commander: the caller's own bus service name"),
             )
-        except RobotError as exc:
-            return ExecuteReply(ok=False, error=str(exc), execution_id=req.execution_id, reasons=[str(exc)])
-        if req.commander and req.commander not in self._alive:
-            log.warning(
-                "execution %s commanded by %r, whose liveliness token is not visible", ex_id, req.commander
+        if not self._commander_alive(req.commander, job.deadline):
+            return self._refused(
+                job,
+                req.execution_id,
+                Rejection(
+                    "commander",
+                    f"commander {req.commander!r} holds no liveliness token on the bus; a motion "
+                    "needs a live commander (pass your own bus service name)",
+                ),
             )
+        job.checked_at = time.monotonic()
+        try:
+            self.robot._refuse_busy()
+        except ExecutionRejected as exc:
+            return self._refused(job, req.execution_id, exc.rejection)
+        failed = self._submit(job)
+        if failed is not None:
+            return failed
+        ex_id = str(job.execution)
         self.bus.emit(
-            ExecutionStarted(execution_id=ex_id, skill=req.skill, duration=duration, n_points=len(tr.t))
+            ExecutionStarted(execution_id=ex_id, skill=req.skill, duration=job.duration, n_points=len(tr.t))
         )
         if req.episode:
             ep = f"exec_{ex_id}"
+            self._exec_episode[ex_id] = ep
             self.bus.emit(
                 EpisodeStarted(
                     episode_id=ep,
@@ -573,29 +952,34 @@ class RobotService:
                     scene_source="ground_truth",
                 )
             )
-            self._exec_episode[ex_id] = ep  # after the start: a state naming it never precedes it
         return ExecuteReply(execution_id=ex_id)
 
     @staticmethod
-    def _timed_for_execution(req: ExecuteRequest) -> tuple[Any, Any, Any]:
+    def _timed_for_execution(req: Any) -> tuple[Any, Any, Any]:
         """A skill's prediction brought to rest and slowed to the limits
         (:func:`services.robot.timing.prepare_execution`) instead of being refused for the
         demonstrations' pace; anything else (no skill named, or too malformed to time: the
-        checks then say why) as sent."""
-        tr = req.trajectory
+        checks then say why) as sent. ``req`` has ``t``, ``pose``, ``gripper`` and ``skill``
+        (a job) or a ``trajectory`` (an :class:`ExecuteRequest`)."""
+        tr = getattr(req, "trajectory", req)
         t = np.asarray(tr.t, float)
         poses = np.asarray(tr.pose, float)
         gripper = np.asarray(tr.gripper, float)
-        if (
-            req.skill
-            and t.ndim == 1
-            and len(t) >= 3
-            and poses.shape == (len(t), 7)
-            and gripper.shape == (len(t),)
-            and np.all(np.isfinite(poses))
-            and np.all(np.isfinite(t))
-            and np.all(np.diff(t) > 0)
-        ):
+        if check_request_size(t, poses, gripper) is not None:
+            return tr.t, tr.pose, tr.gripper  # refused by the limits, not timed
+        with np.errstate(all="ignore"):
+            sane = (
+                t.ndim == 1
+                and len(t) >= 3
+                and poses.shape == (len(t), 7)
+                and gripper.shape == (len(t),)
+                and bool(np.all(np.isfinite(poses)))
+                and bool(np.all(np.isfinite(t)))
+                and bool(np.all(np.diff(t) > 0))
+                and bool(np.all(np.abs(poses[:, :3]) <= 100.0))
+                and bool(np.all(np.abs(np.linalg.norm(poses[:, 3:], axis=1) - 1.0) <= 0.01))
+            )
+        if req.skill and sane:
             before = float(t[-1] - t[0])
             t, poses, gripper = prepare_execution(t, poses, gripper)
             log.info(
@@ -606,15 +990,36 @@ class RobotService:
 
     def _h_home(self, _req: Empty) -> Reply:
         home = home_pose()
-
-        def do() -> str:
-            return self.robot.execute([0.0, 0.5], np.stack([home, home]), [1.0, 1.0], commander=None)
-
+        s = self.robot.state
+        dist = float(np.linalg.norm(s.ee_pose[:3] - home[:3]))
+        ang = float(quat_angle(s.ee_pose[3:], home[3:]))
+        if dist > HOME_UNSUPERVISED_M or ang > HOME_UNSUPERVISED_RAD:
+            rej = Rejection(
+                "commander",
+                f"the arm is {dist:.2f} m and {np.degrees(ang):.0f}° from home: robot/home moves without "
+                f"a commander only within {HOME_UNSUPERVISED_M} m and "
+                f"{np.degrees(HOME_UNSUPERVISED_RAD):.0f}°; `skillweave robot home` sends a supervised "
+                "execution",
+            )
+            return ExecuteReply(ok=False, error=str(rej), reasons=[str(rej)])
+        job = _Job(
+            t=np.array([0.0, 0.5]),
+            pose=np.stack([home, home]),
+            gripper=np.ones(2),
+            commander=None,
+            execution_id=None,
+            retime=False,
+            skill=None,
+            deadline=time.monotonic() + min(EXECUTE_DEADLINE_S, _verb_wait_long("robot.home")),
+        )
         try:
-            ex_id = self._call(do)
-        except RobotError as exc:
-            return ExecuteReply(ok=False, error=str(exc), reasons=[str(exc)])
-        return ExecuteReply(execution_id=ex_id)
+            self.robot._refuse_busy()
+        except ExecutionRejected as exc:
+            return ExecuteReply(ok=False, error=str(exc.rejection), reasons=[str(exc.rejection)])
+        failed = self._submit(job)
+        if failed is not None:
+            return failed
+        return ExecuteReply(execution_id=job.execution)
 
     def _h_teach(self, req: TeachRequest) -> Reply:
         if req.verb == "run":
@@ -625,27 +1030,41 @@ class RobotService:
                 return Reply(ok=False, error=f"task {req.task} needs {missing} in the simulated world")
             if self.teach_running or self.robot.recorder is not None:
                 return Reply(ok=False, error="a demonstration is already running")
-            if self.robot.mode == "estop":
+            if self.robot.mode == "estop" or self.robot.estop_pending:
                 return Reply(ok=False, error="e-stop is active; reset it first (skillweave robot mode hold)")
             self.teach_jobs.put(req)
+            return Reply()
+        wait = _verb_wait("robot.teach")
+        if req.verb == "start":
+            # the scene is captured here, not in the control thread (perception may take 10 s)
+            r = self.robot
+            if req.task is None:
+                raise RobotError("teach start needs a task name")
+            if r.recorder is not None:
+                raise RobotError(f"demonstration {r.recorder.demo_id} is already recording")
+            if r.mode == "estop" or r.estop_pending or self.teach_running or r._execution is not None:
+                raise RobotError(f"cannot start a demonstration now (mode {r.mode})")
+            if self._episode is not None:
+                raise RobotError("a demonstration is being started")
+            t_end = time.monotonic() + wait
+            task = req.task
+            _, poses, _, source = self._begin_episode(task, wait=max(0.1, wait - 1.0))
+
+            def start() -> None:
+                if r.recorder is not None or self.teach_running or r._execution is not None:
+                    raise RobotError(f"cannot start a demonstration now (mode {r.mode})")
+                r.start_demonstration(task, poses, source == "ground_truth")
+
+            try:
+                self._call(start, max(0.1, t_end - time.monotonic()))
+            except (RobotError, TimeoutError) as exc:
+                self._finish_episode(None, "failed", str(exc))
+                raise
             return Reply()
 
         def do() -> None:
             r = self.robot
-            if req.verb == "start":
-                if req.task is None:
-                    raise RobotError("teach start needs a task name")
-                if r.recorder is not None:
-                    raise RobotError(f"demonstration {r.recorder.demo_id} is already recording")
-                if r.mode == "estop" or self.teach_running or r._execution is not None:
-                    raise RobotError(f"cannot start a demonstration now (mode {r.mode})")
-                _, poses, _, source = self._begin_episode(req.task)
-                try:
-                    r.start_demonstration(req.task, poses, source == "ground_truth")
-                except RobotError as exc:
-                    self._finish_episode(None, "failed", str(exc))
-                    raise
-            elif req.verb in ("pause", "resume"):
+            if req.verb in ("pause", "resume"):
                 r.pause_demonstration(req.verb == "pause")
             elif req.verb in ("stop", "cancel"):
                 demo = r.stop_demonstration(cancel=req.verb == "cancel")
@@ -655,19 +1074,36 @@ class RobotService:
             elif req.verb == "gripper_close":
                 r.set_gripper(0.0)
 
-        self._call(do)
+        self._call(do, wait)
         return Reply()
 
     def _on_target(self, msg: TargetPose) -> None:
-        """A streamed target: handed to the control thread without waiting (a stream has no reply)."""
+        """A streamed target: handed to the control thread without waiting (a stream has no reply);
+        refused unless its commander holds a liveliness token."""
+        if not msg.commander or msg.commander not in self._alive:
+            self._warn_target(
+                f"streamed target refused: commander {msg.commander!r} holds no liveliness token"
+            )
+            return
 
         def do() -> None:
+            if msg.commander not in self._alive:  # gone while the target waited
+                self._warn_target(f"streamed target refused: commander {msg.commander!r} left the bus")
+                return
             try:
                 self.robot.stream_target(msg.pose, msg.gripper, commander=msg.commander)
             except RobotError as exc:
-                log.warning("streamed target refused: %s", exc)
+                self._warn_target(f"streamed target refused: {exc}")
 
-        self._commands.put((do, Future()))
+        self._post(do)
+
+    _last_target_warning = 0.0
+
+    def _warn_target(self, text: str) -> None:
+        now = time.monotonic()
+        if now - self._last_target_warning > 1.0:  # a 100 Hz stream would flood the log
+            self._last_target_warning = now
+            log.warning(text)
 
     def _h_scene(self, _req: Empty) -> Reply:
         with self._lock:
@@ -683,10 +1119,11 @@ class RobotService:
         if alive:
             self._alive.add(service)
             return
+        self._gone_at[service] = time.monotonic()
         self._alive.discard(service)
-        try:
-            hit = self._call(lambda: self.robot.commander_lost(service), timeout=2.0)
-        except Exception:  # noqa: BLE001 - closing
-            return
-        if hit:
-            log.warning("commander %s disappeared: holding", service)
+
+        def lost() -> None:
+            if self.robot.commander_lost(service):
+                log.warning("commander %s disappeared: holding", service)
+
+        self._post(lost)  # never dropped: an execution must not outlive its commander

@@ -1,4 +1,4 @@
-"""Predicted trajectories made executable: brought to rest at the end, slowed to the robot's limits.
+"""Predicted trajectories made executable: brought to rest at their last pose, slowed to the robot's limits.
 
 Why: a skill predicts with the demonstrations' mean duration; generalised to objects farther
 apart than in the demonstrations, the same duration means higher speeds, which the robot's
@@ -30,23 +30,56 @@ SPLINE_ANGULAR_ACCELERATION = 4.0  # rad/s²
 
 
 def come_to_rest(
-    t: FloatArray, poses: FloatArray, gripper: FloatArray, deceleration: float = 0.4
+    t: FloatArray,
+    poses: FloatArray,
+    gripper: FloatArray,
+    deceleration: float = 0.4,
+    angular_deceleration: float = 1.2,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Append a braking tail when a trajectory ends in motion (a demonstration recording stops
-    while the hand still retreats): the last velocity ramps down to zero at ``deceleration``,
-    so the robot's spline does not have to stop within one sample interval."""
+    """When a trajectory ends in motion (a demonstration recording stops while the hand still
+    retreats), slow its end down in time so that it arrives **at rest at its last pose**: the
+    path is kept, only its last ``w`` seconds are stretched to ``2 w`` with the pace falling
+    linearly to zero (the motion decelerates at about ``v_end / 2w``, ``w`` chosen for
+    ``deceleration`` and ``angular_deceleration``; the whole trajectory when it is shorter).
+
+    Why not a braking tail beyond the end (what this did before): the tail carried on
+    ``v²/(2·deceleration)`` past the last pose — 15 mm for a 0.1 m move in 1 s, 1.35 m for one
+    in 0.1 s — so the executed path did not end where the prediction did.
+    """
+    from scipy.interpolate import CubicSpline
+    from scipy.spatial.transform import Rotation, Slerp
+
     t = np.asarray(t, float)
     p = np.asarray(poses, float)
     g = np.asarray(gripper, float)
-    v_end = (p[-1, :3] - p[-2, :3]) / (t[-1] - t[-2])
-    speed = float(np.linalg.norm(v_end))
-    if speed < 1e-3:
+    dt_end = float(t[-1] - t[-2])
+    v_end = float(np.linalg.norm(p[-1, :3] - p[-2, :3])) / dt_end
+    dots = np.clip(np.abs(np.sum(p[-1, 3:] * p[-2, 3:])), 0.0, 1.0)
+    w_end = 2.0 * float(np.arccos(dots)) / dt_end
+    if v_end < 1e-3 and w_end < 1e-2:
         return t, p, g
-    tau = max(0.3, speed / deceleration)
-    s = np.linspace(0.0, 1.0, 12)[1:]
-    tail = np.repeat(p[-1:], len(s), axis=0)
-    tail[:, :3] = p[-1, :3] + np.outer(s - s**2 / 2, v_end * tau)
-    return np.r_[t, t[-1] + s * tau], np.vstack([p, tail]), np.r_[g, np.full(len(s), g[-1])]
+    duration = float(t[-1] - t[0])
+    # original seconds that get stretched (2 w new seconds, pace 1 → 0)
+    w = min(duration, max(0.15, v_end / (2.0 * deceleration), w_end / (2.0 * angular_deceleration)))
+    t_a = float(t[-1]) - w
+    keep = t < t_a - 1e-9
+    n = max(int(np.ceil(2.0 * w / 0.01)), 12)
+    u = np.linspace(0.0, 1.0, n + 1)[1:]
+    src = t_a + w * (2.0 * u - u**2)  # original time at new time t_a + 2 w u: d/du = 2 w (1 - u)
+    src[-1] = t[-1]
+    tt = t - t[0]
+    pos = CubicSpline(tt, p[:, :3], bc_type="clamped", axis=0)(src - t[0])
+    quat = Slerp(tt, Rotation.from_quat(p[:, 3:]))(src - t[0]).as_quat()
+    pos[-1], quat[-1] = p[-1, :3], p[-1, 3:]
+    idx = np.clip(np.searchsorted(t, src, side="right") - 1, 0, len(t) - 1)
+    t_new = t_a + 2.0 * w * u
+    if not np.any(keep):  # the whole trajectory is stretched: start from its first pose
+        return (
+            np.r_[t[0], t_new],
+            np.vstack([p[:1], np.hstack([pos, quat])]),
+            np.r_[g[0], g[idx]],
+        )
+    return np.r_[t[keep], t_new], np.vstack([p[keep], np.hstack([pos, quat])]), np.r_[g[keep], g[idx]]
 
 
 def prepare_execution(

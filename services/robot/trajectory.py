@@ -28,6 +28,16 @@ class TrajectoryError(ValueError):
     """A trajectory that is malformed (shapes, NaN, time not increasing)."""
 
 
+#: m: no coordinate of a usable pose is farther from the base than this. Why: a finite but huge
+#: value (x = 1e308) overflows the spline into an all-NaN reference, and NaN passes every ``<``
+#: / ``>`` comparison of the safety checks; anything this far is refused here, the workspace
+#: check refuses the rest.
+MAX_COORDINATE = 100.0
+#: how far a quaternion's norm may be from 1 before the pose is refused as malformed (rounding
+#: to 4 decimals gives 1e-4; a quaternion off by more is not a rotation someone meant)
+QUATERNION_NORM_TOLERANCE = 0.01
+
+
 @dataclass
 class Trajectory:
     t: FloatArray
@@ -62,9 +72,23 @@ class Trajectory:
         if np.any(np.diff(t_a) <= 0):
             i = int(np.argmax(np.diff(t_a) <= 0))
             raise TrajectoryError(f"time must increase strictly (t[{i + 1}] = {t_a[i + 1]} after {t_a[i]})")
+        big = np.abs(p_a[:, :3]) > MAX_COORDINATE
+        if np.any(big):
+            i, j = (int(k) for k in np.argwhere(big)[0])
+            raise TrajectoryError(
+                f"pose {i} has {'xyz'[j]} = {p_a[i, j]:.3g} m, not a usable coordinate "
+                f"(|value| <= {MAX_COORDINATE:g} m)"
+            )
         qn = np.linalg.norm(p_a[:, 3:], axis=1)
         if np.any(qn < 1e-6):
             raise TrajectoryError("a pose has a zero quaternion")
+        off = np.abs(qn - 1.0) > QUATERNION_NORM_TOLERANCE
+        if np.any(off):
+            i = int(np.argmax(off))
+            raise TrajectoryError(
+                f"pose {i} has a quaternion of norm {qn[i]:.4g}, not a unit quaternion "
+                f"(tolerance {QUATERNION_NORM_TOLERANCE})"
+            )
         p_a = p_a.copy()
         p_a[:, 3:] /= qn[:, None]
         cov = None

@@ -152,7 +152,9 @@ def test_unsafe_and_malformed_requests_are_refused_with_reasons(robot_process: t
         with pytest.raises(RemoteError, match="workspace") as info:
             bus.get(
                 bus.keys.robot_execute,
-                ExecuteRequest(trajectory=Trajectory(t=t, pose=poses, gripper=np.ones(50)), commander="test"),
+                ExecuteRequest(
+                    trajectory=Trajectory(t=t, pose=poses, gripper=np.ones(50)), commander=bus.service
+                ),
                 ExecuteReply,
             )
         assert info.value.reply is not None and "workspace" in info.value.reply.reasons[0]
@@ -222,7 +224,9 @@ def test_estop_from_the_command_line_halts_and_blocks_until_released(robot_proce
         with pytest.raises(RemoteError, match="estop"):
             bus.get(
                 bus.keys.robot_execute,
-                ExecuteRequest(trajectory=Trajectory(t=t, pose=poses, gripper=np.ones(30))),
+                ExecuteRequest(
+                    trajectory=Trajectory(t=t, pose=poses, gripper=np.ones(30)), commander=bus.service
+                ),
                 ExecuteReply,
             )
         bus.get(bus.keys.robot_mode, ModeRequest(mode="hold"))
@@ -389,10 +393,12 @@ def test_predicted_trajectories_are_timed_for_the_limits_and_judged_by_ground_tr
         pose[:, 1] += 0.3 * (1 - np.cos(np.pi * t / 0.6)) / 2  # 0.3 m in 0.6 s: 0.79 m/s peak
         traj = Trajectory(t=t, pose=pose, gripper=np.ones(41))
         with pytest.raises(RemoteError, match="speed"):
-            bus.get(bus.keys.robot_execute, ExecuteRequest(trajectory=traj, commander="test"), ExecuteReply)
+            bus.get(
+                bus.keys.robot_execute, ExecuteRequest(trajectory=traj, commander=bus.service), ExecuteReply
+            )
         reply = bus.get(
             bus.keys.robot_execute,
-            ExecuteRequest(trajectory=traj, commander="test", skill="SkillSlide", episode=False),
+            ExecuteRequest(trajectory=traj, commander=bus.service, skill="SkillSlide", episode=False),
             ExecuteReply,
         )
         ex_id = reply.execution_id
