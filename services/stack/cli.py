@@ -42,13 +42,12 @@ def register(sub: Any) -> None:
     a = bs.add_parser("alive", help="list the services whose liveliness token is present")
     a.set_defaults(func=cmd_alive)
 
-    u = sub.add_parser("up", help="start every service process that exists, with one log stream")
-    u.add_argument(
-        "--services",
-        help="comma-separated subset (default: all that exist) of recorder,robot,perception,skills,agent",
+    from services.stack.up import add_arguments as add_up_arguments
+
+    u = sub.add_parser(
+        "up", help="start every service process that exists, keep them running, one log stream"
     )
-    u.add_argument("--router", action="store_true", help="also start a router first")
-    u.add_argument("--dry-run", action="store_true", help="print what would start and exit")
+    add_up_arguments(u)
     u.set_defaults(func=cmd_up)
 
 
@@ -186,61 +185,6 @@ def cmd_alive(args: argparse.Namespace) -> int:
 
 
 def cmd_up(args: argparse.Namespace) -> int:
-    import signal
-    import threading
+    from services.stack.up import run_up
 
-    from services.stack.up import SERVICE_COMMANDS, Supervisor, resolve_services
-    from shared.bus import Bus
-
-    names = [n.strip() for n in args.services.split(",")] if args.services else None
-    try:
-        services = resolve_services(names)
-    except ValueError as exc:
-        print(f"up: {exc}")
-        return 2
-    missing = [n for n in (names or SERVICE_COMMANDS) if n not in services]
-    global_args = ["--robot-id", args.robot_id] + (
-        ["--zenoh-config", args.zenoh_config] if args.zenoh_config else []
-    )
-    if args.dry_run:
-        for name, argv in services.items():
-            print(f"{name}: skillweave {' '.join(global_args + argv)}")
-        for name in missing:
-            print(f"{name}: (no command registered yet: skipped)")
-        return 0
-    if not services:
-        print("up: no service command is registered yet")
-        return 1
-    sup = Supervisor(global_args=global_args)
-    for name in missing:
-        sup.log("up", f"{name}: no command registered yet, skipped")
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    crashed: list[str] = []  # exited on their own before we asked them to stop
-    try:
-        if args.router:
-            sup.start("router", ["router"])
-            stop.wait(1.0)
-        with Bus.from_args("up", args, status_period=None) as bus:
-            expected = set(services)
-            bus.watch_alive(
-                None,
-                lambda s, alive: (
-                    sup.log("up", f"{s} is {'up' if alive else 'GONE'}") if s in expected else None
-                ),
-            )
-            for name, argv in services.items():
-                sup.start(name, argv)
-            while not stop.wait(0.5):
-                sup.poll(on_exit=lambda child: crashed.append(child.name))
-                if not sup.running():
-                    sup.log("up", "every service has exited")
-                    break
-    except KeyboardInterrupt:
-        pass
-    finally:
-        sup.log("up", "stopping...")
-        sup.stop()
-    failed = [c.name for c in sup.children.values() if c.exit_code not in (0, 130, -2)]
-    sup.log("up", "stopped" + (f"; non-zero exit: {', '.join(failed)}" if failed else ""))
-    return 1 if crashed else 0
+    return run_up(args)
