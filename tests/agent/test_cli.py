@@ -97,7 +97,7 @@ def test_say_in_a_bare_object_list_and_a_clarification(tmp_path):
         ("{not json", "not valid JSON"),
         ('{"objects": [{"name": "x"}]}', "objects.0.object_class: Field required"),
         (
-            '{"objects": [{"name": "a", "object_class": "bowl", "pose": [0, 0, "nan", 0, 0, 0, 1], '
+            '{"objects": [{"name": "a", "object_class": "bowl", "pose": [0, 0, NaN, 0, 0, 0, 1], '
             '"size": [1, 1, 1], "confidence": 1}]}',
             "NaN",
         ),
