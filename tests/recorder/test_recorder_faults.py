@@ -90,7 +90,6 @@ def wait_episode(bus: Bus, episode_id: str, timeout: float, *, complete: bool = 
 # -------------------------------------------------------------------------------------------
 
 
-@pytest.mark.slow
 def test_a_robot_killed_mid_execution_has_its_episode_closed_as_interrupted(
     tmp_path: Path, robot_id: str
 ) -> None:
@@ -189,7 +188,6 @@ def test_an_episode_is_closed_when_its_producer_goes_and_not_when_another_servic
 # -------------------------------------------------------------------------------------------
 
 
-@pytest.mark.slow
 def test_a_recorder_restarted_mid_execution_resumes_the_episode_and_read_merges(
     tmp_path: Path, robot_id: str
 ) -> None:
