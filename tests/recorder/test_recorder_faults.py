@@ -18,7 +18,6 @@ from typing import Any
 
 import msgpack
 import numpy as np
-import pytest
 from mcap.reader import make_reader
 
 from services.recorder.recorder import RECORDER_SOURCE
