@@ -33,6 +33,7 @@ import argparse
 import json
 import os
 import random
+import re
 import statistics
 import sys
 import tempfile
@@ -98,10 +99,13 @@ def worst_case_trajectory(start: np.ndarray, limits: dict[str, float]) -> Trajec
 
 
 class Flood:
-    """Another session keeping the bus busy: garbage on robot/target, states on a bench key."""
+    """Another session keeping the bus busy at ``rate`` messages/s: half garbage on robot/target
+    (the robot decodes and refuses each), half RobotState-sized messages on a bench key (the
+    recorder writes each)."""
 
-    def __init__(self, robot_id: str) -> None:
+    def __init__(self, robot_id: str, rate: float) -> None:
         self.robot_id = robot_id
+        self.rate = rate
         self.stop = threading.Event()
         self.sent = 0
         self.thread = threading.Thread(target=self._run, name="flood", daemon=True)
@@ -120,12 +124,15 @@ class Flood:
         with Bus("flood", self.robot_id, status_period=None) as bus:
             target = bus.keys.robot_target
             bench = bus.keys.key("flood", "load")
+            t0 = time.monotonic()
             while not self.stop.is_set():
-                for _ in range(50):
+                for _ in range(10):
                     bus.publish_raw(target, b"\x81\xa4type\xc1garbage")
                     bus.publish_raw(bench, raw)
                     self.sent += 2
-                time.sleep(0.001)
+                ahead = self.sent / self.rate - (time.monotonic() - t0)
+                if ahead > 0:
+                    time.sleep(ahead)
 
     def __enter__(self) -> Flood:
         self.thread.start()
@@ -161,18 +168,20 @@ def start_motion(stack: FaultStack, duration: float = 6.0) -> str | None:
     return reply.execution_id if reply.ok else None
 
 
-def estop_regimes(stack: FaultStack, n: int, n_worst: int) -> dict[str, Any]:
+def estop_regimes(stack: FaultStack, n: int, n_worst: int, flood_rate: float) -> dict[str, Any]:
     out: dict[str, Any] = {}
     idle = [estop_once(stack, f"bench-idle-{i}") for i in range(n)]
     out["idle"] = idle
     loaded: list[dict[str, float]] = []
-    with Flood(stack.robot_id) as flood:
+    with Flood(stack.robot_id, flood_rate) as flood:
         time.sleep(1.0)
+        t0, sent0 = time.monotonic(), flood.sent
         for i in range(n):
             start_motion(stack)
             time.sleep(0.3 + 0.2 * (i % 3))  # moving
             loaded.append(estop_once(stack, f"bench-load-{i}"))
         out["flood_messages"] = flood.sent
+        out["flood_rate"] = (flood.sent - sent0) / (time.monotonic() - t0)
     out["load"] = loaded
     out["worst"] = worst_case_estops(stack, n_worst)
     return out
@@ -184,14 +193,21 @@ def worst_case_estops(stack: FaultStack, n: int) -> list[dict[str, Any]]:
     assert bus is not None and obs is not None
     limits = robot_limits()
     rows: list[dict[str, Any]] = []
-    # how long a worst case takes to be accepted when nothing interrupts it
-    traj = worst_case_trajectory(obs.latest_state().ee_pose, limits)
-    req = ExecuteRequest(trajectory=traj, skill="BenchWorstCase", commander=bus.service, retime=True)
-    t0 = time.time()
-    reply = bus.get(bus.keys.robot_execute, req, ExecuteReply, timeout=60.0, raise_on_error=False)
-    prepare_s = time.time() - t0
-    bus.get(bus.keys.robot_stop, StopRequest(source="bench"), Reply, timeout=5.0)
-    time.sleep(0.5)
+    # the largest request the robot accepts: the limits bound the request and, for a skill's
+    # prediction, what preparing it makes (resampled at 10 ms), so shrink until accepted
+    for _attempt in range(4):
+        traj = worst_case_trajectory(obs.latest_state().ee_pose, limits)
+        req = ExecuteRequest(trajectory=traj, skill="BenchWorstCase", commander=bus.service, retime=True)
+        t0 = time.time()
+        reply = bus.get(bus.keys.robot_execute, req, ExecuteReply, timeout=60.0, raise_on_error=False)
+        prepare_s = time.time() - t0  # how long it takes when nothing interrupts it
+        bus.get(bus.keys.robot_stop, StopRequest(source="bench"), Reply, timeout=5.0)
+        time.sleep(0.5)
+        if reply.ok:
+            break
+        found = re.search(r"(\d+) points exceed the limit of (\d+)", reply.error or "")
+        shrink = int(found.group(2)) / int(found.group(1)) if found else 0.8
+        limits = {**limits, "duration_s": limits["duration_s"] * shrink * 0.98}
     base = {
         "points": len(traj.t),
         "duration_s": float(traj.t[-1]),
@@ -250,7 +266,7 @@ def kill_each(stack: FaultStack, services: list[str]) -> dict[str, dict[str, Any
         if not all(s in stack.pids() for s in stack.services):
             stack.restart_stack()
             stack.wait_all_ready(timeout=180)
-        start_motion(stack, duration=6.0)
+        ex_id = start_motion(stack, duration=6.0)
         time.sleep(1.0)
         t_begin = time.time() - 1.0
         kill = stack.kill(service)
@@ -263,7 +279,12 @@ def kill_each(stack: FaultStack, services: list[str]) -> dict[str, dict[str, Any
                 row["ready_s"] = round(time.time() - kill.at, 2)
         if service != "robot":  # let the motion end, then count what the recordings miss
             obs.wait_for(
-                lambda s: s.type in ("ExecutionFinished", "ExecutionAborted"), timeout=10.0, since=t_begin
+                lambda s, ex_id=ex_id: (
+                    s.type in ("ExecutionFinished", "ExecutionAborted")
+                    and getattr(s.message, "execution_id", None) == ex_id
+                ),
+                timeout=10.0,
+                since=t_begin,
             )
         time.sleep(2.0)
         t_end = time.time() - 1.0
@@ -522,6 +543,12 @@ def main() -> int:
     ap.add_argument("--estops", type=int, default=15, help="e-stops idle and under load (15 each)")
     ap.add_argument("--worst", type=int, default=3, help="e-stops during a worst-case request (3)")
     ap.add_argument("--fuzz", type=int, default=20_000, help="mutated envelopes through the codec (20,000)")
+    ap.add_argument(
+        "--flood-rate",
+        type=float,
+        default=4000.0,
+        help="messages/s of the flood (4000)",
+    )
     ap.add_argument("--skip-kills", action="store_true", help="no kill -9 round (e-stop and fuzz only)")
     ap.add_argument("--services", default=",".join(SERVICES), help="services to kill, in order")
     ap.add_argument("--workdir", help="work folder (kept: perception's calibration is reused next time)")
@@ -536,12 +563,14 @@ def main() -> int:
         stack.start()
         startup = stack.wait_all_ready(timeout=240)
         result["startup_ready_s"] = {k: None if v is None else round(v, 2) for k, v in startup.items()}
-        print("stack ready (s after `skillweave up`): " + ", ".join(f"{k} {v}" for k, v in startup.items()))
+        ready_line = ", ".join(f"{k} {v}" for k, v in result["startup_ready_s"].items())
+        print(f"stack ready (s after `skillweave up`): {ready_line}")
         if startup.get("robot") is None:
             print("the robot never answered: no e-stop figures")
             print(stack.log_text(tail=40))
             return 1
-        regimes = estop_regimes(stack, args.estops, args.worst)
+        stack.keep_calibration()
+        regimes = estop_regimes(stack, args.estops, args.worst, args.flood_rate)
         worst_base, *worst = regimes["worst"]
         for name in ("idle", "load"):
             result[f"estop_{name}_act"] = _ms([r["act_s"] for r in regimes[name]])
@@ -568,7 +597,10 @@ def main() -> int:
             f"{worst_base['prepare_s']:.2f} s uninterrupted; ran after an e-stop: "
             f"{result['worst_case_ran_after_estop']} of {len(worst)}"
         )
-        print(f"  flood: {regimes['flood_messages']} messages while under load")
+        result["flood_rate_msgs_per_s"] = round(regimes["flood_rate"])
+        print(
+            f"  flood: {regimes['flood_messages']} messages ({regimes['flood_rate']:.0f}/s) while under load"
+        )
 
         if not args.skip_kills:
             services = [s.strip() for s in args.services.split(",") if s.strip()]

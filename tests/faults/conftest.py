@@ -1,9 +1,10 @@
 """One ``skillweave up`` stack per module, and the figures the fault matrix measured.
 
-The stack is started once (about 25 s until perception answers on an idle 2-core machine)
-and every kill scenario runs against it in turn; a scenario whose service nobody restarted
-leaves the next one a fresh stack (``FaultStack.restart_stack``), so one missing restart
-does not fail the whole matrix.
+The stack is started once (about 25 s until perception answers on an idle 2-core machine,
+30 s more the first time, when perception calibrates its simulated camera: see
+``harness.calibration_cache``) and every kill scenario runs against it in turn; a scenario
+whose service nobody restarted leaves the next one a fresh stack
+(``FaultStack.restart_stack``), so one missing restart does not fail the whole matrix.
 
 The figures (time to ready per service, drift, state and events lost) are printed in the
 terminal summary and, when ``SKILLWEAVE_FAULTS_JSON`` names a file, written there as JSON.
@@ -11,10 +12,8 @@ terminal summary and, when ``SKILLWEAVE_FAULTS_JSON`` names a file, written ther
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
-import shutil
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
@@ -40,35 +39,10 @@ def train_fixture_skill(library: Path) -> None:
     train_skill(library, "SkillGraspAndPlace", demos, overwrite=True)
 
 
-CALIBRATION = Path("calibration") / "scene_camera.yaml"  # perception's default, under its cwd
-
-
-def calibration_cache(config: pytest.Config) -> Path | None:
-    """Where pytest's cache keeps perception's calibration of the simulated camera.
-
-    Perception calibrates on first start in a fresh folder (~30 s on 2 cores, most of the
-    stack's start); the result depends only on the simulated camera, so it is kept between
-    runs, keyed by the source of perception and the simulated world (a change recalibrates).
-    None when the cache is off (``-p no:cacheprovider``).
-    """
-    cache = getattr(config, "cache", None)
-    if cache is None:
-        return None
-    repo = Path(__file__).resolve().parents[2]
-    h = hashlib.sha256()
-    for src in sorted([*(repo / "services" / "perception").glob("*.py"), repo / "services/robot/world.py"]):
-        h.update(src.read_bytes())
-    return Path(cache.mkdir(f"faults-calibration-{h.hexdigest()[:16]}")) / CALIBRATION.name
-
-
 @pytest.fixture(scope="module")
-def stack(tmp_path_factory: pytest.TempPathFactory, request: pytest.FixtureRequest) -> Iterator[FaultStack]:
+def stack(tmp_path_factory: pytest.TempPathFactory) -> Iterator[FaultStack]:
     workdir = tmp_path_factory.mktemp("faults")
     train_fixture_skill(workdir / "skills")
-    cached = calibration_cache(request.config)
-    if cached is not None and cached.exists():
-        (workdir / CALIBRATION).parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(cached, workdir / CALIBRATION)
     saved_port = os.environ.get(ENV_PORT)
     s = FaultStack(workdir=workdir, robot_id="f" + uuid.uuid4().hex[:8], port=free_port())
     try:
@@ -78,8 +52,7 @@ def stack(tmp_path_factory: pytest.TempPathFactory, request: pytest.FixtureReque
         missing = [name for name, t in startup.items() if t is None]
         if missing:
             pytest.fail(f"not ready in 180 s: {missing}\n{s.log_text(tail=80)}")
-        if cached is not None and not cached.exists() and (workdir / CALIBRATION).exists():
-            shutil.copyfile(workdir / CALIBRATION, cached)
+        s.keep_calibration()
         yield s
     finally:
         s.close()

@@ -14,8 +14,10 @@ Nothing here asserts; callers decide what a figure must be.
 from __future__ import annotations
 
 import contextlib
+import hashlib
 import io
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -29,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from shared.bus import ENV_PORT, Bus, BusError
+from shared.keys import ROOT, Keys
 from shared.messages import (
     CaptureRequest,
     Empty,
@@ -99,8 +102,22 @@ PROBES: dict[str, ProbeSpec] = {
 }
 
 
+def observed_keys(keys: Keys) -> list[str]:
+    """What the observer watches: the state stream, every event, statuses, scenes, the agent's
+    messages — all the recorder must keep. Not ``robot/target`` and the like, where a benchmark's
+    flood goes (decoding it would make the observer, not the stack, the bottleneck), nor images."""
+    return [
+        keys.robot_state,
+        keys.robot_progress,
+        keys.events_all,
+        f"{ROOT}/{keys.robot_id}/*/status",
+        keys.perception_scene,
+        keys.agent_messages,
+    ]
+
+
 class Observer:
-    """Every valid envelope on ``sw/<robot_id>/**``, kept in arrival order (a Bus subscription)."""
+    """Every valid envelope on :func:`observed_keys`, kept in arrival order (Bus subscriptions)."""
 
     def __init__(self, bus: Bus) -> None:
         self.bus = bus
@@ -108,7 +125,7 @@ class Observer:
         self._cond = threading.Condition(self._lock)
         self.items: list[Seen] = []
         self.states: list[Seen] = []
-        self.sub = bus.subscribe_received(bus.keys.all, self._on, queue_size=500_000)
+        self.subs = [bus.subscribe_received(k, self._on, queue_size=100_000) for k in observed_keys(bus.keys)]
 
     def _on(self, rec: Any) -> None:
         env = rec.envelope
@@ -244,6 +261,27 @@ def pid_alive(pid: int) -> bool:
     return state not in ("Z", "X")
 
 
+#: perception's calibration file, relative to its working folder (its default)
+CALIBRATION = Path("calibration") / "scene_camera.yaml"
+
+
+def calibration_cache() -> Path:
+    """Where a calibration of the simulated camera is kept between runs.
+
+    Perception calibrates on its first start in a fresh folder (~30 s on 2 cores: most of a
+    stack's start). The result depends only on the simulated camera, so it is kept in the
+    user's cache, keyed by the source of perception and of the simulated world (any change
+    there calibrates anew). ``SKILLWEAVE_FAULTS_CACHE`` moves the folder.
+    """
+    h = hashlib.sha256()
+    for src in sorted([*(REPO / "services" / "perception").glob("*.py"), REPO / "services/robot/world.py"]):
+        h.update(src.read_bytes())
+    base = os.environ.get("SKILLWEAVE_FAULTS_CACHE") or os.path.join(
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "skillweave"
+    )
+    return Path(base) / f"scene_camera-{h.hexdigest()[:16]}.yaml"
+
+
 @dataclass
 class Kill:
     service: str
@@ -292,6 +330,10 @@ class FaultStack:
         """Start ``skillweave up`` (its own session: Ctrl-C on the test runner does not reach it)."""
         (self.workdir / "recordings").mkdir(parents=True, exist_ok=True)
         (self.workdir / "skills").mkdir(parents=True, exist_ok=True)
+        cached, mine = calibration_cache(), self.workdir / CALIBRATION
+        if cached.exists() and not mine.exists():
+            mine.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(cached, mine)
         self.log_path = self.log_path or self.workdir / "up.log"
         log = self.log_path.open("ab")
         cmd = [sys.executable, "-u", "-m", "shared.cli", "--robot-id", self.robot_id, "up"]
@@ -310,6 +352,16 @@ class FaultStack:
             os.environ[ENV_PORT] = str(self.port)  # the observer meets the stack on its port
             self.bus = Bus(self.observer_name, self.robot_id)
             self.observer = Observer(self.bus)
+
+    def keep_calibration(self) -> None:
+        """Store perception's calibration for the next run (once perception has made it)."""
+        cached, mine = calibration_cache(), self.workdir / CALIBRATION
+        if mine.exists() and not cached.exists():
+            with contextlib.suppress(OSError):
+                cached.parent.mkdir(parents=True, exist_ok=True)
+                tmp = cached.with_suffix(f".{os.getpid()}.tmp")
+                shutil.copyfile(mine, tmp)
+                tmp.replace(cached)  # atomic: a parallel run never reads half a file
 
     def log_text(self, tail: int = 0) -> str:
         if self.log_path is None or not self.log_path.exists():
