@@ -69,7 +69,12 @@ class Recorder:
     """Writes what it is given into episode and session files under ``directory``."""
 
     def __init__(
-        self, directory: str | os.PathLike[str], *, flush_period: float = 0.5, foxglove: bool = True
+        self,
+        directory: str | os.PathLike[str],
+        *,
+        flush_period: float = 0.5,
+        foxglove: bool = True,
+        resume_after: float = 0.3,
     ) -> None:
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
@@ -86,6 +91,13 @@ class Recorder:
         self._stopped: dict[str, None] = {}  # episode ids seen stopping (ordered: oldest dropped first)
         self._summaries: dict[Path, tuple[float, int, dict[str, Any]]] = {}
         self.unreadable: dict[Path, str] = {}  # files in the directory that are not recordings
+        #: Messages held back while a state names an episode this recorder never saw start:
+        #: if its ``EpisodeStarted`` follows within ``resume_after`` s (a producer that says
+        #: the id a moment before it announces it), nothing is resumed and they go to the
+        #: session; otherwise the episode is resumed with them (the recorder was restarted).
+        self._pending: list[tuple[str, bytes, Envelope, Message, float]] = []
+        self._pending_id: str | None = None
+        self.resume_after = resume_after
 
     # -- writing ----------------------------------------------------------------------------
     def _open(self, name: str, episode: dict[str, Any]) -> EpisodeWriter:
@@ -114,6 +126,7 @@ class Recorder:
         t = time.time() if log_time is None else log_time
         with self._lock:
             if isinstance(message, EpisodeStarted):
+                self._flush_pending()  # states that named it before its start: before it, in the session
                 if self.episode is not None:
                     self._interrupt_locked(f"interrupted: episode {message.episode_id} started", t)
                 kind = message.kind
@@ -131,11 +144,13 @@ class Recorder:
                 self.episode_source = envelope.source
                 self._stop_key = _stop_key(key)
                 self.episode.write_raw(key, raw, log_time=t, envelope=envelope, message=message)
-            elif (
-                isinstance(message, EpisodeStopped)
-                and self.episode is not None
-                and message.episode_id == self.episode_id
+            elif isinstance(message, EpisodeStopped) and (
+                (self.episode is not None and message.episode_id == self.episode_id)
+                or (self.episode is None and message.episode_id == self._pending_id)
             ):
+                if self.episode is None:  # it ends within the resume window: it was real
+                    self._resume_pending()
+                assert self.episode is not None
                 self.episode.write_raw(key, raw, log_time=t, envelope=envelope, message=message)
                 self._close_episode({"outcome": message.outcome, "reason": message.reason, "end": f"{t:.6f}"})
             else:
@@ -144,10 +159,17 @@ class Recorder:
                     and isinstance(message, RobotState)
                     and message.episode_id
                     and message.episode_id not in self._stopped
+                    and message.episode_id != self._pending_id
                 ):
-                    self._resume(message, envelope.source, _stop_key(key), t)
-                writer = self.episode if self.episode is not None else self._session()
-                writer.write_raw(key, raw, log_time=t, envelope=envelope, message=message)
+                    self._flush_pending()
+                    self._pending_id = message.episode_id
+                if self.episode is None and self._pending_id is not None:
+                    self._pending.append((key, raw, envelope, message, t))
+                    if t - self._pending[0][4] >= self.resume_after:
+                        self._resume_pending()
+                else:
+                    writer = self.episode if self.episode is not None else self._session()
+                    writer.write_raw(key, raw, log_time=t, envelope=envelope, message=message)
             if isinstance(message, EpisodeStopped):
                 self._mark_stopped(message.episode_id)
             self.written += 1
@@ -157,6 +179,23 @@ class Recorder:
         self._stopped[episode_id] = None
         while len(self._stopped) > 10_000:
             del self._stopped[next(iter(self._stopped))]
+
+    def _flush_pending(self) -> None:
+        """The episode a state named turned out not to need resuming: its messages go to the session."""
+        pending, self._pending, self._pending_id = self._pending, [], None
+        for key, raw, envelope, message, t in pending:
+            self._session().write_raw(key, raw, log_time=t, envelope=envelope, message=message)
+
+    def _resume_pending(self) -> None:
+        """States named an episode whose start never came within ``resume_after``: resume it
+        (from the newest of them) with everything held back since the first."""
+        pending, self._pending, self._pending_id = self._pending, [], None
+        key, _raw, envelope, state, _t = next(p for p in reversed(pending) if isinstance(p[3], RobotState))
+        assert isinstance(state, RobotState)
+        self._resume(state, envelope.source, _stop_key(key), pending[0][4])
+        assert self.episode is not None
+        for key, raw, envelope, message, t in pending:
+            self.episode.write_raw(key, raw, log_time=t, envelope=envelope, message=message)
 
     def _resume(self, state: RobotState, source: str, stop_key: str, t: float) -> None:
         """The robot says an episode is running that this recorder never saw start (it was
@@ -189,6 +228,13 @@ class Recorder:
         somebody else's. ``log_time`` (default now) is when the producer was seen to go.
         """
         with self._lock:
+            if self.episode is None and self._pending_id is not None:
+                held = [p for p in self._pending if isinstance(p[3], RobotState)]
+                if held and held[0][2].source == producer:  # died within the resume window
+                    episode_id = self._pending_id
+                    self._flush_pending()
+                    self._mark_stopped(episode_id)
+                return None
             if self.episode is None or self.episode_source != producer:
                 return None
             return self._interrupt_locked(reason, time.time() if log_time is None else log_time)
@@ -241,6 +287,7 @@ class Recorder:
 
     def close(self) -> None:
         with self._lock:
+            self._flush_pending()
             if self.episode is not None:
                 self._close_episode({"outcome": "interrupted", "reason": "recorder stopped"})
             if self.session is not None:

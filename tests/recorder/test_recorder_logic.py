@@ -385,3 +385,35 @@ def test_a_writer_left_open_is_finished_when_its_process_exits(tmp_path: Path) -
     )
     s = summarize(path)
     assert s["complete"] and s["messages"] == 1 and s["end"]["outcome"] == "interrupted"
+
+
+def test_a_state_naming_an_episode_just_before_its_start_resumes_nothing(tmp_path: Path) -> None:
+    """The robot may publish a state naming a new execution's episode a moment before its
+    ``EpisodeStarted`` is out: that must not open a spurious resumed file (nor stop anything)."""
+    rec = Recorder(tmp_path)
+    feed(rec, K.robot_state, state(0).model_copy(update={"episode_id": "e1"}), 10.00)
+    feed(rec, K.robot_state, state(1).model_copy(update={"episode_id": "e1"}), 10.01)
+    feed(rec, K.event("EpisodeStarted"), EpisodeStarted(episode_id="e1", kind="execution"), 10.02)
+    for i in range(2, 40):  # 0.38 s of states: longer than the resume window
+        feed(rec, K.robot_state, state(i).model_copy(update={"episode_id": "e1"}), 10.02 + 0.01 * i)
+    feed(rec, K.event("EpisodeStopped"), EpisodeStopped(episode_id="e1", outcome="completed"), 10.5)
+    rec.close()
+    files = rec.find("e1")
+    assert len(files) == 1 and "_execution_e1" in files[0].name, files
+    types = [m.type for m in read_envelopes(files[0])]
+    assert types == ["EpisodeStarted"] + ["RobotState"] * 38 + ["EpisodeStopped"]
+    session = next(e for e in rec.episodes() if e.kind == "session")
+    assert [m.message.t_sim for m in read_envelopes(session.path)] == [0.0, 1.0]  # type: ignore[attr-defined]
+
+
+def test_a_restarted_recorder_resumes_after_the_window_with_every_state_held_back(tmp_path: Path) -> None:
+    rec = Recorder(tmp_path)
+    for i in range(50):  # a running execution; this recorder never saw it start
+        s = state(i).model_copy(update={"episode_id": "e2", "execution_id": "x2", "mode": "execute"})
+        feed(rec, K.robot_state, s, 20.0 + 0.01 * i)
+    assert rec.episode_id == "e2"  # resumed once 0.3 s of states named it
+    rec.close()
+    (path,) = rec.find("e2")
+    s = summarize(path)
+    assert s["episode"]["kind"] == "execution" and s["episode"]["execution_id"] == "x2"
+    assert [m.message.t_sim for m in read_envelopes(path)] == [float(i) for i in range(50)]  # type: ignore[attr-defined]
