@@ -40,6 +40,7 @@ import tempfile
 import threading
 import time
 import uuid
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -62,7 +63,7 @@ from shared.messages import (  # noqa: E402
     StopRequest,
     Trajectory,
 )
-from tests.faults.harness import SERVICES, FaultStack, there_and_back  # noqa: E402
+from tests.faults.harness import SERVICES, FaultStack, Seen, there_and_back  # noqa: E402
 
 # ------------------------------------------------------------------------------------------
 # e-stop latency
@@ -258,6 +259,10 @@ def worst_case_estops(stack: FaultStack, n: int) -> list[dict[str, Any]]:
 # ------------------------------------------------------------------------------------------
 
 
+def _ended(types: set[str], execution_id: str | None, s: Seen) -> bool:
+    return s.type in types and getattr(s.message, "execution_id", None) == execution_id
+
+
 def kill_each(stack: FaultStack, services: list[str]) -> dict[str, dict[str, Any]]:
     out: dict[str, dict[str, Any]] = {}
     obs = stack.observer
@@ -278,14 +283,8 @@ def kill_each(stack: FaultStack, services: list[str]) -> dict[str, dict[str, Any
             if waited is not None:
                 row["ready_s"] = round(time.time() - kill.at, 2)
         if service != "robot":  # let the motion end, then count what the recordings miss
-            obs.wait_for(
-                lambda s, ex_id=ex_id: (
-                    s.type in ("ExecutionFinished", "ExecutionAborted")
-                    and getattr(s.message, "execution_id", None) == ex_id
-                ),
-                timeout=10.0,
-                since=t_begin,
-            )
+            ended = {"ExecutionFinished", "ExecutionAborted"}
+            obs.wait_for(partial(_ended, ended, ex_id), timeout=10.0, since=t_begin)
         time.sleep(2.0)
         t_end = time.time() - 1.0
         recorded = stack.recorded_ids(since=t_begin - 5.0)
