@@ -67,7 +67,7 @@ class StandInServices:
         bus.queryable(k.robot_execute, ExecuteRequest, self.execute)
         bus.queryable(k.robot_mode, ModeRequest, self.set_mode)
         bus.queryable(k.robot_stop, StopRequest, self.stop_robot)
-        self.mode = "hold"
+        self.mode: Any = "hold"  # the RobotState mode the stand-in reports (tests set "estop")
         self._stop = threading.Event()
         threading.Thread(target=self._publish_state, daemon=True).start()
         bus.subscribe(k.event("ToolCallMade"), ToolCallMade, self.events.append)
