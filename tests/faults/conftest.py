@@ -85,6 +85,7 @@ def pytest_terminal_summary(terminalreporter: Any) -> None:
         "states_lost_s",
         "outage_s",
         "events_lost",
+        "health_early",
         "episode",
     ]
     tr.write_line(f"{'scenario':24} " + " ".join(f"{c:>13}" for c in cols))

@@ -283,6 +283,15 @@ def calibration_cache() -> Path:
 
 
 @dataclass
+class HealthWatch:
+    """What a service's health verb said while it came up (see :meth:`FaultStack.wait_ready`)."""
+
+    available: bool = False  # the bus serves <service>/health
+    health_at: float | None = None  # unix s it first said ready and healthy
+    failures_after_health: list[str] = field(default_factory=list)  # verb probes that failed since
+
+
+@dataclass
 class Kill:
     service: str
     pid: int
@@ -482,22 +491,27 @@ class FaultStack:
         return (bool(getattr(status, "ready", False)), bool(getattr(status, "healthy", False)))
 
     def wait_ready(
-        self, service: str, timeout: float, poll: float = 0.25, health_seen: dict[str, float] | None = None
+        self, service: str, timeout: float, poll: float = 0.25, watch: HealthWatch | None = None
     ) -> float | None:
         """Seconds until ``service`` answers its verb, or None after ``timeout``.
 
-        With ``health_seen``, its ``<service>/health`` verb is asked too on every round, and the
-        unix time it first said ready and healthy is stored under ``service`` (to compare the two).
+        With ``watch``, the service's ``<service>/health`` verb is asked before every verb probe:
+        when it first said ready and healthy, and which verb probes failed after that (a health
+        that says ready before the verbs answer is issue 11's defect 8).
         """
         t0 = time.monotonic()
         while time.monotonic() - t0 < timeout:
-            if health_seen is not None and service not in health_seen:
+            if watch is not None and watch.health_at is None:
                 h = self.health(service)
+                watch.available = h is not None
                 if h is not None and all(h):
-                    health_seen[service] = time.time()
+                    watch.health_at = time.time()
             left = timeout - (time.monotonic() - t0)
-            if self.ready(service, timeout=max(1.0, min(PROBES[service].timeout, left))):
+            p = self.probe(service, timeout=max(1.0, min(PROBES[service].timeout, left)))
+            if p.answered and (p.ok or PROBES[service].error_reply_is_ready):
                 return time.monotonic() - t0
+            if watch is not None and watch.health_at is not None:
+                watch.failures_after_health.append(p.error or "ok=False")
             time.sleep(poll)
         return None
 

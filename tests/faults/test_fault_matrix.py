@@ -41,6 +41,7 @@ from tests.faults.harness import (
     SERVICES,
     STATE_PERIOD,
     FaultStack,
+    HealthWatch,
     Kill,
     drift_mm,
     library_digest,
@@ -64,9 +65,6 @@ STATE_LOSS_S = 1.0
 #: seconds an execution lasts (the recorder case runs longer and is stopped once it is back)
 EXECUTION_S = 4.0
 LONG_EXECUTION_S = 30.0
-#: seconds one readiness round may take (a perception capture, the agent's say): health saying
-#: ready this much before the verb answered is still consistent
-PROBE_SLACK_S = 3.0
 
 SCENARIOS = [(a, s) for a in ("execution", "teaching") for s in SERVICES]
 
@@ -114,29 +112,25 @@ def wait_restart(sc: Scenario, kill: Kill) -> float | None:
     ):
         return None
     left = READY_WITHIN - (time.time() - kill.at)
-    health_seen: dict[str, float] = {}
-    waited = stack.wait_ready(kill.service, timeout=max(1.0, left), health_seen=health_seen)
+    watch = HealthWatch()
+    waited = stack.wait_ready(kill.service, timeout=max(1.0, left), watch=watch)
     if not sc.check(
         waited is not None, f"{kill.service} restarted but did not answer within {READY_WITHIN} s"
     ):
         return None
-    verb_at = time.time()
-    ready_s = verb_at - kill.at
+    ready_s = time.time() - kill.at
     sc.figures["ready_s"] = round(ready_s, 2)
     health = stack.health(kill.service)
-    if health is not None:  # the health verb exists: it must agree with the verbs
+    if health is not None:  # the bus has a health verb: it must agree with the service's verbs
         sc.check(
             all(health), f"{kill.service} answers its verb but its health says (ready, healthy) = {health}"
         )
-        said = health_seen.get(kill.service)
-        if said is not None:
-            # one probe round (a capture takes ~1 s) of slack: health may not run ahead of the verb
-            early = verb_at - said - PROBE_SLACK_S
-            sc.figures["health_early_s"] = round(max(0.0, verb_at - said), 2)
-            sc.check(
-                early <= 0,
-                f"{kill.service}'s health said ready {verb_at - said:.1f} s before its verb answered",
-            )
+        early = watch.failures_after_health
+        sc.figures["health_early"] = len(early)
+        sc.check(
+            not early,
+            f"{kill.service}'s health said ready, then {len(early)} probe(s) of its verb failed: {early[:3]}",
+        )
     log_tail = stack.log_text()
     restart_lines = [
         ln for ln in log_tail.splitlines() if kill.service in ln and re.search(r"restart", ln, re.IGNORECASE)
