@@ -353,13 +353,16 @@ class Robot:
         start: ArmState | None = None,
         kinematics: Any = None,
         cancelled: Callable[[], bool] | None = None,
+        check_size: bool = True,
     ) -> PreparedExecution:
         """Check a trajectory from ``start`` (default: the arm now) and tabulate its reference;
         raises :class:`ExecutionRejected`. Touches nothing of the robot when ``start`` and
         ``kinematics`` are given, so it may run in a worker thread; the hard limits (points,
         duration, bytes: :func:`services.robot.safety.check_request_size`) come first, then
-        the trajectory's own validity (finite, unit quaternions, increasing time)."""
-        too_big = check_request_size(t, poses, gripper)
+        the trajectory's own validity (finite, unit quaternions, increasing time). A caller
+        that checked the request's size already passes ``check_size=False`` with the arrays it
+        derived from it (a retimed prediction may have more points than were sent)."""
+        too_big = check_request_size(t, poses, gripper) if check_size else None
         if too_big is not None:
             raise ExecutionRejected(too_big)
         try:

@@ -20,7 +20,9 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from services.robot.kinematics import ArmKinematics, solve_ik
-from services.robot.trajectory import Trajectory, TrajectorySampler
+from services.robot.trajectory import Cancelled, Trajectory, TrajectorySampler
+
+__all__ = ["Cancelled", "Rejection", "SafetyLimits", "check_request_size", "check_trajectory"]
 from services.robot.world import TABLE_Z
 
 FloatArray = NDArray[np.float64]
@@ -51,8 +53,9 @@ class SafetyLimits:
 MAX_POINTS = 10_000
 #: s from the first to the last point of a request
 MAX_DURATION_S = 120.0
-#: bytes of the request's arrays (t, poses, gripper, covariances: 144 B a point with covariances)
-MAX_TRAJECTORY_BYTES = 2_000_000
+#: bytes of the request's arrays (t, poses, gripper: 72 B a point; with position covariances
+#: 144 B, so a request at the point limit must leave its covariances out)
+MAX_TRAJECTORY_BYTES = 1_000_000
 #: s of the prepared reference (after the approach, retiming, gripper dwells), what is tabulated
 #: at the control period and checked by IK
 MAX_PREPARED_DURATION_S = 300.0
@@ -95,10 +98,6 @@ def check_request_size(*arrays: object) -> Rejection | None:
     return None
 
 
-class Cancelled(Exception):
-    """The check was abandoned because its caller no longer wants the answer."""
-
-
 def check_trajectory(
     traj: Trajectory,
     driver: ArmKinematics,
@@ -114,10 +113,13 @@ def check_trajectory(
     polled along the IK walk (the long part); when it says so, :class:`Cancelled` is raised.
     """
     lim = limits or SafetyLimits()
-    sampler = TrajectorySampler(traj)
     with np.errstate(all="ignore"):  # overflow shows as non-finite values, refused just below
-        ts, pos, vel, acc = sampler.dense(1.0 / rate)
-        quats, omega, alpha = sampler.angular(1.0 / rate)
+        try:
+            sampler = TrajectorySampler(traj)
+            ts, pos, vel, acc = sampler.dense(1.0 / rate)
+            quats, omega, alpha = sampler.angular(1.0 / rate)
+        except ValueError as exc:  # scipy refuses to spline through non-finite values
+            return Rejection("not_finite", f"the reference cannot be built from these poses ({exc})")
     for name, arr in (
         ("position", pos),
         ("velocity", vel),

@@ -100,9 +100,11 @@ from services.robot.arm import (
 )
 from services.robot.driver import MuJoCoDriver
 from services.robot.layouts import LayoutError, lay_out
+from services.robot.preparer import Preparer, PrepareRefused
 from services.robot.safety import Cancelled, Rejection, check_request_size
 from services.robot.teacher import TASK_OBJECTS, TASKS, random_task_scene, run_simulated_demonstration
 from services.robot.timing import prepare_execution
+from services.robot.trajectory import MAX_COORDINATE, QUATERNION_NORM_TOLERANCE
 from services.robot.world import World, home_pose, park_pose
 from shared import objects as catalogue
 from shared.bus import Bus, BusError
@@ -275,6 +277,7 @@ class RobotService:
         speed: float = 1.0,
         scene_seed: int | None = 0,
         use_perception: bool = True,
+        isolate_preparation: bool = True,
     ) -> None:
         self.bus = bus
         self.speed = speed
@@ -308,8 +311,12 @@ class RobotService:
         self._job_list: dict[int, _Job] = {}
         self._jobs_lock = threading.Lock()
         self._kinematics = self.driver.kinematics()  # the worker's own (thread-safe) copy
+        #: the process that prepares executions (``isolate_preparation``); else the worker does
+        self._preparer = Preparer(timestep) if isolate_preparation else None
         #: what the control thread does that keeps it from stepping (a layout), or None
         self.long_job: str | None = None
+        #: the request the worker thread is preparing now, or None
+        self.preparing: _Job | None = None
         self.states_published = 0
         self.teach_jobs: queue.Queue[TeachRequest] = queue.Queue()
         self.teach_running = False
@@ -336,6 +343,8 @@ class RobotService:
     def start(self) -> RobotService:
         if sys.getswitchinterval() > GIL_SWITCH_INTERVAL_S:
             sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
+        if self._preparer is not None:
+            self._preparer.start()
         self._worker.start()
         self._thread.start()
         return self
@@ -345,6 +354,8 @@ class RobotService:
         for th in (self._thread, self._worker):
             if th.is_alive():
                 th.join(timeout=10.0)
+        if self._preparer is not None:
+            self._preparer.close()
 
     def __enter__(self) -> RobotService:
         return self.start()
@@ -827,6 +838,7 @@ class RobotService:
                 job = self._jobs.get(timeout=0.2)
             except queue.Empty:
                 continue
+            self.preparing = job
             try:
                 self._prepare(job)
             except Exception as exc:  # noqa: BLE001 - never lose the worker
@@ -838,7 +850,49 @@ class RobotService:
                             Rejection("error", f"{type(exc).__name__}: {exc}"),
                         )
             finally:
+                self.preparing = None
                 job.done.set()
+
+    def _prepare_job(self, job: _Job, start: Any) -> PreparedExecution:
+        """Prepare ``job`` from the arm state ``start``: in the preparer process (never slowing
+        the control loop), or in this thread when the service runs without one."""
+        if self._preparer is not None:
+            try:
+                traj, sampler = self._preparer.prepare(
+                    {
+                        "t": np.asarray(job.t, float),
+                        "pose": np.asarray(job.pose, float),
+                        "gripper": np.asarray(job.gripper, float),
+                        "skill": bool(job.skill) and self._timeable(job),
+                        "retime": bool(job.retime),
+                        "q": np.asarray(start.q, float),
+                        "ee": np.asarray(start.ee_pose, float),
+                    },
+                    job.dead,
+                )
+            except PrepareRefused as exc:
+                raise ExecutionRejected(exc.rejection) from None
+            return PreparedExecution(
+                id=job.execution_id or uuid.uuid4().hex[:12],
+                trajectory=traj,
+                sampler=sampler,
+                commander=job.commander,
+                q_start=np.asarray(start.q, float).copy(),
+                ee_start=np.asarray(start.ee_pose, float).copy(),
+            )
+        t, pose, gripper = self._timed_for_execution(job, cancelled=job.dead)
+        return self.robot.prepare(
+            t,
+            pose,
+            gripper,
+            commander=job.commander,
+            execution_id=job.execution_id,
+            retime=job.retime,
+            start=start,
+            kinematics=self._kinematics,
+            cancelled=job.dead,
+            check_size=False,
+        )
 
     def _prepare(self, job: _Job) -> None:
         with job.lock:
@@ -848,20 +902,9 @@ class RobotService:
                 return
             job.state = "preparing"
         try:
-            t, pose, gripper = self._timed_for_execution(job)
             for attempt in range(2):
                 start = self.robot.state  # the latest step's reading (never mutated afterwards)
-                prep = self.robot.prepare(
-                    t,
-                    pose,
-                    gripper,
-                    commander=job.commander,
-                    execution_id=job.execution_id,
-                    retime=job.retime,
-                    start=start,
-                    kinematics=self._kinematics,
-                    cancelled=job.dead,
-                )
+                prep = self._prepare_job(job, start)
                 try:
                     swap = functools.partial(self._swap, job, prep)
                     self._call(swap, timeout=max(0.05, job.deadline - time.monotonic()))
@@ -955,20 +998,16 @@ class RobotService:
         return ExecuteReply(execution_id=ex_id)
 
     @staticmethod
-    def _timed_for_execution(req: Any) -> tuple[Any, Any, Any]:
-        """A skill's prediction brought to rest and slowed to the limits
-        (:func:`services.robot.timing.prepare_execution`) instead of being refused for the
-        demonstrations' pace; anything else (no skill named, or too malformed to time: the
-        checks then say why) as sent. ``req`` has ``t``, ``pose``, ``gripper`` and ``skill``
-        (a job) or a ``trajectory`` (an :class:`ExecuteRequest`)."""
+    def _timeable(req: Any) -> bool:
+        """Whether a request's arrays are sane enough to be timed (else the checks say why)."""
         tr = getattr(req, "trajectory", req)
         t = np.asarray(tr.t, float)
         poses = np.asarray(tr.pose, float)
         gripper = np.asarray(tr.gripper, float)
         if check_request_size(t, poses, gripper) is not None:
-            return tr.t, tr.pose, tr.gripper  # refused by the limits, not timed
+            return False  # refused by the limits, not timed
         with np.errstate(all="ignore"):
-            sane = (
+            return (
                 t.ndim == 1
                 and len(t) >= 3
                 and poses.shape == (len(t), 7)
@@ -976,12 +1015,28 @@ class RobotService:
                 and bool(np.all(np.isfinite(poses)))
                 and bool(np.all(np.isfinite(t)))
                 and bool(np.all(np.diff(t) > 0))
-                and bool(np.all(np.abs(poses[:, :3]) <= 100.0))
-                and bool(np.all(np.abs(np.linalg.norm(poses[:, 3:], axis=1) - 1.0) <= 0.01))
+                and bool(np.all(np.abs(poses[:, :3]) <= MAX_COORDINATE))
+                and bool(
+                    np.all(np.abs(np.linalg.norm(poses[:, 3:], axis=1) - 1.0) <= QUATERNION_NORM_TOLERANCE)
+                )
             )
-        if req.skill and sane:
+
+    @classmethod
+    def _timed_for_execution(
+        cls, req: Any, cancelled: Callable[[], bool] | None = None
+    ) -> tuple[Any, Any, Any]:
+        """A skill's prediction brought to rest and slowed to the limits
+        (:func:`services.robot.timing.prepare_execution`) instead of being refused for the
+        demonstrations' pace; anything else (no skill named, or too malformed to time: the
+        checks then say why) as sent. ``req`` has ``t``, ``pose``, ``gripper`` and ``skill``
+        (a job) or a ``trajectory`` (an :class:`ExecuteRequest`)."""
+        tr = getattr(req, "trajectory", req)
+        if req.skill and cls._timeable(req):
+            t = np.asarray(tr.t, float)
             before = float(t[-1] - t[0])
-            t, poses, gripper = prepare_execution(t, poses, gripper)
+            t, poses, gripper = prepare_execution(
+                t, np.asarray(tr.pose, float), np.asarray(tr.gripper, float), cancelled=cancelled
+            )
             log.info(
                 "prediction of %s timed for the limits: %.1f s -> %.1f s", req.skill, before, float(t[-1])
             )

@@ -14,6 +14,8 @@ demo's in-process evaluation calls it directly.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -90,8 +92,12 @@ def prepare_execution(
     max_angular: float = RETIME_ANGULAR,
     max_acceleration: float = SPLINE_ACCELERATION,
     max_angular_acceleration: float = SPLINE_ANGULAR_ACCELERATION,
+    cancelled: Callable[[], bool] | None = None,
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
     """A predicted trajectory as it is sent to the robot: brought to rest, slowed where needed.
+
+    ``cancelled`` is polled between the steps and the warp's passes (the robot's worker stops
+    preparing a request whose caller was answered; :class:`~services.robot.trajectory.Cancelled`).
 
     The slow-down is a local time warp (:func:`services.robot.trajectory.retime`) measured on
     the spline the robot follows — the one the safety check samples — for speed, angular speed,
@@ -103,18 +109,22 @@ def prepare_execution(
     prediction's samples underestimate what the spline through them does (refusals at
     8.2–13 rad/s² of angular acceleration were measured that way).
     """
-    from services.robot.trajectory import Trajectory
+    from services.robot.trajectory import Cancelled, Trajectory
     from services.robot.trajectory import retime as warp
 
     t2, p2, g2 = come_to_rest(t, poses, gripper)
+    dense = Trajectory.from_arrays(*hold_while_gripping(*resample(t2, p2, g2)))
+    if cancelled is not None and cancelled():
+        raise Cancelled("preparation abandoned")
     traj = warp(
-        Trajectory.from_arrays(*hold_while_gripping(*resample(t2, p2, g2))),
+        dense,
         max_speed,
         max_angular,
         max_acceleration,
         max_angular_acceleration,
         margin=1.0,
         iterations=10,
+        cancelled=cancelled,
     )
     return traj.t, traj.poses, traj.gripper
 

@@ -11,6 +11,7 @@ feed forward, not finite differences of a staircase.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -26,6 +27,10 @@ FloatArray = NDArray[np.float64]
 
 class TrajectoryError(ValueError):
     """A trajectory that is malformed (shapes, NaN, time not increasing)."""
+
+
+class Cancelled(Exception):
+    """Work on a trajectory abandoned because its caller no longer wants the answer."""
 
 
 #: m: no coordinate of a usable pose is farther from the base than this. Why: a finite but huge
@@ -128,13 +133,8 @@ class TrajectorySampler:
     def __init__(self, traj: Trajectory, dt: float | None = None, knot_spacing: float = 0.05) -> None:
         self.traj = traj
         self._table: tuple[float, FloatArray, FloatArray, FloatArray, FloatArray] | None = None
-        t_k, p_k, q_k = _knots(traj, knot_spacing)
-        self._pos = CubicSpline(t_k, p_k, bc_type="clamped", axis=0)
-        self._rot = RotationSpline(
-            t_k, Rotation.from_quat(q_k)
-        )  # relative rotations: quaternion signs do not matter
-        self._vel = self._pos.derivative(1)
-        self._acc = self._pos.derivative(2)
+        self._knot_spacing = knot_spacing
+        self._build_splines()
         if dt is not None:
             ts = np.arange(0.0, self.duration + 0.5 * dt, dt)
             vel = np.hstack([self._vel(ts), self._rot(ts, 1)])
@@ -142,6 +142,43 @@ class TrajectorySampler:
             vel[0] = vel[-1] = 0.0
             acc[0] = acc[-1] = 0.0
             self._table = (dt, self._pos(ts), self._rot(ts).as_matrix(), vel, acc)
+
+    def _build_splines(self) -> None:
+        t_k, p_k, q_k = _knots(self.traj, self._knot_spacing)
+        self._pos = CubicSpline(t_k, p_k, bc_type="clamped", axis=0)
+        self._rot = RotationSpline(
+            t_k, Rotation.from_quat(q_k)
+        )  # relative rotations: quaternion signs do not matter
+        self._vel = self._pos.derivative(1)
+        self._acc = self._pos.derivative(2)
+
+    @classmethod
+    def from_table(
+        cls,
+        traj: Trajectory,
+        table: tuple[float, FloatArray, FloatArray, FloatArray, FloatArray],
+        knot_spacing: float = 0.05,
+    ) -> TrajectorySampler:
+        """A sampler over a reference tabulated elsewhere (``(dt, positions (n, 3), rotation
+        matrices (n, 3, 3), twists (n, 6), their rates (n, 6))``, as ``dt`` builds it): the robot's
+        checker process sends it, so the control process builds no spline. The splines (for
+        :meth:`dense`, :meth:`angular`) are built on first use."""
+        self = cls.__new__(cls)
+        self.traj = traj
+        self._knot_spacing = knot_spacing
+        dt, pos, rot, vel, acc = table
+        n = len(pos)
+        if not (len(rot) == len(vel) == len(acc) == n) or n < 1 or abs((n - 1) * dt - traj.duration) > dt:
+            raise TrajectoryError(f"a tabulated reference of {n} rows does not fit {traj.duration:.3f} s")
+        self._table = (float(dt), pos, rot, vel, acc)
+        return self
+
+    def __getattr__(self, name: str) -> object:
+        # splines of a sampler made from a table, built when first needed
+        if name in ("_pos", "_rot", "_vel", "_acc") and "traj" in self.__dict__:
+            self._build_splines()
+            return self.__dict__[name]
+        raise AttributeError(name)
 
     @property
     def duration(self) -> float:
@@ -259,6 +296,7 @@ def retime(
     max_angular_acceleration: float = 8.0,
     margin: float = 0.8,
     iterations: int = 6,
+    cancelled: Callable[[], bool] | None = None,
 ) -> Trajectory:
     """The same path and gripper sequence, slowed down locally where it is too fast.
 
@@ -270,12 +308,15 @@ def retime(
     stretched uniformly by the worst remaining factor). Parts that were slow enough keep their pace, so a
     prediction that hops between two frames in half a second becomes a motion the arm can
     follow instead of a rejection. The gripper switches at the same points of the path.
+    ``cancelled`` is polled before each pass (:class:`Cancelled` is raised when it says so).
     """
     from scipy.ndimage import gaussian_filter1d, maximum_filter1d
 
     cur = traj
     step = 0.01
     for it in range(iterations):
+        if cancelled is not None and cancelled():
+            raise Cancelled("retiming abandoned")
         sampler = TrajectorySampler(cur)
         ts, _pos, vel, acc = sampler.dense(step)
         _q, om, al = sampler.angular(step)

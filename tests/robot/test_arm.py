@@ -215,3 +215,69 @@ def test_retime_slows_a_too_fast_trajectory_down_locally_instead_of_rejecting(si
     res = robot.last_result
     assert res is not None and res.execution_id == ex and res.ok and res.rms_error < 0.002
     assert np.linalg.norm(drv.state().ee_pose[:3] - poses[-1, :3]) < 0.002
+
+
+# -- issue 11: non-finite references, huge coordinates, non-unit quaternions -----------------
+
+
+@pytest.mark.parametrize(
+    ("bad", "what"),
+    [
+        ((3, 0, 1e308), "x = 1e+308"),  # finite, but the spline through it overflows to NaN
+        ((3, 1, -1e300), "y = -1e+300"),
+        ((3, 2, np.nan), "NaN"),
+        ((3, 0, np.inf), "NaN or infinite"),
+        ((3, 6, 1.5), "not a unit quaternion"),  # norm 1.58
+        ((3, 3, 0.3), "not a unit quaternion"),
+    ],
+)
+def test_non_finite_or_malformed_poses_are_refused_first(sim, bad, what) -> None:  # type: ignore[no-untyped-def]
+    _, _, robot = sim
+    t, poses = _line([0.5, 0.0, 0.45], [0.5, 0.1, 0.45])
+    i, j, value = bad
+    poses = poses.copy()
+    poses[i, j] = value
+    with pytest.raises(ExecutionRejected) as info:
+        robot.execute(t, poses)
+    assert info.value.rejection.code == "malformed", str(info.value)
+    assert what in info.value.rejection.reason
+    assert robot.mode == "hold"
+
+
+def test_a_slightly_off_unit_quaternion_is_normalised_not_refused(sim) -> None:  # type: ignore[no-untyped-def]
+    _, _, robot = sim
+    t, poses = _line([0.5, 0.0, 0.45], [0.5, 0.1, 0.45])
+    poses = np.round(poses, 4)  # a file written with 4 decimals: norms 1 ± 1e-4
+    robot.execute(t, poses, commander="cli")
+    assert robot.mode == "executing"
+
+
+@pytest.mark.parametrize("step", [1, 10])  # dense (100 Hz, knotted) and sparse input
+def test_a_non_finite_reference_is_refused_by_the_safety_check_itself(sim, step) -> None:  # type: ignore[no-untyped-def]
+    """Below the input checks: a reference that is not finite anywhere is ``not_finite``, never
+    passed by the table, workspace, reach or speed comparisons (NaN compares false)."""
+    from services.robot.safety import check_trajectory
+    from services.robot.trajectory import Trajectory
+
+    _, drv, _ = sim
+    t, poses = _line([0.5, 0.0, 0.45], [0.5, 0.1, 0.45])
+    t, poses = t[::step], poses[::step].copy()
+    poses[len(t) // 2, 0] = 1e308  # built directly, bypassing Trajectory.from_arrays
+    with np.errstate(all="ignore"):
+        rej = check_trajectory(Trajectory(t=t, poses=poses, gripper=np.ones(len(t))), drv, drv.state().q)
+    assert rej is not None and rej.code == "not_finite", rej
+
+
+def test_size_limits_are_checked_before_anything_else(sim) -> None:  # type: ignore[no-untyped-def]
+    from services.robot import safety
+
+    _, _, robot = sim
+    n = safety.MAX_POINTS + 1
+    poses = np.tile(np.r_[0.5, 0.0, 0.45, top_down_quat()], (n, 1))
+    poses[5, 0] = np.nan  # also malformed: the limit is what is reported
+    with pytest.raises(ExecutionRejected) as info:
+        robot.execute(np.linspace(0, 10, n), poses)
+    assert info.value.rejection.code == "too_large" and str(safety.MAX_POINTS) in info.value.rejection.reason
+    with pytest.raises(ExecutionRejected) as info:
+        robot.execute([0.0, 3600.0], poses[:2])  # the issue's 2-pose, 1 h request
+    assert info.value.rejection.code == "too_large" and "duration" in info.value.rejection.reason

@@ -232,3 +232,56 @@ def test_the_uniform_fallback_respects_the_targets_it_was_stretched_for() -> Non
     speed, angular, acc, angular_acc = _peaks(out)
     assert speed <= RETIME_SPEED * TOL and angular <= RETIME_ANGULAR * TOL
     assert acc <= SPLINE_ACCELERATION * TOL and angular_acc <= SPLINE_ANGULAR_ACCELERATION * TOL
+
+
+# -- issue 11: the executed path ends at the predicted end ----------------------------------
+
+
+@pytest.mark.parametrize(
+    ("length", "duration"),
+    [(0.1, 1.0), (0.1, 0.1), (0.3, 0.5), (0.4, 0.2), (0.05, 2.0), (0.2, 3.0)],
+)
+def test_a_moving_end_is_brought_to_rest_at_the_last_pose(length: float, duration: float) -> None:
+    """A prediction that ends at speed (``length`` m in ``duration`` s at constant speed) is
+    slowed to rest *at* its last pose: the reference the robot follows ends there within 1 mm
+    and never passes it (before: a braking tail of v²/0.8 m beyond it, 15 mm for 0.1 m in 1 s,
+    1.35 m for 0.1 m in 0.1 s)."""
+    t = np.linspace(0.0, duration, 11)
+    poses = np.tile(np.r_[0.5, -0.2, 0.3, top_down_quat()], (11, 1))
+    poses[:, 1] += length * t / duration
+    t2, p2, g2 = prepare_execution(t, poses, np.ones(11))
+    sampler = TrajectorySampler(Trajectory.from_arrays(t2, p2, g2))
+    _, dense, vel, _ = sampler.dense(0.005)
+    assert np.linalg.norm(dense[-1] - poses[-1, :3]) < 0.001
+    assert float(np.max(dense[:, 1] - poses[-1, 1])) < 0.001  # never beyond the end
+    assert np.linalg.norm(vel[-1]) < 0.01 and np.linalg.norm(p2[-1] - poses[-1]) < 1e-9  # at rest
+    # the path stays on the line it was sent along
+    assert np.max(np.abs(dense[:, [0, 2]] - poses[0, [0, 2]])) < 1e-6
+    # and the brought-to-rest trajectory on its own, before the warp
+    t3, p3, _ = come_to_rest(t, poses, np.ones(11))
+    assert np.linalg.norm(p3[-1] - poses[-1]) < 1e-9 and t3[-1] > t[-1]
+    assert float(np.max(p3[:, 1])) <= poses[-1, 1] + 1e-6
+
+
+def test_a_fast_prediction_executed_by_the_arm_ends_where_it_was_predicted() -> None:
+    """Through the controller: 0.1 m in 0.1 s, prepared and executed, ends at the last pose
+    (the arm within 1 mm of it: the reference ends exactly there, the impedance's settling
+    error is the rest) and never passes it by more than that."""
+    world = World(("cracker_box",), poses={"cracker_box": [0.6, 0.35, 0.0, 0, 0, 0, 1]})
+    drv = MuJoCoDriver(world)
+    robot = Robot(drv)
+    start = drv.state().ee_pose.copy()
+    t = np.linspace(0.0, 0.1, 11)
+    poses = np.tile(start, (11, 1))
+    poses[:, 1] += 0.1 * t / 0.1
+    robot.execute(*prepare_execution(t, poses, np.ones(11)), commander="test")
+    ys = []
+    while robot.mode == "executing":
+        robot.step()
+        ys.append(drv.state().ee_pose[1])
+    assert robot.last_result is not None and robot.last_result.ok
+    end = drv.state().ee_pose[:3]
+    err, over = np.linalg.norm(end - poses[-1, :3]), max(ys) - poses[-1, 1]
+    print(f"end error {err * 1000:.2f} mm, overshoot {over * 1000:.2f} mm")
+    assert np.linalg.norm(end - poses[-1, :3]) < 0.001
+    assert max(ys) - poses[-1, 1] < 0.001
