@@ -183,7 +183,9 @@ def _train(args: argparse.Namespace) -> int:
         else:
             from .recordings import load_demos_mcap
 
-            demos = load_demos_mcap(args.recordings, task=args.task)
+            demos = load_demos_mcap(
+                args.recordings, task=args.task, warn=lambda m: print(f"warning: {m}", file=sys.stderr)
+            )
             provenance = {"source": {"recordings": [str(p) for p in args.recordings]}}
         schema = load_schema(args.schema) if args.schema else None
         t0 = time.perf_counter()

@@ -34,10 +34,14 @@ def _read_json(path: str | Path, err: type[Exception]) -> Any:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise err(f"cannot read {p}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise err(f"{p} is not UTF-8 text (byte {exc.start})") from None
     try:
         return json.loads(text)
     except json.JSONDecodeError as exc:
         raise err(f"{p} is not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}") from None
+    except RecursionError:  # thousands of nested brackets: the parser recurses per level
+        raise err(f"{p} is nested too deeply to be demonstrations or frames") from None
 
 
 def _frames_from(items: Any, where: str, err: type[Exception]) -> tuple[list[str], list[Any]]:
@@ -100,7 +104,7 @@ def _to_demo(
     def arr(x: Any, what: str) -> NDArray[np.float64]:
         try:
             return np.asarray(x, dtype=np.float64)
-        except (TypeError, ValueError):
+        except (TypeError, ValueError, OverflowError, RecursionError):
             raise DemonstrationError(
                 f"{where}: '{what}' must be numbers (a ragged or non-numeric list?)"
             ) from None
@@ -148,6 +152,6 @@ def load_frames_json(path: str | Path) -> tuple[list[str], NDArray[np.float64]]:
     names, poses = _frames_from(data["frames"], str(path), FrameError)
     try:
         arr = np.asarray(poses, dtype=np.float64)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError, RecursionError):
         raise FrameError(f"{path}: every frame pose must be 7 numbers") from None
     return names, check_frame_poses(arr, what=str(path))

@@ -24,6 +24,7 @@ import os
 import re
 import shutil
 import uuid
+import zipfile
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -44,7 +45,16 @@ from .errors import (
 )
 from .gmm import GaussianMixture
 from .kmp import KMP
-from .schema import SchemaError, SkillSchema, is_skill_name, load_schema, validate_schema
+from .plausibility import check_duration, check_frames
+from .schema import (
+    MAX_YAML_NESTING,
+    SchemaError,
+    SkillSchema,
+    flow_nesting,
+    is_skill_name,
+    load_schema,
+    validate_schema,
+)
 from .tpkmp import TPKMP, Demonstration, FrameModel, TrajectoryPrediction, check_frame_poses
 
 FloatArray = NDArray[np.float64]
@@ -142,9 +152,16 @@ def model_from_arrays(
         if isinstance(exc, ModelFileError):
             raise
         raise ModelFileError(f"model.npz is inconsistent: {exc}") from None
-    clean = {
-        k: _TPKMP_PARAM_TYPES[k](v) for k, v in params.items() if k in _TPKMP_PARAM_TYPES and v is not None
-    }
+    clean: dict[str, Any] = {}
+    for k, v in params.items():
+        if k in _TPKMP_PARAM_TYPES and v is not None:
+            kind = _TPKMP_PARAM_TYPES[k]
+            try:
+                clean[k] = kind(v)
+            except (TypeError, ValueError, OverflowError):
+                raise ModelFileError(
+                    f"skill.yaml: hyperparameter {k} = {v!r} is not a {kind.__name__}"
+                ) from None
     model = TPKMP.from_frames(frames, duration, **clean)
     return model
 
@@ -215,7 +232,7 @@ class Skill:
                     f"{self.name} has {P} frame(s) ({', '.join('self.' + f for f in fields)}) "
                     f"but {len(items)} frame pose(s) were given"
                 )
-        return check_frame_poses(items, P, what=self.name)
+        return check_frames(check_frame_poses(items, P, what=self.name), what=self.name, names=fields)
 
     def predict(
         self,
@@ -224,8 +241,15 @@ class Skill:
         duration: float | None = None,
         return_frames: bool = False,
     ) -> TrajectoryPrediction:
+        """The trajectory for these frames. Frames must be finite, within reach of this cell and
+        carry unit quaternions (near-unit ones are normalised); ``duration`` must be positive and
+        at most :data:`~services.skills.plausibility.MAX_DURATION_S` (see
+        :mod:`services.skills.plausibility` for why)."""
         return self.model.predict(
-            self.order_frames(frames), n_points=n_points, duration=duration, return_frames=return_frames
+            self.order_frames(frames),
+            n_points=n_points,
+            duration=check_duration(duration),
+            return_frames=return_frames,
         )
 
     def summary(self) -> dict[str, Any]:
@@ -267,6 +291,18 @@ class SkillLibrary:
             and (p / "model.npz").is_file()
         )
 
+    def _skill_dirs(self) -> list[str]:
+        """Every directory that is (or was meant to be) a skill, complete or not."""
+        if not self.path.is_dir():
+            return []
+        return sorted(
+            p.name
+            for p in self.path.iterdir()
+            if p.is_dir()
+            and is_skill_name(p.name)
+            and any((p / f).exists() for f in ("schema.yaml", "model.npz", "skill.yaml"))
+        )
+
     def exists(self, name: str) -> bool:
         return is_skill_name(name) and name in self.names()
 
@@ -277,15 +313,28 @@ class SkillLibrary:
             + (f" (have: {', '.join(have)})" if have else " (the library is empty)")
         )
 
-    def list(self) -> list[dict[str, Any]]:
-        """Summaries (name, schema, n_frames, combined_from, created) without loading models."""
+    def list(self, verify: bool = True) -> list[dict[str, Any]]:
+        """Summaries (name, schema, n_frames, combined_from, created).
+
+        With ``verify`` (the default) each skill is loaded as a prediction would load it
+        (:meth:`verify`), so a truncated model.npz or a malformed skill.yaml shows up here as
+        ``{"name", "error"}`` instead of as a skill that fails when used. Loads are cached by
+        file modification time, so listing again is cheap.
+        """
         out: list[dict[str, Any]] = []
-        for name in self.names():
+        for name in self._skill_dirs():
             d = self.path / name
             try:
+                missing = [f for f in ("schema.yaml", "model.npz", "skill.yaml") if not (d / f).is_file()]
+                if missing:
+                    raise ModelFileError(
+                        f"skill {name} in {self.path} is incomplete (missing {', '.join(missing)})"
+                    )
+                if verify:
+                    self.load(name)
                 schema = load_schema(d / "schema.yaml")
                 info = self._read_info(d)
-            except (SchemaError, ModelFileError) as exc:
+            except (SchemaError, SkillError) as exc:
                 out.append({"name": name, "error": str(exc)})
                 continue
             out.append(
@@ -299,22 +348,78 @@ class SkillLibrary:
             )
         return out
 
+    def verify(self, name: str | None = None) -> dict[str, str | None]:
+        """``{skill: None if it loads, else why not}`` for one skill or every skill directory.
+
+        Loading checks everything a prediction relies on: schema.yaml valid and naming the
+        skill, skill.yaml a valid mapping, model.npz matching its recorded checksum and holding
+        every array the model needs. Nothing raises: the reasons are for a person to read.
+        """
+        out: dict[str, str | None] = {}
+        for n in [name] if name is not None else self._skill_dirs():
+            try:
+                self.load(n)
+                out[n] = None
+            except (SkillError, SchemaError) as exc:
+                out[n] = str(exc)
+        return out
+
     @staticmethod
     def _read_info(d: Path) -> dict[str, Any]:
         p = d / "skill.yaml"
         try:
-            info = yaml.safe_load(p.read_text(encoding="utf-8"))
+            text = p.read_text(encoding="utf-8")
+            if flow_nesting(text) > MAX_YAML_NESTING:
+                raise RecursionError
+            info = yaml.safe_load(text)
         except OSError as exc:
             raise ModelFileError(f"cannot read {p}: {exc.strerror}") from None
+        except UnicodeDecodeError as exc:
+            raise ModelFileError(f"{p} is not UTF-8 text (byte {exc.start})") from None
         except yaml.YAMLError as exc:
             raise ModelFileError(f"{p} is not valid YAML: {exc}") from None
+        except RecursionError:
+            raise ModelFileError(f"{p} is not valid YAML: nested too deeply") from None
         if not isinstance(info, dict):
             raise ModelFileError(f"{p} must be a mapping")
+        frames = info.get("frames")
+        if frames is not None and not (isinstance(frames, list) and all(isinstance(f, dict) for f in frames)):
+            raise ModelFileError(f"{p}: 'frames' must be a list of mappings")
+        hyper = info.get("hyperparameters")
+        if hyper is not None and not isinstance(hyper, dict):
+            raise ModelFileError(f"{p}: 'hyperparameters' must be a mapping")
+        combined = info.get("combined_from")
+        if combined is not None and not (
+            isinstance(combined, list)
+            and all(isinstance(c, dict) and {"skill", "field"} <= set(c) for c in combined)
+        ):
+            raise ModelFileError(f"{p}: 'combined_from' must be a list of {{skill, field}} mappings")
         return info
 
     def load(self, name: str) -> Skill:
+        """The skill, checked (see :meth:`verify`); every problem with its files raises
+        :class:`ModelFileError` / :class:`SchemaError` naming the file, never another exception."""
+        try:
+            return self._load(name)
+        except (SkillError, SchemaError):
+            raise
+        except RecursionError:
+            raise ModelFileError(
+                f"skill {name} in {self.path}: a file is nested too deeply to read"
+            ) from None
+        except Exception as exc:  # noqa: BLE001 - files on disk are input: zip, yaml, numpy raise anything
+            raise ModelFileError(
+                f"skill {name} in {self.path} cannot be loaded ({type(exc).__name__}: {exc})"
+            ) from None
+
+    def _load(self, name: str) -> Skill:
         d = self._dir(name)
         if not (d / "model.npz").is_file() or not (d / "schema.yaml").is_file():
+            if name in self._skill_dirs():  # there, but a file is gone: say so, not "no such skill"
+                missing = [f for f in ("schema.yaml", "model.npz", "skill.yaml") if not (d / f).is_file()]
+                raise ModelFileError(
+                    f"skill {name} in {self.path} is incomplete (missing {', '.join(missing)})"
+                )
             raise self._unknown(name)
         try:
             stamp = tuple((d / f).stat().st_mtime for f in ("schema.yaml", "model.npz", "skill.yaml"))
@@ -336,8 +441,11 @@ class SkillLibrary:
         try:
             with np.load(io.BytesIO(raw), allow_pickle=False) as z:
                 arrays = {k: z[k] for k in z.files}
-        except (ValueError, OSError) as exc:
-            raise ModelFileError(f"{d / 'model.npz'} cannot be read: {exc}") from None
+        except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:  # truncated: BadZipFile
+            raise ModelFileError(
+                f"{d / 'model.npz'} cannot be read ({type(exc).__name__}: {exc}); "
+                "the file is corrupt or truncated"
+            ) from None
         frame_info = info.get("frames") or []
         if len(frame_info) != len(schema.fields):
             raise ModelFileError(

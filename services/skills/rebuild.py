@@ -45,7 +45,7 @@ from shared.messages import (
 
 from .errors import DemonstrationError, SkillError
 from .library import SkillLibrary, combine_skills, train_skill
-from .recordings import demo_from_event
+from .recordings import demo_from_event, event_problem
 from .schema import SchemaError, SkillSchema, parse_schema
 
 log = logging.getLogger("skillweave.skills.rebuild")
@@ -96,6 +96,8 @@ class RebuildReport:
     schemas_updated: list[str] = field(default_factory=list)
     failed: list[tuple[str, str]] = field(default_factory=list)  # (skill, why)
     details: dict[str, dict[str, Any]] = field(default_factory=dict)
+    #: recordings left out: unreadable files and untrusted or impossible demonstrations
+    skipped: list[tuple[str, str]] = field(default_factory=list)  # (file or "episode ID", why)
 
     def lines(self) -> list[str]:
         out = [f"rebuilt {len(self.trained) + len(self.combined)} skill(s) into {self.library}"]
@@ -117,6 +119,8 @@ class RebuildReport:
             out.append(f"  deleted  {name}")
         for name, why in self.failed:
             out.append(f"  FAILED   {name}: {why}")
+        for what, why in self.skipped:
+            out.append(f"  SKIPPED  {what}: {why}")
         return out
 
     def to_dict(self) -> dict[str, Any]:
@@ -127,16 +131,23 @@ class RebuildReport:
             "deleted": self.deleted,
             "schemas_updated": self.schemas_updated,
             "failed": [list(f) for f in self.failed],
+            "skipped": [list(f) for f in self.skipped],
         }
 
 
-def read_events(paths: Source) -> list[Any]:
-    """Every skill-relevant event of the recordings, in log-time order (duplicates dropped)."""
+def read_events(paths: Source, skipped: list[tuple[str, str]] | None = None) -> list[Any]:
+    """Every skill-relevant event of the recordings, in log-time order (duplicates dropped).
+
+    Distrustful, like :mod:`services.skills.recordings`: a file that cannot be read is left
+    out, and a ``DemonstrationRecorded`` not sent by the robot or physically impossible is
+    dropped; each goes into ``skipped`` as ``(what, why)`` and the rest is still replayed.
+    """
     from shared.eventlog import read_messages, recording_files
 
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
     paths = list(paths)
+    left_out = skipped if skipped is not None else []
     try:
         files = recording_files(paths)
     except FileNotFoundError as exc:
@@ -145,15 +156,33 @@ def read_events(paths: Source) -> list[Any]:
         raise RebuildError(f"no .mcap recordings under {', '.join(str(p) for p in paths)}")
     out: list[tuple[float, int, Any]] = []
     seen: set[str] = set()
+    rejected: dict[str, str] = {}
     for path in files:
-        for logged in read_messages(path, types=EVENT_TYPES):
-            ident = logged.envelope.id
-            if ident in seen:  # the same event in a file and its repaired copy
+        try:
+            logged_all = list(read_messages(path, types=EVENT_TYPES))
+        except Exception as exc:  # noqa: BLE001 - mcap/zstd raise their own types for a corrupt file
+            why = f"cannot be read ({type(exc).__name__}: {exc})"
+            log.warning("skipping %s: %s", path, why)
+            left_out.append((str(path), why))
+            continue
+        for logged in logged_all:
+            envelope = logged.envelope
+            if envelope.id in seen:  # the same event in a file and its repaired copy
                 continue
-            seen.add(ident)
-            out.append((logged.log_time, len(out), logged.message))
+            seen.add(envelope.id)
+            message = logged.message
+            if isinstance(message, DemonstrationRecorded):
+                problem = event_problem(message, envelope.source)
+                if problem is not None:
+                    log.warning("rejecting episode %s in %s: %s", message.episode_id, path, problem)
+                    rejected[message.episode_id] = problem
+                    continue
+            out.append((logged.log_time, len(out), message))
     out.sort(key=lambda x: (x[0], x[1]))
-    return [ev for _, _, ev in out]
+    events = [ev for _, _, ev in out]
+    kept = {ev.episode_id for ev in events if isinstance(ev, DemonstrationRecorded)}
+    left_out += [(f"episode {eid}", why) for eid, why in rejected.items() if eid not in kept]
+    return events
 
 
 def default_skill_name(task: str) -> str:
@@ -195,11 +224,13 @@ def rebuild_library(
     )
     sources = [recordings] if isinstance(recordings, (str, os.PathLike)) else list(recordings)
     sources_label = [str(s) for s in sources]
-    events = read_events(sources)
+    skipped: list[tuple[str, str]] = []
+    events = read_events(sources, skipped)
     demos = {e.episode_id: e for e in events if isinstance(e, DemonstrationRecorded)}
     if not demos:
         raise RebuildError(
-            f"the recordings in {', '.join(sources_label)} hold no DemonstrationRecorded event"
+            f"the recordings in {', '.join(sources_label)} hold no DemonstrationRecorded event to train on"
+            + (f" ({'; '.join(f'{w}: {y}' for w, y in skipped)})" if skipped else "")
         )
     plan = _replay_plan(events, demos)
     if not overwrite:
@@ -218,11 +249,17 @@ def rebuild_library(
         text = recorded or latest_schema.get(name)
         return parse_schema(text) if text else None
 
-    report = RebuildReport(library=str(lib.path))
+    report = RebuildReport(library=str(lib.path), skipped=skipped)
+    rejected = {w[len("episode ") :]: why for w, why in skipped if w.startswith("episode ")}
     for ev in plan:
         try:
             if isinstance(ev, SkillTrained):
                 missing = [eid for eid in ev.episodes if eid not in demos]
+                refused = [
+                    f"episode {eid} was rejected: {rejected[eid]}" for eid in missing if eid in rejected
+                ]
+                if refused:
+                    raise DemonstrationError("; ".join(refused))
                 if not ev.episodes or missing:
                     raise DemonstrationError(
                         f"demonstrations of episode(s) {', '.join(missing) or '(none named)'} "

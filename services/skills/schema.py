@@ -34,6 +34,8 @@ FIELD_KEYS = ("type", "description")
 MAX_NAME_LENGTH = 64
 MAX_EXPLANATION_LENGTH = 4000
 MAX_FIELDS = 8
+#: A whole schema (YAML text): the explanation, 8 fields and synonyms fit in far less.
+MAX_SCHEMA_CHARS = 64_000
 
 _SKILL_NAME = re.compile(r"Skill[A-Z][a-zA-Z0-9]*")
 _SNAKE = re.compile(r"[a-z]+(_[a-z0-9]+)*")
@@ -182,12 +184,41 @@ def validate_schema(data: Any) -> SkillSchema:
     )
 
 
+#: Deepest bracket nesting a YAML file of the library may have (a schema needs 2, skill.yaml 5).
+MAX_YAML_NESTING = 64
+
+
+def flow_nesting(text: str) -> int:
+    """Deepest ``[``/``{`` nesting outside quotes: PyYAML recurses once per level and spends
+    seconds on thousands of them before a RecursionError, so deep input is refused up front."""
+    depth = deepest = 0
+    quote = ""
+    for ch in text:
+        if quote:
+            if ch == quote:
+                quote = ""
+        elif ch in "\"'":
+            quote = ch
+        elif ch in "[{":
+            depth += 1
+            deepest = max(deepest, depth)
+        elif ch in "]}":
+            depth = max(0, depth - 1)
+    return deepest
+
+
 def parse_schema(text: str) -> SkillSchema:
     """Parse YAML text and validate it (what a VLM's output goes through)."""
+    if len(text) > MAX_SCHEMA_CHARS:
+        raise SchemaError(f"the schema is {len(text)} characters; at most {MAX_SCHEMA_CHARS}")
+    if flow_nesting(text) > MAX_YAML_NESTING:
+        raise SchemaError("YAML parsing error: nested too deeply (a schema is a flat mapping)")
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise SchemaError(f"YAML parsing error: {exc}") from None
+    except RecursionError:  # e.g. thousands of nested brackets: PyYAML recurses per level
+        raise SchemaError("YAML parsing error: nested too deeply (a schema is a flat mapping)") from None
     return validate_schema(data)
 
 
@@ -197,6 +228,8 @@ def load_schema(path: str | Path) -> SkillSchema:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
         raise SchemaError(f"cannot read schema {p}: {exc.strerror}") from None
+    except UnicodeDecodeError as exc:
+        raise SchemaError(f"schema {p} is not UTF-8 text (byte {exc.start})") from None
     try:
         return parse_schema(text)
     except SchemaError as exc:

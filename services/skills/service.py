@@ -110,21 +110,35 @@ class SkillsService:
         return PredictReply(trajectory=traj, mean=pred.mean, cov=pred.cov)
 
     def _demos_from_episodes(self, episodes: list[str]) -> list[Demonstration]:
-        from .recordings import load_demos_mcap
+        """Demonstrations named by recording paths or episode ids, read only inside the recordings
+        folder: a caller on the bus must not make this process read ``/`` or follow a symlink
+        or ``..`` out of it (issue 11, 7). Relative paths are taken inside the folder."""
+        from .recordings import files_inside, load_demos_mcap
 
-        paths = [e for e in episodes if Path(e).exists()]
-        ids = [e for e in episodes if not Path(e).exists()]
-        demos = load_demos_mcap(paths) if paths else []
+        if not self.recordings.is_dir():
+            raise DemonstrationError(f"no recordings folder {self.recordings}; skills/train reads only there")
+
+        def looks_like_path(e: str) -> bool:
+            return (
+                "/" in e
+                or os.sep in e
+                or e.endswith(".mcap")
+                or e in (".", "..")
+                or os.path.lexists(self.recordings / e)  # a name in the folder, a symlink included
+            )
+
+        paths = files_inside(self.recordings, [e for e in episodes if looks_like_path(e)])
+        ids = [e for e in episodes if not looks_like_path(e)]
+        demos = load_demos_mcap(paths, warn=log.warning) if paths else []
         if ids:
-            if not self.recordings.is_dir():
-                raise DemonstrationError(
-                    f"episode ids {', '.join(ids)} given but no recordings folder {self.recordings}"
-                )
-            by_id = {d.episode_id: d for d in load_demos_mcap(self.recordings)}
+            root = self.recordings.resolve()
+            inside = [f for f in sorted(self.recordings.rglob("*.mcap")) if f.resolve().is_relative_to(root)]
+            by_id = {d.episode_id: d for d in load_demos_mcap(inside, warn=log.warning)} if inside else {}
             missing = [e for e in ids if e not in by_id]
             if missing:
                 raise DemonstrationError(
-                    f"no DemonstrationRecorded for episode(s) {', '.join(missing)} in {self.recordings}"
+                    f"no usable DemonstrationRecorded for episode(s) {', '.join(missing)} "
+                    f"in {self.recordings}"
                 )
             demos += [by_id[e] for e in ids]
         return demos

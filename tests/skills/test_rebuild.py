@@ -64,7 +64,7 @@ def test_rebuild_from_events_reproduces_the_library(tmp_path):
             with EpisodeWriter(
                 rec / f"{eid}.mcap", episode={"episode_id": eid, "kind": "demonstration"}
             ) as w:
-                w.write_message(keys.event(ev.TYPE), ev, log_time=at())
+                w.write_message(keys.event(ev.TYPE), ev, log_time=at(), source="robot")
 
     # what the skills service did (and emitted), done here directly on the original library
     gp = train_skill(
@@ -158,7 +158,7 @@ def test_rebuild_without_training_events_trains_one_skill_per_task_and_refuses_t
         )
         with EpisodeWriter(rec / f"gp-{i}.mcap", episode={"episode_id": f"gp-{i}"}) as w:
             t += 1.0
-            w.write_message(keys.event(ev.TYPE), ev, log_time=t)
+            w.write_message(keys.event(ev.TYPE), ev, log_time=t, source="robot")
     lib = SkillLibrary(tmp_path / "lib")
     report = rebuild_library(rec, lib)
     assert report.trained == ["SkillGraspAndPlace"] and not report.failed

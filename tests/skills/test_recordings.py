@@ -37,7 +37,7 @@ def _write_episodes(folder: Path, task: str, n: int, seed: int) -> list[Path]:
         )
         path = folder / f"{eid}.mcap"
         with EpisodeWriter(path, episode={"episode_id": eid, "kind": "demonstration", "task": task}) as w:
-            w.write_message(keys.event(DemonstrationRecorded.TYPE), ev)
+            w.write_message(keys.event(DemonstrationRecorded.TYPE), ev, source="robot")
         paths.append(path)
     return paths
 
