@@ -189,6 +189,38 @@ def test_the_table_covers_every_key_event_and_service() -> None:
         assert TABLE[k]["query"] == {"cli"}, k
 
 
+#: Which user runs the code of each services/<dir> on the bus (the agent's code also runs as
+#: `cli`: `skillweave say` hosts the agent in the command line's process; so does the demo).
+EMITTERS = {"robot": {"robot"}, "skills": {"skills"}, "agent": {"agent", "cli"}, "demo": {"cli"}}
+EMITTERS |= {d: {d} for d in ("perception", "recorder", "viewer")}
+
+
+def emitted_events() -> dict[str, set[str]]:
+    """``{event type: users whose code emits it}`` from every ``.emit(X(`` in services/."""
+    out: dict[str, set[str]] = {}
+    for folder, users in EMITTERS.items():
+        for path in (ROOT_DIR / "services" / folder).glob("*.py"):
+            text = path.read_text()
+            aliases = dict((b, a) for a, b in re.findall(r"\b(\w+) as (\w+)\b", text))
+            for m in re.finditer(r"\.emit\(\s*([A-Za-z_][\w.]*)\(", text):
+                name = aliases.get(m.group(1), m.group(1))
+                if name in MESSAGE_TYPES:
+                    out.setdefault(name, set()).update(users)
+            if "truth_event(" in text and "GroundTruthScene(" in text:  # emit(self.truth_event(...))
+                out.setdefault("GroundTruthScene", set()).update(users)
+    return out
+
+
+def test_each_event_type_is_granted_to_the_code_that_emits_it_and_no_one_else() -> None:
+    emitted = emitted_events()
+    assert {"EStopTriggered", "EpisodeStarted", "DemonstrationRecorded", "SkillTrained"} <= set(emitted)
+    for event, users in emitted.items():
+        assert TABLE[f"events/{event}"]["put"] == users, (event, users)
+    for key, row in TABLE.items():
+        if key.startswith("events/") and "*" not in key and key != "events/ErrorEvent":
+            assert row["put"] == emitted.get(key[len("events/") :], set()), key
+
+
 # -- every cell, for every user, on real sessions --------------------------------------------
 
 
