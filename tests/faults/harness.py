@@ -412,11 +412,15 @@ class FaultStack:
 
     # -- processes ----------------------------------------------------------------------------
     def pids(self) -> dict[str, int]:
-        """service -> pid of its live process under ``up`` (the newest when there are several)."""
+        """service -> pid of its live process, a child of ``up`` (the newest when there are
+        several). Only direct children: a service's own workers (the robot prepares executions
+        in a forked process, whose command line is the robot's) are not the service."""
         if self.up is None:
             return {}
         out: dict[str, int] = {}
         for pid in sorted(descendants(self.up.pid)):
+            if _ppid(pid) != self.up.pid:
+                continue
             name = service_of(_cmdline(pid))
             if name is not None and name in self.services and pid_alive(pid):
                 self.known_pids.add(pid)
