@@ -59,7 +59,7 @@ def test_prepare_execution_keeps_the_path_and_respects_the_speed() -> None:
     v = np.diff(p2[:, 0]) / np.diff(t2)
     assert v.max() <= RETIME_SPEED * 1.05
     assert t2[-1] > t[-1]
-    # the same path: along x only, from the start to (a braking tail beyond) the end
+    # the same path: along x only, from the start to the end (at rest there, not beyond)
     assert np.allclose(p2[:, 1:3], 0.0, atol=1e-9) and abs(p2[0, 0]) < 1e-9 and p2[-1, 0] >= 0.6 - 1e-6
     slow_t, _, _ = prepare_execution(t * 10, poses, np.ones(101))  # already slow: as long as before
     assert abs(slow_t[-1] - 20.0) < 0.5
@@ -74,7 +74,9 @@ def test_come_to_rest_brakes_a_moving_end() -> None:
     assert len(t2) > len(t) and np.all(np.diff(t2) > 0) and len(g2) == len(t2)
     v_end = (p2[-1, 2] - p2[-2, 2]) / (t2[-1] - t2[-2])
     assert abs(v_end) < 0.02
-    assert 0 < p2[-1, 2] - poses[-1, 2] < 0.06  # a few cm more of the same motion
+    assert (
+        abs(p2[-1, 2] - poses[-1, 2]) < 1e-9 and p2[:, 2].max() <= poses[-1, 2] + 1e-9
+    )  # at rest at the end
     t3, p3, _ = prepare_execution(t, poses, np.ones(51))
     assert len(t3) == len(p3)
 
