@@ -18,6 +18,17 @@ API::
         bus.emit(EpisodeStarted(...))                           # -> sw/arm0/events/EpisodeStarted
         bus.watch_alive("agent", lambda service, alive: ...)    # liveliness of another process
 
+Nothing a sender does can stop a receiver: every payload that fails to decode is counted as
+``invalid`` and reported as an ``ErrorEvent``; a callback or handler that raises (anything at all)
+is counted and reported too, and its worker thread goes on with the next message. A worker thread
+that died anyway (or a thread a service registered with :meth:`Bus.register_worker`) makes the
+service report ``healthy: false``.
+
+Readiness: ``Bus(service, ready=False)`` holds no liveliness token until :meth:`Bus.mark_ready`
+(a service says so once it answers its verbs); every service's Bus answers
+``sw/<id>/<service>/health`` with a :class:`HealthReply` (ready, healthy, dead workers, counters),
+which ``skillweave health SERVICE`` asks.
+
 ``get`` raises :class:`BusTimeout` when no reply came within ``timeout`` seconds,
 :class:`NoResponder` (a ``BusTimeout``) at once when no queryable matches the key, and
 :class:`RemoteError` when the handler failed or answered ``ok=False`` (``.reply`` holds it).
@@ -60,7 +71,7 @@ import zenoh
 from shared import codec
 from shared.keys import Keys
 from shared.keys import timeout as verb_timeout
-from shared.messages import Envelope, ErrorEvent, Event, Message, Reply, ServiceStatus
+from shared.messages import Empty, Envelope, ErrorEvent, Event, HealthReply, Message, Reply, ServiceStatus
 
 log = logging.getLogger(__name__)
 
@@ -72,6 +83,14 @@ ENV_CONFIG = "ZENOH_CONFIG"
 ERROR_EVENTS_PER_SECOND = 20
 
 _NAME = re.compile(r"[A-Za-z0-9_-]+")
+
+#: Error texts in replies and ErrorEvents are cut to this many characters.
+MAX_ERROR_CHARS = 2000
+
+
+def _clip(text: str, limit: int = MAX_ERROR_CHARS) -> str:
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
 
 M = TypeVar("M", bound=Message)
 R = TypeVar("R", bound=Reply)
@@ -227,37 +246,65 @@ class Subscription:
     def _on_sample(self, sample: zenoh.Sample) -> None:
         if self._closed:
             return
-        item = (str(sample.key_expr), sample.payload.to_bytes(), time.time())
         try:
+            item = (str(sample.key_expr), sample.payload.to_bytes(), time.time())
             self._queue.put_nowait(item)
         except queue.Full:
             self.dropped += 1
             self._bus.counters.add("dropped")
+        except Exception:  # noqa: BLE001 - never raise into Zenoh's thread
+            log.exception("could not queue a sample on %s", self.key)
 
     def _run(self) -> None:
+        """Take samples off the queue until closed. Nothing a sample or the callback does ends
+        this loop: a payload that fails to decode is ``invalid``, a callback that raises (even
+        ``SystemExit``) is a ``handler`` error; both are counted and reported as ErrorEvents."""
         while True:
             item = self._queue.get()
             if item is None:
                 return
-            key, raw, t_recv = item
-            self.received += 1
-            self._bus.counters.add("received")
             try:
-                envelope = codec.decode_envelope(raw)
-                message = codec.message_from_envelope(envelope, self._type)
-            except codec.DecodeError as exc:
-                self.invalid += 1
-                self._bus._report_invalid(key, exc.kind, str(exc))
-                continue
-            try:
-                if self._with_info:
-                    self._callback(Received(key, envelope, message, raw, t_recv))
-                else:
-                    self._callback(message)
-            except Exception as exc:  # noqa: BLE001 - a failing callback must not kill the worker
-                log.exception("subscriber callback for %s failed", key)
-                self._bus.counters.add("handler_errors")
-                self._bus._report_invalid(key, "handler", f"{type(exc).__name__}: {exc}")
+                self._process(*item)
+            except BaseException as exc:  # noqa: BLE001 - the worker outlives whatever one sample does
+                try:
+                    log.error("subscriber on %s: %s: %s", self.key, type(exc).__name__, exc)
+                    self._bus.counters.add("handler_errors")
+                    self._bus._report_invalid(item[0], "handler", f"{type(exc).__name__}: {exc}")
+                except BaseException:  # noqa: BLE001, S110 - reporting is best effort; keep serving
+                    pass
+
+    def _process(self, key: str, raw: bytes, t_recv: float) -> None:
+        self.received += 1
+        self._bus.counters.add("received")
+        try:
+            envelope = codec.decode_envelope(raw)
+            message = codec.message_from_envelope(envelope, self._type)
+        except codec.DecodeError as exc:
+            self.invalid += 1
+            self._bus._report_invalid(key, exc.kind, str(exc))
+            return
+        except Exception as exc:  # noqa: BLE001 - the codec promises DecodeError; a bug there is still invalid
+            self.invalid += 1
+            self._bus._report_invalid(key, "internal", f"{type(exc).__name__}: {exc}")
+            return
+        try:
+            if self._with_info:
+                self._callback(Received(key, envelope, message, raw, t_recv))
+            else:
+                self._callback(message)
+        except Exception as exc:  # noqa: BLE001 - a failing callback must not kill the worker
+            log.exception("subscriber callback for %s failed", key)
+            self._bus.counters.add("handler_errors")
+            self._bus._report_invalid(key, "handler", f"{type(exc).__name__}: {exc}")
+
+    @property
+    def worker_name(self) -> str:
+        return self._thread.name
+
+    @property
+    def dead(self) -> bool:
+        """The worker thread ended although nobody closed the subscription."""
+        return not self._closed and not self._thread.is_alive()
 
     def pending(self) -> int:
         return self._queue.qsize()
@@ -289,7 +336,12 @@ class Bus:
         liveliness: bool = True,
         status_period: float | None = 1.0,
         error_events: bool = True,
+        ready: bool = True,
+        health: bool | None = None,
     ) -> None:
+        """``ready=False``: hold the liveliness token only from :meth:`mark_ready` on (for a
+        service that needs a while before it answers its verbs). ``health`` (default: when
+        ``liveliness``): serve ``sw/<id>/<service>/health``."""
         for what, value in (("service", service), ("robot id", robot_id)):
             if not _NAME.fullmatch(value):
                 raise ValueError(f"{what} {value!r} is not usable in a key expression (letters, digits, _ -)")
@@ -304,8 +356,11 @@ class Bus:
         self._queryables: list[Any] = []
         self._watchers: list[Any] = []
         self._executors: list[ThreadPoolExecutor] = []
+        self._workers: dict[str, Callable[[], bool]] = {}
         self._closed = False
         self._started = time.time()
+        self._liveliness = liveliness
+        self._ready = ready
         try:
             conf = make_zenoh_config(config_file, mode=mode, listen=listen, connect=connect)
             self.session = zenoh.open(conf)
@@ -314,8 +369,11 @@ class Bus:
             raise BusError(f"cannot open a Zenoh session ({source}): {exc}") from None
         self._opened = time.monotonic()
         self._settle()
-        alive_key = self.keys.alive(service)
-        self._token = self.session.liveliness().declare_token(alive_key) if liveliness else None
+        self._token: Any = None
+        if liveliness and ready:
+            self._token = self.session.liveliness().declare_token(self.keys.alive(service))
+        if liveliness if health is None else health:
+            self.queryable(self.keys.health(service), Empty, self._answer_health)
         self._status_stop = threading.Event()
         self._status_thread: threading.Thread | None = None
         if status_period:
@@ -421,7 +479,7 @@ class Bus:
     def _report_invalid(self, key: str, kind: str, error: str) -> None:
         if kind != "handler":
             self.counters.add("invalid")
-        log.warning("invalid message on %s (%s): %s", key, kind, error)
+        log.warning("invalid message on %s (%s): %s", key, kind, _clip(error, 500))
         if not self._error_events or self._closed:
             return
         now = time.monotonic()
@@ -434,7 +492,7 @@ class Bus:
                 return
             self._error_window = (start, n + 1)
         try:
-            self.emit(ErrorEvent(source=self.service, key=key, kind=kind, error=error[:2000]))
+            self.emit(ErrorEvent(source=self.service, key=_clip(key, 1000), kind=kind, error=_clip(error)))
         except Exception:  # noqa: BLE001 - reporting must never raise
             log.exception("could not emit ErrorEvent")
 
@@ -458,18 +516,32 @@ class Bus:
         def serve(query: zenoh.Query) -> None:
             try:
                 reply = self._handle_query(key, query, request_type, handler)
-                data = codec.encode(reply, source=self.service)
+                try:
+                    data = codec.encode(reply, source=self.service)
+                except Exception as exc:  # noqa: BLE001 - too large, or not encodable: say so
+                    log.error("reply on %s cannot be sent: %s", key, exc)
+                    self.counters.add("handler_errors")
+                    self._report_invalid(key, "handler", f"reply not sent: {type(exc).__name__}: {exc}")
+                    data = codec.encode(
+                        Reply(
+                            ok=False, error=_clip(f"the reply could not be sent: {type(exc).__name__}: {exc}")
+                        ),
+                        source=self.service,
+                    )
                 query.reply(key, data, encoding=zenoh.Encoding(codec.ENCODING))
                 self.counters.add("published")
-            except Exception:  # noqa: BLE001 - e.g. the session closed meanwhile
+            except BaseException:  # noqa: BLE001 - e.g. the session closed meanwhile; keep serving
                 log.exception("could not answer query on %s", key)
             finally:
-                query.drop()
+                try:
+                    query.drop()
+                except Exception:  # noqa: BLE001, S110 - already dropped
+                    pass
 
         def on_query(query: zenoh.Query) -> None:
             try:
                 pool.submit(serve, query)
-            except RuntimeError:  # pool shut down: closing
+            except Exception:  # noqa: BLE001 - pool shut down (closing): never raise into Zenoh
                 query.drop()
 
         q = self.session.declare_queryable(key, on_query)
@@ -493,16 +565,17 @@ class Bus:
                 request = codec.decode(raw, request_type)
         except codec.DecodeError as exc:
             self._report_invalid(key, exc.kind, str(exc))
-            return Reply(ok=False, error=f"invalid request: {exc}")
+            return Reply(ok=False, error=_clip(f"invalid request: {exc}"))
         except Exception as exc:  # noqa: BLE001 - e.g. pydantic on empty payload
             self._report_invalid(key, "validation", str(exc))
-            return Reply(ok=False, error=f"invalid request: {type(exc).__name__}: {exc}")
+            return Reply(ok=False, error=_clip(f"invalid request: {type(exc).__name__}: {exc}"))
         try:
             result = handler(request)
-        except Exception as exc:  # noqa: BLE001 - the caller gets the error, the server keeps going
+        except BaseException as exc:  # noqa: BLE001 - the caller gets the error, the server keeps going
             log.exception("handler for %s raised", key)
             self.counters.add("handler_errors")
-            return Reply(ok=False, error=f"{type(exc).__name__}: {exc}")
+            self._report_invalid(key, "handler", f"{type(exc).__name__}: {exc}")
+            return Reply(ok=False, error=_clip(f"{type(exc).__name__}: {exc}"))
         if not isinstance(result, Reply):
             return Reply(ok=False, error=f"handler returned {type(result).__name__}, not a Reply")
         return result
@@ -608,9 +681,53 @@ class Bus:
             except Exception:  # noqa: BLE001
                 pass
 
+    # -- readiness and health -----------------------------------------------------------
+    @property
+    def ready(self) -> bool:
+        return self._ready
+
+    def mark_ready(self) -> None:
+        """The service answers its verbs now: declare the liveliness token (once; thread-safe).
+
+        Only needed with ``Bus(..., ready=False)``; a Bus is ready from the start by default.
+        """
+        with self._lock:
+            if self._ready or self._closed:
+                return
+            self._ready = True
+            if self._liveliness and self._token is None:
+                self._token = self.session.liveliness().declare_token(self.keys.alive(self.service))
+        log.info("%s is ready", self.service)
+
+    def register_worker(self, name: str, worker: threading.Thread | Callable[[], bool]) -> None:
+        """Watch a thread the service relies on (a control loop, a capture loop): if it ends
+        while the Bus is open, the service reports ``healthy: false`` with ``name`` among its
+        ``dead_workers``. ``worker`` is a thread or a callable answering "still alive?"."""
+        self._workers[name] = worker.is_alive if isinstance(worker, threading.Thread) else worker
+
+    def unregister_worker(self, name: str) -> None:
+        """Stop watching ``name`` (a worker that ends on purpose)."""
+        self._workers.pop(name, None)
+
+    def dead_workers(self) -> list[str]:
+        """Names of the worker threads that died: subscriptions' and registered ones."""
+        dead = [sub.worker_name for sub in self._subscriptions if sub.dead]
+        for name, alive in list(self._workers.items()):
+            try:
+                ok = bool(alive())
+            except Exception:  # noqa: BLE001 - a liveness probe that fails says "not alive"
+                ok = False
+            if not ok:
+                dead.append(name)
+        return dead
+
+    def _answer_health(self, _req: Empty) -> HealthReply:
+        return HealthReply(status=self.status())
+
     # -- status -------------------------------------------------------------------------
     def status(self) -> ServiceStatus:
         c = self.counters
+        dead = self.dead_workers()
         return ServiceStatus(
             service=self.service,
             uptime=time.time() - self._started,
@@ -618,6 +735,10 @@ class Bus:
             invalid=c.invalid,
             dropped=c.dropped,
             published=c.published,
+            handler_errors=c.handler_errors,
+            ready=self._ready,
+            healthy=not dead,
+            dead_workers=[_clip(d, 200) for d in dead[:256]],
         )
 
     def _status_loop(self, period: float) -> None:

@@ -40,6 +40,11 @@ class Keys:
         """1 Hz counters of received / invalid / dropped messages of one process."""
         return self.key(service, "status")
 
+    def health(self, service: str) -> str:
+        """Queryable every service's Bus serves (``Empty`` -> ``HealthReply``): whether it is
+        ready (answers its verbs) and all its worker threads live; ``skillweave health`` asks it."""
+        return self.key(service, "health")
+
     # -- events (the event log) ---------------------------------------------------------
     def event(self, event_type: str) -> str:
         return f"{ROOT}/{self.robot_id}/events/{event_type}"

@@ -97,7 +97,21 @@ def _brief_arrays(value: Any, limit: int = 32) -> Any:
 
 
 def format_message(key: str, raw: bytes, as_json: bool, full: bool = False) -> str:
-    """One line for a payload: decoded message, or why it is invalid."""
+    """One line for a payload: decoded message, or why it is invalid (never raises: ``bus echo``
+    is what one runs to look at a misbehaving sender, so it must outlive whatever that sends)."""
+    import json
+
+    try:
+        return _format_message(key, raw, as_json, full)
+    except Exception as exc:  # noqa: BLE001 - a payload that breaks formatting is shown as invalid
+        if as_json:
+            return json.dumps(
+                {"key": key, "invalid": "format", "error": f"{type(exc).__name__}: {exc}"[:2000]}
+            )
+        return f"INVALID {key} (format): {type(exc).__name__}: {exc}"[:2000]
+
+
+def _format_message(key: str, raw: bytes, as_json: bool, full: bool) -> str:
     import json
     import time
 
@@ -124,9 +138,10 @@ def format_message(key: str, raw: bytes, as_json: bool, full: bool = False) -> s
                 "created": env.created,
                 "source": env.source,
                 "payload": body,
-            }
+            },
+            default=repr,  # bytes inside a free-form dict (DataReply.data) are not JSON
         )
-    text = json.dumps(body, separators=(",", ":"))
+    text = json.dumps(body, separators=(",", ":"), default=repr)
     if len(text) > 300:
         text = text[:297] + "..."
     stamp = time.strftime("%H:%M:%S", time.localtime(env.created)) + f"{env.created % 1:.3f}"[1:]
@@ -148,7 +163,10 @@ def cmd_echo(args: argparse.Namespace) -> int:
     with Bus.from_args("cli", args, liveliness=False, status_period=None, error_events=False) as bus:
 
         def on_sample(sample: zenoh.Sample) -> None:
-            items.put((str(sample.key_expr), sample.payload.to_bytes()))
+            try:
+                items.put((str(sample.key_expr), sample.payload.to_bytes()))
+            except Exception:  # noqa: BLE001, S110 - never raise into Zenoh's thread
+                pass
 
         sub = bus.session.declare_subscriber(key, on_sample)
         if not args.json:

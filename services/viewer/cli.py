@@ -76,11 +76,17 @@ def register(subparsers: Any) -> None:
 
     health = subparsers.add_parser(
         "health",
-        help="exit 0 if a service's liveliness token is on the bus, else 1",
-        description="Checks that sw/<robot_id>/alive/SERVICE exists (container healthchecks use this).",
+        help="exit 0 if a service is ready and all its worker threads live, else 1",
+        description=(
+            "Asks sw/<robot_id>/SERVICE/health (ready: the service answers its verbs; healthy: no "
+            "worker thread died); where nothing answers that, checks that sw/<robot_id>/alive/SERVICE "
+            "exists (held only once the service is ready). Container healthchecks use this."
+        ),
     )
     health.add_argument("service", help="robot, perception, skills, agent, recorder, viewer, ...")
-    health.add_argument("--timeout", type=float, default=3.0, help="seconds to wait for the token")
+    health.add_argument(
+        "--timeout", type=float, default=3.0, help="seconds to wait for the service to be ready"
+    )
     health.set_defaults(func=run_health)
 
 
@@ -234,8 +240,15 @@ def _view_live(args: argparse.Namespace) -> int:
 
 
 def run_health(args: argparse.Namespace) -> int:
-    """Exit 0 when ``sw/<robot_id>/alive/<service>`` is visible within ``--timeout``."""
-    from shared.bus import Bus
+    """Exit 0 when SERVICE is ready and all its worker threads live, else 1 (compose healthchecks).
+
+    Asks the service's ``sw/<robot_id>/<service>/health`` queryable (which every service's Bus
+    answers with ready, healthy and its dead workers). Where nothing answers it (an ACL that
+    refuses the query, a build from before it) the liveliness token decides; a Bus holds that
+    only once its service said it is ready. A dead worker never comes back: that exits 1 at once.
+    """
+    from shared.bus import Bus, BusError, BusTimeout
+    from shared.messages import Empty, HealthReply
 
     deadline = time.monotonic() + max(0.1, args.timeout)
     try:
@@ -244,16 +257,36 @@ def run_health(args: argparse.Namespace) -> int:
         print(f"unhealthy: cannot open the bus: {exc}", file=sys.stderr)
         return 1
     with bus:
-        key = bus.keys.alive(args.service)
+        health_key = bus.keys.health(args.service)
+        alive_key = bus.keys.alive(args.service)
+        why = f"no liveliness token {alive_key}"
         while True:
-            remaining = deadline - time.monotonic()
-            replies = list(bus.session.liveliness().get(key, timeout=max(0.1, min(1.0, remaining))))
-            if any(r.ok is not None for r in replies):
-                print(f"{args.service}: alive ({key})")
-                return 0
+            wait = max(0.1, min(1.0, deadline - time.monotonic()))
+            reply: HealthReply | None = None
+            try:
+                reply = bus.get(health_key, Empty(), HealthReply, timeout=wait, raise_on_error=False)
+            except BusTimeout:
+                pass  # nobody answers the health verb: the token decides below
+            except BusError as exc:
+                why = f"bad health reply: {exc}"
+            status = reply.status if isinstance(reply, HealthReply) else None
+            if status is not None:
+                if not status.healthy:
+                    print(
+                        f"{args.service}: unhealthy: dead worker threads: {', '.join(status.dead_workers)}",
+                        file=sys.stderr,
+                    )
+                    return 1
+                if status.ready:
+                    print(f"{args.service}: alive and ready ({health_key})")
+                    return 0
+                why = "alive but not ready yet"
+            else:
+                replies = list(bus.session.liveliness().get(alive_key, timeout=wait))
+                if any(r.ok is not None for r in replies):
+                    print(f"{args.service}: alive ({alive_key}; {health_key} did not answer)")
+                    return 0
             if time.monotonic() >= deadline:
-                print(
-                    f"{args.service}: no liveliness token {key} within {args.timeout:.1f} s", file=sys.stderr
-                )
+                print(f"{args.service}: {why} within {args.timeout:.1f} s", file=sys.stderr)
                 return 1
             time.sleep(0.1)

@@ -212,3 +212,110 @@ def test_encoding_refuses_what_cannot_travel() -> None:
 
     with pytest.raises(TypeError, match="no TYPE"):
         codec.encode(Untyped())
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("version", "1"),  # was accepted as version 1
+        ("version", True),
+        ("version", 1.0),
+        ("version", -1),
+        ("type", 5),
+        ("type", b"RobotState"),
+        ("id", 5),
+        ("created", "now"),
+        ("source", ["robot"]),
+        ("payload", [1, 2]),
+    ],
+)
+def test_envelope_fields_are_strict(field: str, value: object) -> None:
+    env = {
+        "type": "RobotState",
+        "version": 1,
+        "id": "x",
+        "created": 1.0,
+        "source": "",
+        "payload": good_payload(),
+    }
+    data = msgpack.packb({**env, field: value}, default=codec._default, use_bin_type=True)
+    with pytest.raises(codec.DecodeError, match=f"malformed envelope: {field}") as info:
+        codec.decode(data)
+    assert info.value.kind == "validation"
+    assert isinstance(codec.decode(_raw(good_payload(), created=5)), RobotState)  # an int time is a time
+
+
+@pytest.mark.parametrize(
+    ("change", "text"),
+    [
+        ({"q": [0, 0, 0, 0, 0, 0, 2**70]}, "not a msgpack message"),  # msgpack cannot carry it
+        ({"q": [0, 0, 0, 0, 0, 0, "a"]}, "elements must be numbers"),
+        ({"q": [[0] * 7, [0]]}, "q"),  # ragged
+        ({"q": [None] * 7}, "elements must be numbers"),
+    ],
+)
+def test_arrays_sent_as_lists_are_validated(change: dict, text: str) -> None:  # type: ignore[type-arg]
+    try:
+        data = _raw({**good_payload(), **change})
+    except (OverflowError, TypeError):
+        return  # the sender's msgpack refused it already
+    with pytest.raises(codec.DecodeError, match=text):
+        codec.decode(data)
+
+
+def test_integer_arrays_refuse_what_would_change_their_values() -> None:
+    from shared.messages import CameraImage
+
+    img = CameraImage(
+        stamp=0.0,
+        rgb=np.zeros((2, 2, 3), np.uint8),
+        intrinsics=np.eye(3),
+        camera_pose=np.array([0, 0, 1, 1, 0, 0, 0.0]),
+    )
+    payload = img.model_dump(mode="python")
+    for rgb, text in [
+        ([[[-1, 0, 0]]], "-1..0 do not fit uint8"),
+        ([[[256, 0, 0]]], "0..256 do not fit uint8"),
+        ([[[1.5, 0, 0]]], "dtype float64 where uint8"),
+        (np.full((1, 1, 3), -1, np.int64), "do not fit uint8"),  # an ndarray used to wrap to 255
+    ]:
+        env = {
+            "type": "CameraImage",
+            "version": 1,
+            "id": "x",
+            "created": 1.0,
+            "source": "",
+            "payload": {**payload, "rgb": rgb},
+        }
+        with pytest.raises(codec.DecodeError, match=text):
+            codec.decode(msgpack.packb(env, default=codec._default, use_bin_type=True))
+    ok = {**payload, "rgb": [[[0, 128, 255]]]}
+    env = {"type": "CameraImage", "version": 1, "id": "x", "created": 1.0, "source": "", "payload": ok}
+    back = codec.decode(msgpack.packb(env, default=codec._default, use_bin_type=True), CameraImage)
+    assert back.rgb.dtype == np.uint8 and back.rgb.tolist() == [[[0, 128, 255]]]
+
+
+def test_deep_nesting_is_refused_before_any_model_sees_it() -> None:
+    for depth in (40, 900, 5000):
+        inner = b"\x91" * depth + b"\xc0"
+        data = msgpack.packb({"type": "DataReply", "version": 1, "payload": {"data": {"k": "MARK"}}})
+        data = data.replace(msgpack.packb("MARK"), inner)
+        with pytest.raises(codec.DecodeError, match="nested deeper|not a msgpack message"):
+            codec.decode(data)
+
+
+def test_field_limits_give_clear_errors() -> None:
+    from pydantic import ValidationError
+
+    from shared.messages import ExecuteReply, NamedFrame, PredictRequest
+
+    with pytest.raises(ValidationError, match="at most 256 items"):
+        ExecuteReply(reasons=["r"] * 257)
+    with pytest.raises(ValidationError, match="at most 4096 characters"):
+        NamedFrame(name="n" * 5000, pose=np.array([0, 0, 0, 0, 0, 0, 1.0]))
+    frame = NamedFrame(name="f", pose=np.array([0, 0, 0, 0, 0, 0, 1.0]))
+    with pytest.raises(ValidationError, match="at most 64 items"):
+        PredictRequest(skill="s", frames=[frame] * 65)
+    from shared.messages import MAX_MESSAGE_BYTES, MESSAGE_TYPES
+
+    assert all(0 < cls.MAX_BYTES <= MAX_MESSAGE_BYTES for cls in MESSAGE_TYPES.values())
