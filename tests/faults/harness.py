@@ -270,12 +270,17 @@ def calibration_cache() -> Path:
 
     Perception calibrates on its first start in a fresh folder (~30 s on 2 cores: most of a
     stack's start). The result depends only on the simulated camera, so it is kept in the
-    user's cache, keyed by the source of perception and of the simulated world (any change
-    there calibrates anew). ``SKILLWEAVE_FAULTS_CACHE`` moves the folder.
+    user's cache, keyed by the source it is computed from (perception's calibration, camera,
+    simulated world and system modules, and the robot's world: any change there calibrates
+    anew). ``SKILLWEAVE_FAULTS_CACHE`` moves the folder.
     """
     h = hashlib.sha256()
-    for src in sorted([*(REPO / "services" / "perception").glob("*.py"), REPO / "services/robot/world.py"]):
-        h.update(src.read_bytes())
+    # what the calibration is computed from (not the service or its CLI, which change often)
+    sources = ["perception/calibration.py", "perception/camera.py", "perception/simworld.py"]
+    sources += ["perception/system.py", "robot/world.py"]
+    for src in sources:
+        path = REPO / "services" / src
+        h.update(path.read_bytes() if path.exists() else src.encode())
     base = os.environ.get("SKILLWEAVE_FAULTS_CACHE") or os.path.join(
         os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "skillweave"
     )

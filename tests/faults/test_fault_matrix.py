@@ -62,6 +62,9 @@ COMMANDER_LOST_DRIFT_MM = 5.0
 HOLD_DRIFT_MM = 2.0
 #: seconds of RobotState a recorder kill may lose before the kill (the writer flushes every 0.5 s)
 STATE_LOSS_S = 1.0
+#: seconds before a robot kill whose states may be in flight when it dies (reach the observer, not
+#: the recorder)
+IN_FLIGHT_S = 0.5
 #: seconds an execution lasts (the recorder case runs longer and is stopped once it is back)
 EXECUTION_S = 4.0
 LONG_EXECUTION_S = 30.0
@@ -169,7 +172,8 @@ def check_robot_restarted_holding(sc: Scenario, since: float, execution_id: str 
     """A restarted robot holds still and does not pick up the motion it was killed in."""
     obs = sc.stack.observer
     assert obs is not None
-    first = obs.wait_for(lambda s: s.type == "RobotState", timeout=10.0, since=since)
+    # created after the kill: the new process's (the old one's last states may still be arriving)
+    first = obs.wait_for(lambda s: s.type == "RobotState" and s.created > since, timeout=10.0, since=since)
     if not sc.check(first is not None, "no RobotState from the restarted robot"):
         return
     assert first is not None
@@ -222,6 +226,16 @@ def check_recordings(
     else:
         loss_s = len(lost_states) * STATE_PERIOD
         sc.figures["states_lost_s"] = round(loss_s, 3)
+        if kill.service == "robot":
+            # what the robot was sending as it died may reach one peer and not another (each
+            # has its own socket): in flight, not lost by the recorder; the issue's bound applies
+            in_flight = [s for s in lost_states if s.created >= kill.at - IN_FLIGHT_S]
+            sc.figures["states_in_flight"] = len(in_flight)
+            lost_states = [s for s in lost_states if s.created < kill.at - IN_FLIGHT_S]
+            sc.check(
+                loss_s <= STATE_LOSS_S,
+                f"{loss_s:.2f} s of the dying robot's states are in no recording (limit {STATE_LOSS_S} s)",
+            )
         sc.check(
             not lost_states,
             f"{len(lost_states)} RobotState seen on the bus are in no recording ({loss_s:.2f} s of state)",
