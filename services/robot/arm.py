@@ -372,7 +372,12 @@ class Robot:
         if retime:
             lim = self.limits
             traj = retime_trajectory(
-                traj, lim.max_speed, lim.max_angular_speed, lim.max_acceleration, lim.max_angular_acceleration
+                traj,
+                lim.max_speed,
+                lim.max_angular_speed,
+                lim.max_acceleration,
+                lim.max_angular_acceleration,
+                cancelled=cancelled,
             )
         s = self.driver.state() if start is None else start
         full, rejection = self.validate(traj, start=s, kinematics=kinematics, cancelled=cancelled)

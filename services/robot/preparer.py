@@ -24,6 +24,7 @@ import struct
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Callable
 from typing import IO, Any, BinaryIO
 
@@ -37,6 +38,8 @@ log = logging.getLogger("skillweave.robot.preparer")
 
 #: s the child gets to import and build its model before a request is sent
 STARTUP_TIMEOUT_S = 60.0
+#: s the child gets to stop working on a cancelled request before it is killed (and restarted)
+CANCEL_GRACE_S = 5.0
 #: largest frame either side accepts (a 300 s reference tabulated at 2 ms is ~29 MB)
 MAX_FRAME_BYTES = 64 * 1024 * 1024
 
@@ -63,20 +66,23 @@ def _unpack(body: bytes) -> Any:
     return msgpack.unpackb(body, object_hook=hook, raw=False)
 
 
+def _read_exact(stream: IO[bytes], n: int) -> bytes:
+    parts: list[bytes] = []
+    got = 0
+    while got < n:
+        chunk = stream.read(n - got)
+        if not chunk:
+            raise EOFError("the other side closed the pipe")
+        parts.append(chunk)
+        got += len(chunk)
+    return b"".join(parts)
+
+
 def _read_frame(stream: IO[bytes]) -> Any:
-    head = stream.read(4)
-    if len(head) < 4:
-        raise EOFError("the other side closed the pipe")
-    (n,) = struct.unpack(">I", head)
+    (n,) = struct.unpack(">I", _read_exact(stream, 4))
     if n > MAX_FRAME_BYTES:
         raise ValueError(f"frame of {n} bytes exceeds {MAX_FRAME_BYTES}")
-    body = b""
-    while len(body) < n:
-        chunk = stream.read(n - len(body))
-        if not chunk:
-            raise EOFError("the other side closed the pipe mid-frame")
-        body += chunk
-    return _unpack(body)
+    return _unpack(_read_exact(stream, n))
 
 
 class Preparer:
@@ -89,6 +95,7 @@ class Preparer:
         self._ready = threading.Event()
         self._closed = False
         self._spawning = False
+        self._seq = 0
         self.restarts = 0
 
     # -- lifetime ----------------------------------------------------------------------------
@@ -164,22 +171,39 @@ class Preparer:
             proc = self._proc
             assert proc is not None and proc.stdin is not None and proc.stdout is not None
             try:
-                proc.stdin.write(_pack({**request, "dt": self.timestep}))
+                self._seq += 1
+                seq = self._seq
+                proc.stdin.write(_pack({**request, "dt": self.timestep, "seq": seq}))
                 proc.stdin.flush()
                 fd = proc.stdout.fileno()
+                cancel_sent: float | None = None
                 while True:
                     ready, _, _ = select.select([fd], [], [], 0.01)
                     if ready:
                         break
-                    if dead() or proc.poll() is not None:
-                        raise Cancelled("abandoned")
+                    if proc.poll() is not None:
+                        raise EOFError("the preparer process exited")
+                    if cancel_sent is None and dead():
+                        # the child stops at its next check (a retime pass, 50 IK steps) and says so
+                        proc.stdin.write(_pack({"cancel": seq}))
+                        proc.stdin.flush()
+                        cancel_sent = time.monotonic()
+                    elif cancel_sent is not None and time.monotonic() - cancel_sent > CANCEL_GRACE_S:
+                        raise Cancelled("the preparer process did not stop in time")
                 answer = _read_frame(proc.stdout)
-            except (Cancelled, OSError, EOFError, ValueError) as exc:
+                if cancel_sent is not None:  # (finished first: the child ignores the stale cancel)
+                    raise Cancelled("abandoned")
+            except Cancelled:
+                if cancel_sent is not None and time.monotonic() - cancel_sent <= CANCEL_GRACE_S:
+                    raise
                 self._kill()
                 self.restarts += 1
                 self._spawn_async()
-                if isinstance(exc, Cancelled):
-                    raise
+                raise
+            except (OSError, EOFError, ValueError) as exc:
+                self._kill()
+                self.restarts += 1
+                self._spawn_async()
                 raise PrepareRefused(Rejection("error", f"the preparer process failed: {exc}")) from None
         if not answer.get("ok"):
             raise PrepareRefused(Rejection(str(answer["code"]), str(answer["reason"]), answer.get("time")))
@@ -221,14 +245,28 @@ def _serve(timestep: float) -> int:
     world = World((), timestep=timestep)
     driver = MuJoCoDriver(world)
     robot = Robot(driver)
-    inp = sys.stdin.buffer
+    inp: IO[bytes] = os.fdopen(0, "rb", buffering=0)  # unbuffered: select() sees every frame
     out.write(_pack({"ready": True}))
     out.flush()
+    current = [0]  # the request being prepared (its seq)
+
+    def cancelled() -> bool:
+        """A cancel of the current request arrived (polled by the retime and the IK walk);
+        stale cancels (of a request answered already) are dropped."""
+        while select.select([inp], [], [], 0)[0]:
+            frame = _read_frame(inp)
+            if frame.get("cancel") == current[0]:
+                return True
+        return False
+
     while True:
         try:
             req = _read_frame(inp)
         except EOFError:
             return 0
+        if "cancel" in req:
+            continue  # a cancel that came after the answer
+        current[0] = int(req.get("seq", 0))
         q = np.asarray(req["q"], float)
         ee = np.asarray(req["ee"], float)
         start = ArmState(
@@ -247,11 +285,24 @@ def _serve(timestep: float) -> int:
         try:
             if req.get("skill"):
                 t, pose, gripper = prepare_execution(
-                    np.asarray(t, float), np.asarray(pose, float), np.asarray(gripper, float)
+                    np.asarray(t, float),
+                    np.asarray(pose, float),
+                    np.asarray(gripper, float),
+                    cancelled=cancelled,
                 )
             prep = robot.prepare(
-                t, pose, gripper, retime=bool(req.get("retime")), start=start, check_size=False
+                t,
+                pose,
+                gripper,
+                retime=bool(req.get("retime")),
+                start=start,
+                check_size=False,
+                cancelled=cancelled,
             )
+        except Cancelled:
+            out.write(_pack({"ok": False, "code": "cancelled", "reason": "cancelled"}))
+            out.flush()
+            continue
         except ExecutionRejected as exc:
             r = exc.rejection
             out.write(_pack({"ok": False, "code": r.code, "reason": r.reason, "time": r.time}))

@@ -855,8 +855,9 @@ class RobotService:
 
     def _prepare_job(self, job: _Job, start: Any) -> PreparedExecution:
         """Prepare ``job`` from the arm state ``start``: in the preparer process (never slowing
-        the control loop), or in this thread when the service runs without one."""
-        if self._preparer is not None:
+        the control loop), or in this thread when the service runs without one or it is not
+        ready (starting up, or restarting after a cancelled request)."""
+        if self._preparer is not None and self._preparer.ready:
             try:
                 traj, sampler = self._preparer.prepare(
                     {

@@ -47,6 +47,10 @@ def service() -> Iterator[tuple[RobotService, str]]:
                 bus, objects=("cracker_box", "master_chef_can"), speed=1.0, use_perception=False
             ).start()
             try:
+                deadline = time.monotonic() + 60
+                while svc._preparer is not None and not svc._preparer.ready:  # its process is up
+                    assert time.monotonic() < deadline, "the preparer process did not start"
+                    time.sleep(0.05)
                 yield svc, robot_id
             finally:
                 svc.close()
@@ -336,6 +340,8 @@ def test_estop_is_prompt_during_a_layout_and_a_teaching_run(service: tuple[Robot
         while svc.teach_running and time.monotonic() < deadline:
             time.sleep(0.01)
         assert not svc.teach_running and svc.robot.recorder is None
+        while not stopped and time.monotonic() < deadline:  # the event is on its way
+            time.sleep(0.01)
         assert stopped and stopped[-1].outcome == "aborted" and "e-stop" in stopped[-1].reason
         _release(bus, svc)
     print(
