@@ -5,16 +5,24 @@ open directly, that survives a crash chunk by chunk, and that training can be re
 
 Layout of a file written here:
 
-- one channel per (key expression, message type), topic = the key, schema = the JSON schema
-  of the envelope with the pydantic model as payload (``jsonschema``), message encoding
-  ``msgpack``; every record's data is the envelope exactly as it travelled on the bus (so
-  replay republishes the original bytes);
+- one channel per (key expression, message type), topic = the key, message encoding
+  ``json``, schema = the JSON Schema (draft 2020-12, ``jsonschema``) of exactly what each
+  record holds: the envelope as it travelled (type, version, id, created, source) with the
+  validated payload, arrays as ``{"dtype", "shape", "data"}`` (``float64`` as nested lists,
+  images as base64 of the little-endian bytes; :mod:`shared.wire_schema`), so a generic
+  tool decodes and validates every record from the file alone; readers turn a record back
+  into the bus bytes (replay republishes them); a message that does not validate against
+  its model (an unknown type, a future version) is kept byte for byte on a ``msgpack``
+  channel without schema (channel metadata ``valid: false``);
+- files written before (``msgpack`` envelope channels) are read the same way;
 - Foxglove well-known schema channels (protobuf, so Foxglove *and* rerun decode them):
   ``.../foxglove/ee_pose`` (``foxglove.PoseInFrame``),
   ``.../foxglove/tf`` (``foxglove.FrameTransforms``: base→ee, base→objects),
   ``.../foxglove/objects`` (``foxglove.SceneUpdate``: object boxes with labels),
   ``.../foxglove/trajectory`` and ``.../foxglove/demonstration`` (``foxglove.PosesInFrame``),
-  ``.../foxglove/camera/rgb|depth`` (``foxglove.RawImage``), ``.../foxglove/log`` (``foxglove.Log``);
+  ``.../foxglove/camera/rgb|depth`` (``foxglove.RawImage``), ``.../foxglove/camera/calibration``
+  (``foxglove.CameraCalibration``), ``.../foxglove/log`` (``foxglove.Log``); a view channel's
+  log and publish times never go back (per channel);
 - metadata record ``skillweave.episode`` (episode id, kind, task, start) when given.
 
 Chunks are closed and flushed to the OS at least every ``flush_period`` (0.5 s), so a writer
@@ -33,6 +41,7 @@ Usage without a bus (e.g. ``robot teach`` when no recorder runs)::
 from __future__ import annotations
 
 import atexit
+import functools
 import json
 import logging
 import math
@@ -45,6 +54,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import msgpack
 import numpy as np
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
@@ -56,7 +66,8 @@ from mcap.records import Statistics as McapStatistics
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
-from shared import codec
+from shared import codec, wire_schema
+from shared.geometry import quat_to_matrix
 from shared.keys import Keys
 from shared.messages import (
     MESSAGE_TYPES,
@@ -75,7 +86,11 @@ from shared.messages import (
 
 log = logging.getLogger(__name__)
 
-MESSAGE_ENCODING = "msgpack"
+#: Message encoding of the envelope channels written now (JSON, described by a jsonschema).
+MESSAGE_ENCODING = "json"
+#: Envelope channels of older files, and messages kept as received because they do not validate.
+MSGPACK_ENCODING = "msgpack"
+ENVELOPE_ENCODINGS = (MESSAGE_ENCODING, MSGPACK_ENCODING)
 EPISODE_METADATA = "skillweave.episode"
 EPISODE_END_METADATA = "skillweave.episode_end"
 BASE_FRAME = "base"
@@ -122,34 +137,30 @@ _schema_cache: dict[str, bytes] = {}
 
 
 def envelope_schema(type_name: str) -> bytes:
-    """JSON schema of an envelope whose payload is ``type_name`` (bytes, cached)."""
+    """JSON Schema (bytes, cached) of a JSON envelope record whose payload is ``type_name``:
+    :func:`shared.wire_schema.envelope_json_schema`, ``$defs`` at the root."""
     cached = _schema_cache.get(type_name)
     if cached is not None:
         return cached
-    cls = MESSAGE_TYPES.get(type_name)
-    payload: dict[str, Any] = {"type": "object"}
-    if cls is not None:
-        try:
-            payload = cls.model_json_schema()
-        except Exception as exc:  # noqa: BLE001 - a schema we cannot express must not stop recording
-            log.warning("no JSON schema for %s: %s", type_name, exc)
-    schema = {
-        "title": type_name,
-        "description": "skillweave envelope (msgpack; numpy arrays: ext type 1, [dtype, shape] + raw bytes)",
-        "type": "object",
-        "properties": {
-            "type": {"type": "string", "const": type_name},
-            "version": {"type": "integer"},
-            "id": {"type": "string"},
-            "created": {"type": "number"},
-            "source": {"type": "string"},
-            "payload": payload,
-        },
-        "required": ["type", "version", "id", "created", "source", "payload"],
-    }
+    try:
+        schema = wire_schema.envelope_json_schema(type_name)
+    except Exception as exc:  # noqa: BLE001 - a schema we cannot express must not stop recording
+        log.warning("no JSON schema for %s: %s", type_name, exc)
+        schema = wire_schema.envelope_json_schema("")  # an object payload: still true of the record
+        schema["properties"]["type"] = {"type": "string", "const": type_name}
+        schema["title"] = type_name
     data = json.dumps(schema).encode()
     _schema_cache[type_name] = data
     return data
+
+
+def is_envelope_channel(ch: McapChannel) -> bool:
+    """Whether a channel holds bus envelopes (JSON, or msgpack of older files), not a Foxglove view."""
+    return (
+        ch.message_encoding in ENVELOPE_ENCODINGS
+        and "type" in ch.metadata
+        and ch.metadata.get("view") != "foxglove"
+    )
 
 
 _TIME = {"type": "object", "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}}}
@@ -236,6 +247,7 @@ FOXGLOVE_SCHEMAS: dict[str, dict[str, Any]] = {
 # only shows JSON-encoded Foxglove channels as raw bytes. Without the package, JSON is the
 # fallback (Foxglove still decodes it).
 try:
+    from foxglove_schemas_protobuf.CameraCalibration_pb2 import CameraCalibration as _PbCameraCalibration
     from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms as _PbFrameTransforms
     from foxglove_schemas_protobuf.Log_pb2 import Log as _PbLog
     from foxglove_schemas_protobuf.PoseInFrame_pb2 import PoseInFrame as _PbPoseInFrame
@@ -251,6 +263,7 @@ try:
         "foxglove.FrameTransforms": _PbFrameTransforms,
         "foxglove.SceneUpdate": _PbSceneUpdate,
         "foxglove.RawImage": _PbRawImage,
+        "foxglove.CameraCalibration": _PbCameraCalibration,
         "foxglove.Log": _PbLog,
     }
 except ImportError:  # pragma: no cover - the package is a declared dependency
@@ -336,46 +349,122 @@ def _transform(t: float, child: str, p: np.ndarray, parent: str = BASE_FRAME) ->
     }
 
 
+#: Object meshes in the Foxglove view are decimated to about this many triangles (a YCB scan
+#: has 16,000: 1 MB of doubles per object per scene update).
+MESH_TRIANGLES = 1500
+
+
+@functools.cache
+def view_mesh(object_class: str) -> tuple[np.ndarray, np.ndarray] | None:
+    """A light mesh ``(vertices (V, 3), indices (3F,))`` of a catalogue object for the view, or
+    None when the class has no mesh. Cached: loading and decimating a scan takes ~0.3 s, once."""
+    from shared import objects
+
+    try:
+        verts, faces = objects.load_mesh(object_class)
+    except (KeyError, FileNotFoundError, OSError, ValueError):
+        return None
+    verts, faces = decimate(np.asarray(verts, float), np.asarray(faces, np.int64), MESH_TRIANGLES)
+    return verts, faces.reshape(-1).astype(np.uint32)
+
+
+def decimate(verts: np.ndarray, faces: np.ndarray, target: int) -> tuple[np.ndarray, np.ndarray]:
+    """Vertex clustering: merge the vertices of each cell of a grid, drop faces that collapse;
+    the grid is refined until just under ``target`` faces remain (no mesh library needed)."""
+    if len(faces) <= target:
+        return verts, faces
+    lo, hi = verts.min(axis=0), verts.max(axis=0)
+    extent = float(np.max(hi - lo)) or 1.0
+    best: tuple[np.ndarray, np.ndarray] | None = None
+    for cells in (8, 12, 16, 20, 24, 32, 40, 48, 64):
+        cell = np.minimum(np.floor((verts - lo) / (extent / cells)).astype(np.int64), cells)
+        _, cluster = np.unique(
+            (cell[:, 0] * (cells + 1) + cell[:, 1]) * (cells + 1) + cell[:, 2], return_inverse=True
+        )
+        cluster = cluster.reshape(-1)
+        n = int(cluster.max()) + 1
+        centres = np.zeros((n, 3))
+        np.add.at(centres, cluster, verts)
+        centres /= np.bincount(cluster, minlength=n)[:, None]
+        f = cluster[faces]
+        keep = (f[:, 0] != f[:, 1]) & (f[:, 1] != f[:, 2]) & (f[:, 0] != f[:, 2])
+        f = f[keep]
+        _, first = np.unique(np.sort(f, axis=1) @ np.array([n * n, n, 1], np.int64), return_index=True)
+        f = f[np.sort(first)]  # each triangle once (its winding kept)
+        if len(f) > target:
+            break
+        best = (centres, f)
+    if best is None:
+        return verts, faces[:target]
+    used = np.unique(best[1])
+    remap = np.full(len(best[0]), -1, np.int64)
+    remap[used] = np.arange(len(used))
+    return best[0][used], remap[best[1]]
+
+
+def _object_entity(o: SceneObject, t: float) -> dict[str, Any]:
+    """A SceneUpdate entity of one object: its mesh where the catalogue has one (a
+    ``TriangleListPrimitive`` in the object frame: origin at the bottom centre), else its box."""
+    pose = np.array(o.pose, dtype=float)
+    colour = {"r": 0.2, "g": 0.6, "b": 1.0, "a": 0.6}
+    mesh = view_mesh(o.object_class)
+    triangles: list[dict[str, Any]] = []
+    cubes: list[dict[str, Any]] = []
+    if mesh is not None:
+        verts, indices = mesh
+        triangles.append(
+            {
+                "pose": _pose(pose),
+                "points": [{"x": float(x), "y": float(y), "z": float(z)} for x, y, z in verts],
+                "color": colour,
+                "colors": [],
+                "indices": [int(i) for i in indices],
+            }
+        )
+    else:  # the box of the object's size, its centre half its height above the frame origin
+        centre = pose.copy()
+        centre[:3] = pose[:3] + quat_to_matrix(pose[3:7]) @ [0.0, 0.0, float(o.size[2]) / 2]
+        cubes.append(
+            {
+                "pose": _pose(centre),
+                "size": {"x": float(o.size[0]), "y": float(o.size[1]), "z": float(o.size[2])},
+                "color": colour,
+            }
+        )
+    label = pose.copy()
+    label[:3] = pose[:3] + quat_to_matrix(pose[3:7]) @ [0.0, 0.0, float(o.size[2]) + 0.03]
+    return {
+        "timestamp": _ts(t),
+        "frame_id": BASE_FRAME,
+        "id": o.name,
+        "lifetime": {"sec": 0, "nsec": 0},
+        "frame_locked": False,
+        "metadata": [{"key": "class", "value": o.object_class}],
+        "arrows": [],
+        "spheres": [],
+        "cylinders": [],
+        "lines": [],
+        "triangles": triangles,
+        "models": [],
+        "cubes": cubes,
+        "texts": [
+            {
+                "pose": _pose(label),
+                "billboard": True,
+                "font_size": 14.0,
+                "scale_invariant": True,
+                "color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0},
+                "text": o.name,
+            }
+        ],
+    }
+
+
 def _scene_views(keys: Keys, t: float, objects: list[SceneObject]) -> list[tuple[str, str, dict[str, Any]]]:
     if not objects:
         return []
     tf = {"transforms": [_transform(t, o.name, o.pose) for o in objects]}
-    entities = []
-    for o in objects:
-        box_pose = np.array(o.pose, dtype=float).copy()
-        entities.append(
-            {
-                "timestamp": _ts(t),
-                "frame_id": BASE_FRAME,
-                "id": o.name,
-                "lifetime": {"sec": 0, "nsec": 0},
-                "frame_locked": False,
-                "metadata": [{"key": "class", "value": o.object_class}],
-                "arrows": [],
-                "spheres": [],
-                "cylinders": [],
-                "lines": [],
-                "triangles": [],
-                "models": [],
-                "cubes": [
-                    {
-                        "pose": _pose(box_pose),
-                        "size": {"x": float(o.size[0]), "y": float(o.size[1]), "z": float(o.size[2])},
-                        "color": {"r": 0.2, "g": 0.6, "b": 1.0, "a": 0.4},
-                    }
-                ],
-                "texts": [
-                    {
-                        "pose": _pose(box_pose),
-                        "billboard": True,
-                        "font_size": 14.0,
-                        "scale_invariant": True,
-                        "color": {"r": 1.0, "g": 1.0, "b": 1.0, "a": 1.0},
-                        "text": o.name,
-                    }
-                ],
-            }
-        )
+    entities = [_object_entity(o, t) for o in objects]
     return [
         (keys.foxglove("tf"), "foxglove.FrameTransforms", tf),
         (keys.foxglove("objects"), "foxglove.SceneUpdate", {"deletions": [], "entities": entities}),
@@ -414,7 +503,24 @@ def _image_views(keys: Keys, t: float, image: CameraImage) -> list[tuple[str, st
         msg.step = int(arr.strides[0])
         msg.data = arr.tobytes()
         views.append((keys.foxglove(f"camera/{name}"), "foxglove.RawImage", msg))
+    views.append((keys.foxglove("camera/calibration"), "foxglove.CameraCalibration", _calibration(t, image)))
     return views
+
+
+def _calibration(t: float, image: CameraImage) -> Any:
+    """foxglove.CameraCalibration of a frame (pinhole, no distortion: the images are rectified),
+    so Foxglove's 3D panel draws the frustum and projects the image."""
+    k = np.asarray(image.intrinsics, float)
+    msg = _PROTO["foxglove.CameraCalibration"]()
+    msg.timestamp.FromNanoseconds(int(t * 1e9))
+    msg.frame_id = CAMERA_FRAME
+    msg.height, msg.width = int(image.rgb.shape[0]), int(image.rgb.shape[1])
+    msg.distortion_model = "plumb_bob"
+    msg.D.extend([0.0] * 5)
+    msg.K.extend(float(v) for v in k.reshape(-1))
+    msg.R.extend([1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0])
+    msg.P.extend([k[0, 0], k[0, 1], k[0, 2], 0.0, k[1, 0], k[1, 1], k[1, 2], 0.0, 0.0, 0.0, 1.0, 0.0])
+    return msg
 
 
 def foxglove_views(key: str, message: Message, t: float) -> list[tuple[str, str, Any]]:
@@ -533,6 +639,7 @@ class EpisodeWriter:
         self._schemas: dict[tuple[str, str], int] = {}
         self._channels: dict[tuple[str, str, str], int] = {}
         self._sequence: dict[int, int] = {}
+        self._view_time: dict[int, int] = {}  # last log time (ns) written on each view channel
         self._foxglove = foxglove
         #: Foxglove views of a high-rate stream are thinned to this rate (the envelopes never are).
         self._view_period = 1.0 / foxglove_rate if foxglove_rate > 0 else 0.0
@@ -566,10 +673,17 @@ class EpisodeWriter:
     def _channel_id(self, topic: str, type_name: str, encoding: str) -> int:
         cid = self._channels.get((topic, type_name, encoding))
         if cid is None:
+            cls = MESSAGE_TYPES.get(type_name)
             if encoding == MESSAGE_ENCODING:
                 sid = self._schema_id(type_name, "jsonschema", envelope_schema(type_name))
-                cls = MESSAGE_TYPES.get(type_name)
-                meta = {"type": type_name, "version": str(cls.VERSION if cls else "")}
+                meta = {
+                    "type": type_name,
+                    "version": str(cls.VERSION if cls else ""),
+                    "profile": wire_schema.PROFILE,
+                }
+            elif encoding == MSGPACK_ENCODING:  # kept as received: no schema describes it
+                sid = 0
+                meta = {"type": type_name, "version": str(cls.VERSION if cls else ""), "valid": "false"}
             else:
                 schema_encoding, schema_data = foxglove_schema(type_name)
                 sid = self._schema_id(type_name, schema_encoding, schema_data)
@@ -590,14 +704,33 @@ class EpisodeWriter:
         envelope: Envelope | None = None,
         message: Message | None = None,
     ) -> None:
-        """Write an encoded envelope. Invalid bytes raise :class:`codec.DecodeError` (nothing written)."""
+        """Write an encoded envelope. Invalid bytes raise :class:`codec.DecodeError` (nothing written).
+
+        A message that validates is written as JSON (its model's dump, :mod:`shared.wire_schema`);
+        one that does not (unknown type, future version) byte for byte as msgpack."""
         if envelope is None:
             envelope = codec.decode_envelope(raw)
-        if message is None and self._foxglove:
+        if message is None:
             try:
                 message = codec.message_from_envelope(envelope)
             except codec.DecodeError:
                 message = None
+        encoding, data = MSGPACK_ENCODING, raw
+        if message is not None:
+            try:
+                data = wire_schema.envelope_to_json(
+                    {
+                        "type": envelope.type,
+                        "version": envelope.version,
+                        "id": envelope.id,
+                        "created": envelope.created,
+                        "source": envelope.source,
+                        "payload": message.model_dump(mode="python", by_alias=True),
+                    }
+                )
+                encoding = MESSAGE_ENCODING
+            except (ValueError, TypeError) as exc:  # NaN or bytes in a free-form field: keep it as sent
+                log.debug("%s on %s kept as msgpack: %s", envelope.type, key, exc)
         t = time.time() if log_time is None else log_time
         log_ns = int(t * 1e9)
         pub_ns = int(envelope.created * 1e9)
@@ -609,18 +742,29 @@ class EpisodeWriter:
         with self._lock:
             if self.closed:
                 raise ValueError(f"{self.path} is closed")
-            cid = self._channel_id(key, envelope.type, MESSAGE_ENCODING)
+            cid = self._channel_id(key, envelope.type, encoding)
             seq = self._sequence.get(cid, 0)
             self._sequence[cid] = seq + 1
             self._writer.add_message(
-                channel_id=cid, log_time=log_ns, data=raw, publish_time=pub_ns, sequence=seq
+                channel_id=cid, log_time=log_ns, data=data, publish_time=pub_ns, sequence=seq
             )
             if views:
                 self._view_last[throttle] = t
             for topic, schema_name, doc in views:
                 vid = self._channel_id(topic, schema_name, FOXGLOVE_ENCODING)
+                # A view is made here, now: its publish time is its log time, and neither goes
+                # back on its channel (tf gathers views of several senders' messages, whose
+                # creation times interleave; `mcap check` flags a channel whose times go back).
+                view_ns = max(log_ns, self._view_time.get(vid, log_ns))
+                self._view_time[vid] = view_ns
+                vseq = self._sequence.get(vid, 0)
+                self._sequence[vid] = vseq + 1
                 self._writer.add_message(
-                    channel_id=vid, log_time=log_ns, data=encode_view(schema_name, doc), publish_time=pub_ns
+                    channel_id=vid,
+                    log_time=view_ns,
+                    data=encode_view(schema_name, doc),
+                    publish_time=view_ns,
+                    sequence=vseq,
                 )
             self.count += 1
             if self.first_log_time is None:
@@ -689,8 +833,18 @@ class LoggedMessage:
     type: str
     log_time: float  # unix seconds at the recorder
     publish_time: float  # envelope creation time at the sender
-    raw: bytes
+    data: bytes = field(repr=False)  # the record as stored
+    encoding: str = MSGPACK_ENCODING  # of ``data``: json (written now) or msgpack (older files)
     _message: Message | None = field(default=None, repr=False)
+    _raw: bytes | None = field(default=None, repr=False)
+
+    @property
+    def raw(self) -> bytes:
+        """The envelope as bus bytes (msgpack; what replay republishes). A JSON record is
+        encoded back (:class:`codec.DecodeError` if it is malformed)."""
+        if self._raw is None:
+            self._raw = self.data if self.encoding == MSGPACK_ENCODING else _json_to_msgpack(self.data)
+        return self._raw
 
     @property
     def envelope(self) -> Envelope:
@@ -764,7 +918,7 @@ def read_envelopes(
     want_keys = set(keys) if keys else None
 
     def keep(ch: McapChannel) -> bool:
-        if ch.message_encoding != MESSAGE_ENCODING:
+        if not is_envelope_channel(ch):
             return False
         t = ch.metadata.get("type", "")
         return (want_types is None or t in want_types) and (want_keys is None or ch.topic in want_keys)
@@ -808,8 +962,20 @@ def _logged(ch: McapChannel, msg: McapMessage) -> LoggedMessage:
         type=ch.metadata.get("type", ""),
         log_time=msg.log_time / 1e9,
         publish_time=msg.publish_time / 1e9,
-        raw=bytes(msg.data),
+        data=bytes(msg.data),
+        encoding=ch.message_encoding,
     )
+
+
+def _json_to_msgpack(data: bytes) -> bytes:
+    """A JSON envelope record as the msgpack bytes the bus carries (arrays as extension type 1)."""
+    try:
+        envelope = wire_schema.envelope_from_json(data)
+        return bytes(msgpack.packb(envelope, default=codec._default, use_bin_type=True))
+    except Exception as exc:  # noqa: BLE001 - a damaged record is a decode error like any other
+        raise codec.DecodeError(
+            f"malformed JSON envelope record: {type(exc).__name__}: {exc}"[:2000]
+        ) from None
 
 
 def read_messages(
@@ -926,9 +1092,10 @@ def summarize(path: str | os.PathLike[str]) -> dict[str, Any]:
                 "schema": schema.name if schema else "",
                 "encoding": ch.message_encoding,
                 "messages": counts.get(cid, 0),
+                "envelopes": is_envelope_channel(ch),
             }
         )
-    envelopes = sum(int(c["messages"]) for c in channels if c["encoding"] == MESSAGE_ENCODING)
+    envelopes = sum(int(c["messages"]) for c in channels if c["envelopes"])
     return {
         "path": str(path),
         "bytes": os.path.getsize(path),
@@ -1030,9 +1197,7 @@ def repair(
                 schema_id=schema_map.get(ch.schema_id, 0),
                 metadata=ch.metadata,
             )
-        envelope_channels = {
-            cid for cid, ch in contents.channels.items() if ch.message_encoding == MESSAGE_ENCODING
-        }
+        envelope_channels = {cid for cid, ch in contents.channels.items() if is_envelope_channel(ch)}
         for md in contents.metadata:
             w.add_metadata(md.name, dict(md.metadata))
         last = None

@@ -13,6 +13,14 @@ will ever send its ``EpisodeStopped``; :meth:`Recorder.interrupt` (called by the
 when the producer's liveliness token goes) then writes one itself, ``outcome="interrupted"``
 with envelope source ``recorder``, and closes the file, so what follows lands in the
 session file instead of growing a dead episode.
+An execution's plan comes before its episode: the agent's ``ToolCallMade``, the skill
+engine's ``PlanComputed`` and the robot's ``ExecutionStarted`` are out a few ms before the
+robot's ``EpisodeStarted``. Outside an episode such plan events (:data:`PLAN_TYPES`) are
+held back for up to ``carry_window`` s: when the execution's episode opens (the
+``EpisodeStarted`` of ``exec_<execution_id>`` of a held ``ExecutionStarted``) they are
+written into its file first, so the file alone holds the plan with the motion; otherwise
+(no execution follows, another kind of episode opens, a new command arrives, the window
+passes, the recorder stops) they go to the session file.
 The service (``service.py``) feeds this from the bus; tests and tools can feed it directly.
 """
 
@@ -37,10 +45,12 @@ from shared.eventlog import (
 )
 from shared.keys import Keys
 from shared.messages import (
+    CommandReceived,
     Envelope,
     EpisodeInfo,
     EpisodeStarted,
     EpisodeStopped,
+    ExecutionStarted,
     Message,
     ReadEpisodeReply,
     ReadEpisodeRequest,
@@ -54,6 +64,11 @@ _SAFE = re.compile(r"[^A-Za-z0-9_.-]+")
 #: Envelope ``source`` of the records the recorder writes itself (an ``EpisodeStopped`` it
 #: wrote for an episode whose producer died): never confused with the producer's own.
 RECORDER_SOURCE = "recorder"
+
+#: Events of an execution's plan that precede its episode (held back to go into it).
+PLAN_TYPES = frozenset({"CommandReceived", "ToolCallMade", "PlanComputed", "ExecutionStarted"})
+
+_Held = tuple[str, bytes, Envelope, Message, float]  # key, raw, envelope, message, log time
 
 
 def _stamp(t: float) -> str:
@@ -75,6 +90,7 @@ class Recorder:
         flush_period: float = 0.5,
         foxglove: bool = True,
         resume_after: float = 0.3,
+        carry_window: float = 10.0,
     ) -> None:
         self.directory = Path(directory)
         self.directory.mkdir(parents=True, exist_ok=True)
@@ -95,19 +111,28 @@ class Recorder:
         #: if its ``EpisodeStarted`` follows within ``resume_after`` s (a producer that says
         #: the id a moment before it announces it), nothing is resumed and they go to the
         #: session; otherwise the episode is resumed with them (the recorder was restarted).
-        self._pending: list[tuple[str, bytes, Envelope, Message, float]] = []
+        self._pending: list[_Held] = []
         self._pending_id: str | None = None
         self.resume_after = resume_after
+        #: Plan events seen outside an episode, held for the execution episode they precede.
+        self._plan: list[_Held] = []
+        self._plan_held_at = 0.0  # monotonic time of the newest held
+        self.carry_window = carry_window
 
     # -- writing ----------------------------------------------------------------------------
-    def _open(self, name: str, episode: dict[str, Any]) -> EpisodeWriter:
+    def _open(self, name: str, episode: dict[str, Any], carried: list[_Held] | None = None) -> EpisodeWriter:
         path = self.directory / name
         n = 1
         while path.exists():
             path = self.directory / f"{Path(name).stem}-{n}.mcap"
             n += 1
         log.info("recording %s", path)
-        return EpisodeWriter(path, episode=episode, flush_period=self.flush_period, foxglove=self.foxglove)
+        if carried:
+            episode = {**episode, "carried": str(len(carried))}
+        writer = EpisodeWriter(path, episode=episode, flush_period=self.flush_period, foxglove=self.foxglove)
+        for key, raw, envelope, message, t in carried or ():  # before anything else: times never go back
+            writer.write_raw(key, raw, log_time=t, envelope=envelope, message=message)
+        return writer
 
     def record(
         self,
@@ -125,10 +150,15 @@ class Recorder:
             message = codec.message_from_envelope(envelope)
         t = time.time() if log_time is None else log_time
         with self._lock:
+            if self._plan and (
+                t - self._plan[0][4] >= self.carry_window or isinstance(message, CommandReceived)
+            ):
+                self._release_plan()  # no execution came of it (or a new command is here)
             if isinstance(message, EpisodeStarted):
                 self._flush_pending()  # states that named it before its start: before it, in the session
                 if self.episode is not None:
                     self._interrupt_locked(f"interrupted: episode {message.episode_id} started", t)
+                carried = self._carry(message)
                 kind = message.kind
                 self.episode = self._open(
                     f"{_stamp(t)}_{kind}_{safe_name(message.episode_id)}.mcap",
@@ -139,6 +169,7 @@ class Recorder:
                         "skill": message.skill,
                         "start": f"{t:.6f}",
                     },
+                    carried,
                 )
                 self.episode_id = message.episode_id
                 self.episode_source = envelope.source
@@ -167,9 +198,10 @@ class Recorder:
                     self._pending.append((key, raw, envelope, message, t))
                     if t - self._pending[0][4] >= self.resume_after:
                         self._resume_pending()
+                elif self.episode is not None:
+                    self.episode.write_raw(key, raw, log_time=t, envelope=envelope, message=message)
                 else:
-                    writer = self.episode if self.episode is not None else self._session()
-                    writer.write_raw(key, raw, log_time=t, envelope=envelope, message=message)
+                    self._to_session((key, raw, envelope, message, t))
             if isinstance(message, EpisodeStopped):
                 self._mark_stopped(message.episode_id)
             self.written += 1
@@ -181,10 +213,51 @@ class Recorder:
             del self._stopped[next(iter(self._stopped))]
 
     def _flush_pending(self) -> None:
-        """The episode a state named turned out not to need resuming: its messages go to the session."""
+        """The episode a state named turned out not to need resuming: its messages go to the
+        session (plan events to the plan held back for the coming execution)."""
         pending, self._pending, self._pending_id = self._pending, [], None
-        for key, raw, envelope, message, t in pending:
+        for item in pending:
+            self._to_session(item)
+
+    def _to_session(self, item: _Held) -> None:
+        """What arrives outside an episode: plan events are held, the rest written to the session."""
+        if item[3].TYPE in PLAN_TYPES:
+            self._plan.append(item)
+            self._plan_held_at = time.monotonic()
+        else:
+            key, raw, envelope, message, t = item
             self._session().write_raw(key, raw, log_time=t, envelope=envelope, message=message)
+
+    def _release_plan(self) -> None:
+        """Held plan events that no execution episode claimed go to the session."""
+        held, self._plan = self._plan, []
+        for key, raw, envelope, message, t in held:
+            self._session().write_raw(key, raw, log_time=t, envelope=envelope, message=message)
+
+    def _carry(self, started: EpisodeStarted) -> list[_Held]:
+        """The held plan events that belong to the episode starting now: everything held up to
+        the ``ExecutionStarted`` of its execution (the robot names the episode
+        ``exec_<execution_id>``). Nothing for another kind of episode, or when its execution's
+        start was not seen: those go to the session."""
+        held = self._plan
+        cut = next(
+            (
+                i
+                for i, item in enumerate(held)
+                if isinstance(item[3], ExecutionStarted)
+                and started.episode_id in (item[3].execution_id, f"exec_{item[3].execution_id}")
+            ),
+            None,
+        )
+        if started.kind != "execution" or cut is None:
+            self._release_plan()
+            return []
+        before = held[: cut + 1]
+        carried = [it for i, it in enumerate(before) if i == cut or not isinstance(it[3], ExecutionStarted)]
+        self._plan = [it for i, it in enumerate(before) if i != cut and isinstance(it[3], ExecutionStarted)]
+        self._release_plan()  # other executions' starts, unclaimed: the session
+        self._plan = held[cut + 1 :]  # after its start: keep waiting (e.g. the next command's plan)
+        return carried
 
     def _resume_pending(self) -> None:
         """States named an episode whose start never came within ``resume_after``: resume it
@@ -281,6 +354,8 @@ class Recorder:
 
     def flush(self) -> None:
         with self._lock:
+            if self._plan and time.monotonic() - self._plan_held_at >= self.carry_window:
+                self._release_plan()  # nothing arrived for a while: do not hold them forever
             for w in (self.episode, self.session):
                 if w is not None:
                     w.flush()
@@ -288,6 +363,7 @@ class Recorder:
     def close(self) -> None:
         with self._lock:
             self._flush_pending()
+            self._release_plan()
             if self.episode is not None:
                 self._close_episode({"outcome": "interrupted", "reason": "recorder stopped"})
             if self.session is not None:
@@ -399,4 +475,4 @@ def info_from_summary(path: Path, s: dict[str, Any]) -> EpisodeInfo:
     )
 
 
-__all__ = ["EPISODE_METADATA", "RECORDER_SOURCE", "Recorder", "info_from_summary", "safe_name"]
+__all__ = ["EPISODE_METADATA", "PLAN_TYPES", "RECORDER_SOURCE", "Recorder", "info_from_summary", "safe_name"]

@@ -136,7 +136,7 @@ def test_every_channel_has_a_schema_and_foxglove_views_carry_the_poses(tmp_path:
         for ch in summary.channels.values():
             schema = summary.schemas[ch.schema_id]
             assert schema.data
-            if ch.message_encoding == "msgpack":  # envelopes: JSON schema of envelope + model
+            if ch.message_encoding == "json":  # envelopes: JSON schema of envelope + model
                 assert schema.encoding == "jsonschema" and json.loads(schema.data)["title"] == schema.name
             else:  # Foxglove views: protobuf with a FileDescriptorSet
                 assert (ch.message_encoding, schema.encoding) == ("protobuf", "protobuf")
@@ -164,10 +164,10 @@ def test_every_channel_has_a_schema_and_foxglove_views_carry_the_poses(tmp_path:
     ]
     assert len(obj_tf) == 1 and obj_tf[0]["rotation"]["z"] == pytest.approx(0.3826834)
     entity = views["sw/arm0/foxglove/objects"][0]["entities"][0]
-    assert (
-        entity["cubes"][0]["size"] == {"x": 0.07, "y": 0.16, "z": 0.21}
-        and entity["texts"][0]["text"] == "cracker_box"
-    )
+    assert entity["texts"][0]["text"] == "cracker_box"
+    mesh = entity["triangles"][0]  # the catalogue's scan, decimated, posed like the object
+    assert 200 <= len(mesh["indices"]) // 3 <= 1500 and "cubes" not in entity
+    assert mesh["pose"]["orientation"]["z"] == pytest.approx(0.3826834)
     assert len(views["sw/arm0/foxglove/demonstration"][0]["poses"]) == 20
     assert sum(1 for m in read_envelopes(path) if m.type == "RobotState") == 50
 
