@@ -137,8 +137,10 @@ def cmd_teach(args: argparse.Namespace) -> int:
     if not 1 <= args.demos <= 20:
         print("error: --demos must be within 1..20", file=sys.stderr)
         return 2
+    from shared.cli import Progress
+
     owned: list[Any] = []
-    with Bus.from_args("cli", args) as bus:
+    with Progress(args.demos, f"teach {args.task}") as bar, Bus.from_args("cli", args) as bus:
         alive = bus.alive_services(timeout=1.0)
         try:
             if "recorder" not in alive:
@@ -177,11 +179,11 @@ def cmd_teach(args: argparse.Namespace) -> int:
                 demo = recorded.get(ev.episode_id)
                 n = len(demo.t) if demo is not None else 0
                 dur = float(demo.t[-1]) if demo is not None and n else 0.0
-                print(
+                bar.line(
                     f"  demo {len(done)}/{args.demos}: {ev.episode_id} {ev.outcome} — {n} samples, "
-                    f"{dur:.1f} s — {ev.reason}",
-                    flush=True,
+                    f"{dur:.1f} s — {ev.reason}"
                 )
+                bar.advance()
                 if len(done) >= args.demos:
                     finished.set()
 
@@ -197,6 +199,7 @@ def cmd_teach(args: argparse.Namespace) -> int:
                 f"teach: {args.demos} demonstration(s) of {args.task} (seed {args.seed}) running", flush=True
             )
             if not finished.wait(args.timeout):
+                bar.close()
                 print(
                     f"error: only {len(done)} of {args.demos} demonstrations finished "
                     f"in {args.timeout:.0f} s",
@@ -397,5 +400,8 @@ def _run_execution(args: argparse.Namespace, tr: Any, retime: bool, label: str) 
         print(f"{label} (execution {reply.execution_id})", flush=True)
         # the approach to the first pose (0.1 m/s) and retiming can make it longer than sent
         done.wait(float(tr.t[-1] - tr.t[0]) * 3.0 + 60.0)
-        print(result[0] if result else "no result")
-        return 0 if result and result[0].startswith("finished") else 1
+        if result and result[0].startswith("finished"):
+            print(result[0])
+            return 0
+        print(f"error: {result[0] if result else 'no result from the robot'}", file=sys.stderr)
+        return 1

@@ -233,7 +233,16 @@ class PrepareRefused(Exception):
 
 
 # -- the child ---------------------------------------------------------------------------------
+#: how much nicer than the robot's process the child runs: on a busy machine the control loop
+#: gets the CPU first, the preparation waits (and may expire, refused, never late)
+CHILD_NICENESS = 5
+
+
 def _serve(timestep: float) -> int:
+    try:
+        os.nice(CHILD_NICENESS)
+    except OSError:  # not permitted here: run at the parent's priority
+        pass
     # the protocol owns the real stdout; anything a library prints goes to stderr
     out: BinaryIO = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)

@@ -814,7 +814,7 @@ class RobotService:
             job.done.wait(max(0.0, job.deadline - time.monotonic()))
             if not job.done.is_set():
                 job.cancel(f"not started within {EXECUTE_DEADLINE_S:.1f} s of its arrival")
-                job.done.wait(0.5)  # a start in progress finishes, a check notices the cancel
+                job.done.wait(0.2)  # a start in progress finishes (the caller waits 1 s more)
             with job.lock:
                 state = job.state
                 if state in ("pending", "preparing"):  # still running: it will never start now
