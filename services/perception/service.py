@@ -12,6 +12,12 @@
 
 When the robot is not reachable a capture answers ``ok=False`` with the reason; the periodic
 loop waits and tries again.
+
+Readiness: ``skillweave perception`` opens its Bus with ``ready=False``, so its liveliness token
+(and ``ready`` in its health answer, which ``skillweave health perception`` and compose check)
+appears only once a capture has worked — before that the camera's world may still be compiling
+or the robot's simulator may be unreachable, and a "healthy" perception would answer every
+capture with an error. A probe thread tries a capture every ``READY_PROBE_S`` until one works.
 """
 
 from __future__ import annotations
@@ -35,6 +41,9 @@ log = logging.getLogger(__name__)
 #: a simulator pose below this height (m) is a fixture parked off the table (on the floor)
 OFF_TABLE_Z = -0.05
 
+#: seconds between readiness probes (captures) until the first one works
+READY_PROBE_S = 0.5
+
 
 class PerceptionService:
     def __init__(
@@ -53,6 +62,7 @@ class PerceptionService:
         self._last_published: Scene | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
+        self._ready_thread: threading.Thread | None = None
         self.captures = 0
         self.last_timings: dict[str, float] = {}
 
@@ -64,12 +74,34 @@ class PerceptionService:
         if self.period > 0:
             self._thread = threading.Thread(target=self._loop, name="perception-loop", daemon=True)
             self._thread.start()
+            self.bus.register_worker("perception-loop", self._thread)
+        if not self.bus.ready:
+            self._ready_thread = threading.Thread(
+                target=self._probe_ready, name="perception-ready", daemon=True
+            )
+            self._ready_thread.start()
         return self
+
+    def _probe_ready(self) -> None:
+        """Capture until one works, then tell the bus this service is ready (see the module doc)."""
+        while not self._stop.is_set() and not self.bus.ready:
+            try:
+                self.publish(self.capture())
+                self.bus.mark_ready()
+                log.info("perception is ready: a capture worked")
+                return
+            except BusError as exc:
+                log.debug("not ready yet: %s", exc)
+            except Exception:  # noqa: BLE001 - keep probing; the error is logged
+                log.exception("readiness capture failed")
+            self._stop.wait(READY_PROBE_S)
 
     def stop(self) -> None:
         self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
+        self.bus.unregister_worker("perception-loop")
+        for thread in (self._thread, self._ready_thread):
+            if thread is not None:
+                thread.join(timeout=5.0)
         self._render_thread.submit(self.system.camera.close).result(timeout=5.0)
         self._render_thread.shutdown(wait=True)
 
@@ -108,6 +140,7 @@ class PerceptionService:
                 updated.append(d)
             elif float(np.asarray(pose)[2]) > OFF_TABLE_Z:
                 updated.append(DeclaredObject(d.name, d.object_class, np.asarray(pose, dtype=float)))
+
         def key(ds: list[DeclaredObject]) -> list[tuple[str, list[float]]]:
             return [(d.name, d.pose.tolist()) for d in ds]
 
@@ -146,10 +179,13 @@ class PerceptionService:
                 ok=False, error=f"robot simulation not reachable ({exc}); is `skillweave robot` running?"
             )
         self.publish(cap, force=True)
+        self.bus.mark_ready()
         return SceneReply(ok=True, scene=cap.scene, image=cap.image if req.include_image else None)
 
     def _loop(self) -> None:
         while not self._stop.wait(self.period):
+            if not self.bus.ready:
+                continue  # the readiness probe is capturing meanwhile
             try:
                 cap = self.capture()
                 self.publish(cap)
@@ -175,7 +211,8 @@ def run_service(args: Any) -> int:
         width=args.width, height=args.height, noise=DepthNoise() if args.depth_noise else None
     )
     system = PerceptionSystem(camera, calibration, declared)
-    with Bus.from_args("perception", args) as bus:
+    # ready (liveliness token) only once a capture works: see the module docstring
+    with Bus.from_args("perception", args, ready=False) as bus:
         service = PerceptionService(bus, system, period=args.period).start()
         log.info(
             "perception serving on %s (period %.1f s, calibration %s)",

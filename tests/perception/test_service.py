@@ -23,12 +23,13 @@ import pytest
 
 from services.perception.metrics import pose_error
 from services.perception.pipeline import ScenePerceiver
-from shared.bus import Bus, BusError, RemoteError, free_port
+from shared.bus import Bus, BusError, NoResponder, RemoteError, free_port
 from shared.geometry import pose_to_matrix
 from shared.messages import (
     CameraImage,
     CaptureRequest,
     Empty,
+    HealthReply,
     ModeRequest,
     Reply,
     RobotState,
@@ -127,7 +128,9 @@ def service(calibration_file: Path):  # type: ignore[no-untyped-def]
     )
     bus = Bus("robot", robot_id)
     try:
-        assert bus.wait_alive("perception", timeout=60.0), "the perception service did not come up"
+        # up = it answers its health verb; ready (its liveliness token) needs the robot, which
+        # the tests provide later
+        assert answers_health(bus, timeout=60.0), "the perception service did not come up"
         yield proc, bus
     finally:
         bus.close()
@@ -139,6 +142,38 @@ def service(calibration_file: Path):  # type: ignore[no-untyped-def]
                 proc.kill()
                 raise AssertionError("the perception service did not stop on SIGTERM") from None
             assert rc == 0, proc.stdout.read() if proc.stdout else rc
+
+
+def answers_health(bus: Bus, timeout: float) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        try:
+            bus.get(bus.keys.health("perception"), Empty(), HealthReply, timeout=5.0)
+            return True
+        except BusError:
+            time.sleep(0.5)
+    return False
+
+
+def skillweave_health(robot_id: str, timeout: float) -> subprocess.CompletedProcess[str]:
+    """What compose's healthcheck runs."""
+    return subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "shared.cli",
+            "--robot-id",
+            robot_id,
+            "health",
+            "perception",
+            "--timeout",
+            str(timeout),
+        ],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
 
 
 def capture(bus: Bus, include_image: bool = False, timeout: float = 30.0) -> SceneReply:
@@ -155,6 +190,43 @@ def capture(bus: Bus, include_image: bool = False, timeout: float = 30.0) -> Sce
             if "nobody answers" not in str(exc) or time.time() > deadline:
                 raise
             time.sleep(0.5)
+
+
+@pytest.mark.slow
+def test_health_fails_until_a_capture_works_then_passes(service, truth) -> None:  # type: ignore[no-untyped-def]
+    """Ready means perception answers its verbs: its token appeared 2.2 s before a capture worked."""
+    proc, bus = service
+    robot_id = bus.keys.robot_id
+    # (not capture(): it retries for 60 s on this error, which names the sim_scene nobody answers)
+    deadline = time.monotonic() + 30.0
+    while True:
+        try:
+            bus.get(bus.keys.perception_capture, CaptureRequest(), SceneReply, timeout=30.0)
+        except NoResponder:  # the capture verb is declared just after the health verb
+            assert time.monotonic() < deadline, "perception/capture is not served"
+            time.sleep(0.2)
+            continue
+        except RemoteError as exc:
+            assert "robot simulation not reachable" in str(exc)
+            break
+        raise AssertionError("a capture worked without the robot")
+    r = skillweave_health(robot_id, timeout=2.0)
+    assert r.returncode == 1 and "not ready" in r.stderr, (r.stdout, r.stderr)
+    assert "perception" not in bus.alive_services()
+    with Bus("robot", robot_id) as robot_bus:  # its own session: the stand-in goes when it closes
+        robot = RobotStandIn(robot_bus, truth)
+        try:
+            t0 = time.monotonic()
+            assert bus.wait_alive("perception", timeout=60.0), "perception never became ready"
+            ready_s = time.monotonic() - t0
+            reply = capture(bus)  # ready: a capture answers with a scene
+            assert reply.ok and reply.scene is not None and reply.scene.objects
+            r = skillweave_health(robot_id, timeout=10.0)
+            assert r.returncode == 0 and "perception: alive and ready" in r.stdout, (r.stdout, r.stderr)
+            print(f"perception ready {ready_s:.2f} s after the robot appeared")
+        finally:
+            robot.stop()
+    assert proc.poll() is None
 
 
 @pytest.mark.slow
