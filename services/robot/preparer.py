@@ -6,7 +6,8 @@ hundreds of milliseconds at a time (measured 322 ms on a loaded machine); in a t
 robot's process that throttled its 100 Hz state stream to 16–50 Hz. In a child process the
 control loop only waits for the OS scheduler.
 
-Protocol (stdin/stdout of ``python -m services.robot.preparer``): frames of a 4-byte
+Protocol (stdin/stdout of ``python -m services.robot.preparer``, started at niceness
+:data:`CHILD_NICENESS`): frames of a 4-byte
 big-endian length and a msgpack map; arrays as ``{"nd": dtype, "shape": [...], "data": bytes}``
 (no pickle). The child first sends ``{"ready": true}``. A request holds ``t``, ``pose``,
 ``gripper``, ``skill`` (bool: time it with :func:`services.robot.timing.prepare_execution`),
@@ -119,8 +120,14 @@ class Preparer:
         env = dict(os.environ)
         root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
         env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+        # niced before its first import: importing MuJoCo and SciPy and building the model is
+        # seconds of CPU that must not slow the robot's control loop
+        boot = (
+            f"import os\ntry:\n    os.nice({CHILD_NICENESS})\nexcept OSError:\n    pass\n"
+            "import runpy\nrunpy.run_module('services.robot.preparer', run_name='__main__')"
+        )
         proc = subprocess.Popen(
-            [sys.executable, "-m", "services.robot.preparer", str(self.timestep)],
+            [sys.executable, "-c", boot, str(self.timestep)],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             env=env,
@@ -239,10 +246,6 @@ CHILD_NICENESS = 5
 
 
 def _serve(timestep: float) -> int:
-    try:
-        os.nice(CHILD_NICENESS)
-    except OSError:  # not permitted here: run at the parent's priority
-        pass
     # the protocol owns the real stdout; anything a library prints goes to stderr
     out: BinaryIO = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)
