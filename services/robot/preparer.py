@@ -13,7 +13,9 @@ big-endian length and a msgpack map; arrays as ``{"nd": dtype, "shape": [...], "
 ``gripper``, ``skill`` (bool: time it with :func:`services.robot.timing.prepare_execution`),
 ``retime``, ``q`` and ``ee`` (the start state) and ``dt``; the answer is either the prepared
 trajectory with its reference tabulated at ``dt`` or ``{"ok": false, "code", "reason", "time"}``.
-A request nobody waits for any more is abandoned by killing the child (a fresh one starts).
+A request nobody waits for any more is cancelled with ``{"cancel": seq}``: the child stops at
+its next check (each retime pass, every 50 IK steps) and answers ``cancelled``; one that does
+not within :data:`CANCEL_GRACE_S` is killed and a fresh one started.
 """
 
 from __future__ import annotations
@@ -167,8 +169,8 @@ class Preparer:
         dead: Callable[[], bool],
     ) -> tuple[Trajectory, TrajectorySampler]:
         """Prepare ``request`` in the child; raises :class:`Cancelled` when ``dead()`` says so
-        (the child is killed and restarted) and ``ExecutionRejected``'s :class:`Rejection` as
-        :class:`PrepareRefused`."""
+        (the child is told to stop and stays warm; killed and restarted only when it has not
+        stopped within :data:`CANCEL_GRACE_S`) and a refusal as :class:`PrepareRefused`."""
         with self._lock:
             while not self._ready.wait(0.01):
                 if dead():
