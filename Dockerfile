@@ -15,6 +15,9 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
     PYOPENGL_PLATFORM=egl
 
 # open3d needs libusb; MuJoCo renders offscreen through EGL (Mesa); torch/open3d use OpenMP.
+# Not pinned to Debian package versions (hadolint DL3008): the base image's suite gets security
+# updates that remove the old versions, so a pin would break the build within weeks.
+# hadolint ignore=DL3008
 RUN apt-get update \
     && apt-get install -y --no-install-recommends libusb-1.0-0 libegl1 libgl1 libegl-mesa0 libgomp1 \
     && rm -rf /var/lib/apt/lists/*
@@ -36,8 +39,10 @@ RUN pip install --no-deps -e . \
     && mkdir -p /app/skills /app/recordings /app/calibration \
     && chown skillweave:skillweave /app/skills /app/recordings /app/calibration
 
-USER skillweave
-# The skill library and the recordings are volumes (see compose.yaml).
-VOLUME ["/app/skills", "/app/recordings"]
+# numeric, so a runtime that checks runAsNonRoot can tell; compose.yaml may run another UID
+# (SKILLWEAVE_UID) and hands the data folders to it first
+USER 1000:1000
+# The skill library, the recordings and the camera calibration are volumes (see compose.yaml).
+VOLUME ["/app/skills", "/app/recordings", "/app/calibration"]
 ENTRYPOINT ["skillweave"]
 CMD ["--help"]

@@ -8,25 +8,41 @@
 # Every process is a Zenoh *client* of one router (explicit TCP, no multicast scouting) and
 # authenticates with its own user; the router's access control (config/zenoh/acl.json5) lets
 # only the agent and the command line (`cli`) command motion. See docs/deploy.md.
+#
+# Who owns the data: the processes run as SKILLWEAVE_UID:SKILLWEAVE_GID (default 1000:1000,
+# the image's user). Before any of them starts, `volume-init` (root, one shot) hands ./skills,
+# ./recordings and the calibration volume to that user, so they are writable even when the
+# checkout (or Docker, creating a missing folder) made them root's. To keep the files yours:
+#
+#   SKILLWEAVE_UID=$(id -u) SKILLWEAVE_GID=$(id -g) docker compose up --build -d
+#
+# (or put both in a .env file beside this one). Every published port is bound to 127.0.0.1.
 
 name: skillweave
 
+x-build: &build
+  context: .
+  dockerfile: Dockerfile
+
 x-skillweave: &skillweave
   image: skillweave:latest
-  build:
-    context: .
-    dockerfile: Dockerfile
+  build: *build
+  user: "${SKILLWEAVE_UID:-1000}:${SKILLWEAVE_GID:-1000}"
   init: true
   restart: unless-stopped
   stop_grace_period: 10s
   depends_on:
     router:
       condition: service_healthy
+    volume-init:
+      condition: service_completed_successfully
   networks: [bus]
 
 x-env: &env
   SKILLWEAVE_ROBOT_ID: ${SKILLWEAVE_ROBOT_ID:-arm0}
   MUJOCO_GL: egl
+  # a writable home for any SKILLWEAVE_UID (one without a passwd entry gets HOME=/)
+  HOME: /tmp
   # each container mounts only its own credentials here (a list cannot be merged in YAML,
   # so every service spells its volumes)
   ZENOH_CONFIG: /etc/skillweave/zenoh.json5
@@ -38,6 +54,26 @@ x-health: &health
   start_period: 60s
 
 services:
+  # one shot, as root: the data folders belong to the user the processes run as (see the top)
+  volume-init:
+    image: skillweave:latest
+    build: *build
+    user: "0:0"
+    entrypoint:
+      - chown
+      - -R
+      - "${SKILLWEAVE_UID:-1000}:${SKILLWEAVE_GID:-1000}"
+      - /app/skills
+      - /app/recordings
+      - /app/calibration
+    command: []
+    restart: "no"
+    network_mode: none
+    volumes:
+      - ./skills:/app/skills
+      - ./recordings:/app/recordings
+      - calibration:/app/calibration
+
   router:
     image: eclipse/zenoh:1.10.2
     restart: unless-stopped
@@ -128,8 +164,8 @@ services:
       - ./skills:/app/skills
       - ./recordings:/app/recordings
     ports:
-      - "9090:9090"   # rerun web viewer (HTTP)
-      - "9876:9876"   # rerun gRPC: the web viewer in the browser streams the data from here
+      - "127.0.0.1:9090:9090"   # rerun web viewer (HTTP), this machine only, like the router
+      - "127.0.0.1:9876:9876"   # rerun gRPC: the web viewer in the browser streams the data from here
     healthcheck:
       <<: *health
       test: ["CMD", "skillweave", "health", "viewer", "--timeout", "3"]

@@ -2,12 +2,31 @@
 
 Imports stay cheap here: MuJoCo, the perception pipeline and the skill engine load inside the
 handlers.
+
+``demo`` and ``eval`` draw a progress bar on stderr when it is a terminal
+(:class:`shared.cli.Progress`); their lines stay what they were (the demo's on stdout, eval's
+on stderr), so logs and tests read the same. The bar counts the steps those lines report.
+Both read the camera calibration from :func:`shared.cli.calibration_file` (the user's data
+folder unless ``--calibration``/``$SKILLWEAVE_CALIBRATION``), never from a ``calibration/``
+of the current folder.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
+import re
 import sys
+from collections.abc import Callable
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from shared.cli import Progress
+
+#: lines of a run that complete one step of its bar (the words of services/demo/inproc.py,
+#: evaluate.py and main_job.py): a demonstration that succeeded, an episode, a service up, a turn
+EVAL_STEP = re.compile(r"^\s+(demonstration \d+/\d+ of \S+: ok\b|episode \d+/\d+: )")
+DEMO_STEP = re.compile(r"^(\[[\d:]+\] )?(\s+\S+ is up \(|\s+demonstration \d+ of \S+: ok\b|turn \d+/\d+: )")
 
 
 def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
@@ -49,6 +68,14 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="use the simulator's true poses instead of the RGB-D pipeline (diagnostics)",
     )
     ev.add_argument("--library", default=None, help="keep the trained skill in this folder")
+    ev.add_argument(
+        "--calibration",
+        metavar="FILE",
+        default=None,
+        help="camera calibration to use, made there on first use (default: $SKILLWEAVE_CALIBRATION, "
+        "else calibration/scene_camera.yaml in the data folder $SKILLWEAVE_DATA or "
+        "~/.local/share/skillweave)",
+    )
     ev.add_argument("--json", action="store_true", help="print the report as one JSON line")
     ev.set_defaults(func=cmd_eval)
 
@@ -63,29 +90,70 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     rt.set_defaults(func=cmd_rebuild)
 
 
-def _progress(msg: str) -> None:
-    print(msg, file=sys.stderr, flush=True)
+def stepper(bar: Progress, pattern: re.Pattern[str]) -> Callable[[str], None]:
+    """A progress callback: print the line as always, and advance ``bar`` when the line
+    reports a finished step (``pattern``)."""
+
+    def on_line(msg: str) -> None:
+        bar.line(msg)
+        if pattern.search(msg):
+            bar.advance()
+
+    return on_line
+
+
+def eval_steps(task: str, demos: int | None, episodes: int) -> int:
+    """Steps of an eval's bar: the demonstrations to teach, then the episodes."""
+    from services.demo import inproc
+
+    if task == "grasp_and_insert":
+        return inproc.DEFAULT_DEMOS["grasp_and_place"] + inproc.DEFAULT_DEMOS["insert_ring"] + episodes
+    return (demos if demos is not None else inproc.DEFAULT_DEMOS[task]) + episodes
+
+
+def demo_steps(quick: bool) -> int:
+    """Steps of the demo's bar: the services coming up, the demonstrations, the turns."""
+    from services.demo import main_job
+
+    tasks = ["grasp_and_place"] if quick else ["grasp_and_place", "grasp_and_pour", "insert_ring"]
+    turns = main_job.QUICK_TURNS if quick else main_job.FULL_TURNS
+    services = len(main_job.Stack.SERVICES) + 1  # and the viewer
+    return services + sum(int(main_job.TEACH_PLAN[t]["demos"]) for t in tasks) + len(turns)
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from services.demo.evaluate import evaluate, format_report, report_json
+    from services.demo.evaluate import evaluate, format_report, report_json, resolve_skill
     from services.demo.inproc import EvalError
+    from shared.cli import Progress, calibration_file
 
     try:
-        rep = evaluate(
-            args.skill,
-            args.episodes,
-            seed=args.seed,
-            demos=args.demos,
-            perception=not args.no_perception,
-            library=Path(args.library) if args.library else None,
-            progress=_progress,
-        )
+        task = resolve_skill(args.skill)
+        total = eval_steps(task, args.demos, max(args.episodes, 0))
     except EvalError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    calibration = calibration_file(args.calibration)
+    with Progress(total, f"eval {task}", to="stderr") as bar:
+        if not args.no_perception:
+            state = "" if calibration.is_file() else " (not there yet: calibrating once, ~30 s)"
+            bar.line(f"camera calibration: {calibration}{state}")
+        try:
+            rep = evaluate(
+                args.skill,
+                args.episodes,
+                seed=args.seed,
+                demos=args.demos,
+                perception=not args.no_perception,
+                library=Path(args.library) if args.library else None,
+                progress=stepper(bar, EVAL_STEP),
+                calibration=calibration,
+            )
+        except EvalError as exc:
+            bar.close()
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
     print(format_report(rep))
     if args.json:
         print(report_json(rep))
@@ -94,9 +162,15 @@ def cmd_eval(args: argparse.Namespace) -> int:
 
 def cmd_demo(args: argparse.Namespace) -> int:
     from services.demo.main_job import DemoError, run_demo
+    from shared.cli import ENV_CALIBRATION, Progress, calibration_file
 
-    try:
-        return run_demo(args)
-    except DemoError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
+    # the perception process the demo starts reads its calibration from here (it inherits the
+    # environment): the user's data folder, not a calibration/ in the current folder
+    os.environ.setdefault(ENV_CALIBRATION, str(calibration_file()))
+    with Progress(demo_steps(bool(args.quick)), "demo") as bar:
+        try:
+            return run_demo(args, emit=stepper(bar, DEMO_STEP))
+        except DemoError as exc:
+            bar.close()
+            print(f"error: {exc}", file=sys.stderr)
+            return 1

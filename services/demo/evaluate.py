@@ -4,6 +4,10 @@ Each run teaches the skill from scratch by simulated kinesthetic demonstration (
 the scene at each demonstration's start), trains the TP-KMP, and then executes it on new scenes
 (wider placements and every yaw, inside the workspace) with perception in the loop. The physics
 judges every episode; failures are counted by reason.
+
+The camera calibration perception needs is read from (and, the first time, made at)
+:func:`shared.cli.calibration_file`: the user's data folder unless a file is named — never a
+``calibration/`` folder in whatever directory eval runs from.
 """
 
 from __future__ import annotations
@@ -96,19 +100,25 @@ def evaluate(
     perception: bool = True,
     library: Path | None = None,
     progress: Callable[[str], None] | None = None,
+    calibration: Path | None = None,
 ) -> EvalReport:
-    """Teach, train and evaluate ``skill`` on ``episodes`` novel scenes (see the module docstring)."""
+    """Teach, train and evaluate ``skill`` on ``episodes`` novel scenes (see the module docstring).
+
+    ``calibration``: the camera calibration file (default :func:`shared.cli.calibration_file`)."""
+    from shared.cli import calibration_file
+
     if episodes < 1:
         raise inproc.EvalError(f"--episodes must be at least 1, got {episodes}")
     task = resolve_skill(skill)
+    cal = calibration_file(calibration)
     if task == "grasp_and_insert":
-        return evaluate_combined(episodes, seed, perception, library, progress)
+        return evaluate_combined(episodes, seed, perception, library, progress, cal)
     n_demos = demos if demos is not None else inproc.DEFAULT_DEMOS[task]
     if n_demos < 1:
         raise inproc.EvalError(f"--demos must be at least 1, got {n_demos}")
     say = progress or (lambda _m: None)
     report = EvalReport(inproc.SKILL_OF_TASK[task], task, episodes, n_demos, seed, perception)
-    bench = inproc.SimBench(inproc.WORLD_OBJECTS[task], perception=perception)
+    bench = inproc.SimBench(inproc.WORLD_OBJECTS[task], perception=perception, calibration=cal)
     t0 = time.perf_counter()
     say(f"teaching {task} with {n_demos} simulated demonstrations (seed {seed})")
     runs = bench.teach(task, n_demos, seed, progress=say)
@@ -130,13 +140,18 @@ def evaluate_combined(
     perception: bool,
     library: Path | None,
     progress: Callable[[str], None] | None,
+    calibration: Path | None = None,
 ) -> EvalReport:
     """Teach grasp-and-place (4) and insert-ring (6), combine the grasp frame of the first with
     the second (no new demonstration) and run the combination: pick the ring, insert it."""
     from services.skills.library import combine_skills
 
     say = progress or (lambda _m: None)
-    bench = inproc.SimBench(inproc.COMBINED_WORLD, perception=perception)
+    from shared.cli import calibration_file
+
+    bench = inproc.SimBench(
+        inproc.COMBINED_WORLD, perception=perception, calibration=calibration_file(calibration)
+    )
     report = EvalReport(inproc.COMBINED_NAME, "grasp_and_insert", episodes, 10, seed, perception)
     lib = library or Path(tempfile.mkdtemp(prefix="skillweave-eval-"))
     t0 = time.perf_counter()

@@ -619,7 +619,9 @@ def format_table(rows: Sequence[TurnRecord]) -> str:
     )
 
 
-def run_demo(args: argparse.Namespace) -> int:
+def run_demo(args: argparse.Namespace, emit: Callable[[str], None] | None = None) -> int:
+    """Run the demo; each progress line (time-stamped) goes to ``emit`` (default: stdout).
+    A failure is also said on stderr."""
     workdir = Path(args.workdir or "demo-run").resolve()
     workdir.mkdir(parents=True, exist_ok=True)
     quick = bool(args.quick)
@@ -627,7 +629,11 @@ def run_demo(args: argparse.Namespace) -> int:
     turns = QUICK_TURNS if quick else FULL_TURNS
 
     def out(msg: str) -> None:
-        print(f"[{time.strftime('%H:%M:%S')}] {msg}", flush=True)
+        line = f"[{time.strftime('%H:%M:%S')}] {msg}"
+        if emit is not None:
+            emit(line)
+        else:
+            print(line, flush=True)
 
     run = DemoRun(workdir, args.seed, quick, out)
     failed: str | None = None
@@ -636,6 +642,7 @@ def run_demo(args: argparse.Namespace) -> int:
     except (DemoError, Exception) as exc:  # noqa: BLE001 - report, then stop every process
         failed = f"{type(exc).__name__}: {exc}"
         out(f"demo stopped: {failed}")
+        print(f"error: demo stopped: {failed}", file=sys.stderr, flush=True)
     finally:
         codes = run.close()
     print()

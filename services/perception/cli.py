@@ -79,7 +79,13 @@ def register(subparsers: Any) -> None:
     s.add_argument("--offline", action="store_true", help="no bus: random simulated scene, local pipeline")
     s.add_argument("--sim-seed", type=int, default=None, help="seed of the offline scene (implies --offline)")
     s.add_argument("--objects", type=int, default=None, help="objects in the offline scene (1-5)")
-    s.add_argument("--calibration", default=None, help="calibration file for --offline")
+    s.add_argument(
+        "--calibration",
+        default=None,
+        help="calibration file for --offline, made there on first use (default: "
+        "$SKILLWEAVE_CALIBRATION, else calibration/scene_camera.yaml in the data folder "
+        "$SKILLWEAVE_DATA or ~/.local/share/skillweave)",
+    )
     s.add_argument("--save-image", default=None, help="write the camera image to this PNG file")
     s.add_argument("--timeout", type=float, default=None, help="seconds to wait for the service")
     s.set_defaults(func=_scene)
@@ -216,11 +222,18 @@ def _scene_offline(args: argparse.Namespace) -> int:
     from services.perception.declared import load_declared
     from services.perception.metrics import pose_error
     from services.perception.system import obtain_calibration, offline_scene
+    from shared.cli import calibration_file
     from shared.geometry import pose_to_matrix
 
     seed = args.sim_seed if args.sim_seed is not None else 0
     try:
-        cal = load_calibration(Path(args.calibration)) if args.calibration else obtain_calibration()
+        # an offline scene is a tool run from anywhere: its calibration lives in the user's data
+        # folder (shared.cli.calibration_file), not in a calibration/ of the current folder
+        cal = (
+            load_calibration(Path(args.calibration))
+            if args.calibration
+            else obtain_calibration(calibration_file())
+        )
         cap, truth, system = offline_scene(seed, args.objects, cal, declared=load_declared())
     except (CalibrationError, ValueError) as exc:
         print(f"scene: {exc}", file=sys.stderr)

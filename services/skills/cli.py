@@ -3,6 +3,11 @@
 Every command works on the library directory without the bus (``--library DIR``, else
 ``$SKILLWEAVE_SKILLS``, else ``./skills``); ``serve`` runs the skills service on Zenoh.
 Module-level imports stay cheap: numpy and the engine load inside the handlers.
+
+A library folder that does not exist is an error (exit 1, one line on stderr) for every
+command that reads one — a mistyped ``--library`` must not read as "no skills". ``train``
+and ``rebuild`` write a library and create it; ``serve`` creates its default folder (so
+``skillweave up`` starts in a fresh folder) but refuses a ``--library`` that is not there.
 """
 
 from __future__ import annotations
@@ -168,46 +173,72 @@ def _fail(exc: Exception) -> int:
     return 1
 
 
+def _existing_library(args: argparse.Namespace, name: str | None = None) -> Any:
+    """The :class:`SkillLibrary` of ``--library`` (or its default), which must exist.
+
+    Raises :class:`shared.cli.CommandError` (exit 1, ``error: ...`` on stderr) naming the
+    folder; with ``name`` the message starts as a missing skill's does ("no skill named ...")."""
+    from shared.cli import CommandError
+
+    from .library import SkillLibrary
+
+    lib = SkillLibrary(args.library)
+    if not lib.path.is_dir():
+        why = "does not exist" if not lib.path.exists() else "is not a folder"
+        head = f"no skill named {name!r}: " if name else ""
+        raise CommandError(f"{head}skill library {lib.path} {why}")
+    return lib
+
+
 def _train(args: argparse.Namespace) -> int:
     import time
+
+    from shared.cli import Progress
 
     from .demos import load_demos_json
     from .errors import SkillError
     from .library import SkillLibrary, train_skill
     from .schema import SchemaError, load_schema
 
-    try:
-        if args.demos:
-            demos = load_demos_json(args.demos)
-            provenance: dict[str, Any] = {"source": {"demos_json": str(args.demos)}}
-        else:
-            from .recordings import load_demos_mcap
+    # two steps a person waits for: reading the demonstrations, fitting the model (the bar's
+    # clock runs while the frames are fitted); nothing on stdout changes
+    with Progress(2, f"{args.name}: reading demonstrations", to="stderr") as bar:
+        try:
+            if args.demos:
+                demos = load_demos_json(args.demos)
+                provenance: dict[str, Any] = {"source": {"demos_json": str(args.demos)}}
+            else:
+                from .recordings import load_demos_mcap
 
-            demos = load_demos_mcap(
-                args.recordings, task=args.task, warn=lambda m: print(f"warning: {m}", file=sys.stderr)
+                demos = load_demos_mcap(
+                    args.recordings, task=args.task, warn=lambda m: bar.line(f"warning: {m}")
+                )
+                provenance = {"source": {"recordings": [str(p) for p in args.recordings]}}
+            bar.advance()
+            bar.describe(f"{args.name}: fitting {len(demos)} demonstration(s)")
+            schema = load_schema(args.schema) if args.schema else None
+            t0 = time.perf_counter()
+            skill = train_skill(
+                SkillLibrary(args.library),
+                args.name,
+                demos,
+                schema=schema,
+                overwrite=args.overwrite,
+                provenance=provenance,
+                n_components=args.components,
+                lam=args.lam,
+                lam_c=args.lam_c,
+                length_scale=args.length_scale,
+                kernel=args.kernel,
+                n_points=args.points,
+                cov_shrinkage=args.shrinkage,
+                seed=args.seed,
             )
-            provenance = {"source": {"recordings": [str(p) for p in args.recordings]}}
-        schema = load_schema(args.schema) if args.schema else None
-        t0 = time.perf_counter()
-        skill = train_skill(
-            SkillLibrary(args.library),
-            args.name,
-            demos,
-            schema=schema,
-            overwrite=args.overwrite,
-            provenance=provenance,
-            n_components=args.components,
-            lam=args.lam,
-            lam_c=args.lam_c,
-            length_scale=args.length_scale,
-            kernel=args.kernel,
-            n_points=args.points,
-            cov_shrinkage=args.shrinkage,
-            seed=args.seed,
-        )
-        dt = time.perf_counter() - t0
-    except (SkillError, SchemaError) as exc:
-        return _fail(exc)
+            dt = time.perf_counter() - t0
+            bar.advance()
+        except (SkillError, SchemaError) as exc:
+            bar.close()
+            return _fail(exc)
     lib = SkillLibrary(args.library)
     out = {
         "ok": True,
@@ -231,12 +262,12 @@ def _train(args: argparse.Namespace) -> int:
 def _predict(args: argparse.Namespace) -> int:
     from .demos import load_frames_json
     from .errors import SkillError
-    from .library import SkillLibrary
     from .schema import SchemaError
 
     try:
+        lib = _existing_library(args, args.name)
         names, poses = load_frames_json(args.frames)
-        skill = SkillLibrary(args.library).load(args.name)
+        skill = lib.load(args.name)
         pred = skill.predict(poses, n_points=args.points, duration=args.duration)
     except (SkillError, SchemaError) as exc:
         return _fail(exc)
@@ -257,9 +288,7 @@ def _predict(args: argparse.Namespace) -> int:
 
 
 def _list(args: argparse.Namespace) -> int:
-    from .library import SkillLibrary
-
-    lib = SkillLibrary(args.library)
+    lib = _existing_library(args)
     items = lib.list()
     if args.json:
         print(json.dumps({"library": str(lib.path), "skills": items}))
@@ -279,11 +308,10 @@ def _show(args: argparse.Namespace) -> int:
     import yaml
 
     from .errors import SkillError
-    from .library import SkillLibrary
     from .schema import SchemaError
 
     try:
-        skill = SkillLibrary(args.library).load(args.name)
+        skill = _existing_library(args, args.name).load(args.name)
     except (SkillError, SchemaError) as exc:
         return _fail(exc)
     info = {k: v for k, v in skill.info.items() if k != "compatibility"}
@@ -298,10 +326,9 @@ def _show(args: argparse.Namespace) -> int:
 
 def _delete(args: argparse.Namespace) -> int:
     from .errors import SkillError
-    from .library import SkillLibrary
 
     try:
-        SkillLibrary(args.library).delete(args.name)
+        _existing_library(args, args.name).delete(args.name)
     except SkillError as exc:
         return _fail(exc)
     print(f"deleted {args.name}")
@@ -324,13 +351,14 @@ def _print_report(report: dict[str, Any]) -> None:
 
 def _combine(args: argparse.Namespace) -> int:
     from .errors import CompatibilityError, SkillError
-    from .library import SkillLibrary, combine_skills
+    from .library import combine_skills
     from .schema import SchemaError, load_schema
 
     try:
+        lib = _existing_library(args)
         schema = load_schema(args.schema) if args.schema else None
         skill, report = combine_skills(
-            SkillLibrary(args.library),
+            lib,
             args.sources,
             name=args.name,
             manipulate=args.manipulate,
@@ -371,11 +399,11 @@ def _combine(args: argparse.Namespace) -> int:
 
 def _check_compat(args: argparse.Namespace) -> int:
     from .errors import SkillError
-    from .library import SkillLibrary, check_compatibility
+    from .library import check_compatibility
     from .schema import SchemaError
 
     try:
-        report = check_compatibility(SkillLibrary(args.library), args.sources)
+        report = check_compatibility(_existing_library(args), args.sources)
     except (SkillError, SchemaError) as exc:
         return _fail(exc)
     if args.json:
@@ -461,6 +489,15 @@ def cmd_rebuild(args: argparse.Namespace) -> int:
 
 
 def _serve(args: argparse.Namespace) -> int:
+    from .library import SkillLibrary
     from .service import main as service_main
+
+    if args.library is not None:
+        _existing_library(args)  # a --library that is not there is a typo, not a new library
+    else:
+        default = SkillLibrary(None).path
+        if not default.exists():
+            default.mkdir(parents=True)
+            print(f"skills: created the empty skill library {default}", file=sys.stderr, flush=True)
 
     return int(service_main(args) or 0)
