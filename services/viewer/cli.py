@@ -118,8 +118,37 @@ class _Stop:
             self.event.wait(0.2)
 
 
-def _open_sink(args: argparse.Namespace, rec: Any, default_save: Path | None) -> str:
-    """Attach the chosen sink to ``rec``; returns a line telling the user where to look."""
+class _SaveTarget:
+    """Where ``--save`` writes: a hidden partial file beside the target, renamed onto it at the end.
+
+    Why: a view that fails (a file that is not MCAP, a folder with one bad recording, Ctrl-C)
+    must leave no ``.rrd`` behind — neither a new half-written one nor a clobbered old one. The
+    partial name keeps the ``.rrd`` suffix and sits in the same folder, so the rename is atomic.
+    """
+
+    def __init__(self, final: Path) -> None:
+        self.final = final
+        self.partial = final.with_name(f".{final.stem}.partial-{os.getpid()}.rrd")
+
+    def commit(self, rec: Any) -> None:
+        """Close the file sink (flushing everything) and move the file onto its name."""
+        rec.flush()
+        rec.disconnect()
+        os.replace(self.partial, self.final)
+
+    def discard(self, rec: Any) -> None:
+        """Close the file sink and delete what it wrote."""
+        try:
+            rec.disconnect()
+        finally:
+            self.partial.unlink(missing_ok=True)
+
+
+def _open_sink(
+    args: argparse.Namespace, rec: Any, default_save: Path | None
+) -> tuple[str, _SaveTarget | None]:
+    """Attach the chosen sink to ``rec``; returns a line telling the user where to look, and for a
+    file sink the :class:`_SaveTarget` to commit on success or discard on failure."""
     import rerun as rr
 
     from services.viewer.rerun_log import blueprint
@@ -132,18 +161,21 @@ def _open_sink(args: argparse.Namespace, rec: Any, default_save: Path | None) ->
                 "web viewer in a browser, or --save FILE.rrd"
             )
         rec.spawn(port=args.grpc_port, default_blueprint=bp)
-        return f"native viewer spawned (gRPC port {args.grpc_port})"
+        return f"native viewer spawned (gRPC port {args.grpc_port})", None
     save = Path(args.save) if args.save else default_save
     if save is not None:
         if save.suffix != ".rrd":
             raise ValueError(f"--save wants a .rrd file name, got {save}")
+        if save.is_dir():
+            raise ValueError(f"--save {save} is a folder, not a .rrd file name")
         save.parent.mkdir(parents=True, exist_ok=True)
-        rec.save(save, default_blueprint=bp)
-        return f"saving to {save}"
+        target = _SaveTarget(save)
+        rec.save(target.partial, default_blueprint=bp)
+        return f"saving to {save}", target
     uri = rec.serve_grpc(grpc_port=args.grpc_port, default_blueprint=bp)
     rr.serve_web_viewer(web_port=args.web_port, open_browser=False, connect_to=uri)
     public_uri = uri.replace("127.0.0.1", args.public_host).replace("0.0.0.0", args.public_host)
-    return f"web viewer: http://{args.public_host}:{args.web_port}/?url={public_uri}"
+    return f"web viewer: http://{args.public_host}:{args.web_port}/?url={public_uri}", None
 
 
 def run_view(args: argparse.Namespace) -> int:
@@ -192,14 +224,25 @@ def _view_recording(args: argparse.Namespace) -> int:
     default = path / "recordings.rrd" if path.is_dir() else path.with_suffix(".rrd")
     default_save = None if (args.serve or args.spawn or args.save) else default
     rec, logger = _make_logger(args)
+    target: _SaveTarget | None = None
+    done = False
     try:
-        where = _open_sink(args, rec, default_save)
+        where, target = _open_sink(args, rec, default_save)
         for f in files:
             drawn = draw_recording(f, logger)
             print(f"{f}: {drawn.messages} messages, {drawn.drawn} drawn, {drawn.failed} failed")
+        if target is not None:
+            target.commit(rec)
+        done = True
     except (RuntimeError, ValueError, OSError) as exc:
         print(f"skillweave view: {exc}", file=sys.stderr)
         return 1
+    finally:
+        if target is not None and not done:  # failed, or interrupted: no file left behind
+            target.discard(rec)
+    if target is not None:
+        print(where)
+        return 0
     rec.flush()
     print(where)
     if args.serve or args.spawn:
@@ -217,25 +260,38 @@ def _view_live(args: argparse.Namespace) -> int:
         args.serve = True
     rec, logger = _make_logger(args)
     try:
-        where = _open_sink(args, rec, None)
+        where, target = _open_sink(args, rec, None)
     except (RuntimeError, ValueError, OSError) as exc:
         print(f"skillweave view: {exc}", file=sys.stderr)
         return 1
     stop = _Stop(args.duration)
-    with Bus.from_args("viewer", args) as bus:
-        bridge = ViewerBridge(bus, logger)
-        print(f"viewer bridge on {bus.keys.all}; {where}", flush=True)
-        try:
-            stop.wait()
-        finally:
-            bridge.close()
-            c = bridge.counters
-            print(
-                f"received {c.received}, drawn {c.drawn}, failed {c.failed}, invalid {bus.counters.invalid}",
-                flush=True,
-            )
-    rec.flush()
-    rec.disconnect()
+    done = False
+    try:
+        with Bus.from_args("viewer", args) as bus:
+            bridge = ViewerBridge(bus, logger)
+            print(f"viewer bridge on {bus.keys.all}; {where}", flush=True)
+            try:
+                stop.wait()
+            finally:
+                bridge.close()
+                c = bridge.counters
+                print(
+                    f"received {c.received}, drawn {c.drawn}, failed {c.failed}, "
+                    f"invalid {bus.counters.invalid}",
+                    flush=True,
+                )
+        if target is not None:
+            target.commit(rec)  # what the view drew until it was stopped
+        done = True
+    except Exception as exc:  # noqa: BLE001 - no bus (bad config, no router): say so, keep no file
+        print(f"skillweave view: {type(exc).__name__}: {exc}", file=sys.stderr)
+        return 1
+    finally:
+        if target is not None and not done:
+            target.discard(rec)
+    if target is None:
+        rec.flush()
+        rec.disconnect()
     return 0
 
 

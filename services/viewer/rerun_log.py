@@ -8,18 +8,30 @@ Entity layout (all in the robot base frame, metres; ``world`` is the base frame)
 
 - ``world/camera`` — camera pose (``Transform3D``) and intrinsics (``Pinhole``);
   ``world/camera/image`` the RGB image, ``world/camera/depth`` the depth image (metres).
-- ``world/objects/<name>`` — each detected object's frame (``Transform3D`` +
-  ``TransformAxes3D``) and its bounding box (``Boxes3D``, in the object frame whose origin is
-  the bottom-face centre); objects that leave the scene are cleared.
-- ``world/demos/<task>/<episode>`` — a demonstration's end-effector path (``LineStrips3D``).
+- ``world/objects/<name>`` — each detected object's frame (``Transform3D`` + short
+  ``TransformAxes3D``) and its one label (a ``Points3D`` anchor just above the object: the only
+  label an object gets); ``…/mesh`` its catalogue mesh (``Mesh3D``, the YCB scan or our own
+  model, in the object frame whose origin is the bottom-face centre), logged once per
+  appearance; ``…/box`` the bounding box (``Boxes3D``) for objects the catalogue has no mesh
+  for. Objects that leave the scene are cleared.
+- ``world/demos/<task>/<episode>`` — a demonstration's end-effector path (``LineStrips3D``, the
+  task's colour, no label: ten demonstrations start and end together and their labels overlapped
+  into clutter). Its task frames are unlabelled axes; the objects' labels name them.
 - ``world/plan/path`` — the latest predicted trajectory (``LineStrips3D``);
   ``world/plan/covariance`` its position covariance ellipsoids (``Ellipsoids3D``, ``sigma``
   standard deviations, at most ``max_ellipsoids`` evenly spaced along the path);
   ``world/plan/frames/<name>`` the frames the prediction was conditioned on.
+- ``world/robot/arm/link_0`` … ``link_7`` and ``world/robot/gripper/{hand,finger_left,
+  finger_right}`` — the arm and the Panda gripper: each link's mesh (``Mesh3D``, from the
+  robosuite MJCF, see :mod:`services.viewer.robot_model`) logged once, and its pose
+  (``Transform3D``) from ``RobotState.q`` and ``.gripper`` by MuJoCo's forward kinematics, at
+  most every ``arm_period_s`` of simulated time and only when the joints moved.
 - ``world/robot/ee`` — the end-effector frame; ``world/robot/path`` the executed path of the
   current execution (decimated: a point every ``path_step_m`` metres, at most
   ``max_path_points``).
-- ``plots/tracking_error_mm``, ``plots/gripper`` — time series.
+- ``plots/tracking_error_mm`` (``ExecutionProgress``, drawn as line and points, so even a
+  single sample shows) and ``plots/gripper`` — time series, each in its own view (their scales,
+  millimetres and 0..1, differ).
 - ``log/events`` — one text line per event (executions, e-stops, tool calls, errors).
 
 Timelines: ``time`` (the message's time: the envelope's creation time live, the MCAP log time
@@ -28,6 +40,8 @@ in a recording) and ``sim_time`` (seconds of simulated time, from robot state).
 
 from __future__ import annotations
 
+import functools
+import logging
 import math
 import threading
 from collections.abc import Iterable
@@ -38,6 +52,7 @@ import numpy as np
 import rerun as rr
 import rerun.blueprint as rrb
 
+from shared import objects as catalogue
 from shared.geometry import matrix_to_quat
 from shared.messages import (
     AgentMessage,
@@ -64,6 +79,8 @@ from shared.messages import (
     Trajectory,
 )
 
+log = logging.getLogger(__name__)
+
 APPLICATION_ID = "skillweave"
 
 # Colours (RGB 0..255): one per demonstrated task, the rest for the live entities.
@@ -77,18 +94,30 @@ PLAN_COLOR = (46, 204, 113)
 ELLIPSOID_COLOR = (46, 204, 113, 90)
 PATH_COLOR = (231, 76, 60)
 OBJECT_COLOR = (200, 200, 200)
+TRACKING_COLOR = (231, 76, 60)
+GRIPPER_COLOR = (52, 152, 219)
+#: where the web viewer's 3D camera starts: in front of the table, right of the arm, looking at the workspace
+EYE_POSITION = (1.25, -0.95, 0.8)
+EYE_TARGET = (0.4, 0.0, 0.2)
 
 
 def blueprint() -> rrb.Blueprint:
     """The default layout: the 3D workspace large; camera, tracking error and event log beside it."""
     return rrb.Blueprint(
         rrb.Horizontal(
-            rrb.Spatial3DView(origin="/world", name="Workspace"),
+            rrb.Spatial3DView(
+                origin="/world",
+                name="Workspace",
+                eye_controls=rrb.EyeControls3D(
+                    position=EYE_POSITION, look_target=EYE_TARGET, eye_up=(0, 0, 1)
+                ),
+            ),
             rrb.Vertical(
                 rrb.Spatial2DView(origin="/world/camera", name="Camera"),
-                rrb.TimeSeriesView(origin="/plots", name="Tracking error (mm) and gripper"),
+                rrb.TimeSeriesView(origin="/plots/tracking_error_mm", name="Tracking error (mm)"),
+                rrb.TimeSeriesView(origin="/plots/gripper", name="Gripper opening (1 = open)"),
                 rrb.TextLogView(origin="/log", name="Events"),
-                row_shares=[3, 2, 2],
+                row_shares=[3, 2, 1, 2],
             ),
             column_shares=[3, 2],
         ),
@@ -125,6 +154,36 @@ def covariance_ellipsoids(cov: np.ndarray, sigma: float = 2.0) -> tuple[np.ndarr
     eigvecs[:, :, 2] *= np.where(det < 0, -1.0, 1.0)[:, None]
     quats = np.stack([matrix_to_quat(R) for R in eigvecs]) if len(eigvecs) else np.zeros((0, 4))
     return half, quats
+
+
+def catalogue_name(object_class: str, name: str) -> str | None:
+    """The catalogue entry an object is drawn as: its class, else its name, else ``None`` (unknown)."""
+    for candidate in (object_class, name):
+        if candidate in catalogue.CATALOGUE:
+            return candidate
+    return None
+
+
+@functools.cache
+def object_mesh(name: str) -> rr.Mesh3D:
+    """The catalogue mesh of ``name`` (YCB scan or our own model) as a shaded, coloured ``Mesh3D``."""
+    from services.viewer.robot_model import vertex_normals
+
+    vertices, faces = catalogue.load_mesh(name)
+    color = tuple(int(round(255 * c)) for c in catalogue.get(name).color[:3])
+    return rr.Mesh3D(
+        vertex_positions=np.asarray(vertices, dtype=np.float32),
+        triangle_indices=np.asarray(faces, dtype=np.uint32),
+        vertex_normals=vertex_normals(np.asarray(vertices), np.asarray(faces, dtype=np.int64)).astype(
+            np.float32
+        ),
+        albedo_factor=color,
+    )
+
+
+def short_label(name: str) -> str:
+    """An object's label: its name with spaces (``master chef can 2``), nothing appended."""
+    return name.replace("_", " ")
 
 
 def _transform(pose: np.ndarray) -> rr.Transform3D:
@@ -173,10 +232,21 @@ class RerunLogger:
         axis_length: float = 0.08,
         jpeg_quality: int | None = 85,
         log_depth: bool = True,
+        draw_arm: bool = True,
+        arm_period_s: float = 1.0 / 30.0,
+        object_meshes: bool = True,
     ) -> None:
-        if sigma <= 0 or max_ellipsoids < 0 or path_step_m < 0 or max_path_points < 2 or ee_period_s < 0:
+        if (
+            sigma <= 0
+            or max_ellipsoids < 0
+            or path_step_m < 0
+            or max_path_points < 2
+            or ee_period_s < 0
+            or arm_period_s < 0
+        ):
             raise ValueError(
-                "sigma > 0, max_ellipsoids >= 0, path_step_m >= 0, max_path_points >= 2, ee_period_s >= 0"
+                "sigma > 0, max_ellipsoids >= 0, path_step_m >= 0, max_path_points >= 2, ee_period_s >= 0, "
+                "arm_period_s >= 0"
             )
         self.rec = rec
         self.sigma = sigma
@@ -187,13 +257,35 @@ class RerunLogger:
         self.axis_length = axis_length
         self.jpeg_quality = jpeg_quality
         self.log_depth = log_depth
+        self.draw_arm = draw_arm
+        self.arm_period_s = arm_period_s
+        self.object_meshes = object_meshes
+        #: why the arm is not drawn (robosuite missing, ...): ``None`` while it is
+        self.arm_error: str | None = None
         self.counts: dict[str, int] = {}
         self._lock = threading.Lock()
-        self._objects: set[str] = set()
+        #: object entity path -> the catalogue mesh drawn there (``None``: drawn as a box)
+        self._objects: dict[str, str | None] = {}
         self._plan_frames: set[str] = set()
         self._path = _Path()
         self._last_ee_t = -math.inf
+        self._last_arm_t = -math.inf
+        self._last_arm_q: np.ndarray | None = None
+        self._arm_mesh_t: float | None = None  # sim time the link meshes were logged at
+        self._pending_arm: RobotState | None = None
         self.rec.log("world", rr.ViewCoordinates.RIGHT_HAND_Z_UP, static=True)
+        # each plot's look, once: the tracking error with markers, so that a single sample shows too
+        self.rec.log(
+            "plots/tracking_error_mm",
+            rr.SeriesLines(colors=[TRACKING_COLOR], names=["tracking error (mm)"], widths=[2.0]),
+            rr.SeriesPoints(colors=[TRACKING_COLOR], names=["tracking error (mm)"], marker_sizes=[3.0]),
+            static=True,
+        )
+        self.rec.log(
+            "plots/gripper",
+            rr.SeriesLines(colors=[GRIPPER_COLOR], names=["gripper opening"], widths=[2.0]),
+            static=True,
+        )
 
     # -- dispatch -------------------------------------------------------------------------
     def log(self, message: Message, stamp: float | None = None) -> bool:
@@ -239,24 +331,44 @@ class RerunLogger:
     def _scene(self, msg: Scene) -> bool:
         if msg.camera_pose is not None:
             self._camera_pose(msg.camera_pose)
-        present: set[str] = set()
+        present: dict[str, str | None] = {}
         for obj in msg.objects:
             path = f"world/objects/{entity_name(obj.name)}"
-            present.add(path)
             size = np.asarray(obj.size, dtype=float)
+            mesh = catalogue_name(obj.object_class, obj.name) if self.object_meshes else None
+            present[path] = mesh
+            # one label per object, on the object's own entity, just above its top
             self.rec.log(
                 path,
                 _transform(obj.pose),
-                rr.TransformAxes3D(self.axis_length),
-                rr.Boxes3D(
-                    half_sizes=[size / 2.0],
-                    centers=[[0.0, 0.0, size[2] / 2.0]],
+                rr.TransformAxes3D(self.axis_length * 0.5),
+                rr.Points3D(
+                    [[0.0, 0.0, float(size[2]) + 0.02]],
+                    radii=[0.002],
                     colors=[OBJECT_COLOR],
-                    labels=[f"{obj.name} ({obj.confidence:.2f})"],
+                    labels=[short_label(obj.name)],
+                    show_labels=True,
                 ),
             )
-        for gone in self._objects - present:
-            self.rec.log(gone, rr.Clear(recursive=True))
+            seen = path in self._objects
+            before = self._objects.get(path)
+            if mesh is not None:
+                if not seen or before != mesh:  # newly seen (or seen as something else): its mesh, once
+                    self.rec.log(f"{path}/mesh", object_mesh(mesh))
+                    if seen and before is None:
+                        self.rec.log(f"{path}/box", rr.Clear(recursive=False))
+            else:
+                if seen and before is not None:
+                    self.rec.log(f"{path}/mesh", rr.Clear(recursive=False))
+                self.rec.log(
+                    f"{path}/box",
+                    rr.Boxes3D(
+                        half_sizes=[size / 2.0], centers=[[0.0, 0.0, size[2] / 2.0]], colors=[OBJECT_COLOR]
+                    ),
+                )
+        for gone in set(self._objects) - set(present):
+            for entity in (gone, f"{gone}/mesh", f"{gone}/box"):  # flat clears (recursive is deprecated)
+                self.rec.log(entity, rr.Clear(recursive=False))
         self._objects = present
         return True
 
@@ -272,13 +384,10 @@ class RerunLogger:
     def _demonstration(self, msg: DemonstrationRecorded) -> bool:
         color = TASK_COLORS.get(msg.task, DEFAULT_TASK_COLOR)
         path = f"world/demos/{entity_name(msg.task)}/{entity_name(msg.episode_id)}"
-        self.rec.log(
-            path,
-            rr.LineStrips3D(
-                [msg.pose[:, :3]], colors=[color], radii=[0.002], labels=[f"{msg.task} {msg.episode_id[:8]}"]
-            ),
-        )
-        self._frames(f"{path}/frames", msg.frames, set())
+        # no text: demonstrations start and end together, so their labels overlap into clutter; the
+        # colour is the task's (TASK_COLORS) and the entity path, shown on hover, names the episode
+        self.rec.log(path, rr.LineStrips3D([msg.pose[:, :3]], colors=[color], radii=[0.0015]))
+        self._frames(f"{path}/frames", msg.frames, set(), scale=0.4)
         # where the person closed or opened the gripper: the moments a skill's frames matter most
         closed = np.asarray(msg.gripper) < 0.5
         switches = np.nonzero(np.diff(closed.astype(np.int8)))[0] + 1
@@ -287,14 +396,15 @@ class RerunLogger:
                 f"{path}/gripper",
                 rr.Points3D(
                     msg.pose[switches, :3],
-                    colors=[color],
-                    radii=[0.006],
-                    labels=["close" if closed[i] else "open" for i in switches],
+                    # closing dark, opening light: no text (ten demonstrations' labels overlap into clutter)
+                    colors=[tuple(int(c * 0.5) for c in color) if closed[i] else color for i in switches],
+                    radii=[0.005],
                 ),
             )
         return True
 
-    def _frames(self, base: str, frames: list[NamedFrame], known: set[str]) -> set[str]:
+    def _frames(self, base: str, frames: list[NamedFrame], known: set[str], scale: float = 0.75) -> set[str]:
+        """Task frames as unlabelled axes: they sit on the objects, whose labels already name them."""
         present: set[str] = set()
         for frame in frames:
             path = f"{base}/{entity_name(frame.name)}"
@@ -302,10 +412,10 @@ class RerunLogger:
             self.rec.log(
                 path,
                 _transform(frame.pose),
-                rr.TransformAxes3D(self.axis_length * 0.75, show_frame=True),
+                rr.TransformAxes3D(self.axis_length * scale, show_frame=False),
             )
         for gone in known - present:
-            self.rec.log(gone, rr.Clear(recursive=True))
+            self.rec.log(gone, rr.Clear(recursive=False))
         return present
 
     def _trajectory(self, base: str, traj: Trajectory, label: str) -> None:
@@ -361,6 +471,13 @@ class RerunLogger:
             )
             self.rec.log("plots/gripper", rr.Scalars(float(msg.gripper)))
             drew = True
+        if self.draw_arm and (
+            msg.t_sim - self._last_arm_t >= self.arm_period_s - 1e-9 or msg.t_sim < self._last_arm_t
+        ):
+            drew |= self._arm(msg)
+            self._pending_arm = None
+        elif self.draw_arm:
+            self._pending_arm = msg  # drawn by finish() if it turns out to be the last one
         if msg.execution_id is None:
             return drew
         path = self._path
@@ -378,10 +495,57 @@ class RerunLogger:
             self._log_path()
         return True
 
+    def _arm(self, msg: RobotState) -> bool:
+        """Pose the arm's link meshes from the joint angles (forward kinematics in MuJoCo)."""
+        from services.viewer.robot_model import arm_model
+
+        joints = np.append(np.asarray(msg.q, dtype=np.float64), float(msg.gripper))
+        restarted = msg.t_sim < self._last_arm_t  # a new simulation: its clock starts again
+        self._last_arm_t = msg.t_sim
+        if (
+            not restarted
+            and self._last_arm_q is not None
+            and np.allclose(joints, self._last_arm_q, atol=1e-5)
+        ):
+            return False  # at rest: the last pose still holds
+        try:
+            model = arm_model()
+        except Exception as exc:  # noqa: BLE001 - no robosuite, unreadable MJCF: draw the rest
+            self.draw_arm = False
+            self.arm_error = f"{type(exc).__name__}: {exc}"
+            log.warning("the arm is not drawn: %s", self.arm_error)
+            return False
+        poses = model.poses(msg.q, msg.gripper)
+        if self._arm_mesh_t is None or restarted:
+            # the meshes once (again only when the simulated clock restarts, so they exist on sim_time
+            # from then on); not static, so that they do not sit at the base before the first pose
+            self._arm_mesh_t = msg.t_sim
+            for link in model.links:
+                self.rec.log(
+                    f"world/robot/{link.entity}",
+                    rr.Mesh3D(
+                        vertex_positions=link.vertices,
+                        triangle_indices=link.faces,
+                        vertex_normals=link.normals,
+                        albedo_factor=link.color,
+                    ),
+                )
+        for entity, (position, quat) in poses.items():
+            self.rec.log(
+                f"world/robot/{entity}",
+                rr.Transform3D(translation=position, quaternion=rr.Quaternion(xyzw=quat)),
+            )
+        self._last_arm_q = joints
+        return True
+
     def finish(self) -> None:
         """Draw the executed path's final shape (call at the end of a recording or before closing)."""
         with self._lock:
             self._log_path()
+            pending, self._pending_arm = self._pending_arm, None
+            if pending is not None and self.draw_arm:
+                self.rec.set_time("sim_time", duration=float(pending.t_sim))
+                self._arm(pending)
 
     def _log_path(self) -> None:
         points = list(self._path.points)

@@ -38,6 +38,8 @@ class ViewerBridge:
         self.logger = logger
         self.counters = BridgeCounters()
         self._lock = threading.Lock()
+        if logger.draw_arm:  # load the arm's meshes now (about a second), not on the first robot state
+            threading.Thread(target=_warm_up_arm, name="viewer-arm-model", daemon=True).start()
         self._subscription = bus.subscribe_received(bus.keys.all, self._on_received)
 
     def _on_received(self, item: Received) -> None:
@@ -59,6 +61,16 @@ class ViewerBridge:
     def close(self) -> None:
         self._subscription.close()
         self.logger.finish()
+
+
+def _warm_up_arm() -> None:
+    """Build the cached arm model; a failure is reported when the first robot state is drawn."""
+    from services.viewer.robot_model import arm_model
+
+    try:
+        arm_model()
+    except Exception:  # noqa: BLE001, S110 - RerunLogger logs why the arm is not drawn
+        pass
 
 
 @dataclass

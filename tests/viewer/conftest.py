@@ -14,4 +14,3 @@ def rerun_strict() -> object:
     rr.set_strict_mode(True)
     yield
     rr.set_strict_mode(before)
-

@@ -20,7 +20,8 @@ from shared.bus import Bus, free_port
 from shared.cli import main
 from shared.eventlog import EpisodeWriter
 from shared.keys import Keys
-from shared.messages import ExecutionFinished, PlanComputed, Trajectory
+from services.viewer.robot_model import LINK_ENTITIES
+from shared.messages import ExecutionFinished, ExecutionProgress, PlanComputed, Trajectory
 from tests.viewer.viewer_messages import make_demo, make_image, make_plan, make_scene, make_states
 
 REPO = Path(__file__).resolve().parents[2]
@@ -88,6 +89,15 @@ def test_bridge_draws_the_bus_and_survives_malformed_messages(tmp_path: Path, ro
             bus.emit(make_plan(200))
             for state in make_states(300):
                 bus.publish(keys.robot_state, state)
+            # the robot's progress, on its own key, as the robot publishes it (dropped if congested)
+            for i in range(5):
+                bus.publish(
+                    keys.robot_progress,
+                    ExecutionProgress(
+                        execution_id="exec1", fraction=i / 4, tracking_error_mm=0.5 + i, t_sim=i * 0.75
+                    ),
+                    drop_if_congested=True,
+                )
             bus.emit(
                 ExecutionFinished(execution_id="exec1", rms_error_mm=1.5, max_error_mm=3.0, duration=3.0)
             )
@@ -100,7 +110,13 @@ def test_bridge_draws_the_bus_and_survives_malformed_messages(tmp_path: Path, ro
     counts = text.strip().splitlines()[-1]
     assert "failed 1" in counts and "invalid 4" in counts, text
     s = summarize_rrd(out)
-    assert {"Transform3D", "TransformAxes3D", "Boxes3D"} <= s["/world/objects/cracker_box"].archetypes
+    assert {"Transform3D", "TransformAxes3D", "Points3D"} <= s["/world/objects/cracker_box"].archetypes
+    assert "Mesh3D" in s["/world/objects/cracker_box/mesh"].archetypes
+    for entity in LINK_ENTITIES:  # the arm, posed from the states' joint angles
+        assert {"Mesh3D", "Transform3D"} <= s[f"/world/robot/{entity}"].archetypes, entity
+    # the tracking error from robot/progress, in the plotted entity
+    tracking = [v[0] for v in s["/plots/tracking_error_mm"].values["Scalars:scalars"] if v is not None]
+    np.testing.assert_allclose(tracking, [0.5, 1.5, 2.5, 3.5, 4.5])
     assert s["/world/plan/covariance"].instances["Ellipsoids3D:centers"] == [30]
     assert s["/world/camera/image"].rows == 1
     path = s["/world/robot/path"].values["LineStrips3D:strips"][-1][0]

@@ -66,7 +66,8 @@ def test_every_entity_is_in_the_saved_file(tmp_path: Path) -> None:
         ("2D", "Camera", "/world/camera"),
         ("3D", "Workspace", "/world"),
         ("TextLog", "Events", "/log"),
-        ("TimeSeries", "Tracking error (mm) and gripper", "/plots"),
+        ("TimeSeries", "Gripper opening (1 = open)", "/plots/gripper"),
+        ("TimeSeries", "Tracking error (mm)", "/plots/tracking_error_mm"),
     ]
     s = summarize_rrd(out)
 
@@ -74,14 +75,14 @@ def test_every_entity_is_in_the_saved_file(tmp_path: Path) -> None:
     assert {"Transform3D", "Pinhole"} <= s["/world/camera"].archetypes
     assert s["/world/camera/image"].rows == 1
     assert "DepthImage" in s["/world/camera/depth"].archetypes
-    # detected objects: a frame with axes and a box each
+    # detected objects: a frame with axes, one label, and the catalogue mesh each
     for name in ("cracker_box", "master_chef_can"):
         ent = s[f"/world/objects/{name}"]
-        assert {"Transform3D", "TransformAxes3D", "Boxes3D"} <= ent.archetypes
-        assert ent.instances["Boxes3D:half_sizes"] == [1]
-    box = s["/world/objects/cracker_box"]
-    np.testing.assert_allclose(box.values["Boxes3D:half_sizes"][0][0], [0.035, 0.08, 0.105], atol=1e-6)
-    np.testing.assert_allclose(box.values["Transform3D:translation"][0][0], [0.5, -0.2, 0.0], atol=1e-6)
+        assert {"Transform3D", "TransformAxes3D", "Points3D"} <= ent.archetypes
+        assert ent.values["Points3D:labels"] == [[name.replace("_", " ")]]
+        assert "Mesh3D" in s[f"/world/objects/{name}/mesh"].archetypes
+    obj = s["/world/objects/cracker_box"]
+    np.testing.assert_allclose(obj.values["Transform3D:translation"][0][0], [0.5, -0.2, 0.0], atol=1e-6)
     # demonstrations: one strip each, all points
     demo = s["/world/demos/grasp_and_place/demo0001"]
     assert [len(strip) for strip in demo.values["LineStrips3D:strips"][0]] == [100]
@@ -89,7 +90,7 @@ def test_every_entity_is_in_the_saved_file(tmp_path: Path) -> None:
     # the demonstration's frames, and where the gripper closed (index 33) and opened (66)
     assert "TransformAxes3D" in s["/world/demos/grasp_and_place/demo0001/frames/cracker_box"].archetypes
     grip = s["/world/demos/grasp_and_place/demo0001/gripper"]
-    assert grip.values["Points3D:labels"][0] == ["close", "open"]
+    assert "Points3D:labels" not in grip.values, "no text on demonstrations (it piles up)"
     expected = np.linspace(0, 1, 100)[[33, 66], None] * [0.2, 0.4, -0.2] + [0.4, -0.2, 0.3]
     np.testing.assert_allclose(grip.values["Points3D:positions"][0], expected, atol=1e-6)
     # the plan: the whole path, 30 ellipsoids (the default cap), the two conditioning frames with axes
@@ -107,8 +108,8 @@ def test_every_entity_is_in_the_saved_file(tmp_path: Path) -> None:
     assert steps[:-1].min() >= 0.002 - 1e-9 and steps[:-1].max() < 0.0025 and steps[-1] < 0.002
     np.testing.assert_allclose(last[0], [0.3, 0.0, 0.4], atol=1e-9)
     np.testing.assert_allclose(last[-1], [0.6, 0.0, 0.4], atol=1e-6)
-    # time series and the event log
-    assert s["/plots/tracking_error_mm"].rows == 10
+    # time series and the event log (+1 row: the series' static style)
+    assert s["/plots/tracking_error_mm"].rows == 11
     np.testing.assert_allclose(
         np.ravel(s["/plots/tracking_error_mm"].values["Scalars:scalars"]), 1.0 + np.arange(10)
     )
