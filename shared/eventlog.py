@@ -848,13 +848,20 @@ class LoggedMessage:
 
     @property
     def envelope(self) -> Envelope:
-        return codec.decode_envelope(self.raw)
+        """The envelope, payload arrays as numpy (:class:`codec.DecodeError` if malformed)."""
+        if self.encoding == MSGPACK_ENCODING:
+            return codec.decode_envelope(self.data)
+        try:  # straight from the JSON: no detour through msgpack bytes
+            return Envelope.model_validate(wire_schema.envelope_from_json(self.data))
+        except Exception as exc:  # noqa: BLE001 - a damaged record is a decode error like any other
+            why = f"malformed JSON envelope record: {type(exc).__name__}: {exc}"
+            raise codec.DecodeError(why[:2000], kind="decode") from None
 
     @property
     def message(self) -> Message:
         """Decoded and validated (raises :class:`codec.DecodeError` for an invalid record)."""
         if self._message is None:
-            self._message = codec.decode(self.raw)
+            self._message = codec.message_from_envelope(self.envelope)
         return self._message
 
 

@@ -259,21 +259,22 @@ def envelope_json_schema(
 # ---------------------------------------------------------------------------------------
 
 
+_DTYPE_NAMES = {np.dtype(name): name for name in _DTYPES}
+
+
 def _array_to_json(arr: np.ndarray, arrays: ArrayMode) -> dict[str, Any]:
-    arr = np.ascontiguousarray(arr)
-    dtype = arr.dtype.name
-    if dtype not in _DTYPES:
+    dtype = _DTYPE_NAMES.get(arr.dtype)  # a dict look-up: ``dtype.name`` is slow at 1 kHz
+    if dtype is None:
         raise TypeError(f"cannot write an array of dtype {arr.dtype} as JSON")
     data: Any
     if as_base64(dtype, arrays):
-        data = base64.b64encode(arr.astype(arr.dtype.newbyteorder("<"), copy=False).tobytes()).decode("ascii")
-    elif arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
-        if arrays == "compact":
-            raise ValueError("a float64 array holding NaN or infinity has no compact JSON form")
+        little = np.ascontiguousarray(arr, dtype=arr.dtype.newbyteorder("<"))
+        data = base64.b64encode(little.tobytes()).decode("ascii")
+    elif arrays == "lists" and arr.dtype.kind == "f" and not np.isfinite(arr).all():
         cells = arr.astype(object)
         cells[~np.isfinite(arr)] = None  # null for NaN/inf
         data = cells.tolist()
-    else:
+    else:  # compact float64: a NaN makes json.dumps(allow_nan=False) raise ValueError
         data = arr.tolist()
     return {"dtype": dtype, "shape": list(arr.shape), "data": data}
 
@@ -338,8 +339,16 @@ def envelope_to_json(envelope: dict[str, Any], *, arrays: ArrayMode = "compact")
     """One envelope (``type, version, id, created, source, payload``) as compact JSON bytes.
 
     ``ValueError``/``TypeError`` for what JSON cannot hold (NaN outside an image, bytes)."""
+
+    def default(obj: Any) -> Any:  # called by the C encoder for what JSON has no type for
+        if isinstance(obj, np.ndarray):
+            return _array_to_json(obj, arrays)
+        if isinstance(obj, np.generic):
+            return obj.item()
+        raise TypeError(f"cannot write {type(obj).__name__} as JSON")
+
     return json.dumps(
-        to_json_value(envelope, arrays=arrays), separators=(",", ":"), allow_nan=False, ensure_ascii=False
+        envelope, default=default, separators=(",", ":"), allow_nan=False, ensure_ascii=False
     ).encode()
 
 

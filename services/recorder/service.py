@@ -29,6 +29,19 @@ from shared.messages import Empty, EpisodeListReply, ReadEpisodeReply, ReadEpiso
 log = logging.getLogger(__name__)
 
 
+def _warm_meshes() -> None:
+    """Load and decimate the catalogue's meshes for the Foxglove object view, once, off the
+    recording thread (:func:`shared.eventlog.view_mesh` caches them)."""
+    from shared import objects
+    from shared.eventlog import view_mesh
+
+    for name in objects.names():
+        try:
+            view_mesh(name)
+        except Exception:  # noqa: BLE001 - a missing mesh only means a box in the view
+            log.debug("no view mesh for %s", name, exc_info=True)
+
+
 class RecorderService:
     """Subscribes to everything of one robot id and answers ``recorder/episodes`` and ``recorder/read``.
 
@@ -64,6 +77,8 @@ class RecorderService:
         bus.queryable(bus.keys.recorder_read, ReadEpisodeRequest, self._read)
         self._monitor = threading.Thread(target=self._monitor_loop, name="recorder-liveliness", daemon=True)
         self._monitor.start()
+        if self.recorder.foxglove:  # the first scene must not wait ~0.3 s per object for its mesh
+            threading.Thread(target=_warm_meshes, name="recorder-meshes", daemon=True).start()
         bus.watch_alive(None, self._on_alive)
 
     # -- recording ------------------------------------------------------------------------

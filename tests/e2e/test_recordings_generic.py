@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.recorder.generic_mcap import monotonic_violations, validate_file
+from tests.recorder.generic_mcap import monotonic_violations, validate_files
 
 pytestmark = pytest.mark.slow
 
@@ -24,14 +24,20 @@ pytestmark = pytest.mark.slow
 def test_every_message_of_the_demo_validates_against_its_embedded_schema(quick_demo) -> None:  # type: ignore[no-untyped-def]
     files = sorted((quick_demo.workdir / "recordings").rglob("*.mcap"))
     assert len(files) >= 3, files
-    total = valid = 0
+    results = validate_files(files, processes=2)  # jsonschema in Python: ~1 ms a message
     for path in files:
-        result = validate_file(path)
-        assert result.valid == result.messages, (path.name, result.errors)
+        result = results[str(path)]
+        assert result.messages > 0 and result.valid == result.messages, (path.name, result.errors)
         assert monotonic_violations(path) == {}, path.name
-        total += result.messages
-        valid += result.valid
-    assert total > 1000 and valid == total
+    total = sum(r.messages for r in results.values())
+    with_summary = 0
+    for path in files:
+        from mcap.reader import make_reader
+
+        with open(path, "rb") as f:
+            stats = make_reader(f).get_summary()
+            with_summary += stats.statistics.message_count if stats and stats.statistics else 0
+    assert total > 1000 and total == with_summary  # every message of every file was validated
 
 
 def test_an_execution_file_alone_replays_with_its_plan_in_the_view(quick_demo, tmp_path: Path) -> None:  # type: ignore[no-untyped-def]

@@ -77,15 +77,22 @@ def _resolve(schema: Any, root: dict[str, Any]) -> Any:
     return schema
 
 
-def validate_file(path: str | Path) -> Validation:
-    """Decode and validate every message of ``path`` against its embedded schema."""
+def validate_file(path: str | Path, shard: tuple[int, int] = (0, 1)) -> Validation:
+    """Decode and validate every message of ``path`` against its embedded schema.
+
+    ``shard=(i, n)``: only the messages whose index in file order is ``i`` modulo ``n`` (so
+    that ``n`` processes share a big file; together they validate all of it)."""
     result = Validation()
+    index = -1
     validators: dict[int, Any] = {}
     resolved: dict[int, Any] = {}
     proto_classes: dict[int, Any] = {}
     with open(path, "rb") as f:
         reader = make_reader(f)
-        for schema, channel, message in reader.iter_messages():
+        for schema, channel, message in reader.iter_messages(log_time_order=False):
+            index += 1
+            if index % shard[1] != shard[0]:
+                continue
             result.messages += 1
             label = f"{channel.topic} ({schema.name if schema else 'no schema'})"
             enc = channel.message_encoding
@@ -98,10 +105,11 @@ def validate_file(path: str | Path) -> Validation:
                         cls = jsonschema.validators.validator_for(doc)
                         cls.check_schema(doc)
                         validators[schema.id] = cls(doc)
-                        resolved[schema.id] = _resolve(doc, doc)
+                        resolved[schema.id] = _resolve(doc, doc) if b'"base64"' in schema.data else None
                     instance = json.loads(message.data)
                     errors = [e.message[:300] for e in validators[schema.id].iter_errors(instance)]
-                    _check_base64(resolved[schema.id], instance, "$", errors)
+                    if resolved[schema.id] is not None:
+                        _check_base64(resolved[schema.id], instance, "$", errors)
                     if errors:
                         raise ValueError("; ".join(errors[:3]))
                 elif enc == "protobuf" and schema.encoding == "protobuf":
@@ -125,6 +133,27 @@ def validate_file(path: str | Path) -> Validation:
             result.valid += 1
             result.by_channel[label] += 1
     return result
+
+
+def _validate_shard(job: tuple[str, int, int]) -> Validation:
+    return validate_file(job[0], (job[1], job[2]))
+
+
+def validate_files(paths: list[Path], processes: int = 2) -> dict[str, Validation]:
+    """:func:`validate_file` of every file, each split over ``processes`` worker processes."""
+    import multiprocessing
+
+    jobs = [(str(p), i, processes) for p in paths for i in range(processes)]
+    with multiprocessing.get_context("spawn").Pool(processes) as pool:
+        parts = pool.map(_validate_shard, jobs)
+    out: dict[str, Validation] = {}
+    for (path, _i, _n), part in zip(jobs, parts, strict=True):
+        total = out.setdefault(path, Validation())
+        total.messages += part.messages
+        total.valid += part.valid
+        total.by_channel.update(part.by_channel)
+        total.errors.extend(part.errors[: 20 - len(total.errors)])
+    return out
 
 
 def monotonic_violations(path: str | Path) -> Counter[str]:

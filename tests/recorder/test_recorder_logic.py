@@ -341,6 +341,7 @@ def test_rerun_decodes_the_foxglove_views_into_poses_and_transforms(tmp_path: Pa
     assert "InstancePoses3D:translations" in columns["/sw/arm0/foxglove/demonstration"]
     assert "Image:buffer" in columns["/sw/arm0/foxglove/camera/rgb"]
     assert "Image:buffer" in columns["/sw/arm0/foxglove/camera/depth"]
+    assert "Pinhole:image_from_camera" in columns["/sw/arm0/foxglove/camera/calibration"]  # the frustum
     assert "TextLog:text" in columns["/sw/arm0/foxglove/log"]
 
 

@@ -521,5 +521,5 @@ def test_view_times_never_go_back_per_channel(tmp_path: Path) -> None:
             rec.record(K.perception_scene, raw, log_time=now + 0.01 * i)
     rec.close()
     (path,) = tmp_path.glob("*.mcap")
-    assert validate_file(path).errors == []
     assert monotonic_violations(path) == {}
+    assert validate_file(path).errors == []
