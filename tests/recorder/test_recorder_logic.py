@@ -415,6 +415,6 @@ def test_a_restarted_recorder_resumes_after_the_window_with_every_state_held_bac
     assert rec.episode_id == "e2"  # resumed once 0.3 s of states named it
     rec.close()
     (path,) = rec.find("e2")
-    s = summarize(path)
-    assert s["episode"]["kind"] == "execution" and s["episode"]["execution_id"] == "x2"
+    summary = summarize(path)
+    assert summary["episode"]["kind"] == "execution" and summary["episode"]["execution_id"] == "x2"
     assert [m.message.t_sim for m in read_envelopes(path)] == [float(i) for i in range(50)]  # type: ignore[attr-defined]
