@@ -10,7 +10,7 @@ need_libs() { ! ldconfig -p 2>/dev/null | grep -q libusb-1.0.so.0 || ! ldconfig 
 if need_libs && command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
     export DEBIAN_FRONTEND=noninteractive
     apt-get update -qq
-    apt-get install -y -qq --no-install-recommends libusb-1.0-0 libegl1 libgl1 libegl-mesa0 libgomp1 >/dev/null
+    apt-get install -y -qq --no-install-recommends libusb-1.0-0 libegl1 libgl1 libegl-mesa0 libgomp1 chromium >/dev/null
 fi
 
 stamp=.venv/.skillweave-deps

@@ -97,8 +97,8 @@ OBJECT_COLOR = (200, 200, 200)
 TRACKING_COLOR = (231, 76, 60)
 GRIPPER_COLOR = (52, 152, 219)
 #: where the web viewer's 3D camera starts: in front of the table, right of the arm, looking at the workspace
-EYE_POSITION = (1.25, -0.95, 0.8)
-EYE_TARGET = (0.4, 0.0, 0.2)
+EYE_POSITION = (1.4, -1.1, 0.9)
+EYE_TARGET = (0.35, 0.0, 0.3)
 
 
 def blueprint() -> rrb.Blueprint:

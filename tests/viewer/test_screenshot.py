@@ -49,6 +49,22 @@ def ready(image: np.ndarray) -> bool:
     return bool(arm_orange(image[VIEW_3D]).mean() > 0.003 and tracking_red(image[TRACKING_PLOT]).sum() > 30)
 
 
+class Settled:
+    """Ready once a screenshot equals the one before it (nothing is arriving or moving any more)."""
+
+    def __init__(self, first: np.ndarray) -> None:
+        self.previous = first
+
+    def __call__(self, image: np.ndarray) -> bool:
+        # the 3D view and the plot only: the top bar's latency read-out keeps changing
+        same = all(
+            float(np.abs(self.previous[region].astype(int) - image[region]).mean()) < 0.2
+            for region in (VIEW_3D, TRACKING_PLOT)
+        )
+        self.previous = image
+        return same
+
+
 def write_recording(path: Path) -> None:
     keys = Keys("arm0")
     t0 = 1_700_000_000.0
@@ -70,6 +86,7 @@ def write_recording(path: Path) -> None:
 @pytest.mark.skipif(
     find_chromium() is None, reason="chromium is not installed (scripts/bootstrap.sh installs it)"
 )
+@pytest.mark.slow
 def test_web_viewer_screenshot_shows_the_world(tmp_path: Path) -> None:
     recording = tmp_path / "workspace.mcap"
     write_recording(recording)
@@ -98,8 +115,10 @@ def test_web_viewer_screenshot_shows_the_world(tmp_path: Path) -> None:
         with Chromium(find_chromium() or "chromium", WIDTH, HEIGHT) as browser:
             browser.open(url + "&renderer=webgl")
             image, took = browser.wait_for(ready, timeout=240)
-            time.sleep(2.0)  # let the last meshes settle in, then the picture for the docs
-            image = browser.screenshot()
+            # the recording streams in over gRPC: wait until the picture stops changing (all of it
+            # arrived and the time cursor rests at its end), then keep that one
+            image, settled = browser.wait_for(Settled(image), timeout=120)
+            took += settled
     finally:
         view.terminate()
         try:

@@ -100,7 +100,7 @@ def camera_image(h: int = 120, w: int = 160) -> CameraImage:
     return CameraImage(
         stamp=time.time(),
         rgb=rgb,
-        depth=np.full((h, w), 1.2, dtype=np.float32),
+        depth=None,  # a constant depth would be drawn as a wall of points in 3D
         intrinsics=K,
         camera_pose=CAMERA_POSE,
     )
