@@ -14,13 +14,13 @@ import msgpack
 import numpy as np
 import pytest
 
+from services.viewer.robot_model import LINK_ENTITIES
 from services.viewer.rrd import summarize_rrd
 from shared import codec
 from shared.bus import Bus, free_port
 from shared.cli import main
 from shared.eventlog import EpisodeWriter
 from shared.keys import Keys
-from services.viewer.robot_model import LINK_ENTITIES
 from shared.messages import ExecutionFinished, ExecutionProgress, PlanComputed, Trajectory
 from tests.viewer.viewer_messages import make_demo, make_image, make_plan, make_scene, make_states
 
