@@ -6,7 +6,11 @@ cd "$(dirname "$0")/.."
 PY=${PYTHON:-python3}
 
 # System libraries: open3d needs libusb; MuJoCo renders offscreen through EGL (Mesa).
-need_libs() { ! ldconfig -p 2>/dev/null | grep -q libusb-1.0.so.0 || ! ldconfig -p 2>/dev/null | grep -q libEGL.so.1; }
+# chromium: the tests' real browser (the rerun web viewer's screenshot).
+need_libs() {
+    ! ldconfig -p 2>/dev/null | grep -q libusb-1.0.so.0 || ! ldconfig -p 2>/dev/null | grep -q libEGL.so.1 \
+        || ! command -v chromium >/dev/null 2>&1
+}
 if need_libs && command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
     export DEBIAN_FRONTEND=noninteractive
     apt-get update -qq

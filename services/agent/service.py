@@ -435,7 +435,7 @@ def run_service(args: argparse.Namespace) -> int:
     from .cli import build_agent
 
     stop = threading.Event()
-    with Bus.from_args("agent", args) as bus:
+    with Bus.from_args("agent", args, ready=False) as bus:
         # the service outlives the motion (it is the commander the robot watches), so with
         # wait=False it may answer once the robot accepted; the caller then follows the events
         port = BusPort(bus, wait_margin_s=_margin(args))
@@ -473,6 +473,7 @@ def run_service(args: argparse.Namespace) -> int:
             return say_reply(converse(new_agent(req.session), req))
 
         bus.queryable(bus.keys.agent_say, SayRequest, say, workers=4)
+        bus.mark_ready()  # health says ready once ``say`` is served
         log.info("agent ready on %s (backend %s)", bus.keys.agent_say, args.backend)
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         wait_until_stopped(stop)

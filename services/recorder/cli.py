@@ -62,8 +62,9 @@ def run_recorder(args: argparse.Namespace) -> int:
 
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    with Bus.from_args("recorder", args) as bus:
+    with Bus.from_args("recorder", args, ready=False) as bus:
         service = RecorderService(bus, args.dir, foxglove=not args.no_foxglove)
+        bus.mark_ready()  # subscribed and serving episodes/read: health says ready from here on
         logging.getLogger("skillweave.recorder").info("recording %s into %s/", bus.keys.all, args.dir)
         print(f"recorder: recording {bus.keys.all} into {args.dir}/ (Ctrl-C stops)", flush=True)
         try:

@@ -106,7 +106,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
 
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    with Bus.from_args("robot", args) as bus:
+    # ready (liveliness token, health) only once the simulated world is loaded and the verbs answer
+    with Bus.from_args("robot", args, ready=False) as bus:
         service = RobotService(
             bus,
             speed=args.speed,
@@ -114,6 +115,8 @@ def cmd_serve(args: argparse.Namespace) -> int:
             scene_seed=args.scene_seed,
             use_perception=not args.no_perception,
         ).start()
+        bus.register_worker("robot-control", service._thread)
+        bus.mark_ready()
         print(
             f"robot: simulated iiwa serving on sw/{bus.keys.robot_id}/robot/* "
             f"(speed {args.speed or 'max'}, Ctrl-C stops)",

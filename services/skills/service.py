@@ -254,8 +254,9 @@ def main(args: argparse.Namespace) -> int:
     recordings = getattr(args, "recordings", None) or os.environ.get(ENV_RECORDINGS) or "recordings"
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    with Bus.from_args("skills", args) as bus:
+    with Bus.from_args("skills", args, ready=False) as bus:
         SkillsService(bus, library, recordings)
+        bus.mark_ready()  # the verbs are declared: health says ready from here on
         n = len(library.names())
         log.info("serving %d skill(s) from %s", n, library.path)
         print(
