@@ -301,6 +301,9 @@ class ExecuteRequest(Message):
     commander: str = "cli"  # service whose liveliness token the robot watches while moving
     episode: bool = True  # record the execution as an episode
     retime: bool = False  # slow down where the speed/acceleration limits are exceeded instead of rejecting
+    #: s the caller waits for the reply (:meth:`shared.bus.Bus.get` fills it in): the robot never
+    #: starts a motion after its caller was told the request timed out
+    reply_timeout: float | None = Field(default=None, gt=0.0, le=600.0)
 
 
 class ExecuteReply(Reply):
@@ -431,10 +434,20 @@ class SkillInfo(BaseModel):
     created: str | None = None
 
 
+class BrokenSkill(BaseModel):
+    """A skill folder that does not load (truncated model, malformed YAML), and why."""
+
+    model_config = bus_model_config()
+    name: str
+    error: str = Field(max_length=MAX_REASON)
+
+
 class SkillListReply(Reply):
     TYPE: ClassVar[str] = "SkillListReply"
     MAX_BYTES: ClassVar[int] = 16 * MiB
     skills: list[SkillInfo] = Field(default_factory=list, max_length=100_000)
+    #: skills in the library that cannot be used, with the reason (never offered as tools)
+    broken: list[BrokenSkill] = Field(default_factory=list, max_length=100_000)
 
 
 class PredictRequest(Message):

@@ -27,6 +27,8 @@ import numpy as np
 from shared.bus import Bus
 from shared.cli import wait_until_stopped
 from shared.messages import (
+    MAX_REASON,
+    BrokenSkill,
     CombineRequest,
     CompatRequest,
     DataReply,
@@ -76,9 +78,11 @@ class SkillsService:
     # -- verbs ------------------------------------------------------------------------------
     def _list(self, _req: Empty) -> Reply:
         infos = []
+        broken = []
         for item in self.library.list():
             if "error" in item:
                 log.warning("skill %s is broken: %s", item["name"], item["error"])
+                broken.append(BrokenSkill(name=item["name"], error=item["error"][:MAX_REASON]))
                 continue
             infos.append(
                 SkillInfo(
@@ -89,7 +93,7 @@ class SkillsService:
                     created=item["created"],
                 )
             )
-        return SkillListReply(skills=infos)
+        return SkillListReply(skills=infos, broken=broken)
 
     def _predict(self, req: PredictRequest) -> Reply:
         try:

@@ -33,9 +33,11 @@ from shared.keys import Keys
 from shared.messages import (
     DataReply,
     DemonstrationRecorded,
+    Empty,
     NamedFrame,
     PredictReply,
     PredictRequest,
+    SkillListReply,
     TrainRequest,
 )
 
@@ -406,6 +408,11 @@ def test_a_corrupt_skill_is_listed_broken_and_loading_it_is_a_clear_error(
     for argv in (("predict", "SkillGraspAndPlace", "--frames", str(frames)), ("show", "SkillGraspAndPlace")):
         code, _, err = run_cli("skills", *argv, "--library", str(lib_path))
         assert code == 1 and err.startswith("error:") and "Traceback" not in err, (case, argv, err)
+    # over the bus too: skills/list names the broken skill and why, and offers it as no skill
+    listed = SkillsService(_NoBus(), SkillLibrary(lib_path))._list(Empty())  # type: ignore[arg-type]
+    assert isinstance(listed, SkillListReply) and listed.skills == [], case
+    assert [b.name for b in listed.broken] == ["SkillGraspAndPlace"], case
+    assert reason in listed.broken[0].error, (case, listed.broken)
 
 
 def test_an_intact_skill_verifies(trained: Path) -> None:
