@@ -76,7 +76,8 @@ def on_a_terminal(*args: str, cwd: Path = REPO, timeout: float = 300) -> tuple[i
         cwd=cwd,
         stdout=subprocess.PIPE,
         stderr=slave,
-        env={**os.environ, "HF_HUB_OFFLINE": "1", "TERM": "xterm", "COLUMNS": "120"},
+        # PYTHONPATH: this checkout's code, also when run from another folder
+        env={**os.environ, "HF_HUB_OFFLINE": "1", "TERM": "xterm", "COLUMNS": "120", "PYTHONPATH": str(REPO)},
     )
     os.close(slave)
     screen = bytearray()
