@@ -29,6 +29,10 @@ Readiness: ``Bus(service, ready=False)`` holds no liveliness token until :meth:`
 ``sw/<id>/<service>/health`` with a :class:`HealthReply` (ready, healthy, dead workers, counters),
 which ``skillweave health SERVICE`` asks.
 
+Every queryable also answers ``?format=json`` (``sw/arm0/skills/list?format=json``) with the
+same envelope as plain JSON (arrays as nested lists with their dtype named), for tools that are
+not this project's Python code; the wire spec of every message is ``spec/wire/v1/``.
+
 ``get`` raises :class:`BusTimeout` when no reply came within ``timeout`` seconds,
 :class:`NoResponder` (a ``BusTimeout``) at once when no queryable matches the key, and
 :class:`RemoteError` when the handler failed or answered ``ok=False`` (``.reply`` holds it).
@@ -54,6 +58,7 @@ Tests and parallel runs isolate themselves with their own ``SKILLWEAVE_BUS_PORT`
 
 from __future__ import annotations
 
+import json
 import logging
 import os
 import queue
@@ -67,8 +72,9 @@ from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
 import zenoh
+from pydantic import ValidationError
 
-from shared import codec
+from shared import codec, wire_schema
 from shared.keys import Keys
 from shared.keys import timeout as verb_timeout
 from shared.messages import Empty, Envelope, ErrorEvent, Event, HealthReply, Message, Reply, ServiceStatus
@@ -184,6 +190,120 @@ def _matching(pub: zenoh.Publisher) -> bool:
 
 def _json_list(items: list[str]) -> str:
     return "[" + ",".join(f'"{i}"' for i in items) + "]"
+
+
+# -- JSON for tools that are not this project's code (``?format=json``) -------------------------
+
+#: Values of the ``format`` selector parameter every queryable understands.
+REPLY_FORMATS = ("msgpack", "json")
+_ENVELOPE_KEYS = frozenset(("type", "version", "id", "created", "source", "payload"))
+
+
+def reply_format(query: zenoh.Query) -> str:
+    """The format a query asks for: ``msgpack`` (default) or ``json`` (``?format=json``).
+
+    ``ValueError`` naming the known formats for any other value."""
+    value = query.parameters.get("format")
+    if value is None or value.strip() == "":
+        return "msgpack"
+    fmt = value.strip().lower()
+    if fmt not in REPLY_FORMATS:
+        shown = value if len(value) <= 40 else value[:37] + "..."
+        raise ValueError(
+            f"unknown format {shown!r} in the selector of {query.key_expr}: "
+            f"use ?format=json (plain JSON) or ?format=msgpack (the default)"
+        )
+    return fmt
+
+
+def _json_request(query: zenoh.Query, fmt: str) -> bool:
+    """A request payload is JSON when its encoding says so, or when the query asks for JSON
+    and its payload is not marked msgpack (a tool's ``z_get -p '{...}'`` sends ``zenoh/bytes``)."""
+    encoding = str(query.encoding)
+    if encoding.startswith("application/json"):
+        return True
+    return fmt == "json" and not encoding.startswith("application/msgpack")
+
+
+def _too_deep(obj: Any, limit: int = codec.MAX_DEPTH) -> bool:
+    """Whether maps/lists nest deeper than ``limit`` (iterative, as the codec checks msgpack)."""
+    stack: list[tuple[Any, int]] = [(obj, 1)]
+    while stack:
+        node, depth = stack.pop()
+        for child in node.values() if isinstance(node, dict) else node:
+            if isinstance(child, (dict, list)):
+                if depth >= limit:
+                    return True
+                stack.append((child, depth + 1))
+    return False
+
+
+def decode_json_request(raw: bytes, expected: type[M] | None = None) -> M:
+    """A JSON request as its model, checked as strictly as a msgpack one (raises only
+    :class:`codec.DecodeError`).
+
+    ``raw`` is either the request's payload object (``{"include_image": true}``; fields with a
+    default may be left out) or its whole envelope (``{"type": "CaptureRequest", "version": 1,
+    "payload": {...}}``, strict like a msgpack envelope). Arrays may be nested lists or
+    ``{"dtype", "shape", "data"}`` objects (lists or base64). Then the same checks as for
+    msgpack: nesting depth, envelope types, message type and version, field validation, and the
+    type's ``MAX_BYTES`` (of the request as it would travel in msgpack)."""
+    if len(raw) > codec.MAX_MESSAGE_BYTES:
+        raise codec.DecodeError(
+            f"JSON request of {len(raw)} bytes exceeds the limit {codec.MAX_MESSAGE_BYTES}", kind="oversized"
+        )
+    try:
+        obj = json.loads(raw)
+    except RecursionError:
+        raise codec.DecodeError("JSON request nested too deeply") from None
+    except ValueError as exc:  # JSONDecodeError and UnicodeDecodeError are ValueErrors
+        raise codec.DecodeError(f"not a JSON request: {exc}"[:2000]) from None
+    if not isinstance(obj, dict):
+        raise codec.DecodeError(f"a JSON request must be an object, got {type(obj).__name__}")
+    cls: type[Message] = expected if expected is not None and expected.TYPE else Empty
+    if "type" in obj and "payload" in obj and obj.keys() <= _ENVELOPE_KEYS:
+        env: dict[str, Any] = obj
+    else:
+        env = {"type": cls.TYPE, "version": cls.VERSION, "payload": obj}
+    if _too_deep(env):
+        raise codec.DecodeError(f"message nested deeper than {codec.MAX_DEPTH} levels")
+    try:
+        if isinstance(env.get("payload"), dict):
+            env = {**env, "payload": wire_schema.from_json_value(env["payload"])}
+        envelope = Envelope.model_validate(env)
+    except ValidationError as exc:
+        raise codec.DecodeError(
+            f"malformed envelope: {exc.errors()[0].get('msg')}"[:2000], "validation"
+        ) from None
+    except Exception as exc:  # noqa: BLE001 - a malformed array object, or whatever numpy raises
+        raise codec.DecodeError(
+            f"invalid JSON request: {type(exc).__name__}: {exc}"[:2000], "validation"
+        ) from None
+    message: M = codec.message_from_envelope(envelope, expected)
+    try:
+        codec.encode(message)
+    except codec.MessageTooLarge as exc:
+        raise codec.DecodeError(str(exc), kind="oversized") from None
+    except Exception as exc:  # noqa: BLE001 - a validated message that cannot travel is still invalid
+        raise codec.DecodeError(
+            f"invalid request: {type(exc).__name__}: {exc}"[:2000], "validation"
+        ) from None
+    return message
+
+
+def reply_json(data: bytes) -> bytes:
+    """The msgpack envelope ``data`` (as :func:`codec.encode` made it) as plain JSON: the same
+    ``type, version, id, created, source, payload``, every array ``{"dtype", "shape", "data"}``
+    with ``data`` as nested lists (``null`` for NaN/inf: ``arrays="lists"`` of
+    :mod:`shared.wire_schema`), so ``json.loads`` alone reads it. The schema of each type is
+    ``spec/wire/v1/messages/<TYPE>.json``."""
+    envelope = codec.decode_envelope(data)
+    text = wire_schema.envelope_to_json(envelope.model_dump(), arrays="lists")
+    if len(text) > codec.MAX_MESSAGE_BYTES:
+        raise codec.MessageTooLarge(
+            f"{envelope.type} is {len(text)} bytes as JSON, over {codec.MAX_MESSAGE_BYTES}"
+        )
+    return text
 
 
 @dataclass
@@ -509,26 +629,32 @@ class Bus:
 
         A request that fails validation, a handler that raises, or one that returns something
         other than a Reply, all answer the caller with ``Reply(ok=False, error=...)``.
+
+        Tools that are not this project's Python code ask with the selector parameter
+        ``?format=json`` (``sw/arm0/skills/list?format=json``): the answer is the same envelope
+        as plain JSON (encoding ``application/json``, arrays as ``{"dtype", "shape", "data"}``
+        with ``data`` nested lists, ``null`` for NaN; see :func:`reply_json`), and the request
+        payload may be empty (the request's defaults) or JSON (:func:`decode_json_request`).
+        ``format=msgpack`` is the default; any other value gets a Zenoh error reply
+        (``text/plain``) that names the formats.
         """
         pool = ThreadPoolExecutor(max_workers=workers, thread_name_prefix=f"q:{key}")
         self._executors.append(pool)
 
         def serve(query: zenoh.Query) -> None:
             try:
-                reply = self._handle_query(key, query, request_type, handler)
                 try:
-                    data = codec.encode(reply, source=self.service)
-                except Exception as exc:  # noqa: BLE001 - too large, or not encodable: say so
-                    log.error("reply on %s cannot be sent: %s", key, exc)
-                    self.counters.add("handler_errors")
-                    self._report_invalid(key, "handler", f"reply not sent: {type(exc).__name__}: {exc}")
-                    data = codec.encode(
-                        Reply(
-                            ok=False, error=_clip(f"the reply could not be sent: {type(exc).__name__}: {exc}")
-                        ),
-                        source=self.service,
-                    )
-                query.reply(key, data, encoding=zenoh.Encoding(codec.ENCODING))
+                    fmt = reply_format(query)
+                except ValueError as exc:  # an unknown ?format=: no body we could pick is readable
+                    self._report_invalid(key, "validation", str(exc))
+                    query.reply_err(str(exc), encoding=zenoh.Encoding.TEXT_PLAIN)
+                    return
+                reply = self._handle_query(key, query, request_type, handler, fmt)
+                data = self._encode_reply(key, reply, fmt)
+                encoding = (
+                    zenoh.Encoding.APPLICATION_JSON if fmt == "json" else zenoh.Encoding(codec.ENCODING)
+                )
+                query.reply(key, data, encoding=encoding)
                 self.counters.add("published")
             except BaseException:  # noqa: BLE001 - e.g. the session closed meanwhile; keep serving
                 log.exception("could not answer query on %s", key)
@@ -548,19 +674,39 @@ class Bus:
         self._queryables.append(q)
         return q
 
+    def _encode_reply(self, key: str, reply: Reply, fmt: str) -> bytes:
+        """``reply`` as the caller asked (msgpack, or JSON for ``?format=json``). A reply that
+        cannot be sent (over its type's ``MAX_BYTES``, or not writable as JSON) becomes an error
+        reply in the same format, so the caller learns why instead of timing out."""
+        try:
+            data = codec.encode(reply, source=self.service)  # the size limit holds for both formats
+            return reply_json(data) if fmt == "json" else data
+        except Exception as exc:  # noqa: BLE001 - too large, or not encodable: say so
+            log.error("reply on %s cannot be sent: %s", key, exc)
+            self.counters.add("handler_errors")
+            self._report_invalid(key, "handler", f"reply not sent: {type(exc).__name__}: {exc}")
+            what = "the reply could not be sent" + (" as JSON" if fmt == "json" else "")
+            error = Reply(ok=False, error=_clip(f"{what}: {type(exc).__name__}: {exc}"))
+            data = codec.encode(error, source=self.service)
+            return reply_json(data) if fmt == "json" else data
+
     def _handle_query(
-        self, key: str, query: zenoh.Query, request_type: type[M] | None, handler: Callable[[M], Reply]
+        self,
+        key: str,
+        query: zenoh.Query,
+        request_type: type[M] | None,
+        handler: Callable[[M], Reply],
+        fmt: str = "msgpack",
     ) -> Reply:
         self.counters.add("received")
         raw = query.payload.to_bytes() if query.payload is not None else b""
         try:
             if not raw:
-                if request_type is None:
-                    from shared.messages import Empty
-
-                    request: Any = Empty()
-                else:
-                    request = request_type()  # fails clearly if fields are required
+                request: Any = (
+                    Empty() if request_type is None else request_type()
+                )  # clear if fields are required
+            elif _json_request(query, fmt):
+                request = decode_json_request(raw, request_type)
             else:
                 request = codec.decode(raw, request_type)
         except codec.DecodeError as exc:
@@ -598,6 +744,11 @@ class Bus:
         if timeout is None:
             parts = key.split("/")
             timeout = verb_timeout(".".join(parts[-2:])) if len(parts) >= 2 else verb_timeout("default")
+        if request is not None and "reply_timeout" in type(request).model_fields:
+            if getattr(request, "reply_timeout", None) is None:
+                # the answering side must know when this caller stops waiting (a motion the
+                # caller was told timed out must never start later)
+                request = request.model_copy(update={"reply_timeout": float(timeout)})
         payload = codec.encode(request, source=self.service) if request is not None else None
         t0 = time.monotonic()
         kwargs: dict[str, Any] = {"timeout": float(timeout), "target": zenoh.QueryTarget.BEST_MATCHING}

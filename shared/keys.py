@@ -189,5 +189,49 @@ TIMEOUTS: dict[str, float] = {
 }
 
 
+#: What each key carries, by message TYPE name (``shared.messages``); the wire spec
+#: ``spec/wire/v1/index.json`` (``skillweave bus spec``) is generated from these tables and the
+#: models, and tests/shared/test_wire_spec.py checks them against the services' code. Names as
+#: in :data:`TIMEOUTS`; ``*`` is every service (each Bus publishes its status and serves health);
+#: events go on ``events/<TYPE>``, one key per :class:`~shared.messages.Event` type.
+#:
+#: ``TOPICS``: published on the key (subscribe to it).
+TOPICS: dict[str, str] = {
+    "robot.state": "RobotState",
+    "robot.progress": "ExecutionProgress",
+    "robot.target": "TargetPose",
+    "perception.scene": "Scene",
+    "perception.image": "CameraImage",
+    "agent.messages": "AgentMessage",
+    "*.status": "ServiceStatus",
+}
+
+#: ``VERBS``: a queryable, ``(request type, reply type on success)``. A failure answers
+#: ``ok: false`` with ``error``, as the reply type or as a plain ``Reply``.
+VERBS: dict[str, tuple[str, str]] = {
+    "robot.state": ("Empty", "StateReply"),  # the latest published state
+    "robot.mode": ("ModeRequest", "Reply"),
+    "robot.gripper": ("GripperRequest", "Reply"),
+    "robot.execute": ("ExecuteRequest", "ExecuteReply"),
+    "robot.stop": ("StopRequest", "Reply"),
+    "robot.estop": ("StopRequest", "Reply"),
+    "robot.teach": ("TeachRequest", "Reply"),
+    "robot.home": ("Empty", "ExecuteReply"),
+    "robot.sim_scene": ("Empty", "SimSceneReply"),
+    "robot.sim_layout": ("SimLayoutRequest", "SimSceneReply"),
+    "perception.capture": ("CaptureRequest", "SceneReply"),
+    "skills.list": ("Empty", "SkillListReply"),
+    "skills.predict": ("PredictRequest", "PredictReply"),
+    "skills.train": ("TrainRequest", "DataReply"),
+    "skills.combine": ("CombineRequest", "DataReply"),
+    "skills.check_compat": ("CompatRequest", "DataReply"),
+    "skills.delete": ("NameRequest", "Reply"),
+    "agent.say": ("SayRequest", "SayReply"),
+    "recorder.episodes": ("Empty", "EpisodeListReply"),
+    "recorder.read": ("ReadEpisodeRequest", "ReadEpisodeReply"),
+    "*.health": ("Empty", "HealthReply"),
+}
+
+
 def timeout(verb: str) -> float:
     return TIMEOUTS.get(verb, TIMEOUTS["default"])

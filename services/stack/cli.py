@@ -41,6 +41,16 @@ def register(sub: Any) -> None:
     e.set_defaults(func=cmd_echo)
     a = bs.add_parser("alive", help="list the services whose liveliness token is present")
     a.set_defaults(func=cmd_alive)
+    w = bs.add_parser(
+        "spec",
+        help="write the wire spec (JSON Schema of every message, the key registry) from the models",
+        description="Generate spec/wire/v1/: index.json (envelope, encodings, message types with "
+        "versions, keys with what they carry) and messages/<TYPE>.json (JSON Schema of each envelope "
+        "as ?format=json answers carry it). The committed copy must match (a test checks).",
+    )
+    w.add_argument("--out", default=None, help="folder to write (default: the repository's spec/wire/v1)")
+    w.add_argument("--check", action="store_true", help="write nothing; exit 1 if the folder is out of date")
+    w.set_defaults(func=cmd_spec)
 
     from services.stack.up import add_arguments as add_up_arguments
 
@@ -199,6 +209,32 @@ def cmd_alive(args: argparse.Namespace) -> int:
     with Bus.from_args("cli", args, liveliness=False, status_period=None) as bus:
         names = sorted(bus.alive_services(timeout=2.0))
     print("\n".join(names) if names else "(no service is alive)")
+    return 0
+
+
+def cmd_spec(args: argparse.Namespace) -> int:
+    import sys
+    from pathlib import Path
+
+    from shared.wire_spec import REGENERATE, SPEC_DIR, compare_spec, write_spec
+
+    folder = Path(args.out) if args.out else SPEC_DIR
+    if args.check:
+        diffs = compare_spec(folder)
+        for line in diffs:
+            print(line, file=sys.stderr)
+        if diffs:
+            print(
+                f"{folder} is out of date ({len(diffs)} file(s)); regenerate: {REGENERATE}", file=sys.stderr
+            )
+            return 1
+        print(f"{folder} is in step with the models")
+        return 0
+    changed = write_spec(folder)
+    print(
+        f"{folder}: {len(changed)} file(s) written or removed"
+        + (": " + ", ".join(changed) if changed else "")
+    )
     return 0
 
 
