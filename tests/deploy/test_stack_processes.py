@@ -31,7 +31,12 @@ ZENOH_DIR = REPO / "config" / "zenoh"
 @pytest.mark.slow
 def test_every_compose_service_runs_and_turns_healthy_under_the_acl(tmp_path: Path) -> None:
     compose: dict[str, Any] = yaml.safe_load((REPO / "compose.yaml").read_text())
-    apps = {name: svc for name, svc in compose["services"].items() if name != "router"}
+    # the processes, not the router nor the one-shot volume-init (a chown, run as root)
+    apps = {
+        name: svc
+        for name, svc in compose["services"].items()
+        if name != "router" and svc.get("restart") != "no"
+    }
     port = free_port()
     conf = zenoh.Config.from_file(str(ZENOH_DIR / "router.json5"))
     conf.insert_json5("listen/endpoints", json.dumps([f"tcp/127.0.0.1:{port}"]))
