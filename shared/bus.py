@@ -744,6 +744,11 @@ class Bus:
         if timeout is None:
             parts = key.split("/")
             timeout = verb_timeout(".".join(parts[-2:])) if len(parts) >= 2 else verb_timeout("default")
+        if request is not None and "reply_timeout" in type(request).model_fields:
+            if getattr(request, "reply_timeout", None) is None:
+                # the answering side must know when this caller stops waiting (a motion the
+                # caller was told timed out must never start later)
+                request = request.model_copy(update={"reply_timeout": float(timeout)})
         payload = codec.encode(request, source=self.service) if request is not None else None
         t0 = time.monotonic()
         kwargs: dict[str, Any] = {"timeout": float(timeout), "target": zenoh.QueryTarget.BEST_MATCHING}

@@ -171,7 +171,9 @@ TIMEOUTS: dict[str, float] = {
     "default": 5.0,
     "robot.mode": 2.0,
     "robot.gripper": 5.0,
-    "robot.execute": 5.0,  # acceptance (checks + start); progress and result arrive as events
+    # acceptance (checks + start; a long skill's IK check took 4+ s on a loaded 2-core box);
+    # progress and result arrive as events. The robot never starts a request after this wait.
+    "robot.execute": 15.0,
     "robot.stop": 1.0,
     "robot.estop": 1.0,
     "robot.teach": 10.0,

@@ -47,8 +47,8 @@ class SafetyLimits:
 #: preparing (retiming, splining, IK along the path) costs time and memory in proportion to the
 #: points and the duration — a 200k-point request once froze the control loop for 4 min and grew
 #: the process by 440 MB. The worst request within these limits is prepared in about 2.5 s on
-#: a quiet machine, inside the 4 s the robot gives itself to accept a request
-#: (``services.robot.service.EXECUTE_DEADLINE_S``). A 100 Hz recording of 100 s or a skill's
+#: a quiet machine, inside the 14 s the robot gives itself by default to accept a request
+#: (``services.robot.service.start_within``). A 100 Hz recording of 100 s or a skill's
 #: prediction (a few hundred points, 10–40 s) are well inside.
 MAX_POINTS = 10_000
 #: s from the first to the last point of a request

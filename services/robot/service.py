@@ -21,8 +21,9 @@ Nothing slow runs on the control thread while the arm is under control:
   safety checks with IK along the path on a detached copy of the kinematics, the tabulated
   reference. The control thread only swaps in the prepared execution, refusing it when the arm
   moved since the check started (then it is checked once more) or the e-stop is on. Each
-  request carries a deadline (:data:`EXECUTE_DEADLINE_S` after it arrived, inside the caller's
-  5 s): a request not started by then is cancelled and answered ``expired``, and is never
+  request carries a deadline (its caller's ``reply_timeout``, which :meth:`shared.bus.Bus.get`
+  fills in, less :data:`REPLY_MARGIN_S`; :data:`EXECUTE_DEADLINE_S` when absent): a request
+  not started by then is cancelled and answered ``expired``, and is never
   started later; e-stop and stop cancel what is being prepared.
 - **Queued commands carry deadlines too**: a verb's command not taken by the control thread
   within the verb's wait (its :data:`shared.keys.TIMEOUTS` less :data:`VERB_MARGIN_S`) is
@@ -152,6 +153,21 @@ LAYOUT_TIMEOUT = 20.0  # s ``robot/sim_layout`` waits for the control thread (a 
 #: s after a ``robot/execute`` request arrived by which it must have started or it is refused
 #: (``expired``) and dropped: inside the 5 s callers wait by default (``TIMEOUTS["robot.execute"]``)
 EXECUTE_DEADLINE_S = timeout("robot.execute") - 1.0
+#: s before the caller's own timeout (``ExecuteRequest.reply_timeout``) by which the robot has
+#: answered: a request not started by then is refused, so no caller is told "timeout" while its
+#: motion starts later
+REPLY_MARGIN_S = 1.0
+#: s the robot waits at most to start a request, whatever its caller is ready to wait
+MAX_START_WAIT_S = 30.0
+
+
+def start_within(reply_timeout: float | None) -> float:
+    """s after its arrival by which an execute request must have started, else it never does."""
+    if reply_timeout is None:
+        return EXECUTE_DEADLINE_S
+    return min(max(reply_timeout - REPLY_MARGIN_S, 0.05), MAX_START_WAIT_S)
+
+
 #: s the e-stop / stop verb waits for the control loop to apply the flag before answering
 #: (one cycle is 2 ms; a loaded machine takes longer, and the flag is set whatever happens)
 ESTOP_ACK_WAIT_S = 0.04
@@ -223,6 +239,7 @@ class _Job:
     retime: bool
     skill: str | None
     deadline: float
+    start_within: float = EXECUTE_DEADLINE_S  # s from arrival to the deadline (for the reason)
     checked_at: float = 0.0  # when the commander was found alive
     state: str = "pending"
     why: str = ""
@@ -306,6 +323,7 @@ class RobotService:
         self._latest_state: RobotState | None = None  # what robot/state answers a query with
         self._episode: dict[str, Any] | None = None  # the open episode (demonstration or execution)
         self._exec_episode: dict[str, str] = {}
+        self._announced: set[str] = set()  # execution episodes whose EpisodeStarted is out
         self._alive: set[str] = set()
         self._gone_at: dict[str, float] = {}  # monotonic time each service's token last went
         self._jobs: queue.Queue[_Job] = queue.Queue()
@@ -458,6 +476,11 @@ class RobotService:
         self._drain_events()
 
     # -- state and events ----------------------------------------------------------------------
+    def _announced_episode(self, execution_id: str) -> str | None:
+        """The running execution's episode, once its ``EpisodeStarted`` has been emitted."""
+        ep = self._exec_episode.get(execution_id)
+        return ep if ep in self._announced else None
+
     def _publish_state(self) -> None:
         s = self.robot.state
         mode = _MODE_NAMES.get(self.robot.mode, "hold")
@@ -473,7 +496,7 @@ class RobotService:
             gripper=float(np.clip(s.gripper_width / 0.08, 0.0, 1.0)),
             mode=mode,  # type: ignore[arg-type]
             execution_id=ex.id if ex is not None else None,
-            episode_id=self._episode["id"] if self._episode else self._exec_episode.get(ex.id if ex else ""),
+            episode_id=self._episode["id"] if self._episode else self._announced_episode(ex.id if ex else ""),
         )
         self.bus.publish(self.bus.keys.robot_state, msg, drop_if_congested=True)
         self._latest_state = msg
@@ -520,6 +543,7 @@ class RobotService:
                 reason = "execution finished" if d["ok"] else "execution aborted"
                 self._truth_due.append((self.driver.time + SETTLE_BEFORE_TRUTH, reason, d["execution_id"]))
             ep = self._exec_episode.pop(d["execution_id"], None)
+            self._announced.discard(ep or "")
             if ep is not None:
                 outcome: Any = "completed" if d["ok"] else "aborted"
                 self.bus.emit(EpisodeStopped(episode_id=ep, outcome=outcome, reason=d["reason"]))
@@ -817,13 +841,13 @@ class RobotService:
             self._jobs.put(job)
             job.done.wait(max(0.0, job.deadline - time.monotonic()))
             if not job.done.is_set():
-                job.cancel(f"not started within {EXECUTE_DEADLINE_S:.1f} s of its arrival")
+                job.cancel(f"not started within {job.start_within:.1f} s of its arrival")
                 job.done.wait(0.2)  # a start in progress finishes (the caller waits 1 s more)
             with job.lock:
                 state = job.state
                 if state in ("pending", "preparing"):  # still running: it will never start now
                     job.state = state = "cancelled"
-                    job.why = job.why or f"not started within {EXECUTE_DEADLINE_S:.1f} s of its arrival"
+                    job.why = job.why or f"not started within {job.start_within:.1f} s of its arrival"
             if state == "started":
                 return None
             if state == "cancelled":
@@ -926,7 +950,7 @@ class RobotService:
             with job.lock:
                 if job.state == "preparing":
                     job.state = "cancelled"
-                    job.why = job.why or f"not started within {EXECUTE_DEADLINE_S:.1f} s of its arrival"
+                    job.why = job.why or f"not started within {job.start_within:.1f} s of its arrival"
 
     def _swap(self, job: _Job, prep: PreparedExecution) -> str:
         """Control thread: start the prepared execution unless its request is dead."""
@@ -934,7 +958,7 @@ class RobotService:
             if job.state != "preparing" or time.monotonic() > job.deadline:
                 if job.state == "preparing":
                     job.state = "cancelled"
-                    job.why = f"not started within {EXECUTE_DEADLINE_S:.1f} s of its arrival"
+                    job.why = f"not started within {job.start_within:.1f} s of its arrival"
                 raise Cancelled(job.why)
             c = job.commander
             if c is not None and c not in self._alive and self._gone_at.get(c, -1.0) >= job.checked_at:
@@ -958,7 +982,8 @@ class RobotService:
             execution_id=req.execution_id,
             retime=req.retime,
             skill=req.skill,
-            deadline=arrived + EXECUTE_DEADLINE_S,
+            deadline=arrived + start_within(req.reply_timeout),
+            start_within=start_within(req.reply_timeout),
         )
         if not req.commander:
             return self._refused(
@@ -990,7 +1015,7 @@ class RobotService:
         )
         if req.episode:
             ep = f"exec_{ex_id}"
-            self._exec_episode[ex_id] = ep
+            self._exec_episode[ex_id] = ep  # before the emit: an end in between still closes it
             self.bus.emit(
                 EpisodeStarted(
                     episode_id=ep,
@@ -1000,6 +1025,9 @@ class RobotService:
                     scene_source="ground_truth",
                 )
             )
+            # states name the episode only once its start is out (a recorder restarted now
+            # resumes it; one that sees a state first would otherwise guess)
+            self._announced.add(ep)
         return ExecuteReply(execution_id=ex_id)
 
     @staticmethod

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from services.robot import safety
-from services.robot.service import EXECUTE_DEADLINE_S, HOME_UNSUPERVISED_M, RobotService
+from services.robot.service import HOME_UNSUPERVISED_M, RobotService, start_within
 from shared.bus import ENV_PORT, Bus, free_port
 from shared.messages import (
     Empty,
@@ -200,13 +200,13 @@ def test_a_request_not_started_by_its_deadline_never_runs(
     service: tuple[RobotService, str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """A machine too slow to prepare in time (simulated: preparing takes 1.2 × the deadline):
-    the caller, waiting its default 5 s, is told at the deadline that the request expired, and
+    the caller, waiting 5 s, is told at the deadline that the request expired, and
     the robot never starts it afterwards (the old service started it with no ExecutionStarted)."""
     svc, robot_id = service
     real = svc._prepare_job
 
     def slow(*args: Any, **kwargs: Any) -> Any:
-        time.sleep(EXECUTE_DEADLINE_S * 1.2)
+        time.sleep(start_within(5.0) * 1.2)
         return real(*args, **kwargs)
 
     monkeypatch.setattr(svc, "_prepare_job", slow)
@@ -223,16 +223,51 @@ def test_a_request_not_started_by_its_deadline_never_runs(
             commander=bus.service,
         )
         t0 = time.monotonic()
-        reply = bus.get(bus.keys.robot_execute, req, ExecuteReply, raise_on_error=False)
+        reply = bus.get(bus.keys.robot_execute, req, ExecuteReply, timeout=5.0, raise_on_error=False)
         took = time.monotonic() - t0
         assert not reply.ok and reply.reasons[0].startswith("expired"), reply
         assert "will not run" in reply.reasons[0]
-        assert took < 5.0 and took >= EXECUTE_DEADLINE_S - 0.1
-        time.sleep(EXECUTE_DEADLINE_S * 0.5 + 1.0)  # the slow preparation has long finished
+        assert took < 5.0 and took >= start_within(5.0) - 0.1
+        time.sleep(start_within(5.0) * 0.5 + 1.0)  # the slow preparation has long finished
         late = states.since(t0)
     assert not started, "an expired request started"
     assert all(m.mode == "hold" and m.execution_id is None for _, m in late)
     assert np.linalg.norm(late[-1][1].ee_pose[:3] - start[:3]) < 0.001
+
+
+def test_a_caller_with_a_short_timeout_is_answered_before_it_gives_up(
+    service: tuple[RobotService, str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A caller that waits only 2 s (shorter than the robot's default deadline): the bus tells the
+    robot (``reply_timeout``), so the refusal comes before the caller's timeout and the motion
+    never starts after the caller gave up."""
+    svc, robot_id = service
+    real = svc._prepare_job
+
+    def slow(*args: Any, **kwargs: Any) -> Any:
+        time.sleep(3.0)
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(svc, "_prepare_job", slow)
+    started: list[ExecutionStarted] = []
+    with Bus("test_short_wait", robot_id) as bus:
+        bus.subscribe(bus.keys.event("ExecutionStarted"), ExecutionStarted, started.append)
+        time.sleep(0.3)
+        start = svc.robot.state.ee_pose.copy()
+        pose = np.tile(start, (41, 1))
+        pose[:, 1] += np.linspace(0.0, 0.05, 41)
+        req = ExecuteRequest(
+            trajectory=Trajectory(t=np.linspace(0.0, 2.0, 41), pose=pose, gripper=np.ones(41)),
+            commander=bus.service,
+        )
+        t0 = time.monotonic()
+        reply = bus.get(bus.keys.robot_execute, req, ExecuteReply, timeout=2.0, raise_on_error=False)
+        took = time.monotonic() - t0
+        assert not reply.ok and reply.reasons[0].startswith("expired"), reply
+        assert took < 2.0, f"answered after {took:.2f} s, past the caller's 2 s"
+        time.sleep(3.5)  # the slow preparation has finished
+    assert not started, "a request whose caller had given up started"
+    assert svc.robot.mode == "hold"
 
 
 def test_a_motion_needs_a_live_commander(service: tuple[RobotService, str]) -> None:
