@@ -188,6 +188,15 @@ def cmd_replay(args: argparse.Namespace) -> int:
     stop = threading.Event()
     with Bus.from_args("replay", args) as bus:
         robot_id = None if args.keep_robot_id else bus.keys.robot_id
+        if getattr(args, "zenoh_config", None) and not str(robot_id or "").startswith("replay"):
+            # the shipped access control lets a replay publish only under robot ids replay*
+            # (anything else would forge a live robot's keys); the router drops it silently
+            print(
+                f"replay: under the shipped access control a replay onto robot id {robot_id!r} is "
+                "refused by the router; use --robot-id replay0 (and view --robot-id replay0)",
+                file=sys.stderr,
+                flush=True,
+            )
         if args.wait > 0 and not bus.wait_matching(remap_key(first.key, robot_id), timeout=args.wait):
             print(
                 f"replay: nobody subscribes to {remap_key(first.key, robot_id)} yet; replaying anyway",
