@@ -299,7 +299,7 @@ def test_json_requests_are_validated_as_strictly_as_msgpack_ones(
         "NaN in a pose": json.dumps(
             {"skill": "S", "frames": [{**frame, "pose": [float("nan")] * 7}]}
         ).encode(),
-        "uint8-style overflow": json.dumps(
+        "infinity (1e400)": json.dumps(
             {"skill": "S", "frames": [{"name": "b", "pose": [1e400] * 7}]}
         ).encode(),
         "short pose": json.dumps({"skill": "S", "frames": [{"name": "b", "pose": [0.0] * 6}]}).encode(),
