@@ -16,11 +16,11 @@ session file instead of growing a dead episode.
 An execution's plan comes before its episode: the agent's ``ToolCallMade``, the skill
 engine's ``PlanComputed`` and the robot's ``ExecutionStarted`` are out a few ms before the
 robot's ``EpisodeStarted``. Outside an episode such plan events (:data:`PLAN_TYPES`) are
-held back for up to ``carry_window`` s: when the execution's episode opens (the
-``EpisodeStarted`` of ``exec_<execution_id>`` of a held ``ExecutionStarted``) they are
-written into its file first, so the file alone holds the plan with the motion; otherwise
-(no execution follows, another kind of episode opens, a new command arrives, the window
-passes, the recorder stops) they go to the session file.
+written to the session file at once and kept for up to ``carry_window`` s: when the
+execution's episode opens (the ``EpisodeStarted`` of ``exec_<execution_id>`` of a kept
+``ExecutionStarted``) they are copied into its file first, so the file alone holds the plan
+with the motion; a recorder killed meanwhile loses none of them. Readers that merge files
+(retrain) drop the copy by envelope id.
 The service (``service.py``) feeds this from the bus; tests and tools can feed it directly.
 """
 
@@ -220,19 +220,20 @@ class Recorder:
             self._to_session(item)
 
     def _to_session(self, item: _Held) -> None:
-        """What arrives outside an episode: plan events are held, the rest written to the session."""
-        if item[3].TYPE in PLAN_TYPES:
+        """What arrives outside an episode goes to the session file at once; plan events are
+        also kept (for ``carry_window`` s) to be copied into the execution episode they precede.
+        Why at once and not only later: a recorder killed while holding them would lose them,
+        and a reader of the session must not wait up to the window to see a command."""
+        key, raw, envelope, message, t = item
+        self._session().write_raw(key, raw, log_time=t, envelope=envelope, message=message)
+        if message.TYPE in PLAN_TYPES:
             self._plan.append(item)
             self._plan_held_at = time.monotonic()
-        else:
-            key, raw, envelope, message, t = item
-            self._session().write_raw(key, raw, log_time=t, envelope=envelope, message=message)
 
     def _release_plan(self) -> None:
-        """Held plan events that no execution episode claimed go to the session."""
-        held, self._plan = self._plan, []
-        for key, raw, envelope, message, t in held:
-            self._session().write_raw(key, raw, log_time=t, envelope=envelope, message=message)
+        """Kept plan events that no execution episode claimed are forgotten (they are in the
+        session file already)."""
+        self._plan = []
 
     def _carry(self, started: EpisodeStarted) -> list[_Held]:
         """The held plan events that belong to the episode starting now: everything held up to

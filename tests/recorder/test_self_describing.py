@@ -415,7 +415,10 @@ def test_a_message_that_does_not_validate_is_kept_byte_for_byte(tmp_path: Path) 
 # ---------------------------------------------------------------------------------------
 
 
-def test_an_execution_file_holds_its_plan_and_the_session_does_not(tmp_path: Path) -> None:
+def test_an_execution_file_holds_its_plan_and_the_session_keeps_it_too(tmp_path: Path) -> None:
+    """The execution's file alone holds its plan (copied in when it opens); the session file got
+    the same events the moment they arrived (a recorder killed in between loses none): each
+    envelope once per file, so readers that merge files by envelope id see it once."""
     rec = demo_like_run(tmp_path)
     (path,) = rec.find("exec_x1")
     types = [m.type for m in read_messages(path)]
@@ -426,21 +429,27 @@ def test_an_execution_file_holds_its_plan_and_the_session_does_not(tmp_path: Pat
         topics = [ch.topic for _s, ch, _m in make_reader(f).iter_messages()]
     assert K.foxglove("trajectory") in topics  # the plan's view too
     session = next(e for e in rec.episodes() if e.kind == "session")
-    session_types = {m.type for m in read_messages(session.path)}
-    assert not session_types & {"ToolCallMade", "PlanComputed", "ExecutionStarted", "CommandReceived"}
-    # nothing lost or doubled over all files
-    all_types = [m.type for f in sorted(tmp_path.glob("*.mcap")) for m in read_messages(f)]
-    assert all_types.count("PlanComputed") == 1 and all_types.count("ToolCallMade") == 1
+    session_types = [m.type for m in read_messages(session.path)]
+    for kind in ("ToolCallMade", "PlanComputed", "ExecutionStarted", "CommandReceived"):
+        assert session_types.count(kind) == 1, (kind, session_types)
+    # nothing lost, and in each file once; one envelope id across the two files
+    for f in sorted(tmp_path.glob("*.mcap")):
+        ids = [m.envelope.id for m in read_messages(f)]
+        assert len(ids) == len(set(ids)), f
+    plan_ids = {
+        m.envelope.id for f in tmp_path.glob("*.mcap") for m in read_messages(f) if m.type == "PlanComputed"
+    }
+    assert len(plan_ids) == 1
 
 
 def test_a_plan_that_no_execution_follows_goes_to_the_session(tmp_path: Path) -> None:
     """A dry run (no execution), an execution without an episode, or a demonstration starting
-    next: the held plan goes to the session file; nothing is lost."""
+    next: the plan is in the session file from the moment it arrives, and in no episode."""
     rec = Recorder(tmp_path, carry_window=2.0)
     feed(rec, K.event("ToolCallMade"), ToolCallMade(call=ToolCall(name="dry")), 10.0)
     feed(rec, K.event("PlanComputed"), plan(), 10.1)
     feed(rec, K.robot_state, state(0), 11.0)
-    assert rec.session is not None and rec.session.count == 1  # still held
+    assert rec.session is not None and rec.session.count == 3  # written at once, not held back
     feed(rec, K.robot_state, state(1), 12.2)  # the window passed
     assert rec.session.count == 4
     feed(rec, K.event("PlanComputed"), plan(), 13.0)
