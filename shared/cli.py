@@ -340,7 +340,22 @@ def setup_logging(verbose: bool = False, quiet: bool = False) -> None:
         logging.getLogger(name).setLevel(logging.INFO if verbose else logging.WARNING)
 
 
+def _stop_on_ctrl_c() -> None:
+    """Make SIGINT stop this process even when it was started with SIGINT ignored.
+
+    Why: a shell starts background jobs (``skillweave up &`` in a script, a CI runner) with
+    SIGINT ignored, and children inherit that; ``up`` stops its services in order with SIGINT,
+    so they would ignore it and be killed after the grace period instead of closing their files.
+    """
+    try:
+        if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+            signal.signal(signal.SIGINT, signal.default_int_handler)
+    except ValueError:  # not the main thread (a test calling main() from a thread)
+        pass
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    _stop_on_ctrl_c()
     parser = build_parser()
     args = parser.parse_args(argv)
     verbose, quiet = bool(getattr(args, "verbose", False)), bool(getattr(args, "quiet", False))

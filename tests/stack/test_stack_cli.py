@@ -114,3 +114,35 @@ def test_mesh_survives_the_exit_of_the_well_known_port_holder(robot_id: str) -> 
     finally:
         stop(pub)
         stop(sub)
+
+
+def test_a_service_started_with_sigint_ignored_still_stops_on_ctrl_c(tmp_path: Path, robot_id: str) -> None:
+    """A shell starts background jobs (``skillweave up &`` in a script, a CI runner) with SIGINT
+    ignored and children inherit it: ``up``'s ordered stop (SIGINT) then reached no one and the
+    services were killed after the grace period, files unclosed. Every command re-arms Ctrl-C."""
+    import os
+    import subprocess
+    import sys
+
+    from tests.shared.procs import REPO
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "shared.cli", "--robot-id", robot_id, "recorder", "--dir", str(tmp_path)],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        cwd=REPO,
+        env={**os.environ, "PYTHONUNBUFFERED": "1", "PYTHONPATH": str(REPO)},
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN),  # as a background job
+    )
+    try:
+        wait_line(proc, "recorder: recording", timeout=40)
+        t0 = time.monotonic()
+        code = stop(proc, signal.SIGINT, timeout=10)
+        took = time.monotonic() - t0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert code == 0, f"exit {code}: SIGINT did not stop a service started with SIGINT ignored"
+    assert took < 5.0, f"stopped {took:.1f} s after SIGINT"
