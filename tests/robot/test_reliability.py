@@ -196,17 +196,19 @@ def test_requests_beyond_the_limits_are_refused_at_once_with_the_reason(
     assert svc.robot.mode == "hold"
 
 
+@pytest.mark.parametrize("wait", [5.0, 2.0], ids=["caller-waits-5s", "caller-waits-2s"])
 def test_a_request_not_started_by_its_deadline_never_runs(
-    service: tuple[RobotService, str], monkeypatch: pytest.MonkeyPatch
+    service: tuple[RobotService, str], monkeypatch: pytest.MonkeyPatch, wait: float
 ) -> None:
     """A machine too slow to prepare in time (simulated: preparing takes 1.2 × the deadline):
-    the caller, waiting 5 s, is told at the deadline that the request expired, and
-    the robot never starts it afterwards (the old service started it with no ExecutionStarted)."""
+    the caller is told before its own wait ends that the request expired (the bus tells the
+    robot how long the caller waits: ``reply_timeout``), and the robot never starts it
+    afterwards (the old service started it with no ExecutionStarted)."""
     svc, robot_id = service
     real = svc._prepare_job
 
     def slow(*args: Any, **kwargs: Any) -> Any:
-        time.sleep(start_within(5.0) * 1.2)
+        time.sleep(start_within(wait) * 1.2)
         return real(*args, **kwargs)
 
     monkeypatch.setattr(svc, "_prepare_job", slow)
@@ -223,51 +225,16 @@ def test_a_request_not_started_by_its_deadline_never_runs(
             commander=bus.service,
         )
         t0 = time.monotonic()
-        reply = bus.get(bus.keys.robot_execute, req, ExecuteReply, timeout=5.0, raise_on_error=False)
+        reply = bus.get(bus.keys.robot_execute, req, ExecuteReply, timeout=wait, raise_on_error=False)
         took = time.monotonic() - t0
         assert not reply.ok and reply.reasons[0].startswith("expired"), reply
         assert "will not run" in reply.reasons[0]
-        assert took < 5.0 and took >= start_within(5.0) - 0.1
-        time.sleep(start_within(5.0) * 0.5 + 1.0)  # the slow preparation has long finished
+        assert took < wait and took >= start_within(wait) - 0.1
+        time.sleep(start_within(wait) * 0.5 + 1.0)  # the slow preparation has long finished
         late = states.since(t0)
     assert not started, "an expired request started"
     assert all(m.mode == "hold" and m.execution_id is None for _, m in late)
     assert np.linalg.norm(late[-1][1].ee_pose[:3] - start[:3]) < 0.001
-
-
-def test_a_caller_with_a_short_timeout_is_answered_before_it_gives_up(
-    service: tuple[RobotService, str], monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """A caller that waits only 2 s (shorter than the robot's default deadline): the bus tells the
-    robot (``reply_timeout``), so the refusal comes before the caller's timeout and the motion
-    never starts after the caller gave up."""
-    svc, robot_id = service
-    real = svc._prepare_job
-
-    def slow(*args: Any, **kwargs: Any) -> Any:
-        time.sleep(3.0)
-        return real(*args, **kwargs)
-
-    monkeypatch.setattr(svc, "_prepare_job", slow)
-    started: list[ExecutionStarted] = []
-    with Bus("test_short_wait", robot_id) as bus:
-        bus.subscribe(bus.keys.event("ExecutionStarted"), ExecutionStarted, started.append)
-        time.sleep(0.3)
-        start = svc.robot.state.ee_pose.copy()
-        pose = np.tile(start, (41, 1))
-        pose[:, 1] += np.linspace(0.0, 0.05, 41)
-        req = ExecuteRequest(
-            trajectory=Trajectory(t=np.linspace(0.0, 2.0, 41), pose=pose, gripper=np.ones(41)),
-            commander=bus.service,
-        )
-        t0 = time.monotonic()
-        reply = bus.get(bus.keys.robot_execute, req, ExecuteReply, timeout=2.0, raise_on_error=False)
-        took = time.monotonic() - t0
-        assert not reply.ok and reply.reasons[0].startswith("expired"), reply
-        assert took < 2.0, f"answered after {took:.2f} s, past the caller's 2 s"
-        time.sleep(3.5)  # the slow preparation has finished
-    assert not started, "a request whose caller had given up started"
-    assert svc.robot.mode == "hold"
 
 
 def test_a_motion_needs_a_live_commander(service: tuple[RobotService, str]) -> None:
