@@ -974,6 +974,7 @@ class RobotService:
         too_big = check_request_size(tr.t, tr.pose, tr.gripper, tr.position_cov)
         if too_big is not None:
             return self._refused(None, req.execution_id, too_big)
+        wait = start_within(req.reply_timeout)
         job = _Job(
             t=tr.t,
             pose=tr.pose,
@@ -982,8 +983,8 @@ class RobotService:
             execution_id=req.execution_id,
             retime=req.retime,
             skill=req.skill,
-            deadline=arrived + start_within(req.reply_timeout),
-            start_within=start_within(req.reply_timeout),
+            deadline=arrived + wait,
+            start_within=wait,
         )
         if not req.commander:
             return self._refused(

@@ -280,16 +280,12 @@ class SkillLibrary:
         return self.path / name
 
     def names(self) -> list[str]:
-        if not self.path.is_dir():
-            return []
-        return sorted(
-            p.name
-            for p in self.path.iterdir()
-            if p.is_dir()
-            and is_skill_name(p.name)
-            and (p / "schema.yaml").is_file()
-            and (p / "model.npz").is_file()
-        )
+        """The skill directories holding a schema and a model (what can be loaded)."""
+        return [
+            n
+            for n in self._skill_dirs()
+            if (self.path / n / "schema.yaml").is_file() and (self.path / n / "model.npz").is_file()
+        ]
 
     def _skill_dirs(self) -> list[str]:
         """Every directory that is (or was meant to be) a skill, complete or not."""
