@@ -1000,6 +1000,28 @@ def read_messages(
         yield logged
 
 
+def read_merged(
+    paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str]], *, types: Iterable[str] | None = None
+) -> list[LoggedMessage]:
+    """Every valid message in the recordings (files and/or directories), each envelope once,
+    in log-time order.
+
+    Why the dedupe: the recorder copies an execution's plan events (written to the session
+    file as they arrive) into the execution's own file, and ``repair`` writes a file's copy;
+    a reader merging a directory would otherwise see those envelopes twice."""
+    seen: set[str] = set()
+    out: list[LoggedMessage] = []
+    for path in recording_files(paths):
+        for logged in read_messages(path, types=types):
+            ident = logged.envelope.id
+            if ident in seen:
+                continue
+            seen.add(ident)
+            out.append(logged)
+    out.sort(key=lambda m: m.log_time)  # stable: equal times keep file order
+    return out
+
+
 def recording_files(paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str]]) -> list[Path]:
     """MCAP files from files and/or directories (searched recursively), sorted by name."""
     if isinstance(paths, (str, os.PathLike)):

@@ -35,14 +35,11 @@ class DemoResult:
     summary: dict[str, Any]
 
     def messages(self, types: list[str] | None = None) -> list[Any]:
-        """Every valid bus message the recorder wrote, in log-time order (all files)."""
-        from shared.eventlog import read_messages, recording_files
+        """Every valid bus message the recorder wrote, in log-time order (all files, each
+        envelope once: an execution's file holds copies of its plan events)."""
+        from shared.eventlog import read_merged
 
-        out: list[Any] = []
-        for f in recording_files(self.workdir / "recordings"):
-            out.extend(read_messages(f, types=types))
-        out.sort(key=lambda m: m.log_time)
-        return out
+        return read_merged(self.workdir / "recordings", types=types)
 
 
 def _run_demo(workdir: Path, *flags: str) -> DemoResult:

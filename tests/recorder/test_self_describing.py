@@ -18,7 +18,14 @@ from mcap.writer import CompressionType, Writer
 from services.recorder.recorder import Recorder
 from services.recorder.replay import replay
 from shared import codec, wire_schema
-from shared.eventlog import EpisodeWriter, decode_view, load_demonstrations, read_messages, summarize
+from shared.eventlog import (
+    EpisodeWriter,
+    decode_view,
+    load_demonstrations,
+    read_merged,
+    read_messages,
+    summarize,
+)
 from shared.keys import Keys
 from shared.messages import (
     MESSAGE_TYPES,
@@ -440,6 +447,10 @@ def test_an_execution_file_holds_its_plan_and_the_session_keeps_it_too(tmp_path:
         m.envelope.id for f in tmp_path.glob("*.mcap") for m in read_messages(f) if m.type == "PlanComputed"
     }
     assert len(plan_ids) == 1
+    # a reader merging the directory sees each event once, in order
+    merged = [m.type for m in read_merged(tmp_path)]
+    assert merged.count("ExecutionStarted") == 1 and merged.count("PlanComputed") == 1, merged
+    assert merged.count("CommandReceived") == 1
 
 
 def test_a_plan_that_no_execution_follows_goes_to_the_session(tmp_path: Path) -> None:
