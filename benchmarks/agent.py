@@ -28,8 +28,8 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from services.agent.planner import OfflinePlanner, Plan  # noqa: E402
-from services.skills.schema import validate_schema  # noqa: E402
 from shared.messages import SceneObject  # noqa: E402
+from shared.skill_schema import validate_schema  # noqa: E402
 
 DEFAULT_PROMPTS = Path(__file__).parent / "data" / "agent_prompts.yaml"
 

@@ -450,10 +450,28 @@ class SkillListReply(Reply):
     broken: list[BrokenSkill] = Field(default_factory=list, max_length=100_000)
 
 
+class RoleObject(BaseModel):
+    """An object a skill acts on, named by the role it plays in that skill.
+
+    ``role`` is a field of the skill's schema (``object_to_grasp``; ``self.object_to_grasp`` is
+    accepted too): the skill engine matches objects to its frames by role, never by position,
+    and turns the object's pose into the frame the skill was taught in (its task frame,
+    :func:`shared.objects.task_frame`) itself, so no caller applies that rule."""
+
+    model_config = bus_model_config()
+    role: str
+    #: the object as the scene names it (``master_chef_can_2``): reported with the plan
+    name: str = ""
+    #: catalogue class (:mod:`shared.objects`): the skill engine takes its task frame; any other
+    #: value (``"unknown"``, ``""``) means ``pose`` is the frame itself
+    object_class: str = ""
+    pose: PoseArray  # the object's pose in the robot base frame, as perception reports it
+
+
 class PredictRequest(Message):
     TYPE: ClassVar[str] = "PredictRequest"
     skill: str
-    frames: list[NamedFrame] = Field(max_length=MAX_FRAMES)  # in object order
+    objects: list[RoleObject] = Field(max_length=MAX_FRAMES)  # one per role of the skill, any order
     n_points: int | None = Field(default=None, ge=2, le=20000)
     duration: float | None = Field(default=None, gt=0.0)  # seconds; default: the demonstrations' mean
 
@@ -533,6 +551,11 @@ class SayReply(Reply):
     tool_calls: list[ToolCall] = Field(default_factory=list, max_length=256)
     messages: list[Annotated[str, Field(max_length=MAX_TEXT)]] = Field(default_factory=list, max_length=1000)
     executed: list[dict[str, Any]] = Field(default_factory=list, max_length=1000)
+    #: what the turn came to ("motion", "clarification", "message", "failed", ...), the planner's
+    #: attempts and the validation errors of the rejected ones: ``skillweave say --json`` prints them
+    outcome: str = Field(default="message", max_length=64)
+    attempts: int = Field(default=0, ge=0, le=1000)
+    rejected: list[Annotated[str, Field(max_length=MAX_TEXT)]] = Field(default_factory=list, max_length=100)
 
 
 class AgentMessage(Message):

@@ -16,8 +16,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from services.skills.schema import SchemaError, SkillSchema, parse_schema
 from shared.messages import SceneObject, ToolCall
+from shared.skill_schema import SchemaError, SkillSchema, parse_schema
 
 from .backends import Backend, Proposal, TurnContext, image_data_url
 from .executor import ACCEPTED, EXECUTED, PortError, RobotPort, run_skill
@@ -244,7 +244,7 @@ class Agent:
             )
             return f"{call.name} chosen; no robot connected"
         try:
-            record = run_skill(self.port, call.name, call.frames, dry_run, wait=wait)
+            record = run_skill(self.port, call.name, call.objects, dry_run, wait=wait)
         except PortError as exc:
             result.messages.append(f"I could not carry out {call.name}: {exc}")
             result.executed.append({**exc.details, "skill": call.name, "status": "failed", "error": str(exc)})

@@ -1,8 +1,12 @@
 """``skillweave agent | chat | say | schema``: the conversation from the command line.
 
 ``say "..." --scene SCENE.json --skills DIR`` runs with no bus at all and prints the chosen
-tool calls and messages; without ``--scene`` it asks the running services (perception for
-the scene, the skill engine for the prediction, the robot to execute). Imports of the
+tool calls and messages; without ``--scene`` it is a thin client of the running agent service
+(its ``agent/say`` verb): the agent service holds the conversation (one per ``--session``, so a
+second ``say`` sees the first one's turn), asks perception for the scene, the skill engine for
+the prediction and the robot to execute, so the command line needs no motion rights and the
+trajectory goes from the skill engine to the robot through the agent once. ``chat`` is the same
+with a REPL. Imports of the
 planner, the model and the bus happen inside the handlers so ``skillweave --help`` stays fast.
 """
 
@@ -52,6 +56,15 @@ def _motion_arg(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _session_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--session",
+        metavar="NAME",
+        help="the agent service's conversation to talk in (default: 'default' for say, a new one "
+        "for each chat); ignored with --scene",
+    )
+
+
 def register(subparsers: Any) -> None:
     say = subparsers.add_parser("say", help="tell the robot what to do, once")
     say.add_argument("text", help="the request in plain language")
@@ -63,7 +76,12 @@ def register(subparsers: Any) -> None:
     )
     _skills_arg(say)
     say.add_argument("--dry-run", action="store_true", help="predict but do not move the robot")
-    say.add_argument("--confirm", action="store_true", help="ask before any motion")
+    say.add_argument(
+        "--confirm",
+        action="store_true",
+        help="ask before any motion (without --scene: the agent plans a dry run first, then you say yes)",
+    )
+    _session_arg(say)
     _motion_arg(say)
     _backend_args(say)
     say.set_defaults(func=cmd_say)
@@ -73,6 +91,7 @@ def register(subparsers: Any) -> None:
     _skills_arg(chat)
     chat.add_argument("--dry-run", action="store_true", help="predict but do not move the robot")
     chat.add_argument("--confirm", action="store_true", help="ask before any motion")
+    _session_arg(chat)
     _motion_arg(chat)
     _backend_args(chat)
     chat.set_defaults(func=cmd_chat)
@@ -177,37 +196,16 @@ def build_agent(args: argparse.Namespace, port: Any = None, confirm: Any = None,
     else:
         backend = OfflineBackend()
         generator = SchemaGenerator()
-    compat = None if port is not None else local_compat(skills_dir(getattr(args, "skills", None)))
+    # without a port (``--scene``) there is no skill engine to analyse a combination: the agent
+    # reaches the skill engine only over the bus, so such a combination is a schema only
     return Agent(
         backend,
         registry,
         port=port,
-        compat=compat,
         schema_generator=generator,
         confirm=confirm,
         events=events,
     )
-
-
-def local_compat(directory: Path) -> Any:
-    """The skill engine's compatibility analysis run on the library folder itself (no bus).
-
-    Skills that have only a schema (no trained model) cannot be analysed; the report says so
-    and does not block the combination, which without a skill engine is a schema only.
-    """
-
-    def check(sources: list[tuple[str, str]]) -> dict[str, Any]:
-        try:
-            from services.skills.errors import SkillError
-            from services.skills.library import check_compatibility
-        except ImportError as exc:
-            return {"verdict": "unknown", "compatible": True, "reasons": [f"skill engine unavailable: {exc}"]}
-        try:
-            return check_compatibility(directory, sources).to_dict()
-        except (SkillError, OSError, KeyError) as exc:
-            return {"verdict": "unknown", "compatible": True, "reasons": [f"not analysed: {exc}"]}
-
-    return check
 
 
 def _ask(question: str) -> bool:
@@ -232,8 +230,99 @@ def _print_result(result: Any, as_json: bool) -> None:
 # -- handlers ------------------------------------------------------------------------------------
 
 
+#: How long ``say`` waits for the agent service's answer: planning (up to three model requests)
+#: and, unless ``wait`` is off, the motion to its end; the agent service's own deadlines (the
+#: model's timeout, the motion's watch) end a turn well before this.
+SAY_TIMEOUT_S = 900.0
+
+
+class AgentClient:
+    """A thin client of the running agent service: one conversation (``session``) held there.
+
+    Each :meth:`say` is one ``agent/say`` query; the reply comes back as the agent's
+    :class:`~.agent.TurnResult`, so the command line prints exactly what the in-process agent
+    prints. Ctrl-C during a motion asks the robot to stop (the agent service, not this process,
+    is the motion's commander, so leaving would not stop it)."""
+
+    def __init__(self, bus: Any, session: str, timeout: float = SAY_TIMEOUT_S) -> None:
+        self.bus = bus
+        self.session = session
+        self.timeout = timeout
+        self.history: list[tuple[str, Any]] = []
+
+    def say(self, text: str, dry_run: bool = False) -> Any:
+        from shared.bus import BusError, NoResponder, RemoteError
+        from shared.messages import SayReply, SayRequest, StopRequest
+
+        from .agent import TurnResult
+
+        req = SayRequest(text=text, dry_run=dry_run, session=self.session)
+        try:
+            reply = self.bus.get(
+                self.bus.keys.agent_say, req, SayReply, timeout=self.timeout, raise_on_error=False
+            )
+        except KeyboardInterrupt:
+            try:
+                self.bus.get(
+                    self.bus.keys.robot_stop,
+                    StopRequest(source=self.bus.service, reason="Ctrl-C at skillweave say"),
+                    timeout=2.0,
+                )
+            except BusError:
+                pass
+            raise
+        except NoResponder:
+            raise AgentUnavailable(
+                f"no agent service answers {self.bus.keys.agent_say} "
+                "(start the stack with `skillweave up`, or `skillweave agent`; "
+                "or give --scene to plan without the services)"
+            ) from None
+        except RemoteError as exc:  # an answer that is not a SayReply (e.g. a crashed handler)
+            raise AgentUnavailable(f"the agent service failed: {exc}") from None
+        except BusError as exc:
+            raise AgentUnavailable(f"the agent service did not answer: {exc}") from None
+        if not isinstance(reply, SayReply):  # an error reply of the base type
+            result = TurnResult(messages=[reply.error or "the agent service failed"], outcome="failed")
+        else:
+            result = TurnResult(
+                tool_calls=list(reply.tool_calls),
+                messages=list(reply.messages),
+                executed=list(reply.executed),
+                outcome=reply.outcome,
+                attempts=reply.attempts,
+                rejected=list(reply.rejected),
+            )
+        self.history.append((text, result))
+        return result
+
+    def reset(self) -> None:
+        """A new conversation: the agent service keeps the old one, this client stops using it."""
+        import uuid
+
+        self.session = f"chat-{uuid.uuid4().hex[:8]}"
+        self.history.clear()
+
+
+class AgentUnavailable(RuntimeError):
+    """The agent service is not running or did not answer; the message says what to do."""
+
+
+def _confirmed_say(client: AgentClient, text: str, dry_run: bool, confirm: Any) -> Any:
+    """``--confirm`` through the agent service: plan a dry run, show it, and run it on a yes."""
+    if confirm is None or dry_run:
+        return client.say(text, dry_run=dry_run)
+    plan = client.say(text, dry_run=True)
+    skills = [e.get("skill") for e in plan.executed if e.get("predicted_points") is not None]
+    if plan.failed or not skills:
+        return plan  # nothing would move
+    if not confirm(f"run {', '.join(str(s) for s in skills)}?"):
+        plan.messages.append("Not moving: you declined.")
+        return plan
+    return client.say(text)
+
+
 def cmd_say(args: argparse.Namespace) -> int:
-    from services.skills.schema import SchemaError
+    from shared.skill_schema import SchemaError
 
     from .openai_client import BackendError
 
@@ -244,10 +333,14 @@ def cmd_say(args: argparse.Namespace) -> int:
             agent = build_agent(args, confirm=confirm)
             result = agent.say(args.text, scene=scene, dry_run=args.dry_run)
         else:
-            from .service import bus_agent
+            from shared.bus import Bus
 
-            with bus_agent(args, confirm=confirm) as agent:
-                result = agent.say(args.text, dry_run=args.dry_run)
+            with Bus.from_args("cli", args) as bus:
+                client = AgentClient(bus, getattr(args, "session", None) or "default")
+                result = _confirmed_say(client, args.text, args.dry_run, confirm)
+    except AgentUnavailable as exc:
+        print(f"skillweave: {exc}", file=sys.stderr)
+        return 1
     except (ValueError, SchemaError, BackendError) as exc:
         return _err(str(exc))
     _print_result(result, args.json)
@@ -255,7 +348,9 @@ def cmd_say(args: argparse.Namespace) -> int:
 
 
 def cmd_chat(args: argparse.Namespace) -> int:
-    from services.skills.schema import SchemaError
+    import uuid
+
+    from shared.skill_schema import SchemaError
 
     confirm = _ask if args.confirm else None
     try:
@@ -263,15 +358,21 @@ def cmd_chat(args: argparse.Namespace) -> int:
         if scene is not None:
             agent = build_agent(args, confirm=confirm)
             return _repl(agent, scene, args.dry_run)
-        from .service import bus_agent
+        from shared.bus import Bus
 
-        with bus_agent(args, confirm=confirm) as agent:
-            return _repl(agent, None, args.dry_run)
+        with Bus.from_args("cli", args) as bus:
+            client = AgentClient(bus, getattr(args, "session", None) or f"chat-{uuid.uuid4().hex[:8]}")
+            return _repl(client, None, args.dry_run, confirm)
+    except AgentUnavailable as exc:
+        print(f"skillweave: {exc}", file=sys.stderr)
+        return 1
     except (ValueError, SchemaError) as exc:
         return _err(str(exc))
 
 
-def _repl(agent: Any, scene: Any, dry_run: bool) -> int:
+def _repl(agent: Any, scene: Any, dry_run: bool, confirm: Any = None) -> int:
+    """The chat loop over an in-process :class:`~.agent.Agent` (``--scene``) or an
+    :class:`AgentClient` of the agent service."""
     print("Talk to the robot (empty line or Ctrl-D to leave, /history, /reset).")
     while True:
         try:
@@ -287,10 +388,17 @@ def _repl(agent: Any, scene: Any, dry_run: bool) -> int:
                 print(f"  you: {text}\n  robot: {said}")
             continue
         if line == "/reset":
-            agent.backend.reset()
-            agent.history.clear()
+            if isinstance(agent, AgentClient):
+                agent.reset()
+            else:
+                agent.backend.reset()
+                agent.history.clear()
             continue
-        _print_result(agent.say(line, scene=scene, dry_run=dry_run), as_json=False)
+        if isinstance(agent, AgentClient):
+            result = _confirmed_say(agent, line, dry_run, confirm)
+        else:
+            result = agent.say(line, scene=scene, dry_run=dry_run)
+        _print_result(result, as_json=False)
 
 
 def cmd_agent(args: argparse.Namespace) -> int:
@@ -302,7 +410,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
 def cmd_schema_generate(args: argparse.Namespace) -> int:
     import os
 
-    from services.skills.schema import SchemaError
+    from shared.skill_schema import SchemaError
 
     from .library import load_library, skills_dir
     from .openai_client import ChatClient, ClientConfig

@@ -8,10 +8,10 @@ implement it in memory. ``--dry-run`` predicts but never executes.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping
 from typing import Any, Protocol
 
-from shared.messages import NamedFrame, SceneObject
+from shared.messages import RoleObject, SceneObject
 
 
 class PortError(RuntimeError):
@@ -29,7 +29,9 @@ class PortError(RuntimeError):
 class RobotPort(Protocol):
     def capture_scene(self, include_image: bool = False) -> tuple[list[SceneObject], bytes | None]: ...
 
-    def predict(self, skill: str, frames: list[NamedFrame]) -> dict[str, Any]: ...
+    def predict(self, skill: str, objects: list[RoleObject]) -> dict[str, Any]:
+        """The skill engine's prediction for these objects (by role): ``n_points``, ``trajectory``."""
+        ...
 
     def execute(self, skill: str, prediction: dict[str, Any], wait: bool = True) -> dict[str, Any]:
         """Run the motion; with ``wait`` return only once it finished (status ``executed``) and
@@ -46,16 +48,14 @@ class RobotPort(Protocol):
     def check_compat(self, sources: list[tuple[str, str]]) -> dict[str, Any]: ...
 
 
-def frames_of(objects: Sequence[SceneObject]) -> list[NamedFrame]:
-    """The skill's frames, in object order: each object's task frame (top centre, canonical yaw;
-    :func:`shared.objects.task_frame`), the same frames the demonstrations were recorded in."""
-    from shared.objects import CATALOGUE, task_frame
-
-    out = []
-    for o in objects:
-        pose = task_frame(o.object_class, o.pose) if o.object_class in CATALOGUE else o.pose
-        out.append(NamedFrame(name=o.name, pose=pose))
-    return out
+def objects_by_role(objects: Mapping[str, SceneObject]) -> list[RoleObject]:
+    """The skill's objects as the skill engine takes them: each named by its role, with its class
+    and its pose as perceived. Which frame each role is, and the task-frame rule, are the skill
+    engine's (``skills/predict``); nothing here depends on the order of the skill's frames."""
+    return [
+        RoleObject(role=role, name=o.name, object_class=o.object_class, pose=o.pose)
+        for role, o in objects.items()
+    ]
 
 
 #: ``status`` of a motion the robot finished (what "Done" may be said of).
@@ -65,15 +65,17 @@ ACCEPTED = "accepted, still running"
 
 
 def run_skill(
-    port: RobotPort, skill: str, objects: Sequence[SceneObject], dry_run: bool, wait: bool = True
+    port: RobotPort, skill: str, objects: Mapping[str, SceneObject], dry_run: bool, wait: bool = True
 ) -> dict[str, Any]:
-    """Predict the motion from the objects' poses and, unless ``dry_run``, execute it
-    (waiting for its outcome unless ``wait`` is false)."""
-    frames = frames_of(objects)
-    prediction = port.predict(skill, frames)
+    """The one predict-and-execute pipeline (the agent, the demo's direct turn and ``say`` all go
+    through it): predict the motion from the objects given by role (``{"object_to_grasp":
+    cracker_box, ...}``) on the skill engine and, unless ``dry_run``, execute it on the robot
+    (waiting for its outcome unless ``wait`` is false). The trajectory travels from the skill
+    engine to this process and from here to the robot once."""
+    prediction = port.predict(skill, objects_by_role(objects))
     record: dict[str, Any] = {
         "skill": skill,
-        "frames": [f.name for f in frames],
+        "frames": [o.name for o in objects.values()],
         "predicted_points": prediction.get("n_points"),
     }
     if dry_run:

@@ -12,7 +12,7 @@ import os
 from collections.abc import Iterable
 from pathlib import Path
 
-from services.skills.schema import SchemaError, SkillSchema, load_schema
+from shared.skill_schema import SchemaError, SkillSchema, load_schema
 
 log = logging.getLogger(__name__)
 

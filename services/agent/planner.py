@@ -31,8 +31,8 @@ from typing import Any, Literal
 
 import numpy as np
 
-from services.skills.schema import SkillSchema
 from shared.messages import SceneObject, ToolCall
+from shared.skill_schema import SkillSchema
 
 from . import lexicon
 from .embedding import Embedder, shared_embedder

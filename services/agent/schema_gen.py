@@ -2,7 +2,7 @@
 
 Schema generation runs on its own model connection, with its own system prompt and history,
 separate from the conversation. Every draft goes through the schema rules
-(:func:`services.skills.schema.parse_schema`); a rejected draft goes back to the model with
+(:func:`shared.skill_schema.parse_schema`); a rejected draft goes back to the model with
 the reason, up to three attempts in all. The offline generator needs no model: a combined
 schema is built deterministically from the sources' schemas, a new skill's schema from the
 name, description and fields given on the command line.
@@ -15,7 +15,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from services.skills.schema import SchemaError, SkillSchema, parse_schema, validate_schema
+from shared.skill_schema import SchemaError, SkillSchema, parse_schema, validate_schema
 
 from . import prompts
 from .backends import image_data_url

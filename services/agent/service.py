@@ -1,6 +1,8 @@
-"""The agent on the bus: ``skillweave agent`` (queryable ``say``) and the port ``skillweave say`` uses.
+"""The agent on the bus: ``skillweave agent`` (queryable ``say``, which ``skillweave say`` and
+``chat`` without ``--scene`` ask: one conversation per session, held here).
 
-:class:`BusPort` is the :class:`~.executor.RobotPort` over Zenoh: perception's capture verb
+:class:`BusPort` is the :class:`~.executor.RobotPort` over Zenoh (the agent service's, and the
+demo's direct turn's): perception's capture verb
 for the scene (and the camera image for a VLM), the skill engine's predict / combine /
 compatibility verbs, the robot's execute / stop / mode verbs. Every bus failure becomes a
 :class:`~.executor.PortError` with the service's own message, so the conversation reports it
@@ -17,10 +19,8 @@ import logging
 import signal
 import threading
 import time
-from collections.abc import Iterator
 from typing import Any
 
-from services.skills.schema import SchemaError, validate_schema
 from shared.cli import wait_until_stopped
 from shared.messages import (
     AgentMessage,
@@ -38,11 +38,11 @@ from shared.messages import (
     ExecutionRejected,
     ExecutionStarted,
     ModeRequest,
-    NamedFrame,
     PredictReply,
     PredictRequest,
     Reply,
     RobotState,
+    RoleObject,
     SayReply,
     SayRequest,
     SceneObject,
@@ -53,6 +53,7 @@ from shared.messages import (
     ToolCall,
     ToolCallMade,
 )
+from shared.skill_schema import SchemaError, validate_schema
 
 from .executor import ACCEPTED, EXECUTED, PortError
 
@@ -184,8 +185,10 @@ class BusPort:
         image = _png(reply.image.rgb) if include_image and reply.image is not None else None
         return list(reply.scene.objects), image
 
-    def predict(self, skill: str, frames: list[NamedFrame]) -> dict[str, Any]:
-        reply = self._get(self.keys.skills_predict, PredictRequest(skill=skill, frames=frames), PredictReply)
+    def predict(self, skill: str, objects: list[RoleObject]) -> dict[str, Any]:
+        reply = self._get(
+            self.keys.skills_predict, PredictRequest(skill=skill, objects=objects), PredictReply
+        )
         if reply.trajectory is None:
             raise PortError(f"the skill engine returned no trajectory for {skill}")
         return {"n_points": int(len(reply.trajectory.t)), "trajectory": reply.trajectory}
@@ -385,20 +388,6 @@ def _refresh(agent: Any, port: BusPort) -> None:
         agent.registry.add(schema)
 
 
-@contextlib.contextmanager
-def bus_agent(args: argparse.Namespace, confirm: Any = None, service: str = "cli") -> Iterator[Any]:
-    """An agent whose port is the bus (what ``skillweave say`` without ``--scene`` uses)."""
-    from shared.bus import Bus
-
-    from .cli import build_agent
-
-    with Bus.from_args(service, args) as bus:
-        port = BusPort(bus, wait_margin_s=_margin(args))
-        agent = build_agent(args, port=port, confirm=confirm, events=_event_sink(bus))
-        _refresh(agent, port)
-        yield agent
-
-
 def _margin(args: argparse.Namespace) -> float:
     return float(getattr(args, "motion_margin", None) or 30.0)
 
@@ -414,6 +403,9 @@ def say_reply(result: Any) -> SayReply:
         tool_calls=result.tool_calls,
         messages=result.messages,
         executed=[{k: v for k, v in e.items() if k != "trajectory"} for e in result.executed],
+        outcome=result.outcome,
+        attempts=result.attempts,
+        rejected=result.rejected,
     )
 
 

@@ -15,7 +15,7 @@ from typing import Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field, create_model
 
-from services.skills.schema import SkillSchema
+from shared.skill_schema import SkillSchema
 
 
 class StaticTool(BaseModel):

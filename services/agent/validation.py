@@ -36,13 +36,20 @@ class ValidatedCall:
     """A call that passed every check, with what acting on it needs."""
 
     call: ToolCall  # arguments normalised (exact scene names)
-    frames: list[SceneObject] = field(default_factory=list)  # skill: objects in object_order
+    #: a skill's objects by role (its schema's fields, in object_order): what the skill engine
+    #: matches to its frames by name
+    objects: dict[str, SceneObject] = field(default_factory=dict)
     sources: list[tuple[str, str]] = field(default_factory=list)  # CombineSkills: (skill, self.field)
     compat: dict[str, Any] | None = None
 
     @property
     def name(self) -> str:
         return self.call.name
+
+    @property
+    def frames(self) -> list[SceneObject]:
+        """The skill's objects in object_order (what a person reads; the engine takes ``objects``)."""
+        return list(self.objects.values())
 
     @property
     def moves_robot(self) -> bool:
@@ -125,8 +132,8 @@ def validate_call(
             )
         seen[obj] = fname
     by_name = {o.name: o for o in scene}
-    frames = [by_name[resolved[f.name]] for f in schema.fields]  # object_order = frame order
-    return ValidatedCall(ToolCall(name=name, arguments=resolved), frames=frames)
+    objects = {f.name: by_name[resolved[f.name]] for f in schema.fields}  # role -> object
+    return ValidatedCall(ToolCall(name=name, arguments=resolved), objects=objects)
 
 
 def _validate_combine(

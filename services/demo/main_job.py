@@ -434,19 +434,13 @@ class DemoRun:
         return {o.name: np.asarray(o.pose, float) for o in reply.objects}
 
     def run_combined_directly(self, rec: TurnRecord) -> Any:
-        """Execute the skill the previous turn combined, the way the agent's executor would: the
-        scene from perception, the frames as task frames, the prediction from the skills service,
-        the execution by the robot (with its safety checks)."""
-        from shared.messages import (
-            CaptureRequest,
-            ExecuteReply,
-            ExecuteRequest,
-            NamedFrame,
-            PredictReply,
-            PredictRequest,
-            SayReply,
-            SceneReply,
-        )
+        """Execute the skill the previous turn combined through the agent's own pipeline
+        (:func:`services.agent.executor.run_skill`): the scene from perception, the objects by
+        role, the task frames and the prediction from the skills service, the execution by the
+        robot (with its safety checks); the motion is followed below, as for the other turns."""
+        from services.agent.executor import PortError, run_skill
+        from services.agent.service import BusPort
+        from shared.messages import CaptureRequest, SayReply, SceneReply
 
         if not self.combined_skill:
             return SayReply(messages=["no combined skill to run (the combination turn made none)"])
@@ -454,33 +448,19 @@ class DemoRun:
             self.bus.keys.perception_capture, CaptureRequest(), SceneReply, timeout=30.0
         ).scene
         objs = {o.object_class: o for o in (scene.objects if scene else [])}
-        wanted = ("bearing_ring", "ring_measurement_unit")
-        rec.tool_calls = [
-            f"{self.combined_skill}(object_to_grasp=bearing_ring, measurement_unit=ring_measurement_unit)"
-        ]
-        missing = [n for n in wanted if n not in objs]
+        roles = {"object_to_grasp": "bearing_ring", "measurement_unit": "ring_measurement_unit"}
+        rec.tool_calls = [f"{self.combined_skill}({', '.join(f'{r}={o}' for r, o in roles.items())})"]
+        missing = [o for o in roles.values() if o not in objs]
         if missing:
             return SayReply(executed=[{"status": f"perception did not find {missing}"}])
-        frames = [NamedFrame(name=n, pose=catalogue.task_frame(n, objs[n].pose)) for n in wanted]
-        pred = self.bus.get(
-            self.bus.keys.skills_predict,
-            PredictRequest(skill=self.combined_skill, frames=frames),
-            PredictReply,
-            timeout=60.0,
-            raise_on_error=False,
-        )
-        if not pred.ok or pred.trajectory is None:
-            return SayReply(executed=[{"status": "failed", "error": pred.error}])
-        ex = self.bus.get(
-            self.bus.keys.robot_execute,
-            ExecuteRequest(trajectory=pred.trajectory, skill=self.combined_skill, commander="cli"),
-            ExecuteReply,
-            timeout=30.0,
-            raise_on_error=False,
-        )
-        if not ex.ok:
-            return SayReply(executed=[{"status": "failed", "error": ex.error}])
-        return SayReply(executed=[{"skill": self.combined_skill, "execution_id": ex.execution_id}])
+        port = BusPort(self.bus)
+        try:
+            record = run_skill(
+                port, self.combined_skill, {r: objs[o] for r, o in roles.items()}, False, wait=False
+            )
+        except PortError as exc:
+            return SayReply(executed=[{"status": "failed", "error": str(exc)}])
+        return SayReply(executed=[{"skill": self.combined_skill, "execution_id": record.get("execution_id")}])
 
     def turn(self, k: int, turn: Turn) -> TurnRecord:
         from shared.messages import (

@@ -194,11 +194,11 @@ def _train(args: argparse.Namespace) -> int:
     import time
 
     from shared.cli import Progress
+    from shared.skill_schema import SchemaError, load_schema
 
     from .demos import load_demos_json
     from .errors import SkillError
     from .library import SkillLibrary, train_skill
-    from .schema import SchemaError, load_schema
 
     # two steps a person waits for: reading the demonstrations, fitting the model (the bar's
     # clock runs while the frames are fitted); nothing on stdout changes
@@ -260,9 +260,10 @@ def _train(args: argparse.Namespace) -> int:
 
 
 def _predict(args: argparse.Namespace) -> int:
+    from shared.skill_schema import SchemaError
+
     from .demos import load_frames_json
     from .errors import SkillError
-    from .schema import SchemaError
 
     try:
         lib = _existing_library(args, args.name)
@@ -307,8 +308,9 @@ def _list(args: argparse.Namespace) -> int:
 def _show(args: argparse.Namespace) -> int:
     import yaml
 
+    from shared.skill_schema import SchemaError
+
     from .errors import SkillError
-    from .schema import SchemaError
 
     try:
         skill = _existing_library(args, args.name).load(args.name)
@@ -350,9 +352,10 @@ def _print_report(report: dict[str, Any]) -> None:
 
 
 def _combine(args: argparse.Namespace) -> int:
+    from shared.skill_schema import SchemaError, load_schema
+
     from .errors import CompatibilityError, SkillError
     from .library import combine_skills
-    from .schema import SchemaError, load_schema
 
     try:
         lib = _existing_library(args)
@@ -398,9 +401,10 @@ def _combine(args: argparse.Namespace) -> int:
 
 
 def _check_compat(args: argparse.Namespace) -> int:
+    from shared.skill_schema import SchemaError
+
     from .errors import SkillError
     from .library import check_compatibility
-    from .schema import SchemaError
 
     try:
         report = check_compatibility(_existing_library(args), args.sources)

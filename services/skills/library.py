@@ -34,6 +34,16 @@ import numpy as np
 import yaml
 from numpy.typing import ArrayLike, NDArray
 
+from shared.skill_schema import (
+    MAX_YAML_NESTING,
+    SchemaError,
+    SkillSchema,
+    flow_nesting,
+    is_skill_name,
+    load_schema,
+    validate_schema,
+)
+
 from .combine import CompatibilityReport, analyze_compatibility, combine_frames
 from .errors import (
     CompatibilityError,
@@ -46,15 +56,6 @@ from .errors import (
 from .gmm import GaussianMixture
 from .kmp import KMP
 from .plausibility import check_duration, check_frames
-from .schema import (
-    MAX_YAML_NESTING,
-    SchemaError,
-    SkillSchema,
-    flow_nesting,
-    is_skill_name,
-    load_schema,
-    validate_schema,
-)
 from .tpkmp import TPKMP, Demonstration, FrameModel, TrajectoryPrediction, check_frame_poses
 
 FloatArray = NDArray[np.float64]

@@ -42,11 +42,11 @@ from shared.messages import (
     SkillDeleted,
     SkillTrained,
 )
+from shared.skill_schema import SchemaError, SkillSchema, parse_schema
 
 from .errors import DemonstrationError, SkillError
 from .library import SkillLibrary, combine_skills, train_skill
 from .recordings import demo_from_event, event_problem
-from .schema import SchemaError, SkillSchema, parse_schema
 
 log = logging.getLogger("skillweave.skills.rebuild")
 

@@ -5,7 +5,8 @@ Thin on purpose: every verb is one call into :mod:`services.skills.library`; eng
 ``{ok: false, error}`` replies naming the problem, never as a crash or a silent timeout.
 
 Queryables (``shared.keys``): ``skills/list`` (Empty → SkillListReply), ``skills/predict``
-(PredictRequest → PredictReply), ``skills/train`` (TrainRequest → DataReply),
+(PredictRequest → PredictReply: the objects by role, turned into the skill's task frames
+here), ``skills/train`` (TrainRequest → DataReply),
 ``skills/combine`` (CombineRequest → DataReply), ``skills/check_compat`` (CompatRequest →
 DataReply), ``skills/delete`` (NameRequest → Reply). Events: SkillTrained, SkillCombined,
 SkillDeleted. Writes (train, combine, delete) are serialised; predictions run in their own
@@ -33,6 +34,7 @@ from shared.messages import (
     CompatRequest,
     DataReply,
     Empty,
+    NamedFrame,
     NameRequest,
     PlanComputed,
     PredictReply,
@@ -46,10 +48,11 @@ from shared.messages import (
     TrainRequest,
     Trajectory,
 )
+from shared.skill_schema import SchemaError, is_skill_name, parse_schema
 
 from .errors import CompatibilityError, DemonstrationError, SkillError
+from .frames import frames_by_role
 from .library import SkillLibrary, check_compatibility, combine_skills, train_skill
-from .schema import SchemaError, is_skill_name, parse_schema
 from .tpkmp import Demonstration
 
 log = logging.getLogger("skillweave.skills")
@@ -98,7 +101,9 @@ class SkillsService:
     def _predict(self, req: PredictRequest) -> Reply:
         try:
             skill = self.library.load(req.skill)
-            pred = skill.predict([f.pose for f in req.frames], n_points=req.n_points, duration=req.duration)
+            # by role, never by position; the task-frame rule is applied here and only here
+            frames = frames_by_role(skill.name, skill.fields, req.objects)
+            pred = skill.predict(frames.poses, n_points=req.n_points, duration=req.duration)
         except (SkillError, SchemaError) as exc:
             return PredictReply(ok=False, error=str(exc))
         traj = Trajectory(
@@ -108,7 +113,11 @@ class SkillsService:
             position_cov=np.ascontiguousarray(pred.cov[:, :3, :3]),
         )
         try:  # the plan, for the live view and the event log (the frames it was predicted in)
-            self.bus.emit(PlanComputed(skill=skill.name, frames=list(req.frames), trajectory=traj))
+            named = [
+                NamedFrame(name=n or r, pose=p)
+                for r, n, p in zip(frames.roles, frames.names, frames.poses, strict=True)
+            ]
+            self.bus.emit(PlanComputed(skill=skill.name, frames=named, trajectory=traj))
         except Exception:  # noqa: BLE001 - a report must never fail the prediction
             log.exception("could not publish PlanComputed")
         return PredictReply(trajectory=traj, mean=pred.mean, cov=pred.cov)

@@ -10,8 +10,8 @@ import pytest
 
 from services.agent.library import load_library
 from services.agent.planner import OfflinePlanner
-from services.skills.schema import SkillSchema
 from shared.messages import SceneObject
+from shared.skill_schema import SkillSchema
 
 from .standin_server import StandInServer
 

@@ -87,7 +87,7 @@ class StandInServices:
         return Trajectory(t=t, pose=pose, gripper=np.ones(n))
 
     def predict(self, req: PredictRequest) -> PredictReply:
-        self.log.append(("predict", (req.skill, [f.name for f in req.frames])))
+        self.log.append(("predict", (req.skill, [f.name for f in req.objects])))
         return PredictReply(trajectory=self.trajectory())
 
     def execute(self, req: ExecuteRequest) -> ExecuteReply:

@@ -145,7 +145,7 @@ def test_schema_generate_offline_writes_a_valid_schema(tmp_path):
         str(out),
     )
     assert r.returncode == 0, r.stderr
-    from services.skills.schema import load_schema
+    from shared.skill_schema import load_schema
 
     s = load_schema(out)
     assert s.action_name == "SkillInsertPeg" and s.object_order == ["self.peg", "self.hole_plate"]

@@ -12,7 +12,7 @@ from services.agent.schema_gen import (
     schema_from_description,
     strip_fences,
 )
-from services.skills.schema import SchemaError, parse_schema
+from shared.skill_schema import SchemaError, parse_schema
 
 from .standin_server import Scripted, content_answer
 

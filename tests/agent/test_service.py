@@ -143,7 +143,7 @@ def test_agent_service_answers_say_and_drives_the_other_services(bus_env):
         from shared.bus import RemoteError
 
         with pytest.raises(RemoteError):
-            bus.get(bus.keys.agent_say, PredictRequest(skill="x", frames=[]), SayReply, timeout=10)
+            bus.get(bus.keys.agent_say, PredictRequest(skill="x", objects=[]), SayReply, timeout=10)
         again = bus.get(bus.keys.agent_say, SayRequest(text="thanks"), SayReply, timeout=30)
         assert again.ok
         deadline = time.time() + 5

@@ -9,7 +9,7 @@ import pytest
 from services.agent.library import load_library
 from services.agent.tools import STATIC_TOOLS, ToolRegistry
 from services.agent.validation import ToolValidationError, validate_call
-from services.skills.schema import SchemaError
+from shared.skill_schema import SchemaError
 
 from .conftest import make_scene
 

@@ -25,7 +25,6 @@ import pytest
 
 from services.agent.library import load_library
 from services.skills.library import train_skill
-from services.skills.schema import load_schema
 from services.skills.synthetic import make_skill_demos
 from shared.bus import ENV_PORT, Bus, free_port
 from shared.messages import (
@@ -38,6 +37,7 @@ from shared.messages import (
     SceneReply,
 )
 from shared.objects import task_frame
+from shared.skill_schema import load_schema
 
 from .conftest import SKILLS_DIR
 

@@ -307,15 +307,15 @@ def test_deep_nesting_is_refused_before_any_model_sees_it() -> None:
 def test_field_limits_give_clear_errors() -> None:
     from pydantic import ValidationError
 
-    from shared.messages import ExecuteReply, NamedFrame, PredictRequest
+    from shared.messages import ExecuteReply, NamedFrame, PredictRequest, RoleObject
 
     with pytest.raises(ValidationError, match="at most 256 items"):
         ExecuteReply(reasons=["r"] * 257)
     with pytest.raises(ValidationError, match="at most 4096 characters"):
         NamedFrame(name="n" * 5000, pose=np.array([0, 0, 0, 0, 0, 0, 1.0]))
-    frame = NamedFrame(name="f", pose=np.array([0, 0, 0, 0, 0, 0, 1.0]))
+    frame = RoleObject(role="f", pose=np.array([0, 0, 0, 0, 0, 0, 1.0]))
     with pytest.raises(ValidationError, match="at most 64 items"):
-        PredictRequest(skill="s", frames=[frame] * 65)
+        PredictRequest(skill="s", objects=[frame] * 65)
     from shared.messages import MAX_MESSAGE_BYTES, MESSAGE_TYPES
 
     assert all(0 < cls.MAX_BYTES <= MAX_MESSAGE_BYTES for cls in MESSAGE_TYPES.values())

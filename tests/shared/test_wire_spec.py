@@ -272,17 +272,17 @@ def test_json_requests_are_validated_as_strictly_as_msgpack_ones(
     """Each bad JSON request gets a JSON error reply; the handler never sees it; all are counted."""
     key = server.bus.keys.skills_predict + "?format=json"
     pose = [0.5, 0.0, 0.1, 0.0, 0.0, 0.0, 1.0]
-    frame: dict[str, Any] = {"name": "box", "pose": pose}
-    good = {"skill": "SkillX", "frames": [frame]}
+    frame: dict[str, Any] = {"role": "box", "pose": pose}
+    good = {"skill": "SkillX", "objects": [frame]}
     doc = ask_json(session, key, json.dumps(good).encode())
     assert doc["payload"] == {"ok": True, "error": None}
     req = server.requests[-1]
     assert isinstance(req, PredictRequest) and req.skill == "SkillX" and req.n_points is None
-    assert [f.name for f in req.frames] == ["box"] and np.array_equal(req.frames[0].pose, pose)
+    assert [f.role for f in req.objects] == ["box"] and np.array_equal(req.objects[0].pose, pose)
     # an array object {"dtype", "shape", "data"} is read too (as a JSON answer writes it)
     arr = {"dtype": "float64", "shape": [7], "data": pose}
-    ask_json(session, key, json.dumps({"skill": "SkillX", "frames": [{"name": "b", "pose": arr}]}).encode())
-    assert np.array_equal(server.requests[-1].frames[0].pose, pose)
+    ask_json(session, key, json.dumps({"skill": "SkillX", "objects": [{"role": "b", "pose": arr}]}).encode())
+    assert np.array_equal(server.requests[-1].objects[0].pose, pose)
     n_ok = len(server.requests)
     invalid_before = server.bus.counters.invalid
 
@@ -297,14 +297,14 @@ def test_json_requests_are_validated_as_strictly_as_msgpack_ones(
         "unknown field": json.dumps({**good, "speed": 2}).encode(),
         "wrong type": json.dumps({**good, "n_points": "many"}).encode(),
         "NaN in a pose": json.dumps(
-            {"skill": "S", "frames": [{**frame, "pose": [float("nan")] * 7}]}
+            {"skill": "S", "objects": [{**frame, "pose": [float("nan")] * 7}]}
         ).encode(),
         "infinity (1e400)": json.dumps(
-            {"skill": "S", "frames": [{"name": "b", "pose": [1e400] * 7}]}
+            {"skill": "S", "objects": [{"role": "b", "pose": [1e400] * 7}]}
         ).encode(),
-        "short pose": json.dumps({"skill": "S", "frames": [{"name": "b", "pose": [0.0] * 6}]}).encode(),
-        "too many frames": json.dumps({"skill": "S", "frames": [frame] * 65}).encode(),
-        "nested 40 deep": json.dumps({"skill": "S", "frames": deep}).encode(),
+        "short pose": json.dumps({"skill": "S", "objects": [{"role": "b", "pose": [0.0] * 6}]}).encode(),
+        "too many frames": json.dumps({"skill": "S", "objects": [frame] * 65}).encode(),
+        "nested 40 deep": json.dumps({"skill": "S", "objects": deep}).encode(),
         "another type": json.dumps(
             {"type": "ModeRequest", "version": 1, "payload": {"mode": "hold"}}
         ).encode(),
@@ -313,7 +313,7 @@ def test_json_requests_are_validated_as_strictly_as_msgpack_ones(
         ).encode(),
         "future version": json.dumps({"type": "PredictRequest", "version": 99, "payload": good}).encode(),
         "bad array object": json.dumps(
-            {"skill": "S", "frames": [{"name": "b", "pose": {**arr, "shape": [8]}}]}
+            {"skill": "S", "objects": [{"role": "b", "pose": {**arr, "shape": [8]}}]}
         ).encode(),
     }
     for what, payload in bad.items():

@@ -22,7 +22,6 @@ from services.skills.errors import SkillError
 from services.skills.library import SkillLibrary, train_skill
 from services.skills.rebuild import rebuild_library
 from services.skills.recordings import scan_recordings
-from services.skills.schema import SchemaError
 from services.skills.service import SkillsService
 from services.skills.synthetic import make_skill_demos
 from services.skills.tpkmp import Demonstration
@@ -37,9 +36,11 @@ from shared.messages import (
     NamedFrame,
     PredictReply,
     PredictRequest,
+    RoleObject,
     SkillListReply,
     TrainRequest,
 )
+from shared.skill_schema import SchemaError
 
 KEYS = Keys("arm0")
 GOOD_FRAMES = [[0.55, 0.2, 0.05, 0.0, 0.0, 0.0, 1.0], [0.6, -0.1, 0.05, 0.0, 0.0, 0.0, 1.0]]
@@ -109,9 +110,9 @@ def _predict(frames: list[list[float]], duration: float | None = None) -> Predic
     # model_construct: the handler must hold even for what the wire's validation would let through
     return PredictRequest.model_construct(
         skill="SkillGraspAndPlace",
-        frames=[
-            NamedFrame.model_construct(name=f"o{i}", pose=np.array(p, dtype=float))
-            for i, p in enumerate(frames)
+        objects=[
+            RoleObject.model_construct(role=r, name=f"o{i}", object_class="", pose=np.array(p, dtype=float))
+            for i, (r, p) in enumerate(zip(("object_1", "object_2"), frames, strict=True))
         ],
         n_points=None,
         duration=duration,

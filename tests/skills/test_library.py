@@ -20,9 +20,9 @@ from services.skills.library import (
     predict_skill,
     train_skill,
 )
-from services.skills.schema import SchemaError
 from services.skills.synthetic import make_skill_demos, random_object_pose
 from shared.geometry import matrix_to_pose
+from shared.skill_schema import SchemaError
 
 GP_SCHEMA = {
     "action_name": "SkillGraspAndPlace",

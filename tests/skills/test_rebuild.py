@@ -7,7 +7,6 @@ import pytest
 
 from services.skills.library import SkillLibrary, combine_skills, predict_skill, train_skill
 from services.skills.rebuild import RebuildError, rebuild_library
-from services.skills.schema import validate_schema
 from services.skills.synthetic import make_skill_demos, random_object_pose
 from shared.eventlog import EpisodeWriter
 from shared.geometry import matrix_to_pose
@@ -20,6 +19,7 @@ from shared.messages import (
     SkillDeleted,
     SkillTrained,
 )
+from shared.skill_schema import validate_schema
 
 GP = validate_schema(
     {

@@ -1,4 +1,4 @@
-"""Schema validation: thesis Listing B.4 rules, safe names, unknown keys (services/skills/schema.py)."""
+"""Schema validation: thesis Listing B.4 rules, safe names, unknown keys (shared/skill_schema.py)."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ from typing import Any
 
 import pytest
 
-from services.skills.schema import SchemaError, is_skill_name, parse_schema, validate_schema
+from shared.skill_schema import SchemaError, is_skill_name, parse_schema, validate_schema
 
 GOOD = {
     "action_name": "SkillStackObjects",

@@ -26,6 +26,7 @@ from shared.messages import (
     PredictReply,
     PredictRequest,
     Reply,
+    RoleObject,
     SkillCombined,
     SkillDeleted,
     SkillListReply,
@@ -141,12 +142,15 @@ def test_train_list_predict_combine_delete_over_the_bus(service):
 
     rng = np.random.default_rng(3)
     frames = [
-        NamedFrame(name=n, pose=matrix_to_pose(random_object_pose(rng, c)))
-        for n, c in (("box", (0.55, 0.25, 0.05)), ("can", (0.55, -0.25, 0.05)))
+        RoleObject(role=r, name=n, pose=matrix_to_pose(random_object_pose(rng, c)))
+        for r, n, c in (
+            ("object_to_grasp", "box", (0.55, 0.25, 0.05)),
+            ("object_to_place", "can", (0.55, -0.25, 0.05)),
+        )
     ]
     pr = bus.get(
         bus.keys.skills_predict,
-        PredictRequest(skill="SkillGraspAndPlace", frames=frames, n_points=120),
+        PredictRequest(skill="SkillGraspAndPlace", objects=frames, n_points=120),
         PredictReply,
     )
     assert pr.trajectory is not None and pr.trajectory.pose.shape == (120, 7)
@@ -176,7 +180,7 @@ def test_train_list_predict_combine_delete_over_the_bus(service):
     with pytest.raises(RemoteError, match="has 2 frame"):
         bus.get(
             bus.keys.skills_predict,
-            PredictRequest(skill="SkillGraspAndPlace", frames=frames[:1]),
+            PredictRequest(skill="SkillGraspAndPlace", objects=frames[:1]),
             PredictReply,
         )
     with pytest.raises(RemoteError, match="cannot be combined") as err:
@@ -207,9 +211,9 @@ def test_train_list_predict_combine_delete_over_the_bus(service):
 
 def test_errors_come_back_as_errors(service):
     bus, _ = service
-    frames = [NamedFrame(name="box", pose=np.array([0.5, 0, 0, 0, 0, 0, 1.0]))]
+    frames = [RoleObject(role="object_to_grasp", pose=np.array([0.5, 0, 0, 0, 0, 0, 1.0]))]
     with pytest.raises(RemoteError, match="no skill named 'SkillFly'"):
-        bus.get(bus.keys.skills_predict, PredictRequest(skill="SkillFly", frames=frames), PredictReply)
+        bus.get(bus.keys.skills_predict, PredictRequest(skill="SkillFly", objects=frames), PredictReply)
     with pytest.raises(RemoteError, match="CamelCase"):
         bus.get(bus.keys.skills_train, TrainRequest(name="bad name", demos=[]), DataReply)
     with pytest.raises(RemoteError, match="needs demonstrations or episodes"):
