@@ -53,6 +53,7 @@ class StandInServices:
 
     def __init__(self, bus: Bus, robot_bus: Bus | None = None) -> None:
         self.log: list[tuple[str, Any]] = []
+        self.predicted: list[PredictRequest] = []  # the skill engine's requests, as they came
         self.events: list[ToolCallMade] = []
         self.bus = bus
         self.robot_bus = robot_bus
@@ -88,6 +89,7 @@ class StandInServices:
 
     def predict(self, req: PredictRequest) -> PredictReply:
         self.log.append(("predict", (req.skill, [f.name for f in req.objects])))
+        self.predicted.append(req)
         return PredictReply(trajectory=self.trajectory())
 
     def execute(self, req: ExecuteRequest) -> ExecuteReply:

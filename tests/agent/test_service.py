@@ -1,12 +1,14 @@
 """The agent service and ``skillweave say`` over a real Zenoh bus between real processes.
 
 The test process plays perception, the skill engine and the robot with in-test STAND-IN
-queryables (recording what they were asked); the agent runs as ``skillweave agent`` /
-``skillweave say`` in child processes on a private bus port.
+queryables (recording what they were asked); the agent runs as ``skillweave agent`` in a child
+process on a private bus port, and ``skillweave say`` (without ``--scene``: a thin client of that
+service) in others.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import signal
@@ -20,8 +22,9 @@ from pathlib import Path
 
 import pytest
 
-from shared.bus import ENV_PORT, Bus, NoResponder, free_port
+from shared.bus import ENV_PORT, Bus, NoResponder, RemoteError, free_port
 from shared.messages import (
+    Empty,
     PredictRequest,
     SayReply,
     SayRequest,
@@ -44,6 +47,52 @@ def bus_env(monkeypatch: pytest.MonkeyPatch) -> Iterator[tuple[Bus, StandInServi
         services = StandInServices(bus)
         yield bus, services, env, robot_id
         services._stop.set()
+
+
+@contextlib.contextmanager
+def agent_service(bus: Bus, env: dict[str, str], robot_id: str) -> Iterator[subprocess.Popen[str]]:
+    """``skillweave agent`` in a child process, once its ``say`` verb is routed; SIGTERM after."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "shared.cli", "--robot-id", robot_id, "agent", "--skills", str(SKILLS_DIR)],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    try:
+        assert bus.wait_alive("agent", timeout=60), "agent service did not come up"
+        deadline = time.time() + 20
+        while True:  # routed: a request of the wrong type is refused (and starts no conversation)
+            try:
+                bus.get(bus.keys.agent_say, Empty(), SayReply, timeout=10)
+            except RemoteError:
+                break
+            except NoResponder:
+                if time.time() > deadline:
+                    raise
+                time.sleep(0.2)
+        yield proc
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.communicate(timeout=20)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.communicate()
+
+
+@pytest.fixture()
+def say_env(bus_env):  # type: ignore[no-untyped-def]
+    """The stand-ins and a running agent service: what ``skillweave say`` talks to."""
+    bus, services, env, robot_id = bus_env
+    with agent_service(bus, env, robot_id):
+        yield bus_env
+
+
+def say(env: dict[str, str], robot_id: str, *args: str) -> subprocess.CompletedProcess[str]:
+    cmd = [sys.executable, "-m", "shared.cli", "--robot-id", robot_id, "say", *args]
+    return subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
 
 
 def test_agent_service_answers_say_and_drives_the_other_services(bus_env):
@@ -160,8 +209,8 @@ def test_agent_service_answers_say_and_drives_the_other_services(bus_env):
     assert proc.returncode == 0, out[-2000:]
 
 
-def test_say_without_scene_asks_perception_and_dry_run_stops_before_motion(bus_env):
-    bus, services, env, robot_id = bus_env
+def test_say_without_scene_asks_perception_and_dry_run_stops_before_motion(say_env):
+    bus, services, env, robot_id = say_env
     r = subprocess.run(
         [
             sys.executable,
@@ -189,32 +238,17 @@ def test_say_without_scene_asks_perception_and_dry_run_stops_before_motion(bus_e
 
 def test_say_reports_a_missing_perception_service(monkeypatch):
     port = str(free_port())
+    monkeypatch.setenv(ENV_PORT, port)
+    robot_id = "t" + uuid.uuid4().hex[:8]
     env = {**os.environ, ENV_PORT: port, "PYTHONPATH": str(ROOT), "HF_HUB_OFFLINE": "1"}
-    r = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "shared.cli",
-            "--robot-id",
-            "t" + uuid.uuid4().hex[:8],
-            "say",
-            "put the box on the can",
-            "--skills",
-            str(SKILLS_DIR),
-            "--json",
-        ],
-        cwd=ROOT,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    with Bus("standin", robot_id) as bus, agent_service(bus, env, robot_id):  # no perception
+        r = say(env, robot_id, "put the box on the can", "--skills", str(SKILLS_DIR), "--json")
     assert r.returncode == 1
     assert "cannot see the table" in r.stdout and "perception/capture" in r.stdout
 
 
-def test_say_waits_for_the_execution_and_reports_an_abort(bus_env):
-    bus, services, env, robot_id = bus_env
+def test_say_waits_for_the_execution_and_reports_an_abort(say_env):
+    bus, services, env, robot_id = say_env
     cmd = [
         sys.executable,
         "-m",
@@ -238,8 +272,8 @@ def test_say_waits_for_the_execution_and_reports_an_abort(bus_env):
     assert out["executed"][0]["status"] == "failed" and "tracking error 41 mm" in out["messages"][-1]
 
 
-def test_start_never_releases_an_emergency_stop(bus_env):
-    bus, services, env, robot_id = bus_env
+def test_start_never_releases_an_emergency_stop(say_env):
+    bus, services, env, robot_id = say_env
     cmd = [
         sys.executable,
         "-m",
@@ -263,3 +297,52 @@ def test_start_never_releases_an_emergency_stop(bus_env):
     started = subprocess.run(cmd, cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
     assert started.returncode == 0, started.stdout[-1500:]
     assert ("mode", "hold") in services.log
+
+
+def test_say_is_one_conversation_with_the_running_agent_service(say_env):
+    """Two ``skillweave say`` processes talk in the agent service's one conversation: the second
+    answers the first one's question; the agent service (not the command line) predicts and
+    sends the trajectory to the robot, once."""
+    bus, services, env, robot_id = say_env
+    first = say(env, robot_id, "put the box on the can", "--json")
+    assert first.returncode == 0, first.stderr[-2000:]
+    asked = json.loads(first.stdout.strip().splitlines()[-1])
+    assert asked["outcome"] == "clarification" and [c["name"] for c in asked["tool_calls"]] == [
+        "TellUserAMessage"
+    ]
+    assert "potted_meat_can" in asked["messages"][0] and "predict" not in services.verbs()
+    # another conversation knows nothing of that question
+    other = say(env, robot_id, "the spam one", "--session", "elsewhere", "--json")
+    assert not any(
+        c["name"] == "SkillGraspAndPlace"
+        for c in json.loads(other.stdout.strip().splitlines()[-1])["tool_calls"]
+    ), other.stdout
+    services.log.clear()
+    answer = say(env, robot_id, "the spam one", "--json")
+    assert answer.returncode == 0, answer.stderr[-2000:]
+    out = json.loads(answer.stdout.strip().splitlines()[-1])
+    assert out["tool_calls"] == [
+        {
+            "name": "SkillGraspAndPlace",
+            "arguments": {"object_to_grasp": "cracker_box", "object_to_place": "potted_meat_can"},
+        }
+    ]
+    assert out["outcome"] == "motion" and out["executed"][0]["status"] == "executed"
+    # the prediction was asked with the objects by role; the agent service was the commander
+    assert services.log == [
+        ("capture", False),
+        ("predict", ("SkillGraspAndPlace", ["cracker_box", "potted_meat_can"])),
+        ("execute", ("SkillGraspAndPlace", 50, "agent")),
+    ]
+    assert [(o.role, o.object_class) for o in services.predicted[-1].objects] == [
+        ("object_to_grasp", "cracker_box"),
+        ("object_to_place", "potted_meat_can"),
+    ]
+
+
+def test_say_without_a_running_agent_service_is_a_clear_error(bus_env):
+    bus, services, env, robot_id = bus_env
+    r = say(env, robot_id, "put the box on the can")
+    assert r.returncode == 1 and services.log == []
+    assert "no agent service answers" in r.stderr and "skillweave up" in r.stderr, r.stderr
+    assert "Traceback" not in r.stderr

@@ -174,24 +174,19 @@ def test_the_table_covers_every_key_event_and_service() -> None:
     assert wanted - set(TABLE) == set(), "keys without a row in docs/deploy.md"
     assert set(TABLE) - wanted <= {"robot/*", "skills/*", "events/*", "**"}
     assert set(USERS) == set(SERVICES) and len(USERS) == 7
-    # one writer per key: only ErrorEvent (everyone's) and the agent logic's events (agent or the
-    # cli running `say`) and streamed targets (commanders) have more than one
+    # one writer per key: only ErrorEvent (everyone's) and SchemaGenerated (the agent service's
+    # and the demo's, run as cli) have more than one; `say` is a thin client, so the conversation
+    # events and streamed targets are the agent's alone
     multi = {k for k in CONCRETE if len(TABLE[k]["put"]) > 1}
-    assert multi == {
-        "events/ErrorEvent",
-        "events/CommandReceived",
-        "events/ToolCallMade",
-        "events/SchemaGenerated",
-        "robot/target",
-    }, multi
+    assert multi == {"events/ErrorEvent", "events/SchemaGenerated"}, multi
     assert TABLE["robot/estop"]["query"] == frozenset(USERS) == TABLE["robot/stop"]["query"]
     for k in ("skills/train", "skills/delete"):
         assert TABLE[k]["query"] == {"cli"}, k
 
 
-#: Which user runs the code of each services/<dir> on the bus (the agent's code also runs as
-#: `cli`: `skillweave say` hosts the agent in the command line's process; so does the demo).
-EMITTERS = {"robot": {"robot"}, "skills": {"skills"}, "agent": {"agent", "cli"}, "demo": {"cli"}}
+#: Which user runs the code of each services/<dir> on the bus (the agent's code runs only as
+#: `agent`: `skillweave say` is a thin client of the agent service; the demo runs as `cli`).
+EMITTERS = {"robot": {"robot"}, "skills": {"skills"}, "agent": {"agent"}, "demo": {"cli"}}
 EMITTERS |= {d: {d} for d in ("perception", "recorder", "viewer")}
 
 
@@ -362,7 +357,8 @@ def test_only_commanders_move_only_cli_asks_the_agent_everyone_may_stop(stack: S
                     for key in [*motion_keys(keys), keys.agent_say, keys.robot_stop, keys.robot_estop]
                 }
     for user, row in results.items():
-        motion = {k: row[k] for k in ("execute", "mode", "gripper", "teach", "home")}
+        assert row["execute"] == (user == "agent"), (user, row)  # trajectories: the agent's only
+        motion = {k: row[k] for k in ("mode", "gripper", "teach", "home")}
         assert motion == dict.fromkeys(motion, user in {"agent", "cli"}), (user, row)
         assert row["say"] == (user == "cli"), (user, row)
         assert row["stop"] and row["estop"], (user, row)
@@ -445,13 +441,42 @@ def test_wildcards_impersonation_and_fake_tokens_are_refused(stack: Stack) -> No
                 replies = who.session.get(sel, timeout=1.0, allowed_destination=zenoh.Locality.REMOTE)
                 reached = [str(r.ok.key_expr) for r in replies if r.ok is not None]
                 assert reached == [], f"a wildcard query {sel} from {who.service} reached {reached}"
-        assert answered(cli, keys.robot_execute), "the commander's query must get through"
         with pytest.raises(NoResponder):
             cli.get(keys.robot_home, None, Reply, timeout=1.0)
         alive = cli.alive_services(timeout=1.0)
         fake.undeclare()
         fake_token.undeclare()
+        with bus("agent", rid, stack.folder) as agent:  # after the token check: a real agent's token
+            assert answered(agent, keys.robot_execute), "the commander's query must get through"
     assert "agent" not in alive and {"robot", "cli", "perception"} <= alive, alive
+
+
+def test_the_command_line_user_may_not_execute_a_trajectory(stack: Stack) -> None:
+    """`skillweave say` is a thin client of the agent service, so the `cli` user needs no motion
+    rights: its robot/execute query never reaches the robot (the agent's does), while it may still
+    ask the agent to act and stop the robot."""
+    rid = "acl" + uuid.uuid4().hex[:6]
+    reached: list[str] = []
+
+    def execute(_request: Empty) -> Reply:
+        reached.append("execute")
+        return Reply()
+
+    with (
+        bus("robot", rid, stack.folder) as robot,
+        bus("agent", rid, stack.folder) as agent,
+        bus("cli", rid, stack.folder) as cli,
+    ):
+        keys = robot.keys
+        robot.queryable(keys.robot_execute, None, execute)
+        robot.queryable(keys.robot_stop, None, ok)
+        agent.queryable(keys.agent_say, None, ok)
+        time.sleep(0.3)
+        with pytest.raises(NoResponder):
+            cli.get(keys.robot_execute, None, Reply, timeout=1.0)
+        assert reached == [], "the cli user's execute reached the robot"
+        assert answered(agent, keys.robot_execute) and reached == ["execute"]
+        assert answered(cli, keys.agent_say) and answered(cli, keys.robot_stop)
 
 
 def test_errors_flow_from_everyone_and_health_works_through_the_router(

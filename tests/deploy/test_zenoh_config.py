@@ -44,21 +44,33 @@ def test_acl_names_every_user_and_only_agent_and_cli_command() -> None:
     assert subjects["commanders"] == {"agent", "cli"}
     rules = {r["id"]: r for r in acl["rules"]}
     motion = set(rules["command-motion"]["key_exprs"])
-    assert {f"sw/*/robot/{v}" for v in ("execute", "mode", "gripper", "teach", "home")} <= motion
+    assert {f"sw/*/robot/{v}" for v in ("mode", "gripper", "teach", "home")} <= motion
+    trajectories = set(rules["execute-trajectories"]["key_exprs"]) | set(rules["stream-targets"]["key_exprs"])
+    assert trajectories == {"sw/*/robot/execute", "sw/*/robot/target"}
     granted_to: dict[str, set[str]] = {rid: set() for rid in rules}
     for policy in acl["policies"]:
         for rid in policy["rules"]:
             for sid in policy["subjects"]:
                 granted_to[rid] |= subjects[sid]
     assert granted_to["command-motion"] == {"agent", "cli"}
+    # trajectories are the agent's alone: `skillweave say` is a thin client of the agent service
+    assert granted_to["execute-trajectories"] == granted_to["stream-targets"] == {"agent"}
     for user in USERS:
         assert granted_to[f"own-{user}"] == {user}
     # nobody else's rule may reach a motion key
     for rid, rule in rules.items():
-        if rid in ("command-motion", "own-robot", "forward-everything") or rule["permission"] != "allow":
+        if rid in (
+            "command-motion",
+            "execute-trajectories",
+            "stream-targets",
+            "own-robot",
+            "forward-everything",
+        ):
+            continue
+        if rule["permission"] != "allow":
             continue
         if {"put", "query"} & set(rule["messages"]):
-            assert not motion & set(rule["key_exprs"]), rid
+            assert not (motion | trajectories) & set(rule["key_exprs"]), rid
             assert not any(k in ("sw/**", "sw/*/robot/**", "**") for k in rule["key_exprs"]), rid
 
 
