@@ -8,7 +8,6 @@ service) in others.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
 import signal
@@ -22,14 +21,14 @@ from pathlib import Path
 
 import pytest
 
-from shared.bus import ENV_PORT, Bus, NoResponder, RemoteError, free_port
+from shared.bus import ENV_PORT, Bus, NoResponder, free_port
 from shared.messages import (
-    Empty,
     PredictRequest,
     SayReply,
     SayRequest,
 )
 
+from .agent_proc import agent_service
 from .conftest import SKILLS_DIR
 from .standin_bus import StandInServices
 
@@ -47,39 +46,6 @@ def bus_env(monkeypatch: pytest.MonkeyPatch) -> Iterator[tuple[Bus, StandInServi
         services = StandInServices(bus)
         yield bus, services, env, robot_id
         services._stop.set()
-
-
-@contextlib.contextmanager
-def agent_service(bus: Bus, env: dict[str, str], robot_id: str) -> Iterator[subprocess.Popen[str]]:
-    """``skillweave agent`` in a child process, once its ``say`` verb is routed; SIGTERM after."""
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "shared.cli", "--robot-id", robot_id, "agent", "--skills", str(SKILLS_DIR)],
-        cwd=ROOT,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-    try:
-        assert bus.wait_alive("agent", timeout=60), "agent service did not come up"
-        deadline = time.time() + 20
-        while True:  # routed: a request of the wrong type is refused (and starts no conversation)
-            try:
-                bus.get(bus.keys.agent_say, Empty(), SayReply, timeout=10)
-            except RemoteError:
-                break
-            except NoResponder:
-                if time.time() > deadline:
-                    raise
-                time.sleep(0.2)
-        yield proc
-    finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.communicate(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.communicate()
 
 
 @pytest.fixture()

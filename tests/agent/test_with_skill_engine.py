@@ -39,6 +39,7 @@ from shared.messages import (
 from shared.objects import task_frame
 from shared.skill_schema import load_schema
 
+from .agent_proc import agent_service
 from .conftest import SKILLS_DIR
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -116,25 +117,26 @@ def test_measure_the_ring_combines_trains_nothing_and_moves_past_ring_then_unit(
         try:
             assert bus.wait_alive("skills", timeout=60)
             time.sleep(1.0)  # the engine's queryables are declared right after its token
-            r = subprocess.run(
-                [
-                    sys.executable,
-                    "-m",
-                    "shared.cli",
-                    "--robot-id",
-                    robot_id,
-                    "say",
-                    "Measure the ring",
-                    "--skills",
-                    str(tmp_path),
-                    "--json",
-                ],
-                cwd=ROOT,
-                env=env,
-                capture_output=True,
-                text=True,
-                timeout=180,
-            )
+            with agent_service(bus, env, robot_id, tmp_path):  # `say` is its thin client
+                r = subprocess.run(
+                    [
+                        sys.executable,
+                        "-m",
+                        "shared.cli",
+                        "--robot-id",
+                        robot_id,
+                        "say",
+                        "Measure the ring",
+                        "--skills",
+                        str(tmp_path),
+                        "--json",
+                    ],
+                    cwd=ROOT,
+                    env=env,
+                    capture_output=True,
+                    text=True,
+                    timeout=180,
+                )
         finally:
             engine.send_signal(signal.SIGTERM)
             engine.communicate(timeout=20)
@@ -153,7 +155,7 @@ def test_measure_the_ring_combines_trains_nothing_and_moves_past_ring_then_unit(
 
     assert len(executed) == 1 and executed[0].skill == combined
     pos = executed[0].trajectory.pose[:, :3]
-    # the agent parameterises skills with the objects' task frames (shared.objects.task_frame)
+    # the skill engine parameterises skills with the objects' task frames (shared.objects.task_frame)
     ring_frame = task_frame("bearing_ring", RING)[:3]
     unit_frame = task_frame("ring_measurement_unit", UNIT)[:3]
     n = len(pos)
