@@ -60,7 +60,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 import queue
 import re
 import socket
@@ -131,7 +130,9 @@ def free_port() -> int:
 
 
 def bus_port() -> int:
-    return int(os.environ.get(ENV_PORT, DEFAULT_PORT))
+    from shared.config import env_int  # every variable is read there
+
+    return env_int(ENV_PORT)
 
 
 def make_zenoh_config(
@@ -149,7 +150,9 @@ def make_zenoh_config(
     scouting off, gossip on, listen on the well-known port (if free) and an ephemeral one,
     connect to the well-known port.
     """
-    config_file = config_file or os.environ.get(ENV_CONFIG) or None
+    from shared.config import env
+
+    config_file = config_file or env(ENV_CONFIG)
     if config_file:
         conf = zenoh.Config.from_file(config_file)
         if mode:
@@ -485,7 +488,9 @@ class Bus:
             conf = make_zenoh_config(config_file, mode=mode, listen=listen, connect=connect)
             self.session = zenoh.open(conf)
         except Exception as exc:  # noqa: BLE001 - zenoh raises ZError for every configuration problem
-            source = config_file or os.environ.get(ENV_CONFIG) or f"default peer on port {bus_port()}"
+            from shared.config import env
+
+            source = config_file or env(ENV_CONFIG) or f"default peer on port {bus_port()}"
             raise BusError(f"cannot open a Zenoh session ({source}): {exc}") from None
         self._opened = time.monotonic()
         self._settle()

@@ -14,8 +14,10 @@ The habits every command shares live here, so they are the same everywhere:
 - errors on stderr, one line, no traceback (:class:`CommandError`, :func:`require_folder`);
 - progress bars on stderr only when it is a terminal (:class:`Progress`): stdout stays the
   plain lines that scripts and CI read;
-- one place for the user's data folder (:func:`data_dir`, :func:`calibration_file`), so no
-  command writes state into whatever folder it happens to be run from.
+- one place for settings: every variable and default folder is in :mod:`shared.config` (the
+  user's data folder, the calibration, the library...), so no command writes state into whatever
+  folder it happens to be run from; each command's flags are checked against its config
+  (:mod:`shared.cliconfig`).
 """
 
 from __future__ import annotations
@@ -31,6 +33,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from types import TracebackType
 from typing import Any
+
+from shared.config import ENV_ROBOT_ID, ENV_ZENOH_CONFIG, env, env_str
 
 # Modules whose ``register`` adds commands, in the order they appear in ``--help``.
 COMMAND_MODULES: tuple[str, ...] = (
@@ -61,10 +65,6 @@ NOISY_LOGGERS: tuple[str, ...] = (
     "open3d",
 )
 
-#: Where data that belongs to the user rather than to one run is kept (env overrides).
-ENV_DATA = "SKILLWEAVE_DATA"
-ENV_CALIBRATION = "SKILLWEAVE_CALIBRATION"  # the perception service's variable, same meaning
-
 _quiet = False  # set by main(): -q turns progress bars off too
 
 
@@ -85,30 +85,6 @@ def package_version() -> str:
         return version("skillweave")
     except PackageNotFoundError:  # run from a checkout that was never installed
         return "unknown (not installed)"
-
-
-def data_dir() -> Path:
-    """The user's skillweave data folder: ``$SKILLWEAVE_DATA``, else
-    ``$XDG_DATA_HOME/skillweave``, else ``~/.local/share/skillweave`` (not created here)."""
-    explicit = os.environ.get(ENV_DATA)
-    if explicit:
-        return Path(explicit).expanduser()
-    base = os.environ.get("XDG_DATA_HOME") or os.path.join(os.path.expanduser("~"), ".local", "share")
-    return Path(base) / "skillweave"
-
-
-def calibration_file(explicit: str | os.PathLike[str] | None = None) -> Path:
-    """The camera calibration a command that runs perception in-process reads, and makes on
-    first use: ``explicit``, else ``$SKILLWEAVE_CALIBRATION``, else
-    ``<data_dir()>/calibration/scene_camera.yaml`` — never a ``calibration/`` folder of the
-    current directory the user did not ask for. It depends on the simulated camera only, so one
-    file serves every run (the first one calibrates, ~30 s)."""
-    if explicit:
-        return Path(explicit).expanduser()
-    env = os.environ.get(ENV_CALIBRATION)
-    if env:
-        return Path(env).expanduser()
-    return data_dir() / "calibration" / "scene_camera.yaml"
 
 
 def require_folder(path: str | os.PathLike[str], what: str) -> Path:
@@ -294,12 +270,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"skillweave {package_version()}")
     parser.add_argument(
         "--robot-id",
-        default=os.environ.get("SKILLWEAVE_ROBOT_ID", "arm0"),
+        default=env_str(ENV_ROBOT_ID),
         help="robot id in every key expression sw/<robot_id>/... (env SKILLWEAVE_ROBOT_ID)",
     )
     parser.add_argument(
         "--zenoh-config",
-        default=os.environ.get("ZENOH_CONFIG"),
+        default=env(ENV_ZENOH_CONFIG),
         help="Zenoh JSON5 config file (env ZENOH_CONFIG); default: peer on loopback",
     )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")

@@ -1,6 +1,6 @@
 """``skillweave agent | chat | say | schema``: the conversation from the command line.
 
-``say "..." --scene SCENE.json --skills DIR`` runs with no bus at all and prints the chosen
+``say "..." --scene SCENE.json --library DIR`` runs with no bus at all and prints the chosen
 tool calls and messages; without ``--scene`` it asks the running services (perception for
 the scene, the skill engine for the prediction, the robot to execute). Imports of the
 planner, the model and the bus happen inside the handlers so ``skillweave --help`` stays fast.
@@ -12,7 +12,10 @@ import argparse
 import json
 import sys
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from shared.config import AgentConfig
 
 
 def _backend_args(p: argparse.ArgumentParser) -> None:
@@ -35,10 +38,15 @@ def _backend_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timeout", type=float, default=60.0, help="seconds per model request (default 60)")
 
 
-def _skills_arg(p: argparse.ArgumentParser) -> None:
+def _library_arg(p: argparse.ArgumentParser) -> None:
+    """``--library DIR`` as in every ``skills`` command; ``--skills``, its old name here, still
+    works (hidden, with a deprecation warning)."""
+    from shared.cliconfig import add_deprecated_alias
+
     p.add_argument(
-        "--skills", metavar="DIR", help="skill library folder (env SKILLWEAVE_SKILLS, default ./skills)"
+        "--library", metavar="DIR", help="skill library folder (env SKILLWEAVE_SKILLS, default ./skills)"
     )
+    add_deprecated_alias(p, "--skills", "--library", metavar="DIR")
 
 
 def _motion_arg(p: argparse.ArgumentParser) -> None:
@@ -61,7 +69,7 @@ def register(subparsers: Any) -> None:
         metavar="SCENE.json",
         help="detected objects (a Scene message's 'objects', or the Scene itself); runs without the bus",
     )
-    _skills_arg(say)
+    _library_arg(say)
     say.add_argument("--dry-run", action="store_true", help="predict but do not move the robot")
     say.add_argument("--confirm", action="store_true", help="ask before any motion")
     _motion_arg(say)
@@ -70,7 +78,7 @@ def register(subparsers: Any) -> None:
 
     chat = subparsers.add_parser("chat", help="talk to the robot (a REPL with history)")
     chat.add_argument("--scene", metavar="SCENE.json", help="use this scene instead of asking perception")
-    _skills_arg(chat)
+    _library_arg(chat)
     chat.add_argument("--dry-run", action="store_true", help="predict but do not move the robot")
     chat.add_argument("--confirm", action="store_true", help="ask before any motion")
     _motion_arg(chat)
@@ -78,7 +86,7 @@ def register(subparsers: Any) -> None:
     chat.set_defaults(func=cmd_chat)
 
     agent = subparsers.add_parser("agent", help="run the agent service (queryable 'say' on the bus)")
-    _skills_arg(agent)
+    _library_arg(agent)
     _motion_arg(agent)
     _backend_args(agent)
     agent.set_defaults(func=cmd_agent)
@@ -105,7 +113,7 @@ def register(subparsers: Any) -> None:
         help="sources of a combined skill in frame order, e.g. SkillGraspAndPlace:self.object_to_grasp",
     )
     gen.add_argument("--out", metavar="FILE", help="write the YAML here (default: print it)")
-    _skills_arg(gen)
+    _library_arg(gen)
     _backend_args(gen)
     gen.set_defaults(func=cmd_schema_generate)
     schema.set_defaults(func=lambda a: (schema.print_help(), 2)[1])
@@ -152,32 +160,38 @@ def load_scene_file(path: str) -> list[Any]:
     return objs
 
 
-def build_agent(args: argparse.Namespace, port: Any = None, confirm: Any = None, events: Any = None) -> Any:
-    import os
+def agent_config(args: argparse.Namespace) -> AgentConfig:
+    """The :class:`shared.config.AgentConfig` of ``agent``/``say``/``chat``'s flags."""
+    from shared.cliconfig import config_from_args
+    from shared.config import AgentConfig
 
+    return config_from_args(AgentConfig, args)
+
+
+def build_agent(conf: AgentConfig, port: Any = None, confirm: Any = None, events: Any = None) -> Any:
     from .agent import Agent
     from .backends import OfflineBackend, OpenAIBackend
-    from .library import load_library, skills_dir
+    from .library import load_library
     from .openai_client import ChatClient, ClientConfig
     from .schema_gen import SchemaGenerator
     from .tools import ToolRegistry
 
-    skills = load_library(skills_dir(getattr(args, "skills", None)))
+    skills = load_library(conf.library)
     registry = ToolRegistry(skills.values())
     generator: SchemaGenerator
-    if args.backend == "openai":
+    if conf.backend == "openai":
         config = ClientConfig.from_env(
-            base_url=args.base_url,
-            model=args.model,
-            api_key=os.environ.get(args.api_key_env),
-            timeout_s=args.timeout,
+            base_url=conf.base_url,
+            model=conf.model,
+            api_key=conf.api_key(),
+            timeout_s=conf.timeout,
         )
         backend: Any = OpenAIBackend(config)
         generator = SchemaGenerator(ChatClient(config))  # its own connection and history
     else:
         backend = OfflineBackend()
         generator = SchemaGenerator()
-    compat = None if port is not None else local_compat(skills_dir(getattr(args, "skills", None)))
+    compat = None if port is not None else local_compat(conf.library)
     return Agent(
         backend,
         registry,
@@ -241,7 +255,7 @@ def cmd_say(args: argparse.Namespace) -> int:
     try:
         if args.scene:
             scene = load_scene_file(args.scene)
-            agent = build_agent(args, confirm=confirm)
+            agent = build_agent(agent_config(args), confirm=confirm)
             result = agent.say(args.text, scene=scene, dry_run=args.dry_run)
         else:
             from .service import bus_agent
@@ -261,7 +275,7 @@ def cmd_chat(args: argparse.Namespace) -> int:
     try:
         scene = load_scene_file(args.scene) if args.scene else None
         if scene is not None:
-            agent = build_agent(args, confirm=confirm)
+            agent = build_agent(agent_config(args), confirm=confirm)
             return _repl(agent, scene, args.dry_run)
         from .service import bus_agent
 
@@ -300,28 +314,29 @@ def cmd_agent(args: argparse.Namespace) -> int:
 
 
 def cmd_schema_generate(args: argparse.Namespace) -> int:
-    import os
-
     from services.skills.schema import SchemaError
+    from shared.cliconfig import config_from_args
+    from shared.command_configs import SchemaGenerateConfig
 
-    from .library import load_library, skills_dir
+    from .library import load_library
     from .openai_client import ChatClient, ClientConfig
     from .schema_gen import SchemaGenerationError, SchemaGenerator, schema_from_description
 
+    conf = config_from_args(SchemaGenerateConfig, args)
     client = None
-    if args.backend == "openai":
+    if conf.backend == "openai":
         client = ChatClient(
             ClientConfig.from_env(
-                base_url=args.base_url,
-                model=args.model,
-                api_key=os.environ.get(args.api_key_env),
-                timeout_s=args.timeout,
+                base_url=conf.base_url,
+                model=conf.model,
+                api_key=conf.api_key(),
+                timeout_s=conf.timeout,
             )
         )
     gen = SchemaGenerator(client)
     try:
         if args.combine:
-            library = load_library(skills_dir(args.skills))
+            library = load_library(conf.library)
             sources = []
             for item in args.combine:
                 skill, sep, fld = item.partition(":")

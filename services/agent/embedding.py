@@ -18,6 +18,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
+from shared.config import env_int
+
 _LOCK = threading.Lock()
 
 
@@ -57,7 +59,7 @@ def _model() -> Any:
 
     # one short sentence per request: a second thread buys nothing and spins when the cores are
     # busy (measured: 215 ms per request with 2 threads on a loaded 2-core machine, ~15 ms with 1)
-    torch.set_num_threads(int(os.environ.get("SKILLWEAVE_EMBED_THREADS", "1")))
+    torch.set_num_threads(env_int("SKILLWEAVE_EMBED_THREADS"))
 
     try:
         return SentenceTransformer(str(model_path()), device="cpu")

@@ -2,7 +2,7 @@
 
 The agent needs only the schemas (they become its dynamic tools); models, predictions and
 combinations belong to the skill engine. Reading the folder directly keeps the offline path
-(``skillweave say --skills DIR``) free of any running service.
+(``skillweave say --library DIR``) free of any running service.
 """
 
 from __future__ import annotations
@@ -15,15 +15,6 @@ from pathlib import Path
 from services.skills.schema import SchemaError, SkillSchema, load_schema
 
 log = logging.getLogger(__name__)
-
-SKILLS_ENV = "SKILLWEAVE_SKILLS"
-
-
-def skills_dir(explicit: str | os.PathLike[str] | None = None) -> Path:
-    """The library folder: ``explicit``, else env ``SKILLWEAVE_SKILLS``, else ``./skills``."""
-    if explicit:
-        return Path(explicit)
-    return Path(os.environ.get(SKILLS_ENV) or "skills")
 
 
 def load_library(directory: str | os.PathLike[str], strict: bool = False) -> dict[str, SkillSchema]:

@@ -21,6 +21,8 @@ from typing import Any
 
 import httpx
 
+from shared.config import env
+
 log = logging.getLogger(__name__)
 
 ENV_BASE_URL = "SKILLWEAVE_LLM_BASE_URL"
@@ -66,9 +68,9 @@ class ClientConfig:
         cls, base_url: str | None = None, model: str | None = None, api_key: str | None = None, **kw: Any
     ) -> ClientConfig:
         return cls(
-            base_url=base_url or os.environ.get(ENV_BASE_URL) or cls.base_url,
-            model=model or os.environ.get(ENV_MODEL) or cls.model,
-            api_key=api_key or os.environ.get(ENV_API_KEY) or os.environ.get("OPENAI_API_KEY"),
+            base_url=base_url or env(ENV_BASE_URL) or cls.base_url,
+            model=model or env(ENV_MODEL) or cls.model,
+            api_key=api_key or env(ENV_API_KEY) or env("OPENAI_API_KEY"),
             **kw,
         )
 

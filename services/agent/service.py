@@ -390,11 +390,11 @@ def bus_agent(args: argparse.Namespace, confirm: Any = None, service: str = "cli
     """An agent whose port is the bus (what ``skillweave say`` without ``--scene`` uses)."""
     from shared.bus import Bus
 
-    from .cli import build_agent
+    from .cli import agent_config, build_agent
 
     with Bus.from_args(service, args) as bus:
         port = BusPort(bus, wait_margin_s=_margin(args))
-        agent = build_agent(args, port=port, confirm=confirm, events=_event_sink(bus))
+        agent = build_agent(agent_config(args), port=port, confirm=confirm, events=_event_sink(bus))
         _refresh(agent, port)
         yield agent
 
@@ -432,7 +432,7 @@ def run_service(args: argparse.Namespace) -> int:
     """
     from shared.bus import Bus
 
-    from .cli import build_agent
+    from .cli import agent_config, build_agent
 
     stop = threading.Event()
     with Bus.from_args("agent", args, ready=False) as bus:
@@ -443,7 +443,7 @@ def run_service(args: argparse.Namespace) -> int:
         sessions_lock = threading.Lock()
 
         def new_agent(session: str) -> Any:
-            agent = build_agent(args, port=port, events=_event_sink(bus))
+            agent = build_agent(agent_config(args), port=port, events=_event_sink(bus))
             agent.session = session
             return agent
 

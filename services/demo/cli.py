@@ -6,7 +6,7 @@ handlers.
 ``demo`` and ``eval`` draw a progress bar on stderr when it is a terminal
 (:class:`shared.cli.Progress`); their lines stay what they were (the demo's on stdout, eval's
 on stderr), so logs and tests read the same. The bar counts the steps those lines report.
-Both read the camera calibration from :func:`shared.cli.calibration_file` (the user's data
+Both read the camera calibration from :func:`shared.config.calibration_file` (the user's data
 folder unless ``--calibration``/``$SKILLWEAVE_CALIBRATION``), never from a ``calibration/``
 of the current folder.
 """

@@ -6,7 +6,7 @@ the scene at each demonstration's start), trains the TP-KMP, and then executes i
 judges every episode; failures are counted by reason.
 
 The camera calibration perception needs is read from (and, the first time, made at)
-:func:`shared.cli.calibration_file`: the user's data folder unless a file is named — never a
+:func:`shared.config.calibration_file`: the user's data folder unless a file is named — never a
 ``calibration/`` folder in whatever directory eval runs from.
 """
 
@@ -104,8 +104,8 @@ def evaluate(
 ) -> EvalReport:
     """Teach, train and evaluate ``skill`` on ``episodes`` novel scenes (see the module docstring).
 
-    ``calibration``: the camera calibration file (default :func:`shared.cli.calibration_file`)."""
-    from shared.cli import calibration_file
+    ``calibration``: the camera calibration file (default :func:`shared.config.calibration_file`)."""
+    from shared.config import calibration_file
 
     if episodes < 1:
         raise inproc.EvalError(f"--episodes must be at least 1, got {episodes}")
@@ -147,7 +147,7 @@ def evaluate_combined(
     from services.skills.library import combine_skills
 
     say = progress or (lambda _m: None)
-    from shared.cli import calibration_file
+    from shared.config import calibration_file
 
     bench = inproc.SimBench(
         inproc.COMBINED_WORLD, perception=perception, calibration=calibration_file(calibration)

@@ -222,13 +222,13 @@ def _scene_offline(args: argparse.Namespace) -> int:
     from services.perception.declared import load_declared
     from services.perception.metrics import pose_error
     from services.perception.system import obtain_calibration, offline_scene
-    from shared.cli import calibration_file
+    from shared.config import calibration_file
     from shared.geometry import pose_to_matrix
 
     seed = args.sim_seed if args.sim_seed is not None else 0
     try:
         # an offline scene is a tool run from anywhere: its calibration lives in the user's data
-        # folder (shared.cli.calibration_file), not in a calibration/ of the current folder
+        # folder (shared.config.calibration_file), not in a calibration/ of the current folder
         cal = (
             load_calibration(Path(args.calibration))
             if args.calibration

@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import logging
 import math
-import os
 import time
 import uuid
 from dataclasses import dataclass, field
@@ -42,7 +41,9 @@ DEFAULT_CALIBRATION = Path("calibration") / "scene_camera.yaml"
 
 
 def default_calibration_path() -> Path:
-    return Path(os.environ.get(ENV_CALIBRATION, str(DEFAULT_CALIBRATION)))
+    from shared.config import service_calibration_file  # env and default in one place
+
+    return service_calibration_file()
 
 
 def scaled_intrinsics(intr: CameraIntrinsics, width: int, height: int) -> CameraIntrinsics:

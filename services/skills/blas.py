@@ -11,17 +11,18 @@ far more predictable when not, so training runs inside :func:`limited_blas`.
 from __future__ import annotations
 
 import contextlib
-import os
 from collections.abc import Iterator
 from typing import Any
+
+from shared.config import env_int
 
 _controller: Any = None
 
 
 def _threads() -> int:
     try:
-        return int(os.environ.get("SKILLWEAVE_BLAS_THREADS", "1"))
-    except ValueError:
+        return env_int("SKILLWEAVE_BLAS_THREADS")
+    except ValueError:  # ConfigError is one
         return 1
 
 

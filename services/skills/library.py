@@ -20,7 +20,6 @@ from __future__ import annotations
 import datetime as _dt
 import hashlib
 import io
-import os
 import re
 import shutil
 import uuid
@@ -33,6 +32,8 @@ from typing import Any, Literal
 import numpy as np
 import yaml
 from numpy.typing import ArrayLike, NDArray
+
+from shared.config import skills_dir
 
 from .combine import CompatibilityReport, analyze_compatibility, combine_frames
 from .errors import (
@@ -81,7 +82,8 @@ _TPKMP_PARAM_TYPES: dict[str, type] = {
 
 
 def default_library_path() -> Path:
-    return Path(os.environ.get(ENV_LIBRARY) or "skills")
+    """``$SKILLWEAVE_SKILLS``, else ``./skills`` (:func:`shared.config.skills_dir`)."""
+    return skills_dir()
 
 
 def _now() -> str:

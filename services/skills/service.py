@@ -26,6 +26,7 @@ import numpy as np
 
 from shared.bus import Bus
 from shared.cli import wait_until_stopped
+from shared.config import recordings_dir
 from shared.messages import (
     MAX_REASON,
     BrokenSkill,
@@ -255,7 +256,7 @@ class SkillsService:
 def main(args: argparse.Namespace) -> int:
     """``skillweave skills serve``: run until SIGTERM / Ctrl-C."""
     library = SkillLibrary(getattr(args, "library", None))
-    recordings = getattr(args, "recordings", None) or os.environ.get(ENV_RECORDINGS) or "recordings"
+    recordings = recordings_dir(getattr(args, "recordings", None))
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     with Bus.from_args("skills", args, ready=False) as bus:

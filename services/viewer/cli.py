@@ -14,8 +14,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-DEFAULT_WEB_PORT = 9090
-DEFAULT_GRPC_PORT = 9876
+from shared.config import ViewerConfig
+
+DEFAULT_WEB_PORT = ViewerConfig.web_port
+DEFAULT_GRPC_PORT = ViewerConfig.grpc_port
 
 
 def register(subparsers: Any) -> None:
@@ -45,19 +47,21 @@ def register(subparsers: Any) -> None:
     view.add_argument(
         "--web-port",
         type=int,
-        default=int(os.environ.get("SKILLWEAVE_WEB_PORT", DEFAULT_WEB_PORT)),
+        default=None,
         help=f"web viewer HTTP port (default {DEFAULT_WEB_PORT}, env SKILLWEAVE_WEB_PORT)",
     )
     view.add_argument(
         "--grpc-port",
         type=int,
-        default=int(os.environ.get("SKILLWEAVE_GRPC_PORT", DEFAULT_GRPC_PORT)),
-        help=f"rerun gRPC port the web viewer reads from (default {DEFAULT_GRPC_PORT})",
+        default=None,
+        help=f"rerun gRPC port the web viewer reads from (default {DEFAULT_GRPC_PORT}, "
+        "env SKILLWEAVE_GRPC_PORT)",
     )
     view.add_argument(
         "--public-host",
-        default=os.environ.get("SKILLWEAVE_PUBLIC_HOST", "127.0.0.1"),
-        help="host name a browser uses to reach this machine (for the printed URL)",
+        default=None,
+        help="host name a browser uses to reach this machine (for the printed URL; default 127.0.0.1, "
+        "env SKILLWEAVE_PUBLIC_HOST)",
     )
     view.add_argument(
         "--duration",
@@ -179,6 +183,12 @@ def _open_sink(
 
 
 def run_view(args: argparse.Namespace) -> int:
+    from shared.cliconfig import config_from_args
+    from shared.config import ViewerConfig
+
+    # the ports and host: the flag, else the variable, else the default (shared.config)
+    conf = config_from_args(ViewerConfig, args)
+    args.web_port, args.grpc_port, args.public_host = conf.web_port, conf.grpc_port, conf.public_host
     if args.summary:
         from services.viewer.rrd import blueprint_views, format_summary, summarize_rrd
 

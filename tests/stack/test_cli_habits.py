@@ -27,7 +27,7 @@ from typing import Any
 
 import pytest
 
-from shared import cli
+from shared import cli, config
 from shared.cli import build_parser, main
 from tests.agent.standin_server import StandInServer, content_answer, tool_calls_answer
 
@@ -314,13 +314,13 @@ def test_a_stopped_demo_says_so_on_stderr_and_keeps_calibration_out_of_the_folde
     seen: dict[str, str | None] = {}
 
     def fail(self: Any, turns: Any, tasks: Any) -> None:
-        seen["calibration"] = self.stack.env.get(cli.ENV_CALIBRATION)
+        seen["calibration"] = self.stack.env.get(config.ENV_CALIBRATION)
         raise main_job.DemoError("the robot did not come up")
 
     monkeypatch.setattr(main_job.DemoRun, "run", fail)
-    monkeypatch.setenv(cli.ENV_DATA, str(tmp_path / "data"))
-    monkeypatch.setenv(cli.ENV_CALIBRATION, "placeholder")  # so monkeypatch restores its absence
-    monkeypatch.delenv(cli.ENV_CALIBRATION)
+    monkeypatch.setenv(config.ENV_DATA, str(tmp_path / "data"))
+    monkeypatch.setenv(config.ENV_CALIBRATION, "placeholder")  # so monkeypatch restores its absence
+    monkeypatch.delenv(config.ENV_CALIBRATION)
     monkeypatch.chdir(tmp_path)
     assert main(["demo", "--quick", "--workdir", str(tmp_path / "run")]) == 1
     out = capsys.readouterr()
@@ -334,17 +334,17 @@ def test_a_stopped_demo_says_so_on_stderr_and_keeps_calibration_out_of_the_folde
 
 
 def test_the_data_folder_and_calibration_resolve_in_one_place(monkeypatch: pytest.MonkeyPatch) -> None:
-    for var in (cli.ENV_DATA, cli.ENV_CALIBRATION, "XDG_DATA_HOME"):
+    for var in (config.ENV_DATA, config.ENV_CALIBRATION, "XDG_DATA_HOME"):
         monkeypatch.delenv(var, raising=False)
     monkeypatch.setenv("HOME", "/home/someone")
-    assert cli.data_dir() == Path("/home/someone/.local/share/skillweave")
+    assert config.data_dir() == Path("/home/someone/.local/share/skillweave")
     monkeypatch.setenv("XDG_DATA_HOME", "/xdg")
-    assert cli.calibration_file() == Path("/xdg/skillweave/calibration/scene_camera.yaml")
-    monkeypatch.setenv(cli.ENV_DATA, "/data")
-    assert cli.calibration_file() == Path("/data/calibration/scene_camera.yaml")
-    monkeypatch.setenv(cli.ENV_CALIBRATION, "/cal.yaml")
-    assert cli.calibration_file() == Path("/cal.yaml")
-    assert cli.calibration_file("given.yaml") == Path("given.yaml")
+    assert config.calibration_file() == Path("/xdg/skillweave/calibration/scene_camera.yaml")
+    monkeypatch.setenv(config.ENV_DATA, "/data")
+    assert config.calibration_file() == Path("/data/calibration/scene_camera.yaml")
+    monkeypatch.setenv(config.ENV_CALIBRATION, "/cal.yaml")
+    assert config.calibration_file() == Path("/cal.yaml")
+    assert config.calibration_file("given.yaml") == Path("given.yaml")
 
 
 @pytest.mark.parametrize("skill", ["grasp_and_place", "grasp_and_insert"])
@@ -363,8 +363,8 @@ def test_eval_reads_and_makes_its_calibration_in_the_data_folder(
             raise inproc.EvalError("stopped before the simulation")
 
     monkeypatch.setattr(inproc, "SimBench", Bench)
-    monkeypatch.setenv(cli.ENV_DATA, str(tmp_path / "data"))
-    monkeypatch.delenv(cli.ENV_CALIBRATION, raising=False)
+    monkeypatch.setenv(config.ENV_DATA, str(tmp_path / "data"))
+    monkeypatch.delenv(config.ENV_CALIBRATION, raising=False)
     monkeypatch.chdir(tmp_path)
     assert main(["eval", "--skill", skill, "--episodes", "1"]) == 2
     want = tmp_path / "data" / "calibration" / "scene_camera.yaml"

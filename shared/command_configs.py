@@ -1,0 +1,226 @@
+"""The options of the commands that are not a service's settings (``skills train``'s
+hyper-parameters, ``robot teach``'s count...), as configs like those of :mod:`shared.config`.
+
+Why here and not beside each handler: :func:`shared.cliconfig.check_parser` walks every command
+and compares its flags with its config; keeping the configs in ``shared`` (standard library only)
+lets it do that without importing any service. Each class extends the config of the service the
+command talks to, so a command sees the same library, recordings and bus settings as the service.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+from shared.config import (
+    AgentConfig,
+    BusConfig,
+    Config,
+    LLMConfig,
+    SkillsConfig,
+    calibration_file,
+    recordings_dir,
+    setting,
+    skills_dir,
+)
+
+
+@dataclass(frozen=True)
+class RouterConfig(BusConfig):
+    """``skillweave router``."""
+
+    listen: list[str] | None = setting(None)
+
+
+@dataclass(frozen=True)
+class BusEchoConfig(BusConfig):
+    """``skillweave bus echo``."""
+
+    json: bool = setting(False)
+    full: bool = setting(False)
+    count: int = setting(0)
+    timeout: float = setting(0.0)
+
+
+@dataclass(frozen=True)
+class BusSpecConfig(Config):
+    """``skillweave bus spec``."""
+
+    out: Path | None = setting(None)
+    check: bool = setting(False)
+
+
+@dataclass(frozen=True)
+class TeachConfig(BusConfig):
+    """``skillweave robot teach``."""
+
+    demos: int = setting(3)
+    seed: int = setting(0)
+    dir: Path = setting(Path("recordings"))
+    speed: float = setting(0.0)
+    timeout: float = setting(600.0)
+
+
+@dataclass(frozen=True)
+class ExecuteConfig(BusConfig):
+    """``skillweave robot execute``."""
+
+    wait: bool = setting(False)
+    retime: bool = setting(False)
+
+
+@dataclass(frozen=True)
+class EstopConfig(BusConfig):
+    """``skillweave estop``."""
+
+    reason: str = setting("")
+
+
+@dataclass(frozen=True)
+class CalibrateConfig(Config):
+    """``skillweave calibrate``."""
+
+    views: int = setting(15)
+    out: Path | None = setting(None)
+    seed: int = setting(0)
+    pixel_noise: float = setting(0.0)
+    method: str = setting("park")
+    fit_distortion: bool = setting(False)
+    json: bool = setting(False)
+
+
+@dataclass(frozen=True)
+class SceneConfig(BusConfig):
+    """``skillweave scene``."""
+
+    json: bool = setting(False)
+    offline: bool = setting(False)
+    sim_seed: int | None = setting(None)
+    objects: int | None = setting(None)
+    calibration: Path = setting(factory=calibration_file)
+    save_image: Path | None = setting(None)
+    timeout: float | None = setting(None)
+
+
+@dataclass(frozen=True)
+class TrainConfig(SkillsConfig):
+    """``skillweave skills train``: what to learn from and the TP-KMP hyper-parameters."""
+
+    demos: Path | None = setting(None)
+    #: here: the MCAP files to learn from (``--recordings``), not the folder of the service
+    recordings: list[Path] | None = setting(None)  # type: ignore[assignment]
+    task: str | None = setting(None)
+    name: str | None = setting(None)
+    schema: Path | None = setting(None)
+    components: int = setting(26)
+    lam: float = setting(0.1)
+    lam_c: float | None = setting(None)
+    length_scale: float = setting(0.1)
+    kernel: str = setting("matern52")
+    points: int = setting(150)
+    shrinkage: float = setting(0.5)
+    seed: int = setting(0)
+    overwrite: bool = setting(False)
+    json: bool = setting(False)
+
+
+@dataclass(frozen=True)
+class PredictConfig(SkillsConfig):
+    """``skillweave skills predict``."""
+
+    frames: str | None = setting(None)
+    points: int | None = setting(None)
+    duration: float | None = setting(None)
+    json: bool = setting(False)
+    no_cov: bool = setting(False)
+
+
+@dataclass(frozen=True)
+class SkillsQueryConfig(SkillsConfig):
+    """``skillweave skills list | show | delete``."""
+
+    json: bool = setting(False)
+
+
+@dataclass(frozen=True)
+class CombineConfig(SkillsConfig):
+    """``skillweave skills combine | check-compat``."""
+
+    sources: list[str] | None = setting(None)
+    name: str | None = setting(None)
+    manipulate: str = setting("auto")
+    schema: Path | None = setting(None)
+    rho_max: float = setting(30.0)
+    no_gripper_arbitration: bool = setting(False)
+    overwrite: bool = setting(False)
+    json: bool = setting(False)
+
+
+@dataclass(frozen=True)
+class SynthConfig(Config):
+    """``skillweave skills synth``."""
+
+    demos: int = setting(4)
+    seed: int = setting(0)
+    out: Path = setting(Path("demos.json"))
+    frames_out: Path | None = setting(None)
+
+
+@dataclass(frozen=True)
+class RebuildConfig(SkillsConfig):
+    """``skillweave retrain`` / ``skills rebuild``: the library from recordings alone."""
+
+    #: the recordings folder(s) or files to rebuild from (``--recordings``)
+    recordings: list[Path] | None = setting(None)  # type: ignore[assignment]
+
+    overwrite: bool = setting(False)
+    json: bool = setting(False)
+
+
+@dataclass(frozen=True)
+class SayConfig(AgentConfig):
+    """``skillweave say | chat``."""
+
+    json: bool = setting(False)
+    scene: Path | None = setting(None)
+    dry_run: bool = setting(False)
+    confirm: bool = setting(False)
+
+
+@dataclass(frozen=True)
+class SchemaGenerateConfig(LLMConfig):
+    """``skillweave schema generate``."""
+
+    library: Path = setting(factory=skills_dir)
+    name: str | None = setting(None)
+    description: str | None = setting(None)
+    field: list[str] = setting(factory=list)
+    images: list[str] | None = setting(None)
+    combine: list[str] | None = setting(None)
+    out: Path | None = setting(None)
+
+
+@dataclass(frozen=True)
+class RecordingsConfig(Config):
+    """``skillweave recordings list | show | repair``."""
+
+    dir: Path = setting(factory=recordings_dir)
+    json: bool = setting(False)
+    output: Path | None = setting(None)
+    force: bool = setting(False)
+
+
+@dataclass(frozen=True)
+class ReplayConfig(BusConfig):
+    """``skillweave replay``."""
+
+    speed: float = setting(1.0)
+    keep_robot_id: bool = setting(False)
+    wait: float = setting(1.0)
+
+
+@dataclass(frozen=True)
+class HealthConfig(BusConfig):
+    """``skillweave health``."""
+
+    timeout: float = setting(3.0)
