@@ -14,7 +14,6 @@ of the current folder.
 from __future__ import annotations
 
 import argparse
-import os
 import re
 import sys
 from collections.abc import Callable
@@ -117,36 +116,37 @@ def demo_steps(quick: bool) -> int:
 
     tasks = ["grasp_and_place"] if quick else ["grasp_and_place", "grasp_and_pour", "insert_ring"]
     turns = main_job.QUICK_TURNS if quick else main_job.FULL_TURNS
-    services = len(main_job.Stack.SERVICES) + 1  # and the viewer
+    services = len(main_job.SERVICES) + 1  # and the viewer
     return services + sum(int(main_job.TEACH_PLAN[t]["demos"]) for t in tasks) + len(turns)
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from services.demo.evaluate import evaluate, format_report, report_json, resolve_skill
     from services.demo.inproc import EvalError
-    from shared.cli import Progress, calibration_file
+    from shared.cli import Progress
+    from shared.cliconfig import config_from_args
+    from shared.config import EvalConfig
 
+    conf = config_from_args(EvalConfig, args)
     try:
-        task = resolve_skill(args.skill)
-        total = eval_steps(task, args.demos, max(args.episodes, 0))
+        task = resolve_skill(conf.skill)
+        total = eval_steps(task, conf.demos, max(conf.episodes, 0))
     except EvalError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    calibration = calibration_file(args.calibration)
+    calibration = conf.calibration
     with Progress(total, f"eval {task}", to="stderr") as bar:
-        if not args.no_perception:
+        if not conf.no_perception:
             state = "" if calibration.is_file() else " (not there yet: calibrating once, ~30 s)"
             bar.line(f"camera calibration: {calibration}{state}")
         try:
             rep = evaluate(
-                args.skill,
-                args.episodes,
-                seed=args.seed,
-                demos=args.demos,
-                perception=not args.no_perception,
-                library=Path(args.library) if args.library else None,
+                conf.skill,
+                conf.episodes,
+                seed=conf.seed,
+                demos=conf.demos,
+                perception=not conf.no_perception,
+                library=conf.library,
                 progress=stepper(bar, EVAL_STEP),
                 calibration=calibration,
             )
@@ -155,21 +155,23 @@ def cmd_eval(args: argparse.Namespace) -> int:
             print(f"error: {exc}", file=sys.stderr)
             return 2
     print(format_report(rep))
-    if args.json:
+    if conf.json:
         print(report_json(rep))
     return 0
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
     from services.demo.main_job import DemoError, run_demo
-    from shared.cli import ENV_CALIBRATION, Progress, calibration_file
+    from shared.cli import Progress
+    from shared.cliconfig import config_from_args
+    from shared.config import DemoConfig
 
-    # the perception process the demo starts reads its calibration from here (it inherits the
-    # environment): the user's data folder, not a calibration/ in the current folder
-    os.environ.setdefault(ENV_CALIBRATION, str(calibration_file()))
-    with Progress(demo_steps(bool(args.quick)), "demo") as bar:
+    # the perception process the demo starts reads its calibration from conf.calibration: the
+    # user's data folder (shared.config.calibration_file), not a calibration/ in the current folder
+    conf = config_from_args(DemoConfig, args)
+    with Progress(demo_steps(conf.quick), "demo") as bar:
         try:
-            return run_demo(args, emit=stepper(bar, DEMO_STEP))
+            return run_demo(conf, emit=stepper(bar, DEMO_STEP))
         except DemoError as exc:
             bar.close()
             print(f"error: {exc}", file=sys.stderr)

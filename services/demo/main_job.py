@@ -21,11 +21,8 @@ What happens, in order (each step printed as it goes):
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
-import signal
-import subprocess
 import sys
 import threading
 import time
@@ -33,11 +30,15 @@ import uuid
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import IO, Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from services.stack.supervisor import Supervisor
 from shared import objects as catalogue
+
+if TYPE_CHECKING:
+    from shared.config import DemoConfig
 
 
 class DemoError(RuntimeError):
@@ -124,96 +125,50 @@ class TurnRecord:
 # ---------------------------------------------------------------------------------------
 
 
-@dataclass
-class Child:
-    name: str
-    proc: subprocess.Popen[bytes]
-    log: IO[bytes]
+#: The services of one demo, in start order (then the viewer bridge).
+SERVICES = ("recorder", "robot", "perception", "skills", "agent")
 
 
-class Stack:
-    """The service processes of one demo, on a private bus port and robot id."""
+def service_command(name: str, workdir: Path, speed: float) -> list[str]:
+    """``skillweave`` arguments that start service ``name`` of a demo in ``workdir`` (as
+    ``skillweave up`` and compose start it; the robot node serves the sim-only layout verb and
+    ground-truth events itself: its driver is the simulation)."""
+    table: dict[str, list[str]] = {
+        "recorder": ["recorder", "--dir", str(workdir / "recordings")],
+        "robot": ["robot", "serve", "--speed", str(speed)],
+        "perception": ["perception"],
+        "skills": ["skills", "serve", "--library", str(workdir / "skills")],
+        "agent": ["agent", "--library", str(workdir / "skills")],
+        "viewer": ["view", "--save", str(workdir / "demo.rrd")],
+    }
+    return table[name]
 
-    SERVICES = ("recorder", "robot", "perception", "skills", "agent")
 
-    def __init__(self, workdir: Path, robot_id: str, port: int, speed: float) -> None:
-        self.workdir = workdir
-        self.robot_id = robot_id
-        self.port = port
-        self.speed = speed
-        self.children: list[Child] = []
-        self.env = dict(os.environ)
-        self.env.update(
-            {
-                "SKILLWEAVE_BUS_PORT": str(port),
-                "SKILLWEAVE_ROBOT_ID": robot_id,
-                "SKILLWEAVE_SKILLS": str(workdir / "skills"),
-                "SKILLWEAVE_RECORDINGS": str(workdir / "recordings"),
-                "MUJOCO_GL": self.env.get("MUJOCO_GL", "egl"),
-                "PYTHONUNBUFFERED": "1",
-            }
-        )
-        self.env.pop("ZENOH_CONFIG", None)
+def demo_supervisor(workdir: Path, robot_id: str, port: int, calibration: Path) -> Supervisor:
+    """The supervisor of one demo's processes: a private bus port and robot id (so a demo never
+    talks to another stack on the same machine), a log file per service under ``workdir/logs``,
+    no restarts (a service that dies ends the demo), and the calibration the perception process
+    reads (the user's data folder, not a ``calibration/`` in the current folder)."""
+    from services.stack.supervisor import RestartPolicy
+    from shared.config import ENV_BUS_PORT, ENV_CALIBRATION, ENV_RECORDINGS, ENV_ROBOT_ID, ENV_SKILLS
 
-    def command(self, name: str) -> list[str]:
-        wd = self.workdir
-        table: dict[str, list[str]] = {
-            "recorder": ["recorder", "--dir", str(wd / "recordings")],
-            "robot": ["robot", "serve", "--speed", str(self.speed)],
-            "perception": ["perception"],
-            "skills": ["skills", "serve", "--library", str(wd / "skills")],
-            "agent": ["agent", "--skills", str(wd / "skills")],
-            "viewer": ["view", "--save", str(wd / "demo.rrd")],
-        }
-        return table[name]
-
-    def start(self, name: str) -> None:
-        (self.workdir / "logs").mkdir(parents=True, exist_ok=True)
-        log = open(self.workdir / "logs" / f"{name}.log", "wb")  # noqa: SIM115 - closed in stop()
-        # every service as `skillweave up` and compose start it (the robot node serves the
-        # sim-only layout verb and ground-truth events itself: its driver is the simulation)
-        argv = [sys.executable, "-m", "shared.cli", "--robot-id", self.robot_id, *self.command(name)]
-        proc = subprocess.Popen(
-            argv,
-            stdout=log,
-            stderr=subprocess.STDOUT,
-            env=self.env,
-            cwd=str(Path.cwd()),
-            start_new_session=True,
-        )
-        self.children.append(Child(name, proc, log))
-
-    def dead(self) -> list[str]:
-        return [c.name for c in self.children if c.proc.poll() is not None]
-
-    def log_tail(self, name: str, lines: int = 15) -> str:
-        p = self.workdir / "logs" / f"{name}.log"
-        if not p.exists():
-            return ""
-        return "\n".join(p.read_text(errors="replace").splitlines()[-lines:])
-
-    def stop(self, timeout: float = 20.0) -> dict[str, int | None]:
-        """Stop in reverse start order (the recorder last, so it writes everything)."""
-        codes: dict[str, int | None] = {}
-        for c in reversed(self.children):
-            if c.proc.poll() is None:
-                try:
-                    os.kill(c.proc.pid, signal.SIGINT)
-                except ProcessLookupError:
-                    pass
-                try:
-                    c.proc.wait(timeout=timeout)
-                except subprocess.TimeoutExpired:
-                    c.proc.terminate()
-                    try:
-                        c.proc.wait(timeout=5)
-                    except subprocess.TimeoutExpired:
-                        c.proc.kill()
-                        c.proc.wait()
-            codes[c.name] = c.proc.returncode
-            c.log.close()
-        self.children = []
-        return codes
+    env: dict[str, str | None] = {
+        ENV_BUS_PORT: str(port),
+        ENV_ROBOT_ID: robot_id,
+        ENV_SKILLS: str(workdir / "skills"),
+        ENV_RECORDINGS: str(workdir / "recordings"),
+        ENV_CALIBRATION: str(calibration),
+        "ZENOH_CONFIG": None,
+    }
+    (workdir / "logs").mkdir(parents=True, exist_ok=True)
+    return Supervisor(
+        global_args=["--robot-id", robot_id],
+        out=open(workdir / "logs" / "supervisor.log", "a", encoding="utf-8"),  # noqa: SIM115 - closed in close()
+        policy=RestartPolicy(mode="no"),
+        env=env,
+        cwd=str(Path.cwd()),
+        log_dir=workdir / "logs",
+    )
 
 
 # ---------------------------------------------------------------------------------------
@@ -274,7 +229,9 @@ def judge_seated(truth: dict[str, np.ndarray]) -> tuple[bool, str]:
 
 
 class DemoRun:
-    def __init__(self, workdir: Path, seed: int, quick: bool, out: Callable[[str], None]) -> None:
+    def __init__(
+        self, workdir: Path, seed: int, quick: bool, out: Callable[[str], None], calibration: Path
+    ) -> None:
         from shared.bus import free_port
 
         self.workdir = workdir
@@ -283,7 +240,8 @@ class DemoRun:
         self.say = out
         self.robot_id = f"demo{uuid.uuid4().hex[:6]}"
         self.port = free_port()
-        self.stack = Stack(workdir, self.robot_id, self.port, speed=0.0)
+        self.speed = 0.0
+        self.stack = demo_supervisor(workdir, self.robot_id, self.port, calibration)
         self.bus: Any = None
         self._events: list[Any] = []
         self._cond = threading.Condition()
@@ -308,7 +266,7 @@ class DemoRun:
                 if left <= 0:
                     raise DemoError(f"timed out after {timeout:.0f} s waiting for {what}")
                 self._cond.wait(min(left, 1.0))
-                dead = self.stack.dead()
+                dead = self.stack.exited()
                 if dead:
                     raise DemoError(
                         f"service(s) {', '.join(dead)} exited:\n"
@@ -332,9 +290,9 @@ class DemoRun:
         self.bus = Bus("cli", self.robot_id)
         self.bus.subscribe(self.bus.keys.events_all, Event, self._on_event)
         t0 = time.monotonic()
-        for name in (*Stack.SERVICES, "viewer"):
-            self.stack.start(name)
-        for name in (*Stack.SERVICES, "viewer"):
+        for name in (*SERVICES, "viewer"):
+            self.stack.start(name, service_command(name, self.workdir, self.speed))
+        for name in (*SERVICES, "viewer"):
             if not self.bus.wait_alive(name, timeout=180.0):
                 raise DemoError(f"{name} did not come up within 180 s:\n{self.stack.log_tail(name)}")
             self.say(f"  {name} is up ({time.monotonic() - t0:.0f} s)")
@@ -590,15 +548,22 @@ class DemoRun:
         self.timings["total_s"] = time.monotonic() - t0
 
     def close(self) -> dict[str, int | None]:
+        """Stop every process one by one in reverse start order (the recorder last, so it writes
+        everything), 20 s each before escalating; their exit codes."""
         if self.bus is not None:
             try:
                 self.bus.close()
             except Exception:  # noqa: BLE001
                 pass
-        return self.stack.stop()
+        self.stack.stop(grace=20.0, one_by_one=True)
+        self.stack.out.close()
+        return self.stack.exit_codes()
 
 
 def format_table(rows: Sequence[TurnRecord]) -> str:
+    """The result table: prompt -> tool call -> executed -> success judged by physics."""
+    from shared.tables import render_table
+
     head = ["prompt", "tool call", "executed", "success (physics)"]
     body = []
     for r in rows:
@@ -611,20 +576,15 @@ def format_table(rows: Sequence[TurnRecord]) -> str:
                 f"{verdict} {r.judged}"[:70],
             ]
         )
-    widths = [max(len(h), *(len(b[i]) for b in body)) if body else len(h) for i, h in enumerate(head)]
-    line = " | ".join(h.ljust(w) for h, w in zip(head, widths, strict=True))
-    sep = "-+-".join("-" * w for w in widths)
-    return "\n".join(
-        [line, sep] + [" | ".join(c.ljust(w) for c, w in zip(b, widths, strict=True)) for b in body]
-    )
+    return "\n".join(render_table(head, body, ruled=True))
 
 
-def run_demo(args: argparse.Namespace, emit: Callable[[str], None] | None = None) -> int:
+def run_demo(conf: DemoConfig, emit: Callable[[str], None] | None = None) -> int:
     """Run the demo; each progress line (time-stamped) goes to ``emit`` (default: stdout).
     A failure is also said on stderr."""
-    workdir = Path(args.workdir or "demo-run").resolve()
+    workdir = Path(conf.workdir).resolve()
     workdir.mkdir(parents=True, exist_ok=True)
-    quick = bool(args.quick)
+    quick = conf.quick
     tasks = ["grasp_and_place"] if quick else ["grasp_and_place", "grasp_and_pour", "insert_ring"]
     turns = QUICK_TURNS if quick else FULL_TURNS
 
@@ -635,7 +595,7 @@ def run_demo(args: argparse.Namespace, emit: Callable[[str], None] | None = None
         else:
             print(line, flush=True)
 
-    run = DemoRun(workdir, args.seed, quick, out)
+    run = DemoRun(workdir, conf.seed, quick, out, calibration=conf.calibration)
     failed: str | None = None
     try:
         run.run(turns, tasks)
@@ -665,6 +625,6 @@ def run_demo(args: argparse.Namespace, emit: Callable[[str], None] | None = None
         "exit_codes": codes,
     }
     (workdir / "demo.json").write_text(json.dumps(summary, indent=2))
-    if getattr(args, "json", False):
+    if conf.json:
         print(json.dumps(summary))
     return 0 if failed is None else 1

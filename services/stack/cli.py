@@ -240,5 +240,7 @@ def cmd_spec(args: argparse.Namespace) -> int:
 
 def cmd_up(args: argparse.Namespace) -> int:
     from services.stack.up import run_up
+    from shared.cliconfig import config_from_args
+    from shared.config import UpConfig
 
-    return run_up(args)
+    return run_up(config_from_args(UpConfig, args))

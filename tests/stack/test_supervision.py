@@ -21,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from services.stack.up import RestartPolicy, Supervisor, describe_exit
+from services.stack.supervisor import RestartPolicy, Supervisor, describe_exit
 from tests.shared.procs import LineReader, spawn_cli, stop
 
 
