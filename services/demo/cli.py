@@ -78,7 +78,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     ev.add_argument("--json", action="store_true", help="print the report as one JSON line")
     ev.set_defaults(func=cmd_eval)
 
-    from services.skills.cli import REBUILD_DESCRIPTION, add_rebuild_arguments, cmd_rebuild
+    from services.skills.rebuild_cli import REBUILD_DESCRIPTION, add_rebuild_arguments, cmd_rebuild
 
     rt = subparsers.add_parser(
         "retrain",

@@ -14,7 +14,6 @@ worker threads so a training never delays them.
 
 from __future__ import annotations
 
-import argparse
 import logging
 import os
 import signal
@@ -26,7 +25,7 @@ import numpy as np
 
 from shared.bus import Bus
 from shared.cli import wait_until_stopped
-from shared.config import recordings_dir
+from shared.config import SkillsConfig
 from shared.messages import (
     MAX_REASON,
     BrokenSkill,
@@ -253,13 +252,13 @@ class SkillsService:
         return Reply()
 
 
-def main(args: argparse.Namespace) -> int:
+def main(conf: SkillsConfig) -> int:
     """``skillweave skills serve``: run until SIGTERM / Ctrl-C."""
-    library = SkillLibrary(getattr(args, "library", None))
-    recordings = recordings_dir(getattr(args, "recordings", None))
+    library = SkillLibrary(conf.library)
+    recordings = str(conf.recordings)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    with Bus.from_args("skills", args, ready=False) as bus:
+    with Bus("skills", conf.robot_id, config_file=conf.zenoh_config, ready=False) as bus:
         SkillsService(bus, library, recordings)
         bus.mark_ready()  # the verbs are declared: health says ready from here on
         n = len(library.names())
