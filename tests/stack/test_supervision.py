@@ -189,3 +189,48 @@ def test_up_restarts_each_killed_service_until_ready_and_ctrl_c_stops_in_order(
     assert "stopping skills, recorder (SIGINT, reverse start order)" in text
     after = text[text.index("stopping skills, recorder") :]
     assert "restarted" not in after and "restart 2" not in text
+
+
+def test_the_demo_mode_logs_to_files_removes_variables_and_stops_one_by_one(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """What the demo needs of the supervisor: a log file per child, a variable removed from the
+    children's environment, and a stop that signals the next child only once the last one ended
+    (each child here takes 0.4 s to end after SIGINT and writes when it got the signal)."""
+    monkeypatch.setenv("ZENOH_CONFIG", "/somewhere/else.json5")
+    code = (
+        "import os, signal, sys, time\n"
+        "env = os.environ.get\n"
+        "print('zenoh', env('ZENOH_CONFIG'), 'port', env('SKILLWEAVE_BUS_PORT'), flush=True)\n"
+        "def bye(*_):\n"
+        "    print('sigint', time.time(), flush=True); time.sleep(0.4)\n"
+        "    print('ended', time.time(), flush=True)\n"
+        "    sys.exit(0)\n"
+        "signal.signal(signal.SIGINT, bye)\n"
+        "time.sleep(60)\n"
+    )
+    out = io.StringIO()
+    sup = Supervisor(
+        out=out,
+        policy=RestartPolicy(mode="no"),
+        env={"ZENOH_CONFIG": None, "SKILLWEAVE_BUS_PORT": "17447"},
+        log_dir=tmp_path / "logs",
+    )
+    for name in ("first", "second", "third"):
+        sup.start(name, [], cmd=child_cmd(code), token=False)
+    deadline = time.monotonic() + 30
+    while time.monotonic() < deadline and not all(sup.log_tail(n) for n in sup.children):
+        time.sleep(0.05)
+    assert sup.exited() == []
+    sup.stop(grace=10, one_by_one=True)
+    assert sup.exit_codes() == {"first": 0, "second": 0, "third": 0}
+    times = {}
+    for name in ("first", "second", "third"):
+        lines = sup.log_tail(name).splitlines()
+        assert lines[0] == "zenoh None port 17447"  # removed, and set
+        got = dict(ln.split() for ln in lines[1:])
+        times[name] = (float(got["sigint"]), float(got["ended"]))
+    # reverse start order, and each SIGINT after the previous child ended
+    assert times["third"][1] <= times["second"][0] and times["second"][1] <= times["first"][0]
+    assert sup.exited() == ["first", "second", "third"]
+    assert "[    status] first" in out.getvalue()  # its own lines and the table stay in `out`
