@@ -424,7 +424,7 @@ def run_service(args: argparse.Namespace) -> int:
     """
     from shared.bus import Bus
 
-    from .cli import build_agent
+    from .cli import agent_config, build_agent
 
     stop = threading.Event()
     with Bus.from_args("agent", args, ready=False) as bus:
@@ -435,7 +435,7 @@ def run_service(args: argparse.Namespace) -> int:
         sessions_lock = threading.Lock()
 
         def new_agent(session: str) -> Any:
-            agent = build_agent(args, port=port, events=_event_sink(bus))
+            agent = build_agent(agent_config(args), port=port, events=_event_sink(bus))
             agent.session = session
             return agent
 
