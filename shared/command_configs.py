@@ -185,6 +185,8 @@ class SayConfig(AgentConfig):
     scene: Path | None = setting(None)
     dry_run: bool = setting(False)
     confirm: bool = setting(False)
+    #: the agent service's conversation (None: "default" for say, a new one per chat)
+    session: str | None = setting(None)
 
 
 @dataclass(frozen=True)
