@@ -32,10 +32,12 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from .demonstration import shrink_covariances
 from .errors import SkillError
+from .frames import GRIPPER, OUTPUT_LABELS
 from .gmr import gmr
 from .kmp import KMP
-from .tpkmp import GRIPPER, OUTPUT_LABELS, FrameModel, shrink_covariances
+from .tpkmp import FrameModel
 
 FloatArray = NDArray[np.float64]
 IntArray = NDArray[np.int64]

@@ -25,254 +25,27 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from shared.geometry import matrix_to_quat, quat_to_matrix, quat_to_sixd, sixd_to_matrix
+from shared.geometry import quat_to_sixd
 
 from .blas import limited_blas
-from .errors import DemonstrationError, FrameError, NumericalError, SkillError
+from .demonstration import Demonstration, resample, shrink_covariances
+from .errors import DemonstrationError, FrameError, SkillError
+from .frames import (
+    GRIPPER,
+    OUTPUT_DIM,
+    check_frame_poses,
+    frame_maps,
+    fuse_in_base,
+    outputs_to_poses,
+    precision_from_cov,
+    to_local,
+)
 from .gmm import GaussianMixture
 from .gmr import gmr
 from .kernels import KernelName
 from .kmp import KMP
 
 FloatArray = NDArray[np.float64]
-
-OUTPUT_DIM = 10
-POSITION = slice(0, 3)
-ROTATION = slice(3, 9)
-GRIPPER = 9
-#: Output groups for reports: (name, indices).
-OUTPUT_GROUPS: tuple[tuple[str, tuple[int, ...]], ...] = (
-    ("position", (0, 1, 2)),
-    ("rotation_x_axis", (3, 4, 5)),
-    ("rotation_y_axis", (6, 7, 8)),
-    ("gripper", (9,)),
-)
-OUTPUT_LABELS = ("x", "y", "z", "r1x", "r1y", "r1z", "r2x", "r2y", "r2z", "gripper")
-
-
-# ---------------------------------------------------------------------------------------
-# Demonstrations
-# ---------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class Demonstration:
-    """One kinesthetic demonstration in the robot base frame.
-
-    ``t`` (T,) seconds, increasing; ``pose`` (T, 7) end-effector ``[x, y, z, qx, qy, qz, qw]``;
-    ``gripper`` (T,) opening 0..1; ``frames`` (P, 7) object poses at the start, in object order.
-    """
-
-    t: FloatArray
-    pose: FloatArray
-    gripper: FloatArray
-    frames: FloatArray
-    frame_names: tuple[str, ...] = ()
-    episode_id: str | None = None
-    task: str | None = None
-
-    @classmethod
-    def create(
-        cls,
-        t: ArrayLike,
-        pose: ArrayLike,
-        frames: ArrayLike,
-        gripper: ArrayLike | None = None,
-        frame_names: Sequence[str] | None = None,
-        episode_id: str | None = None,
-        task: str | None = None,
-        label: str = "demonstration",
-    ) -> Demonstration:
-        """Validated demonstration; every problem raises :class:`DemonstrationError` naming it."""
-        try:
-            t_arr = np.asarray(t, dtype=np.float64)
-            pose_arr = np.asarray(pose, dtype=np.float64)
-            frames_arr = np.asarray(frames, dtype=np.float64)
-            g_arr = None if gripper is None else np.asarray(gripper, dtype=np.float64)
-        except (TypeError, ValueError) as exc:
-            raise DemonstrationError(f"{label}: not numeric arrays ({exc})") from None
-        if t_arr.ndim != 1 or t_arr.shape[0] < 2:
-            raise DemonstrationError(
-                f"{label}: 't' must be a list of at least 2 times, got shape {t_arr.shape}"
-            )
-        T = t_arr.shape[0]
-        if pose_arr.shape != (T, 7):
-            raise DemonstrationError(
-                f"{label}: 'pose' must have shape ({T}, 7) to match 't', got {pose_arr.shape}"
-            )
-        if g_arr is None:
-            g_arr = np.ones(T)
-        if g_arr.shape != (T,):
-            raise DemonstrationError(
-                f"{label}: 'gripper' must have {T} values to match 't', got shape {g_arr.shape}"
-            )
-        if frames_arr.ndim == 1 and frames_arr.shape == (7,):
-            frames_arr = frames_arr[None]
-        if frames_arr.ndim != 2 or frames_arr.shape[1] != 7 or frames_arr.shape[0] < 1:
-            raise DemonstrationError(
-                f"{label}: 'frames' must be a non-empty list of 7-number poses, got shape {frames_arr.shape}"
-            )
-        for name, arr in (("t", t_arr), ("pose", pose_arr), ("gripper", g_arr), ("frames", frames_arr)):
-            bad = ~np.isfinite(arr)
-            if np.any(bad):
-                first = int(np.argwhere(bad)[0][0])
-                what = "frame" if name == "frames" else "sample"
-                raise DemonstrationError(
-                    f"{label}: '{name}' contains NaN or infinite values (first at {what} {first})"
-                )
-        dt = np.diff(t_arr)
-        if np.any(dt <= 0):
-            i = int(np.argmax(dt <= 0))
-            raise DemonstrationError(
-                f"{label}: 't' must strictly increase (sample {i + 1}: {t_arr[i + 1]} after {t_arr[i]})"
-            )
-        qn = np.linalg.norm(pose_arr[:, 3:7], axis=1)
-        if np.any(qn < 1e-6):
-            raise DemonstrationError(
-                f"{label}: 'pose' has a zero quaternion at sample {int(np.argmax(qn < 1e-6))}"
-            )
-        fn = np.linalg.norm(frames_arr[:, 3:7], axis=1)
-        if np.any(fn < 1e-6):
-            raise DemonstrationError(f"{label}: frame {int(np.argmax(fn < 1e-6))} has a zero quaternion")
-        if np.any((g_arr < -1e-6) | (g_arr > 1 + 1e-6)):
-            raise DemonstrationError(f"{label}: 'gripper' values must lie in [0, 1] (0 closed, 1 open)")
-        names = (
-            tuple(frame_names)
-            if frame_names is not None
-            else tuple(f"frame_{i + 1}" for i in range(len(frames_arr)))
-        )
-        if len(names) != len(frames_arr):
-            raise DemonstrationError(f"{label}: {len(names)} frame names for {len(frames_arr)} frames")
-        return cls(t_arr, pose_arr, np.clip(g_arr, 0.0, 1.0), frames_arr, names, episode_id, task)
-
-    @property
-    def n_frames(self) -> int:
-        return int(self.frames.shape[0])
-
-    @property
-    def duration(self) -> float:
-        return float(self.t[-1] - self.t[0])
-
-    def outputs(self) -> tuple[FloatArray, FloatArray]:
-        """Normalised time ``s`` (T,) in [0, 1] and outputs ``ζ`` (T, 10) in the base frame."""
-        s = (self.t - self.t[0]) / (self.t[-1] - self.t[0])
-        zeta = np.concatenate(
-            [self.pose[:, :3], quat_to_sixd(self.pose[:, 3:7]), self.gripper[:, None]], axis=1
-        )
-        return s, zeta
-
-
-def shrink_covariances(mu: FloatArray, sigma: FloatArray, beta: float) -> tuple[FloatArray, FloatArray]:
-    """``(1 − β) Σ + β diag(Σ)`` per reference point: variances kept, correlations damped."""
-    if beta == 0.0:
-        return mu, sigma
-    diag = np.einsum("nii->ni", sigma)
-    out = (1.0 - beta) * sigma
-    idx = np.arange(sigma.shape[1])
-    out[:, idx, idx] = diag
-    return mu, out
-
-
-def resample(s: FloatArray, zeta: FloatArray, n: int) -> tuple[FloatArray, FloatArray]:
-    """Outputs linearly interpolated at ``n`` uniform normalised times (per output column)."""
-    su = np.linspace(0.0, 1.0, n)
-    return su, np.stack([np.interp(su, s, zeta[:, k]) for k in range(zeta.shape[1])], axis=1)
-
-
-# ---------------------------------------------------------------------------------------
-# Frames
-# ---------------------------------------------------------------------------------------
-
-
-def check_frame_poses(frames: ArrayLike, n_frames: int | None = None, what: str = "frames") -> FloatArray:
-    """Frame poses as a (P, 7) array; wrong count, shape, NaN or zero quaternion raise :class:`FrameError`."""
-    try:
-        arr = np.asarray(frames, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise FrameError(f"{what}: frame poses must be numbers ({exc})") from None
-    if arr.ndim == 1 and arr.shape == (7,):
-        arr = arr[None]
-    if arr.ndim != 2 or arr.shape[1] != 7:
-        raise FrameError(
-            f"{what}: each frame pose must be 7 numbers [x, y, z, qx, qy, qz, qw], got shape {arr.shape}"
-        )
-    if n_frames is not None and arr.shape[0] != n_frames:
-        raise FrameError(
-            f"{what}: the skill has {n_frames} frame(s) but {arr.shape[0]} frame pose(s) were given"
-        )
-    if not np.all(np.isfinite(arr)):
-        raise FrameError(
-            f"{what}: frame pose {int(np.argwhere(~np.isfinite(arr))[0][0])} contains NaN or inf"
-        )
-    qn = np.linalg.norm(arr[:, 3:7], axis=1)
-    if np.any(qn < 1e-9):
-        raise FrameError(f"{what}: frame {int(np.argmax(qn < 1e-9))} has a zero quaternion")
-    return arr
-
-
-def frame_maps(frames: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """``M`` (P, 10, 10) and ``b`` (P, 10) of frame poses (P, 7)."""
-    f = check_frame_poses(frames)
-    A = quat_to_matrix(f[:, 3:7])
-    P = f.shape[0]
-    M = np.zeros((P, OUTPUT_DIM, OUTPUT_DIM))
-    for k in range(3):
-        M[:, 3 * k : 3 * k + 3, 3 * k : 3 * k + 3] = A
-    M[:, GRIPPER, GRIPPER] = 1.0
-    b = np.zeros((P, OUTPUT_DIM))
-    b[:, POSITION] = f[:, :3]
-    return M, b
-
-
-def to_local(zeta: FloatArray, M: FloatArray, b: FloatArray) -> FloatArray:
-    """``Mᵀ (ζ − b)`` for rows of ``zeta`` (T, 10)."""
-    return (zeta - b) @ M
-
-
-def outputs_to_poses(mean: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Rotation matrices (N, 3, 3), poses (N, 7) and gripper (N,) from fused outputs (N, 10)."""
-    R = sixd_to_matrix(mean[:, ROTATION])
-    poses = np.concatenate([mean[:, POSITION], matrix_to_quat(R)], axis=1)
-    return R, poses, np.clip(mean[:, GRIPPER], 0.0, 1.0)
-
-
-def precision_from_cov(cov: FloatArray) -> FloatArray:
-    """Precisions of a stack of covariances through their Cholesky factors (symmetric by construction)."""
-    try:
-        L = np.linalg.cholesky(cov)
-    except np.linalg.LinAlgError:
-        L = np.empty_like(cov)
-        eye = np.eye(cov.shape[-1])
-        for n in range(cov.shape[0]):
-            scale = float(np.trace(cov[n])) / cov.shape[-1]
-            for jitter in (0.0, 1e-12, 1e-10, 1e-8, 1e-6):
-                try:
-                    L[n] = np.linalg.cholesky(cov[n] + jitter * scale * eye)
-                    break
-                except np.linalg.LinAlgError:
-                    continue
-            else:
-                raise NumericalError(f"predicted covariance at point {n} is not positive definite") from None
-    Linv = np.linalg.inv(L)  # triangular factor of a 10×10 block
-    return np.matmul(np.swapaxes(Linv, 1, 2), Linv)
-
-
-def product_of_gaussians(means: ArrayLike, covs: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """Fuse P Gaussians per time step: means (P, N, O), covs (P, N, O, O) -> (N, O), (N, O, O)."""
-    mu = np.asarray(means, dtype=np.float64)
-    S = np.asarray(covs, dtype=np.float64)
-    P, N, O = mu.shape
-    prec = precision_from_cov(S.reshape(P * N, O, O)).reshape(P, N, O, O)
-    lam = prec.sum(axis=0)
-    eta = np.einsum("pnij,pnj->ni", prec, mu)
-    cov = np.linalg.inv(lam)
-    cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
-    return np.einsum("nij,nj->ni", cov, eta), cov
-
-
-# ---------------------------------------------------------------------------------------
-# Frame models and predictions
-# ---------------------------------------------------------------------------------------
 
 
 @dataclass
@@ -634,22 +407,3 @@ class TPKMP:
             "gmm_init": self.gmm_init,
             "seed": self.seed,
         }
-
-
-def fuse_in_base(
-    M: FloatArray, b: FloatArray, precs: FloatArray, infos: FloatArray
-) -> tuple[FloatArray, FloatArray]:
-    """Product of the frames' Gaussians in the base frame from local precisions and information vectors.
-
-    ``Λ_p = M_p Λ̃_p M_pᵀ`` and ``Λ_p μ_p = M_p η̃_p + Λ_p b_p`` (M orthogonal), so each time
-    step needs one batched inverse of ``Σ_p Λ_p``: ``Σ̄ = (Σ_p Λ_p)⁻¹``, ``μ̄ = Σ̄ Σ_p Λ_p μ_p``.
-    """
-    Mt = np.swapaxes(M, 1, 2)
-    lam_p = np.matmul(np.matmul(M[:, None], precs), Mt[:, None])  # (P, N, O, O)
-    eta_p = np.einsum("pij,pnj->pni", M, infos) + np.einsum("pnij,pj->pni", lam_p, b)
-    lam = lam_p.sum(axis=0)
-    eta = eta_p.sum(axis=0)
-    cov = np.linalg.inv(lam)
-    cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
-    mean = np.einsum("nij,nj->ni", cov, eta)
-    return mean, cov

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from services.skills.errors import DemonstrationError, FrameError
+from services.skills.frames import product_of_gaussians
 from services.skills.synthetic import (
     GRASP_TOP,
     PLACE_TOP,
@@ -16,7 +17,6 @@ from services.skills.tpkmp import (
     TPKMP,
     Demonstration,
     frame_maps,
-    product_of_gaussians,
     to_local,
 )
 from shared.geometry import (

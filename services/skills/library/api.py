@@ -11,18 +11,20 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from ..combine import CompatibilityReport, analyze_compatibility, combine_frames
+from ..demonstration import Demonstration
 from ..errors import (
     CompatibilityError,
     SkillError,
     SkillExistsError,
 )
+from ..frames import check_frame_poses
 from ..schema import (
     SchemaError,
     SkillSchema,
     is_skill_name,
     validate_schema,
 )
-from ..tpkmp import TPKMP, Demonstration, FrameModel, TrajectoryPrediction, check_frame_poses
+from ..tpkmp import TPKMP, FrameModel, TrajectoryPrediction
 from .modelfile import TPKMP_PARAM_TYPES
 from .schemas import combined_name, combined_schema, default_schema
 from .skill import Skill

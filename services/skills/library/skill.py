@@ -12,12 +12,13 @@ from numpy.typing import NDArray
 from ..errors import (
     FrameError,
 )
+from ..frames import check_frame_poses
 from ..plausibility import check_duration, check_frames
 from ..schema import (
     SchemaError,
     SkillSchema,
 )
-from ..tpkmp import TPKMP, TrajectoryPrediction, check_frame_poses
+from ..tpkmp import TPKMP, TrajectoryPrediction
 
 FloatArray = NDArray[np.float64]
 
