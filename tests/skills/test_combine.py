@@ -6,13 +6,13 @@ import numpy as np
 import pytest
 
 from services.skills.combine import (
-    analyze_compatibility,
     combine_frames,
     cosine_profile,
     manipulated_regions,
     manipulation_factors,
     scale_mask,
 )
+from services.skills.compatibility import analyze_compatibility
 from services.skills.errors import SkillError
 from services.skills.synthetic import GRASP_SIDE, PLACE_TOP, random_object_pose
 from services.skills.tpkmp import TPKMP

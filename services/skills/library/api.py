@@ -10,7 +10,8 @@ from typing import Any, Literal
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from ..combine import CompatibilityReport, analyze_compatibility, combine_frames
+from ..combine import combine_frames
+from ..compatibility import CompatibilityReport, analyze_compatibility
 from ..demonstration import Demonstration
 from ..errors import (
     CompatibilityError,
@@ -158,7 +159,7 @@ def check_compatibility(
 ) -> CompatibilityReport:
     """Compatibility of frames taken from skills, in order ``[("SkillA", "self.x"), ("SkillB", "self.y")]``.
 
-    ``kwargs`` go to :func:`~services.skills.combine.analyze_compatibility` (ratio, tau, max_conflict).
+    ``kwargs`` go to :func:`~services.skills.compatibility.analyze_compatibility` (ratio, tau, max_conflict).
     """
     lib = _as_library(library)
     frames, labels = _source_frames(_resolve_sources(lib, sources))
