@@ -1,0 +1,173 @@
+"""Combining skills: an explicit "combine A and B using ..." request, or one whose actions no
+single skill covers but frames of two skills do (CombineSkills)."""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Sequence
+
+from services.skills.schema import SkillSchema
+
+from .. import lexicon
+from ..grounding import Grounder
+from ..text import Token, split_camel, words
+from .plans import Plan, call, say
+from .ranking import ProfileOf
+from .roles import Assignment, field_roles
+
+
+def explicit_combination(text: str, toks: list[str], skills: dict[str, SkillSchema]) -> Plan | None:
+    if not any(t in lexicon.COMBINE_WORDS for t in toks):
+        return None
+    lowered = text.lower()
+    named: list[tuple[int, str]] = []
+    unknown: list[str] = []
+    for m in re.finditer(r"\bskill[a-z0-9]+\b", text, flags=re.IGNORECASE):
+        word = m.group(0)
+        hit = next((s for s in skills if s.lower() == word.lower()), None)
+        if hit:
+            named.append((m.start(), hit))
+        else:
+            unknown.append(word)
+    for s in skills:
+        phrase = " ".join(split_camel(s)[1:])
+        for m in re.finditer(re.escape(phrase), lowered):
+            if not any(abs(p - m.start()) < len(s) + 8 and n == s for p, n in named):
+                named.append((m.start(), s))
+    named.sort()
+    order = list(dict.fromkeys(n for _, n in named))
+    if unknown and len(order) < 2:
+        return say(
+            f"I do not have a skill called {unknown[0]}. My skills are: {', '.join(skills)}. "
+            "Which ones should I combine?",
+            "clarification",
+        )
+    if len(order) < 2:
+        return None  # "combine fitting ones": let the implicit path decide
+    order = order[:2]
+    # field phrases in the order they appear
+    found: list[tuple[int, str, str]] = []
+    norm = " ".join(words(text))
+    for s in order:
+        for f in skills[s].fields:
+            phrase = " ".join(words(f.name))
+            for m in re.finditer(r"\b" + re.escape(phrase) + r"\b", norm):
+                found.append((m.start(), s, f.name))
+    found.sort()
+    chosen: dict[str, str] = {}
+    chosen_pos: dict[str, int] = {}
+    for p in sorted({p for p, _, _ in found}):
+        fnames = {f for q, _, f in found if q == p}
+        for fname in fnames:
+            owner = next((s for s in order if s not in chosen and fname in skills[s].field_names), None)
+            if owner is not None:
+                chosen[owner] = fname
+                chosen_pos[owner] = p
+                break
+    # the same field phrase may belong to both skills: give each skill one field
+    if len(chosen) < 2:
+        for s in order:
+            if s not in chosen:
+                fields = skills[s].field_names
+                chosen[s] = fields[0] if s == order[0] else fields[-1]
+    # entries in the order the fields were mentioned (frame order)
+    pos = {s: chosen_pos.get(s, 10**6 + i) for i, s in enumerate(order)}
+    combo = {s: f"self.{chosen[s]}" for s in sorted(chosen, key=lambda s: pos[s])}
+    return Plan([call("CombineSkills", combination_dict=combo)], "combination")
+
+
+def implicit_combination(
+    profile: ProfileOf,
+    tokens: list[Token],
+    concepts: set[str],
+    skills: dict[str, SkillSchema],
+    grounder: Grounder,
+    ranked: list[tuple[str, tuple[float, float, float, Assignment]]],
+) -> Plan | None:
+    if len(skills) < 2:
+        return None
+    best_name, (_, best_cov, _, best_assign) = ranked[0]
+    best_prof, _ = profile(skills[best_name])
+    # (a) the best skill assumes the robot holds an object the person names but no field takes
+    toks = [t.text for t in tokens]
+    already_held = (
+        any(w in toks for w in ("holding", "already", "gripper", "hand", "hands", "have"))
+        or " ".join(toks).find("you have") >= 0
+    )
+    if best_prof.requires_held and best_assign.unused and not best_assign.missing and not already_held:
+        grasp = grasp_provider(profile, skills, concepts, exclude=best_name)
+        if grasp is not None:
+            target_field = next(iter(skills[best_name].field_names))
+            return combination_plan([(grasp[0], grasp[1]), (best_name, target_field)])
+    # (b) two clauses whose actions different skills cover and no single skill covers all
+    action = concepts - set(lexicon.RELATIONS)
+    if best_cov >= 0.999 or len(action) < 2:
+        return None
+    clauses = _clauses(tokens)
+    if len(clauses) < 2:
+        return None
+    picks: list[tuple[str, str]] = []
+    for clause in clauses:
+        c_concepts = lexicon.concepts_of([t.text for t in clause]) - set(lexicon.RELATIONS)
+        if not c_concepts:
+            continue
+        if c_concepts <= {"grasp", "side"}:
+            provider = grasp_provider(profile, skills, c_concepts, exclude=None)
+            if provider:
+                picks.append(provider)
+            continue
+        best_c = None
+        best_v = 0.0
+        for name, schema in skills.items():
+            prof, _ = profile(schema)
+            v = len(c_concepts & prof.concepts) / len(c_concepts)
+            if v > best_v:
+                best_c, best_v = name, v
+        if best_c is None:
+            return None
+        roles = field_roles(skills[best_c], grounder)
+        target = next((r.name for r in roles if r.role == "target"), roles[-1].name)
+        picks.append((best_c, target))
+    names = [p[0] for p in picks]
+    if len(picks) < 2 or len(set(names)) < len(names):
+        return None
+    return combination_plan(picks[:2])
+
+
+def grasp_provider(
+    profile: ProfileOf, skills: dict[str, SkillSchema], concepts: set[str], exclude: str | None
+) -> tuple[str, str] | None:
+    """The skill (and its moved field) that best provides "grasp the object"; from the top by default."""
+    best: tuple[float, str, str] | None = None
+    for name, schema in skills.items():
+        if name == exclude:
+            continue
+        prof, _ = profile(schema)
+        if "grasp" not in prof.concepts:
+            continue
+        moved = [r.name for r in field_roles(schema, Grounder([])) if r.role == "moved"]
+        if not moved:
+            continue
+        score = 1.0
+        if "side" in prof.concepts:
+            score += 0.5 if "side" in concepts else -0.5
+        score -= 0.1 * len(prof.concepts - concepts - {"grasp"})
+        if best is None or score > best[0]:
+            best = (score, name, moved[0])
+    return (best[1], best[2]) if best else None
+
+
+def combination_plan(picks: list[tuple[str, str]]) -> Plan:
+    combo = {s: f"self.{f}" for s, f in picks}
+    return Plan([call("CombineSkills", combination_dict=combo)], "combination", replan_after_combine=True)
+
+
+def _clauses(tokens: Sequence[Token]) -> list[list[Token]]:
+    out: list[list[Token]] = [[]]
+    for t in tokens:
+        if t.text in ("and", "then", "afterwards", "after", "next", "finally"):
+            if out[-1]:
+                out.append([])
+            continue
+        out[-1].append(t)
+    return [c for c in out if c]

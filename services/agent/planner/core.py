@@ -1,0 +1,179 @@
+"""The planner: one request through intent, combination, ranking, roles and dialog."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from services.skills.schema import SkillSchema
+from shared.messages import SceneObject
+
+from .. import lexicon
+from ..embedding import Embedder, shared_embedder
+from ..grounding import Grounder, vocabulary
+from ..text import SpellingRepair, split_camel, tokenize, words
+from .combination import explicit_combination, implicit_combination
+from .dialog import finish, resolve_pending
+from .intent import capabilities, control, conversation, no_skill_text
+from .plans import Pending, Plan, call, describe, say
+from .ranking import SkillProfile, score, skill_profile
+from .roles import dedupe
+
+
+class OfflinePlanner:
+    """Plain-language requests to tool calls with sentence embeddings and role rules; no server.
+
+    ``margin``: two skills whose scores differ by less are "about equally" fitting (-> a
+    question). ``min_semantic``: below this cosine similarity and with no action word in
+    common, no skill covers the request.
+    """
+
+    name = "offline"
+
+    def __init__(
+        self,
+        embedder: Embedder | None = None,
+        margin: float = 0.12,
+        min_semantic: float = 0.42,
+        semantic_weight: float = 0.6,
+    ) -> None:
+        self.margin = margin
+        self.min_semantic = min_semantic
+        self.semantic_weight = semantic_weight
+        self._embedder = embedder
+        self._profiles: dict[str, tuple[SkillSchema, SkillProfile, np.ndarray]] = {}
+
+    @property
+    def embedder(self) -> Embedder:
+        if self._embedder is None:
+            self._embedder = shared_embedder()
+        return self._embedder
+
+    # -- profiles ---------------------------------------------------------------------------
+    def _profile(self, schema: SkillSchema) -> tuple[SkillProfile, np.ndarray]:
+        cached = self._profiles.get(schema.action_name)
+        if cached is None or cached[0] != schema:
+            prof = skill_profile(schema)
+            vecs = self.embedder.encode(list(prof.texts))
+            cached = (schema, prof, vecs)
+            self._profiles[schema.action_name] = cached
+        return cached[1], cached[2]
+
+    # -- entry point ------------------------------------------------------------------------
+    def plan(
+        self,
+        text: str,
+        skills: dict[str, SkillSchema],
+        scene: Sequence[SceneObject],
+        pending: Pending | None = None,
+        allow_combine: bool = True,
+    ) -> Plan:
+        grounder = Grounder(scene)
+        vocab = vocabulary(scene) | lexicon.all_words()
+        for s in skills.values():
+            vocab |= set(split_camel(s.action_name)) | set(words(s.explanation))
+            for f in s.fields:
+                vocab |= set(words(f.name + " " + f.description))
+        repair = SpellingRepair(vocab)
+        tokens = tokenize(text, repair)
+        toks = [t.text for t in tokens]
+        if not toks:
+            return say("I did not catch that. What would you like me to do?", "clarification")
+
+        if pending is not None:
+            done = resolve_pending(self._profile, self._replan_one, pending, tokens, grounder, skills, scene)
+            if done is not None:
+                return done
+
+        raw_first = next(iter(tokenize(text, repair, drop_fillers=False)), None)
+        if raw_first is not None and raw_first.text in lexicon.GREETINGS:
+            tokens_g = [raw_first, *tokens] if tokens and tokens[0].text != raw_first.text else tokens
+            toks_g = [t.text for t in tokens_g]
+            if not lexicon.concepts_of(toks_g) and not Grounder(scene).find_mentions(tokens_g):
+                return say("Hello! I am the robot arm. " + capabilities(skills), "message")
+
+        command = control(toks)
+        if command is not None:
+            return command
+
+        combo = explicit_combination(text, toks, skills) if allow_combine else None
+        if combo is not None:
+            return combo
+
+        concepts = lexicon.concepts_of(toks)
+        action_concepts = concepts - set(lexicon.RELATIONS)
+        chat = conversation(toks, action_concepts, skills, grounder)
+        if chat is not None:
+            return chat
+        if not skills:
+            return Plan(
+                [
+                    call(
+                        "NoToolsAvailable",
+                        why_cannot_do_anything=(
+                            "I have not learned any skill yet. Teach me one with a few demonstrations first."
+                        ),
+                    )
+                ],
+                "no_skill",
+            )
+
+        mentions = grounder.find_mentions(tokens) + grounder.attribute_mentions(tokens)
+        mentions.sort(key=lambda m: m.start)
+        mentions = dedupe(mentions)
+        sentence = " ".join(toks)
+        scored = score(
+            self._profile,
+            self.embedder,
+            self.semantic_weight,
+            sentence,
+            concepts,
+            skills,
+            grounder,
+            tokens,
+            mentions,
+        )
+        ranked = sorted(scored.items(), key=lambda kv: -kv[1][0])
+        scores = {k: round(v[0], 3) for k, v in scored.items()}
+        best_name, (best_score, best_cov, best_sim, best_assign) = ranked[0]
+
+        # nothing covers the request
+        best_concepts = self._profile(skills[best_name])[0].concepts
+        if (
+            (best_cov <= 0.0 and best_sim < self.min_semantic)
+            or best_score < 0.35
+            or (action_concepts and not action_concepts & best_concepts)
+        ):
+            return Plan(
+                [call("NoToolsAvailable", why_cannot_do_anything=no_skill_text(skills))],
+                "no_skill",
+                scores=scores,
+            )
+
+        if allow_combine:
+            combo = implicit_combination(self._profile, tokens, concepts, skills, grounder, ranked)
+            if combo is not None:
+                combo.scores = scores
+                return combo
+
+        # two skills fit about equally -> ask
+        if len(ranked) > 1:
+            second_name, (second_score, second_cov, _, _) = ranked[1]
+            if best_score - second_score < self.margin and second_cov > 0:
+                question = (
+                    f"Do you want me to {describe(skills[best_name])} or to {describe(skills[second_name])}?"
+                )
+                return Plan(
+                    [call("TellUserAMessage", message=question)],
+                    "clarification",
+                    pending=Pending("skill", candidates=(best_name, second_name), text=text),
+                    scores=scores,
+                )
+        plan = finish(best_name, best_assign, skills, grounder, text)
+        plan.scores = scores
+        return plan
+
+    def _replan_one(self, text: str, skills: dict[str, SkillSchema], scene: Sequence[SceneObject]) -> Plan:
+        """Plan again with the skill a person chose (no combination: they picked one)."""
+        return self.plan(text, skills, scene, allow_combine=False)
