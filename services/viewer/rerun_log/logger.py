@@ -1,46 +1,5 @@
-"""Bus messages → rerun: what the live view draws, as plain functions of a message.
+"""The :class:`RerunLogger`: one message, the rerun calls that draw it."""
 
-Why a module of its own: the bridge (``service.py``) and the recording viewer both draw the
-same things, and drawing must be testable without a bus — build messages, log them into a
-``RecordingStream`` that saves an ``.rrd``, read the file back and count entities.
-
-Entity layout (all in the robot base frame, metres; ``world`` is the base frame):
-
-- ``world/camera`` — camera pose (``Transform3D``) and intrinsics (``Pinhole``);
-  ``world/camera/image`` the RGB image, ``world/camera/depth`` the depth image (metres).
-- ``world/objects/<name>`` — each detected object's frame (``Transform3D`` + short
-  ``TransformAxes3D``) and its one label (a ``Points3D`` anchor just above the object: the only
-  label an object gets); ``…/mesh`` its catalogue mesh (``Mesh3D``, the YCB scan or our own
-  model, in the object frame whose origin is the bottom-face centre), logged once per
-  appearance; ``…/box`` the bounding box (``Boxes3D``) for objects the catalogue has no mesh
-  for. Objects that leave the scene are cleared.
-- ``world/demos/<task>/<episode>`` — a demonstration's end-effector path (``LineStrips3D``, the
-  task's colour, no label: ten demonstrations start and end together and their labels overlapped
-  into clutter). Its task frames are unlabelled axes; the objects' labels name them.
-- ``world/plan/path`` — the latest predicted trajectory (``LineStrips3D``);
-  ``world/plan/covariance`` its position covariance ellipsoids (``Ellipsoids3D``, ``sigma``
-  standard deviations, at most ``max_ellipsoids`` evenly spaced along the path);
-  ``world/plan/frames/<name>`` the frames the prediction was conditioned on.
-- ``world/robot/arm/link_0`` … ``link_7`` and ``world/robot/gripper/{hand,finger_left,
-  finger_right}`` — the arm and the Panda gripper: each link's mesh (``Mesh3D``, from the
-  robosuite MJCF, see :mod:`services.viewer.robot_model`) logged once, and its pose
-  (``Transform3D``) from ``RobotState.q`` and ``.gripper`` by MuJoCo's forward kinematics, at
-  most every ``arm_period_s`` of simulated time and only when the joints moved.
-- ``world/robot/ee`` — the end-effector frame; ``world/robot/path`` the executed path of the
-  current execution (decimated: a point every ``path_step_m`` metres, at most
-  ``max_path_points``).
-- ``plots/tracking_error_mm`` (``ExecutionProgress``, drawn as line and points, so even a
-  single sample shows) and ``plots/gripper`` — time series, each in its own view (their scales,
-  millimetres and 0..1, differ).
-- ``log/events`` — one text line per event (executions, e-stops, tool calls, errors).
-
-Timelines: ``time`` (the message's time: the envelope's creation time live, the MCAP log time
-in a recording) and ``sim_time`` (seconds of simulated time, from robot state).
-"""
-
-from __future__ import annotations
-
-import functools
 import logging
 import math
 import threading
@@ -50,10 +9,7 @@ from typing import Any
 
 import numpy as np
 import rerun as rr
-import rerun.blueprint as rrb
 
-from shared import objects as catalogue
-from shared.geometry import matrix_to_quat
 from shared.messages import (
     AgentMessage,
     CameraImage,
@@ -79,126 +35,28 @@ from shared.messages import (
     Trajectory,
 )
 
+from .describe import describe
+from .primitives import (
+    catalogue_name,
+    covariance_ellipsoids,
+    entity_name,
+    object_mesh,
+    pose_transform,
+    short_label,
+    subsample_indices,
+)
+from .style import (
+    DEFAULT_TASK_COLOR,
+    ELLIPSOID_COLOR,
+    GRIPPER_COLOR,
+    OBJECT_COLOR,
+    PATH_COLOR,
+    PLAN_COLOR,
+    TASK_COLORS,
+    TRACKING_COLOR,
+)
+
 log = logging.getLogger(__name__)
-
-APPLICATION_ID = "skillweave"
-
-# Colours (RGB 0..255): one per demonstrated task, the rest for the live entities.
-TASK_COLORS: dict[str, tuple[int, int, int]] = {
-    "grasp_and_place": (66, 135, 245),
-    "grasp_and_pour": (245, 166, 35),
-    "insert_ring": (155, 89, 182),
-}
-DEFAULT_TASK_COLOR = (120, 120, 120)
-PLAN_COLOR = (46, 204, 113)
-ELLIPSOID_COLOR = (46, 204, 113, 90)
-PATH_COLOR = (231, 76, 60)
-OBJECT_COLOR = (200, 200, 200)
-TRACKING_COLOR = (231, 76, 60)
-GRIPPER_COLOR = (52, 152, 219)
-#: where the web viewer's 3D camera starts: in front of the table, right of the arm, looking at the workspace
-EYE_POSITION = (1.4, -1.1, 0.9)
-EYE_TARGET = (0.35, 0.0, 0.3)
-
-
-def blueprint() -> rrb.Blueprint:
-    """The default layout: the 3D workspace large; camera, tracking error and event log beside it."""
-    return rrb.Blueprint(
-        rrb.Horizontal(
-            rrb.Spatial3DView(
-                origin="/world",
-                name="Workspace",
-                eye_controls=rrb.EyeControls3D(
-                    position=EYE_POSITION, look_target=EYE_TARGET, eye_up=(0, 0, 1)
-                ),
-            ),
-            rrb.Vertical(
-                rrb.Spatial2DView(origin="/world/camera", name="Camera"),
-                rrb.TimeSeriesView(origin="/plots/tracking_error_mm", name="Tracking error (mm)"),
-                rrb.TimeSeriesView(origin="/plots/gripper", name="Gripper opening (1 = open)"),
-                rrb.TextLogView(origin="/log", name="Events"),
-                row_shares=[3, 2, 1, 2],
-            ),
-            column_shares=[3, 2],
-        ),
-        collapse_panels=True,
-    )
-
-
-def new_recording(application_id: str = APPLICATION_ID) -> rr.RecordingStream:
-    """A fresh recording stream with its own id (never the global one)."""
-    import uuid
-
-    return rr.RecordingStream(application_id, recording_id=uuid.uuid4())
-
-
-def entity_name(name: str) -> str:
-    """A name made safe as one entity-path part (object and skill names may contain anything)."""
-    return rr.escape_entity_path_part(name) if name else "_"
-
-
-def covariance_ellipsoids(cov: np.ndarray, sigma: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
-    """Half-sizes (N, 3) and quaternions (N, 4, xyzw) of the ``sigma`` ellipsoids of 3x3 covariances.
-
-    Eigen-decomposition: the axes are the eigenvectors, the half-lengths ``sigma * sqrt(λ)``.
-    Tiny negative eigenvalues from round-off are clipped to zero; the eigenvector basis is made
-    right-handed so it is a rotation.
-    """
-    cov = np.asarray(cov, dtype=float)
-    if cov.ndim != 3 or cov.shape[1:] != (3, 3):
-        raise ValueError(f"covariances must have shape (N, 3, 3), got {cov.shape}")
-    sym = 0.5 * (cov + np.transpose(cov, (0, 2, 1)))
-    eigvals, eigvecs = np.linalg.eigh(sym)
-    half = sigma * np.sqrt(np.clip(eigvals, 0.0, None))
-    det = np.linalg.det(eigvecs)
-    eigvecs[:, :, 2] *= np.where(det < 0, -1.0, 1.0)[:, None]
-    quats = np.stack([matrix_to_quat(R) for R in eigvecs]) if len(eigvecs) else np.zeros((0, 4))
-    return half, quats
-
-
-def catalogue_name(object_class: str, name: str) -> str | None:
-    """The catalogue entry an object is drawn as: its class, else its name, else ``None`` (unknown)."""
-    for candidate in (object_class, name):
-        if candidate in catalogue.CATALOGUE:
-            return candidate
-    return None
-
-
-@functools.cache
-def object_mesh(name: str) -> rr.Mesh3D:
-    """The catalogue mesh of ``name`` (YCB scan or our own model) as a shaded, coloured ``Mesh3D``."""
-    from services.viewer.robot_model import vertex_normals
-
-    vertices, faces = catalogue.load_mesh(name)
-    color = tuple(int(round(255 * c)) for c in catalogue.get(name).color[:3])
-    return rr.Mesh3D(
-        vertex_positions=np.asarray(vertices, dtype=np.float32),
-        triangle_indices=np.asarray(faces, dtype=np.uint32),
-        vertex_normals=vertex_normals(np.asarray(vertices), np.asarray(faces, dtype=np.int64)).astype(
-            np.float32
-        ),
-        albedo_factor=color,
-    )
-
-
-def short_label(name: str) -> str:
-    """An object's label: its name with spaces (``master chef can 2``), nothing appended."""
-    return name.replace("_", " ")
-
-
-def _transform(pose: np.ndarray) -> rr.Transform3D:
-    """A ``[x, y, z, qx, qy, qz, qw]`` pose as a rerun transform (child in parent)."""
-    pose = np.asarray(pose, dtype=np.float64)
-    return rr.Transform3D(translation=pose[:3], quaternion=rr.Quaternion(xyzw=pose[3:]))
-
-
-def subsample_indices(n: int, k: int) -> np.ndarray:
-    """At most ``k`` indices spread evenly over ``range(n)``, first and last included."""
-    if n <= 0 or k <= 0:
-        return np.zeros(0, dtype=int)
-    if n <= k:
-        return np.arange(n)
-    return np.unique(np.round(np.linspace(0, n - 1, k)).astype(int))
 
 
 @dataclass
@@ -326,7 +184,7 @@ class RerunLogger:
         return True
 
     def _camera_pose(self, pose: np.ndarray) -> None:
-        self.rec.log("world/camera", _transform(pose))
+        self.rec.log("world/camera", pose_transform(pose))
 
     def _scene(self, msg: Scene) -> bool:
         if msg.camera_pose is not None:
@@ -340,7 +198,7 @@ class RerunLogger:
             # one label per object, on the object's own entity, just above its top
             self.rec.log(
                 path,
-                _transform(obj.pose),
+                pose_transform(obj.pose),
                 rr.TransformAxes3D(self.axis_length * 0.5),
                 rr.Points3D(
                     [[0.0, 0.0, float(size[2]) + 0.02]],
@@ -411,7 +269,7 @@ class RerunLogger:
             present.add(path)
             self.rec.log(
                 path,
-                _transform(frame.pose),
+                pose_transform(frame.pose),
                 rr.TransformAxes3D(self.axis_length * scale, show_frame=False),
             )
         for gone in known - present:
@@ -466,7 +324,7 @@ class RerunLogger:
             self._last_ee_t = msg.t_sim
             self.rec.log(
                 "world/robot/ee",
-                _transform(msg.ee_pose),
+                pose_transform(msg.ee_pose),
                 rr.TransformAxes3D(self.axis_length * 0.5),
             )
             self.rec.log("plots/gripper", rr.Scalars(float(msg.gripper)))
@@ -564,43 +422,11 @@ class RerunLogger:
 
     # -- events as text -------------------------------------------------------------------
     def _text(self, msg: Message) -> bool:
-        text, level = _describe(msg)
+        text, level = describe(msg)
         if isinstance(msg, (ExecutionFinished, ExecutionAborted)):
             self._log_path()  # the final shape, even if the last points came within ee_period_s
         self.rec.log("log/events", rr.TextLog(text, level=level))
         return True
-
-
-def _describe(msg: Message) -> tuple[str, str]:
-    if isinstance(msg, ExecutionStarted):
-        return f"execution {msg.execution_id[:8]} started: {msg.skill or '-'}, {msg.duration:.1f} s", "INFO"
-    if isinstance(msg, ExecutionFinished):
-        return (
-            f"execution {msg.execution_id[:8]} finished: rms {msg.rms_error_mm:.1f} mm, "
-            f"max {msg.max_error_mm:.1f} mm"
-        ), "INFO"
-    if isinstance(msg, ExecutionAborted):
-        return f"execution {msg.execution_id[:8]} aborted: {msg.reason}", "WARN"
-    if isinstance(msg, ExecutionRejected):
-        return f"execution {msg.execution_id[:8]} rejected: {'; '.join(msg.reasons)}", "WARN"
-    if isinstance(msg, EStopTriggered):
-        return f"E-STOP from {msg.source}: {msg.reason}", "ERROR"
-    if isinstance(msg, ToolCallMade):
-        state = "valid" if msg.valid else f"invalid ({msg.error})"
-        return f"tool call {msg.call.name}({msg.call.arguments}) attempt {msg.attempt}: {state}", "INFO"
-    if isinstance(msg, AgentMessage):
-        return f"{msg.role}: {msg.text}", "INFO"
-    if isinstance(msg, ErrorEvent):
-        return f"{msg.source} {msg.kind} error on {msg.key}: {msg.error}", "ERROR"
-    if isinstance(msg, EpisodeStarted):
-        return f"episode {msg.episode_id[:8]} started ({msg.kind}, {msg.task or msg.skill or '-'})", "DEBUG"
-    if isinstance(msg, EpisodeStopped):
-        return f"episode {msg.episode_id[:8]} {msg.outcome} {msg.reason}".rstrip(), "DEBUG"
-    if isinstance(msg, SkillTrained):
-        return f"skill {msg.name} trained from {msg.n_demos} demonstrations", "INFO"
-    if isinstance(msg, SkillCombined):
-        return f"skill {msg.name} combined from {msg.sources}", "INFO"
-    return msg.TYPE, "DEBUG"
 
 
 _HANDLERS: dict[type[Message], Any] = {
