@@ -11,30 +11,19 @@ from typing import TYPE_CHECKING, Any
 
 import zenoh
 
-from shared.keys import Keys
-from shared.messages import Empty, HealthReply, Message, ServiceStatus
+from shared.messages import Empty, HealthReply, ServiceStatus
 
 from .errors import clip
-from .subscription import Counters, Subscription
+from .state import BusParts
+from .subscription import Subscription
 
 log = logging.getLogger(__name__)
 
 
-class HealthMixin:
+class HealthMixin(BusParts):
     """Liveliness, readiness, watched workers and status of a :class:`shared.bus.Bus`."""
 
     if TYPE_CHECKING:  # provided by :class:`shared.bus.core.Bus`
-        service: str
-        keys: Keys
-        counters: Counters
-        session: zenoh.Session
-        _lock: threading.Lock
-        _closed: bool
-
-        def _report_invalid(self, key: str, kind: str, error: str) -> None: ...
-
-        def publish(self, key: str, message: Message, *, drop_if_congested: bool = False) -> None: ...
-
         _subscriptions: list[Subscription]
         _workers: dict[str, Callable[[], bool]]
         _watchers: list[Any]

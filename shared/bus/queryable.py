@@ -4,7 +4,6 @@
 from __future__ import annotations
 
 import logging
-import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -13,13 +12,12 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import zenoh
 
 from shared import codec
-from shared.keys import Keys
 from shared.keys import timeout as verb_timeout
 from shared.messages import Empty, Message, Reply
 
 from .errors import BusError, BusTimeout, NoResponder, RemoteError, clip
 from .json_api import decode_json_request, is_json_request, reply_format, reply_json
-from .subscription import Counters
+from .state import BusParts
 
 log = logging.getLogger(__name__)
 
@@ -28,24 +26,13 @@ M = TypeVar("M", bound=Message)
 R = TypeVar("R", bound=Reply)
 
 
-class QueryMixin:
+class QueryMixin(BusParts):
     """Queryables and ``get`` of a :class:`shared.bus.Bus`."""
 
     #: A session younger than this retries a get that found nobody (the mesh may still be forming).
     YOUNG_SECONDS = 0.5
 
     if TYPE_CHECKING:  # provided by :class:`shared.bus.core.Bus`
-        service: str
-        keys: Keys
-        counters: Counters
-        session: zenoh.Session
-        _lock: threading.Lock
-        _closed: bool
-
-        def _report_invalid(self, key: str, kind: str, error: str) -> None: ...
-
-        def publish(self, key: str, message: Message, *, drop_if_congested: bool = False) -> None: ...
-
         _executors: list[ThreadPoolExecutor]
         _queryables: list[Any]
         _opened: float

@@ -172,6 +172,12 @@ def _calibration(t: float, image: CameraImage) -> Any:
     return msg
 
 
+def _log_view(keys: Keys, t: float, level: str, name: str, text: str) -> tuple[str, str, dict[str, Any]]:
+    """A foxglove.Log line (errors and the conversation show in Foxglove's log panel)."""
+    doc = {"timestamp": _ts(t), "level": level, "name": name, "message": text, "file": "", "line": 0}
+    return (keys.foxglove("log"), "foxglove.Log", doc)
+
+
 def foxglove_views(key: str, message: Message, t: float) -> list[tuple[str, str, Any]]:
     """(topic, well-known schema name, JSON-layout document or protobuf message) views for Foxglove/rerun."""
     parts = key.split("/")
@@ -201,35 +207,10 @@ def foxglove_views(key: str, message: Message, t: float) -> list[tuple[str, str,
     if isinstance(message, CameraImage):
         return _image_views(keys, t, message)
     if isinstance(message, ErrorEvent):
-        return [
-            (
-                keys.foxglove("log"),
-                "foxglove.Log",
-                {
-                    "timestamp": _ts(t),
-                    "level": "ERROR",
-                    "name": message.source,
-                    "message": f"{message.kind} on {message.key}: {message.error}",
-                    "file": "",
-                    "line": 0,
-                },
-            )
-        ]
+        text = f"{message.kind} on {message.key}: {message.error}"
+        return [_log_view(keys, t, "ERROR", message.source, text)]
     if isinstance(message, AgentMessage):
-        return [
-            (
-                keys.foxglove("log"),
-                "foxglove.Log",
-                {
-                    "timestamp": _ts(t),
-                    "level": "INFO",
-                    "name": f"agent.{message.role}",
-                    "message": message.text,
-                    "file": "",
-                    "line": 0,
-                },
-            )
-        ]
+        return [_log_view(keys, t, "INFO", f"agent.{message.role}", message.text)]
     if isinstance(message, PlanComputed):
         tf = {"transforms": [_transform(t, f.name, f.pose) for f in message.frames]}
         return [

@@ -28,26 +28,11 @@ def finish(
     if assign.ambiguous:
         fname, m, cands = assign.ambiguous[0]
         options = " or ".join(cands)
-        return Plan(
-            [
-                call(
-                    "TellUserAMessage",
-                    message=(
-                        f"There is more than one {m.text} here. Which one do you mean for "
-                        f"{fname.replace('_', ' ')}: {options}?"
-                    ),
-                )
-            ],
-            "clarification",
-            pending=Pending(
-                "object",
-                skill=name,
-                assignment=assign.values,
-                field_name=fname,
-                candidates=cands,
-                text=text,
-            ),
+        question = (
+            f"There is more than one {m.text} here. Which one do you mean for "
+            f"{fname.replace('_', ' ')}: {options}?"
         )
+        return _ask_object(question, name, assign, fname, cands, text)
     unknown = unknown_object_words(text, grounder)
     if assign.missing and unknown:
         seen = ", ".join(grounder.names) or "no objects at all"
@@ -57,29 +42,32 @@ def finish(
     if assign.missing:
         fname = assign.missing[0]
         desc = schema.field(fname).description
-        return Plan(
-            [
-                call(
-                    "TellUserAMessage",
-                    message=(
-                        f"For {describe(schema)} I need to know the {fname.replace('_', ' ')} "
-                        f"({desc.rstrip('.')}). "
-                        f"Which object is it? I can see: {', '.join(grounder.names) or 'nothing'}."
-                    ),
-                )
-            ],
-            "clarification",
-            pending=Pending(
-                "object",
-                skill=name,
-                assignment=assign.values,
-                field_name=fname,
-                candidates=tuple(grounder.names),
-                text=text,
-            ),
+        question = (
+            f"For {describe(schema)} I need to know the {fname.replace('_', ' ')} "
+            f"({desc.rstrip('.')}). "
+            f"Which object is it? I can see: {', '.join(grounder.names) or 'nothing'}."
         )
+        return _ask_object(question, name, assign, fname, tuple(grounder.names), text)
     args = {f.name: assign.values[f.name] for f in schema.fields}
     return Plan([call(name, **args)], "motion")
+
+
+def _ask_object(
+    question: str, skill: str, assign: Assignment, field_name: str, candidates: tuple[str, ...], text: str
+) -> Plan:
+    """Ask which object fills ``field_name``; the answer finishes the plan (:func:`resolve_pending`)."""
+    return Plan(
+        [call("TellUserAMessage", message=question)],
+        "clarification",
+        pending=Pending(
+            "object",
+            skill=skill,
+            assignment=assign.values,
+            field_name=field_name,
+            candidates=candidates,
+            text=text,
+        ),
+    )
 
 
 def resolve_pending(

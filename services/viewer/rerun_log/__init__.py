@@ -45,15 +45,7 @@ Import from ``services.viewer.rerun_log``.
 from __future__ import annotations
 
 from .logger import DRAWN_TYPES, RerunLogger
-from .primitives import (
-    catalogue_name,
-    covariance_ellipsoids,
-    entity_name,
-    object_mesh,
-    pose_transform,
-    short_label,
-    subsample_indices,
-)
+from .primitives import covariance_ellipsoids, subsample_indices
 from .style import APPLICATION_ID, TASK_COLORS, blueprint, new_recording
 
 __all__ = [
@@ -62,12 +54,7 @@ __all__ = [
     "TASK_COLORS",
     "RerunLogger",
     "blueprint",
-    "catalogue_name",
     "covariance_ellipsoids",
-    "entity_name",
     "new_recording",
-    "object_mesh",
-    "pose_transform",
-    "short_label",
     "subsample_indices",
 ]

@@ -1,5 +1,7 @@
 """One text line (and its level) per event for ``log/events``."""
 
+from __future__ import annotations
+
 from shared.messages import (
     AgentMessage,
     EpisodeStarted,
@@ -18,6 +20,7 @@ from shared.messages import (
 
 
 def describe(msg: Message) -> tuple[str, str]:
+    """The text and log level of an event (its type name, DEBUG, for one without its own text)."""
     if isinstance(msg, ExecutionStarted):
         return f"execution {msg.execution_id[:8]} started: {msg.skill or '-'}, {msg.duration:.1f} s", "INFO"
     if isinstance(msg, ExecutionFinished):
@@ -47,3 +50,20 @@ def describe(msg: Message) -> tuple[str, str]:
     if isinstance(msg, SkillCombined):
         return f"skill {msg.name} combined from {msg.sources}", "INFO"
     return msg.TYPE, "DEBUG"
+
+
+#: The events drawn as a line of ``log/events`` (each has its own text above).
+DESCRIBED_TYPES: tuple[type[Message], ...] = (
+    ExecutionStarted,
+    ExecutionFinished,
+    ExecutionAborted,
+    ExecutionRejected,
+    EStopTriggered,
+    ToolCallMade,
+    AgentMessage,
+    ErrorEvent,
+    EpisodeStarted,
+    EpisodeStopped,
+    SkillTrained,
+    SkillCombined,
+)

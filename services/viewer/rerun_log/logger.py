@@ -11,31 +11,21 @@ import numpy as np
 import rerun as rr
 
 from shared.messages import (
-    AgentMessage,
     CameraImage,
     DemonstrationRecorded,
-    EpisodeStarted,
-    EpisodeStopped,
-    ErrorEvent,
-    EStopTriggered,
     ExecutionAborted,
     ExecutionFinished,
     ExecutionProgress,
-    ExecutionRejected,
-    ExecutionStarted,
     Message,
     NamedFrame,
     PlanComputed,
     RobotState,
     Scene,
     SceneReply,
-    SkillCombined,
-    SkillTrained,
-    ToolCallMade,
     Trajectory,
 )
 
-from .describe import describe
+from .describe import DESCRIBED_TYPES, describe
 from .primitives import (
     catalogue_name,
     covariance_ellipsoids,
@@ -437,23 +427,7 @@ _HANDLERS: dict[type[Message], Any] = {
     PlanComputed: RerunLogger._plan,
     RobotState: RerunLogger._robot_state,
     ExecutionProgress: RerunLogger._progress,
-    **{
-        t: RerunLogger._text
-        for t in (
-            ExecutionStarted,
-            ExecutionFinished,
-            ExecutionAborted,
-            ExecutionRejected,
-            EStopTriggered,
-            ToolCallMade,
-            AgentMessage,
-            ErrorEvent,
-            EpisodeStarted,
-            EpisodeStopped,
-            SkillTrained,
-            SkillCombined,
-        )
-    },
+    **{t: RerunLogger._text for t in DESCRIBED_TYPES},
 }
 
 #: Message types the viewer draws.
