@@ -1,92 +1,137 @@
-"""Objects by role to a skill's frames: the one place the task-frame rule is applied.
-
-Why here: a skill is taught and predicted in the objects' *task frames*
-(:func:`shared.objects.task_frame`: the top centre of the object as it stands, canonical yaw), and
-which frame is which is the skill's own business (its schema's ``object_order``). Callers (the
-agent, the demo) therefore send the objects as they see them, each named by the role it plays
-(``object_to_grasp``), in any order; this module matches them to the skill's frames by name,
-refuses a missing, unknown or repeated role naming it, and turns each object's pose into its task
-frame. The pose is checked (finite, within reach, unit quaternion) before the rule is applied, so
-a bad pose is refused with the same words as a bad frame instead of being normalised away.
-"""
+"""Task frames and the output space of a TP-KMP: the 10-D output layout, frame poses checked
+and turned into the maps ``M``, ``b`` (see :mod:`services.skills.tpkmp` for the maths), and
+the product of Gaussians that fuses the frames' predictions."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import Any, Protocol
-
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
-from shared import objects as catalogue
+from shared.geometry import matrix_to_quat, quat_to_matrix, sixd_to_matrix
 
-from .errors import FrameError
-from .plausibility import check_frames
+from .errors import FrameError, NumericalError
 
 FloatArray = NDArray[np.float64]
 
 
-class RoleObjectLike(Protocol):
-    """What :func:`frames_by_role` reads of each object (``shared.messages.RoleObject``)."""
-
-    role: str
-    name: str
-    object_class: str
-    pose: Any
-
-
-@dataclass(frozen=True)
-class RoleFrames:
-    """A skill's frames in its object order, with the role and object name of each."""
-
-    roles: list[str]
-    names: list[str]  # the objects' scene names ("" where the caller gave none)
-    poses: FloatArray  # (P, 7) task frames
+OUTPUT_DIM = 10
+POSITION = slice(0, 3)
+ROTATION = slice(3, 9)
+GRIPPER = 9
+#: Output groups for reports: (name, indices).
+OUTPUT_GROUPS: tuple[tuple[str, tuple[int, ...]], ...] = (
+    ("position", (0, 1, 2)),
+    ("rotation_x_axis", (3, 4, 5)),
+    ("rotation_y_axis", (6, 7, 8)),
+    ("gripper", (9,)),
+)
+OUTPUT_LABELS = ("x", "y", "z", "r1x", "r1y", "r1z", "r2x", "r2y", "r2z", "gripper")
 
 
-def _role(value: str) -> str:
-    return value[5:] if value.startswith("self.") else value
-
-
-def task_frame_of(object_class: str, pose: Any, what: str) -> FloatArray:
-    """The frame a skill uses for an object of ``object_class`` at ``pose``: its task frame for a
-    catalogue object (``master_chef_can_2`` counts as ``master_chef_can``), else the pose as is."""
-    checked = check_frames(pose, what=what)[0]
+def check_frame_poses(frames: ArrayLike, n_frames: int | None = None, what: str = "frames") -> FloatArray:
+    """Frame poses as a (P, 7) array; wrong count, shape, NaN or zero quaternion raise :class:`FrameError`."""
     try:
-        return catalogue.task_frame(object_class, checked)
-    except catalogue.UnknownObjectError:
-        return checked
-
-
-def frames_by_role(skill_name: str, fields: Sequence[str], objects: Sequence[RoleObjectLike]) -> RoleFrames:
-    """Match ``objects`` to the skill's ``fields`` (its roles in frame order) by role name.
-
-    Raises :class:`~.errors.FrameError` naming the role that is missing, unknown or given twice.
-    """
-    roles = list(fields)
-    order = ", ".join("self." + f for f in roles)
-    by_role: dict[str, RoleObjectLike] = {}
-    for obj in objects:
-        role = _role(str(obj.role))
-        if role not in roles:
-            raise FrameError(f"{skill_name} has no role {obj.role!r}; its {len(roles)} frame(s) are {order}")
-        if role in by_role:
-            raise FrameError(f"{skill_name}: role self.{role} given twice")
-        by_role[role] = obj
-    missing = [r for r in roles if r not in by_role]
-    if missing:
+        arr = np.asarray(frames, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise FrameError(f"{what}: frame poses must be numbers ({exc})") from None
+    if arr.ndim == 1 and arr.shape == (7,):
+        arr = arr[None]
+    if arr.ndim != 2 or arr.shape[1] != 7:
         raise FrameError(
-            f"{skill_name} has {len(roles)} frame(s) ({order}) but no object was given for "
-            + ", ".join("self." + m for m in missing)
+            f"{what}: each frame pose must be 7 numbers [x, y, z, qx, qy, qz, qw], got shape {arr.shape}"
         )
-    chosen = [by_role[r] for r in roles]
-    poses = np.stack(
-        [
-            task_frame_of(
-                str(o.object_class), o.pose, what=f"{skill_name} self.{r} ({o.name or o.object_class})"
-            )
-            for r, o in zip(roles, chosen, strict=True)
-        ]
-    )
-    return RoleFrames(roles=roles, names=[str(o.name) for o in chosen], poses=poses)
+    if n_frames is not None and arr.shape[0] != n_frames:
+        raise FrameError(
+            f"{what}: the skill has {n_frames} frame(s) but {arr.shape[0]} frame pose(s) were given"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise FrameError(
+            f"{what}: frame pose {int(np.argwhere(~np.isfinite(arr))[0][0])} contains NaN or inf"
+        )
+    qn = np.linalg.norm(arr[:, 3:7], axis=1)
+    if np.any(qn < 1e-9):
+        raise FrameError(f"{what}: frame {int(np.argmax(qn < 1e-9))} has a zero quaternion")
+    return arr
+
+
+def frame_maps(frames: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """``M`` (P, 10, 10) and ``b`` (P, 10) of frame poses (P, 7)."""
+    f = check_frame_poses(frames)
+    A = quat_to_matrix(f[:, 3:7])
+    P = f.shape[0]
+    M = np.zeros((P, OUTPUT_DIM, OUTPUT_DIM))
+    for k in range(3):
+        M[:, 3 * k : 3 * k + 3, 3 * k : 3 * k + 3] = A
+    M[:, GRIPPER, GRIPPER] = 1.0
+    b = np.zeros((P, OUTPUT_DIM))
+    b[:, POSITION] = f[:, :3]
+    return M, b
+
+
+def to_local(zeta: FloatArray, M: FloatArray, b: FloatArray) -> FloatArray:
+    """``Mᵀ (ζ − b)`` for rows of ``zeta`` (T, 10)."""
+    return (zeta - b) @ M
+
+
+def outputs_to_poses(mean: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Rotation matrices (N, 3, 3), poses (N, 7) and gripper (N,) from fused outputs (N, 10)."""
+    R = sixd_to_matrix(mean[:, ROTATION])
+    poses = np.concatenate([mean[:, POSITION], matrix_to_quat(R)], axis=1)
+    return R, poses, np.clip(mean[:, GRIPPER], 0.0, 1.0)
+
+
+def precision_from_cov(cov: FloatArray) -> FloatArray:
+    """Precisions of a stack of covariances through their Cholesky factors (symmetric by construction)."""
+    try:
+        L = np.linalg.cholesky(cov)
+    except np.linalg.LinAlgError:
+        L = np.empty_like(cov)
+        eye = np.eye(cov.shape[-1])
+        for n in range(cov.shape[0]):
+            scale = float(np.trace(cov[n])) / cov.shape[-1]
+            for jitter in (0.0, 1e-12, 1e-10, 1e-8, 1e-6):
+                try:
+                    L[n] = np.linalg.cholesky(cov[n] + jitter * scale * eye)
+                    break
+                except np.linalg.LinAlgError:
+                    continue
+            else:
+                raise NumericalError(f"predicted covariance at point {n} is not positive definite") from None
+    Linv = np.linalg.inv(L)  # triangular factor of a 10×10 block
+    return np.matmul(np.swapaxes(Linv, 1, 2), Linv)
+
+
+def product_of_gaussians(means: ArrayLike, covs: ArrayLike) -> tuple[FloatArray, FloatArray]:
+    """Fuse P Gaussians per time step: means (P, N, O), covs (P, N, O, O) -> (N, O), (N, O, O)."""
+    mu = np.asarray(means, dtype=np.float64)
+    S = np.asarray(covs, dtype=np.float64)
+    P, N, O = mu.shape
+    prec = precision_from_cov(S.reshape(P * N, O, O)).reshape(P, N, O, O)
+    lam = prec.sum(axis=0)
+    eta = np.einsum("pnij,pnj->ni", prec, mu)
+    return solve_information(lam, eta)
+
+
+def solve_information(lam: FloatArray, eta: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """Mean (N, O) and covariance (N, O, O) from summed precisions ``Λ`` and information
+    vectors ``η``: ``Σ = Λ⁻¹`` (symmetrised: the inverse of a symmetric sum drifts in the last
+    bits), ``μ = Σ η``."""
+    cov: FloatArray = np.linalg.inv(lam).astype(np.float64, copy=False)
+    cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+    return np.einsum("nij,nj->ni", cov, eta), cov
+
+
+def fuse_in_base(
+    M: FloatArray, b: FloatArray, precs: FloatArray, infos: FloatArray
+) -> tuple[FloatArray, FloatArray]:
+    """Product of the frames' Gaussians in the base frame from local precisions and information vectors.
+
+    ``Λ_p = M_p Λ̃_p M_pᵀ`` and ``Λ_p μ_p = M_p η̃_p + Λ_p b_p`` (M orthogonal), so each time
+    step needs one batched inverse of ``Σ_p Λ_p``: ``Σ̄ = (Σ_p Λ_p)⁻¹``, ``μ̄ = Σ̄ Σ_p Λ_p μ_p``.
+    """
+    Mt = np.swapaxes(M, 1, 2)
+    lam_p = np.matmul(np.matmul(M[:, None], precs), Mt[:, None])  # (P, N, O, O)
+    eta_p = np.einsum("pij,pnj->pni", M, infos) + np.einsum("pnij,pj->pni", lam_p, b)
+    lam = lam_p.sum(axis=0)
+    eta = eta_p.sum(axis=0)
+    return solve_information(lam, eta)

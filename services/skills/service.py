@@ -51,8 +51,8 @@ from shared.messages import (
 from shared.skill_schema import SchemaError, is_skill_name, parse_schema
 
 from .errors import CompatibilityError, DemonstrationError, SkillError
-from .frames import frames_by_role
 from .library import SkillLibrary, check_compatibility, combine_skills, train_skill
+from .roles import frames_by_role
 from .tpkmp import Demonstration
 
 log = logging.getLogger("skillweave.skills")
