@@ -84,7 +84,7 @@ def main() -> int:
         assert robot.last_result is not None
         results["execute_rms_mm"] = robot.last_result.rms_error * 1000
 
-        from services.robot.teacher import run_simulated_demonstration
+        from services.sim.teacher import run_simulated_demonstration
 
         rng = np.random.default_rng(0)
         t_sim0, t0 = drv.time, time.perf_counter()

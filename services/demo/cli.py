@@ -48,6 +48,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     demo.add_argument(
         "--json", action="store_true", help="print the result table as one JSON line at the end"
     )
+    _tasks_arg(demo)
     demo.set_defaults(func=cmd_demo)
 
     ev = subparsers.add_parser(
@@ -77,6 +78,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "~/.local/share/skillweave)",
     )
     ev.add_argument("--json", action="store_true", help="print the report as one JSON line")
+    _tasks_arg(ev)
     ev.set_defaults(func=cmd_eval)
 
     from services.skills.cli import REBUILD_DESCRIPTION, add_rebuild_arguments, cmd_rebuild
@@ -88,6 +90,27 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     add_rebuild_arguments(rt)
     rt.set_defaults(func=cmd_rebuild)
+
+
+def _tasks_arg(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--tasks",
+        metavar="DIR",
+        default=None,
+        help="the task folder, one YAML file per task (default: $SKILLWEAVE_TASKS, else tasks/ in the "
+        "repository; docs/tasks.md)",
+    )
+
+
+def use_tasks(args: argparse.Namespace) -> str | None:
+    """Apply ``--tasks`` to this process and its children; an error message if the folder is bad."""
+    from shared.tasks import TaskError, use_tasks_folder
+
+    try:
+        use_tasks_folder(getattr(args, "tasks", None))
+    except TaskError as exc:
+        return str(exc)
+    return None
 
 
 def stepper(bar: Progress, pattern: re.Pattern[str]) -> Callable[[str], None]:
@@ -104,21 +127,24 @@ def stepper(bar: Progress, pattern: re.Pattern[str]) -> Callable[[str], None]:
 
 def eval_steps(task: str, demos: int | None, episodes: int) -> int:
     """Steps of an eval's bar: the demonstrations to teach, then the episodes."""
-    from services.demo import inproc
+
+    from shared.tasks import get_task
 
     if task == "grasp_and_insert":
-        return inproc.DEFAULT_DEMOS["grasp_and_place"] + inproc.DEFAULT_DEMOS["insert_ring"] + episodes
-    return (demos if demos is not None else inproc.DEFAULT_DEMOS[task]) + episodes
+        n = get_task("grasp_and_place").demonstrations + get_task("insert_ring").demonstrations
+        return n + episodes
+    return (demos if demos is not None else get_task(task).demonstrations) + episodes
 
 
 def demo_steps(quick: bool) -> int:
     """Steps of the demo's bar: the services coming up, the demonstrations, the turns."""
     from services.demo import main_job
+    from shared.tasks import get_task
 
     tasks = ["grasp_and_place"] if quick else ["grasp_and_place", "grasp_and_pour", "insert_ring"]
     turns = main_job.QUICK_TURNS if quick else main_job.FULL_TURNS
     services = len(main_job.Stack.SERVICES) + 1  # and the viewer
-    return services + sum(int(main_job.TEACH_PLAN[t]["demos"]) for t in tasks) + len(turns)
+    return services + sum(get_task(t).demonstrations for t in tasks) + len(turns)
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
@@ -127,11 +153,16 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from services.demo.evaluate import evaluate, format_report, report_json, resolve_skill
     from services.demo.inproc import EvalError
     from shared.cli import Progress, calibration_file
+    from shared.tasks import TaskError
 
+    bad = use_tasks(args)
+    if bad:
+        print(f"error: {bad}", file=sys.stderr)
+        return 2
     try:
         task = resolve_skill(args.skill)
         total = eval_steps(task, args.demos, max(args.episodes, 0))
-    except EvalError as exc:
+    except (EvalError, TaskError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     calibration = calibration_file(args.calibration)
@@ -164,6 +195,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from services.demo.main_job import DemoError, run_demo
     from shared.cli import ENV_CALIBRATION, Progress, calibration_file
 
+    bad = use_tasks(args)
+    if bad:
+        print(f"error: {bad}", file=sys.stderr)
+        return 2
     # the perception process the demo starts reads its calibration from here (it inherits the
     # environment): the user's data folder, not a calibration/ in the current folder
     os.environ.setdefault(ENV_CALIBRATION, str(calibration_file()))

@@ -23,17 +23,8 @@ from typing import Any
 
 from services.demo import inproc
 
-#: what ``--skill`` accepts → the teaching task (or the combination)
-SKILL_ALIASES: dict[str, str] = {
-    "grasp_and_place": "grasp_and_place",
-    "graspandplace": "grasp_and_place",
-    "skillgraspandplace": "grasp_and_place",
-    "grasp_and_pour": "grasp_and_pour",
-    "graspandpour": "grasp_and_pour",
-    "skillgraspandpour": "grasp_and_pour",
-    "insert_ring": "insert_ring",
-    "insertring": "insert_ring",
-    "skillinsertring": "insert_ring",
+#: what ``--skill`` accepts for the combination (the tasks' names come from the registry)
+COMBINATION_ALIASES: dict[str, str] = {
     "grasp_and_insert": "grasp_and_insert",
     "graspandinsert": "grasp_and_insert",
     "graspandinsertring": "grasp_and_insert",
@@ -42,15 +33,27 @@ SKILL_ALIASES: dict[str, str] = {
 }
 
 
+def skill_aliases() -> dict[str, str]:
+    """What ``--skill`` accepts → the teaching task (or the combination): every task of the
+    registry by its name, its name without underscores and its skill's name, lower case."""
+    from shared.tasks import registry
+
+    out: dict[str, str] = {}
+    for spec in registry().tasks.values():
+        for alias in (spec.name, spec.name.replace("_", ""), spec.skill.lower()):
+            out[alias] = spec.name
+    out.update(COMBINATION_ALIASES)
+    return out
+
+
 def resolve_skill(name: str) -> str:
+    aliases = skill_aliases()
     key = name.strip().lower().replace("-", "_")
-    if key in SKILL_ALIASES:
-        return SKILL_ALIASES[key]
-    if key.replace("_", "") in SKILL_ALIASES:
-        return SKILL_ALIASES[key.replace("_", "")]
-    raise inproc.EvalError(
-        f"unknown skill {name!r}; evaluable: {', '.join(sorted(set(SKILL_ALIASES.values())))}"
-    )
+    if key in aliases:
+        return aliases[key]
+    if key.replace("_", "") in aliases:
+        return aliases[key.replace("_", "")]
+    raise inproc.EvalError(f"unknown skill {name!r}; evaluable: {', '.join(sorted(set(aliases.values())))}")
 
 
 @dataclass
@@ -113,12 +116,15 @@ def evaluate(
     cal = calibration_file(calibration)
     if task == "grasp_and_insert":
         return evaluate_combined(episodes, seed, perception, library, progress, cal)
-    n_demos = demos if demos is not None else inproc.DEFAULT_DEMOS[task]
+    from shared.tasks import get_task
+
+    spec = get_task(task)
+    n_demos = demos if demos is not None else spec.demonstrations
     if n_demos < 1:
         raise inproc.EvalError(f"--demos must be at least 1, got {n_demos}")
     say = progress or (lambda _m: None)
-    report = EvalReport(inproc.SKILL_OF_TASK[task], task, episodes, n_demos, seed, perception)
-    bench = inproc.SimBench(inproc.WORLD_OBJECTS[task], perception=perception, calibration=cal)
+    report = EvalReport(spec.skill, task, episodes, n_demos, seed, perception)
+    bench = inproc.SimBench(spec.world_objects, perception=perception, calibration=cal)
     t0 = time.perf_counter()
     say(f"teaching {task} with {n_demos} simulated demonstrations (seed {seed})")
     runs = bench.teach(task, n_demos, seed, progress=say)
@@ -145,6 +151,7 @@ def evaluate_combined(
     """Teach grasp-and-place (4) and insert-ring (6), combine the grasp frame of the first with
     the second (no new demonstration) and run the combination: pick the ring, insert it."""
     from services.skills.library import combine_skills
+    from shared.tasks import get_task
 
     say = progress or (lambda _m: None)
     from shared.cli import calibration_file
@@ -155,11 +162,11 @@ def evaluate_combined(
     report = EvalReport(inproc.COMBINED_NAME, "grasp_and_insert", episodes, 10, seed, perception)
     lib = library or Path(tempfile.mkdtemp(prefix="skillweave-eval-"))
     t0 = time.perf_counter()
-    n = inproc.DEFAULT_DEMOS["grasp_and_place"]
+    n = get_task("grasp_and_place").demonstrations
     say(f"teaching grasp_and_place with {n} simulated demonstrations (seed {seed})")
     runs = bench.teach("grasp_and_place", n, seed, progress=say)
     inproc.train("grasp_and_place", inproc.demonstrations_from_runs("grasp_and_place", runs), lib)
-    n = inproc.DEFAULT_DEMOS["insert_ring"]
+    n = get_task("insert_ring").demonstrations
     say(f"teaching insert_ring with {n} simulated demonstrations (seed {seed})")
     ir_runs = bench.teach("insert_ring", n, seed, progress=say)
     inproc.train("insert_ring", inproc.demonstrations_from_runs("insert_ring", ir_runs), lib)

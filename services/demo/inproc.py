@@ -6,8 +6,10 @@ latency to what is the same code path — the plain modules the services are thi
 safety checks before motion), :class:`~services.perception.system.PerceptionSystem` (the real
 RGB-D pipeline on an image rendered from a synchronised copy of the world), the skill library
 (TP-KMP fit/predict) and the simulated teacher. The physics is the referee: success is judged
-from the simulator's true object poses and contacts (:func:`services.robot.teacher.task_success`),
-never from what the program believes it did.
+from the simulator's true object poses and contacts by the one judge (:mod:`shared.judge`) with the
+predicates of the task's file (``tasks/*.yaml``, its ``success.eval`` set), never from what the
+program believes it did. What a task is (skill, frames, world, demonstrations) is the registry's
+(:mod:`shared.tasks`).
 """
 
 from __future__ import annotations
@@ -24,32 +26,14 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shared import objects as catalogue
+from shared.judge import judge
+from shared.tasks import TaskSpec, get_task
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering for the camera (no display here)
 
 log = logging.getLogger("skillweave.demo")
 
 FloatArray = NDArray[np.float64]
-
-#: Skill name of each teaching task, the frames (object order) it is learned relative to.
-SKILL_OF_TASK: dict[str, str] = {
-    "grasp_and_place": "SkillGraspAndPlace",
-    "grasp_and_pour": "SkillGraspAndPour",
-    "insert_ring": "SkillInsertRing",
-}
-TASK_FRAMES: dict[str, tuple[str, ...]] = {
-    "grasp_and_place": ("cracker_box", "master_chef_can"),
-    "grasp_and_pour": ("cracker_box", "master_chef_can"),
-    "insert_ring": ("ring_measurement_unit",),
-}
-#: Objects present in the simulated world of each task (the rest of the catalogue is not built).
-WORLD_OBJECTS: dict[str, tuple[str, ...]] = {
-    "grasp_and_place": ("cracker_box", "master_chef_can", "potted_meat_can"),
-    "grasp_and_pour": ("cracker_box", "master_chef_can", "potted_meat_can"),
-    "insert_ring": ("bearing_ring", "ring_measurement_unit"),
-}
-#: Demonstrations per task (thesis chapter 5).
-DEFAULT_DEMOS: dict[str, int] = {"grasp_and_place": 4, "grasp_and_pour": 4, "insert_ring": 6}
 
 
 class EvalError(RuntimeError):
@@ -89,7 +73,6 @@ class SimBench:
         self.use_perception = perception
         self._system: Any = None
         self._calibration_path = calibration
-        self.pour_tilt = 0.0  # degrees, the box's largest tilt over the container in the last execution
 
     # -- perception ----------------------------------------------------------------------
     def _perception(self) -> Any:
@@ -130,8 +113,9 @@ class SimBench:
     # -- teaching ------------------------------------------------------------------------
     def teach(self, task: str, n: int, seed: int, progress: Callable[[str], None] | None = None) -> list[Any]:
         """``n`` simulated kinesthetic demonstrations of ``task``, perception posing the scene."""
-        from services.robot.teacher import TASK_OBJECTS, random_task_scene, run_simulated_demonstration
+        from services.sim.teacher import random_task_scene, run_simulated_demonstration
 
+        spec = get_task(task)
         runs: list[Any] = []
         k = 0
         attempts = 0
@@ -142,17 +126,17 @@ class SimBench:
             k += 1
             attempts += 1
             # the how-manieth accepted demonstration: a pour is shown on both sides in turn
-            random_task_scene(self.world, task, rng, demo_index=len(runs))
+            random_task_scene(self.world, spec, rng, demo_index=len(runs))
             self.robot.set_mode("hold")
             perceived = self.perceive()
-            missing = [o for o in TASK_FRAMES[task] if o not in perceived]
+            missing = [o for o in spec.frames if o not in perceived]
             if missing:
                 if progress:
                     progress(f"  demonstration scene {k}: perception did not find {missing}; new scene")
                 continue
-            scene = {o: perceived[o] for o in TASK_OBJECTS[task] if o in perceived}
+            scene = {o: perceived[o] for o in spec.task_objects if o in perceived}
             run = run_simulated_demonstration(
-                self.world, self.driver, self.robot, task, rng, scene=scene, scene_ground_truth=False
+                self.world, self.driver, self.robot, spec, rng, scene=scene, scene_ground_truth=False
             )
             if progress:
                 progress(
@@ -168,6 +152,7 @@ def demonstrations_from_runs(task: str, runs: Sequence[Any]) -> list[Any]:
     """TP-KMP demonstrations (frames = the task's objects as perceived at the start)."""
     from services.skills.tpkmp import Demonstration
 
+    frames = get_task(task).frames
     out = []
     for r in runs:
         d = r.demo
@@ -175,9 +160,9 @@ def demonstrations_from_runs(task: str, runs: Sequence[Any]) -> list[Any]:
             Demonstration.create(
                 d.t,
                 d.poses,
-                [catalogue.task_frame(o, r.scene[o]) for o in TASK_FRAMES[task]],
+                [catalogue.task_frame(o, r.scene[o]) for o in frames],
                 d.gripper,
-                frame_names=TASK_FRAMES[task],
+                frame_names=frames,
                 episode_id=d.demo_id,
                 task=task,
             )
@@ -190,39 +175,27 @@ def execute_prediction(
     t: FloatArray,
     poses: FloatArray,
     gripper: FloatArray,
-    watched: str | None = None,
+    feed: Callable[[], None] | None = None,
     timeout: float = 60.0,
-    pour_over: str | None = None,
-) -> tuple[str, float]:
+) -> str:
     """Run a predicted trajectory through the robot's safety checks and controller.
 
-    Returns ``(reason, max_height_of_watched)``: ``"completed"``, ``"rejected: ..."`` or the
-    abort reason.
+    ``feed`` (from :func:`services.sim.teacher.run_tracker`) is called every control cycle: it
+    tracks the largest lift and tilt the judge needs. Returns ``"completed"``,
+    ``"rejected: ..."`` or the abort reason.
     """
     from services.robot.arm import ExecutionRejected
 
-    robot, world = bench.robot, bench.world
-    max_z = [world.object_pose(watched)[2] if watched else 0.0]
-    bid = world.model.body(watched).id if watched else -1
-
-    over = world.object_pose(pour_over)[:2] if pour_over else None
-    bench.pour_tilt = 0.0
+    robot = bench.robot
 
     def cycle(_r: Any) -> None:
-        if bid >= 0:
-            max_z[0] = max(max_z[0], float(world.data.xpos[bid][2]))
-            if over is not None:
-                # tilt of the box's up axis, counted while its centre is over the container
-                R = world.data.xmat[bid].reshape(3, 3)
-                c = world.data.xipos[bid]
-                if np.hypot(*(c[:2] - over)) < 0.12:
-                    tilt = float(np.degrees(np.arccos(np.clip(R[2, 2], -1.0, 1.0))))
-                    bench.pour_tilt = max(bench.pour_tilt, tilt)
+        if feed is not None:
+            feed()
 
     try:
         robot.execute(t, poses, gripper, commander=None)
     except ExecutionRejected as exc:
-        return f"rejected: {exc.rejection}", max_z[0]
+        return f"rejected: {exc.rejection}"
     previous = robot.on_cycle
     robot.on_cycle = cycle
     t_end = bench.driver.time + timeout
@@ -234,19 +207,23 @@ def execute_prediction(
         robot.on_cycle = previous
     res = robot.last_result
     if res is None:
-        return "timeout", max_z[0]
-    return ("completed" if res.ok else f"aborted: {res.reason}"), max_z[0]
+        return "timeout"
+    return "completed" if res.ok else f"aborted: {res.reason}"
 
 
 def random_eval_scene(bench: SimBench, task: str, rng: np.random.Generator) -> dict[str, FloatArray]:
-    """A novel scene: wider placements and yaws than the demonstrations, inside the workspace."""
-    from services.robot.layouts import lay_out, pour_scene
+    """A novel scene: the task file's ``eval_layout`` (wider placements and yaws than the
+    demonstrations, inside the workspace), else its teacher's scene sampler."""
+    from services.robot.layouts import lay_out
+    from services.sim.teacher import random_task_scene, task_spec
 
-    if task == "grasp_and_pour":
-        bench.world.reset_arm()
-        return pour_scene(bench.world, rng)
-    layout = {"insert_ring": "ring_in_gripper", "grasp_and_place": "box_cans"}[task]
-    return lay_out(bench.world, bench.robot if task == "insert_ring" else None, layout, rng)
+    spec = task_spec(task)
+    if spec.eval_layout is None:
+        random_task_scene(bench.world, spec, rng)
+        return bench.world.object_poses()
+    # a held object is put in the gripper by the layout, which needs the robot for it
+    robot = bench.robot if spec.objects.held else None
+    return lay_out(bench.world, robot, spec.eval_layout, rng)
 
 
 def classify(reason: str, ok: bool, detail: str) -> str:
@@ -270,37 +247,31 @@ def _task_frames(perceived: Mapping[str, FloatArray], objects: Sequence[str]) ->
 
 
 def run_episode(bench: SimBench, task: str, skill: Any, index: int, seed: int) -> EpisodeResult:
-    """One evaluation episode of a single-task skill on a new scene."""
-    from services.robot.teacher import task_success
+    """One evaluation episode of a single-task skill on a new scene, judged by the task's
+    ``success.eval`` predicates."""
+    from services.sim.teacher import judge_run, run_tracker
 
+    spec = get_task(task)
     t0 = time.perf_counter()
     rng = np.random.default_rng([seed, 10_000 + index])
     truth = random_eval_scene(bench, task, rng)
     bench.robot.set_mode("hold")
     perceived = bench.perceive()
     scene_json = {k: np.round(v, 4).tolist() for k, v in truth.items()}
-    frames = _task_frames(perceived, TASK_FRAMES[task])
+    frames = _task_frames(perceived, spec.frames)
     if isinstance(frames, str):
-        return EpisodeResult(index, False, "perception missed an object", frames, scene_json, {},
-                             time.perf_counter() - t0)
+        return EpisodeResult(
+            index, False, "perception missed an object", frames, scene_json, {}, time.perf_counter() - t0
+        )
     pred = skill.predict(frames)
-    watched = {"insert_ring": "bearing_ring"}.get(task, "cracker_box")
     from services.robot.timing import prepare_execution
 
     t_exec, p_exec, g_exec = prepare_execution(pred.t, pred.poses, pred.gripper)
-    reason, max_z = execute_prediction(
-        bench,
-        t_exec,
-        p_exec,
-        g_exec,
-        watched,
-        pour_over="master_chef_can" if task == "grasp_and_pour" else None,
-    )
-    # for the pour: the largest tilt counted while the box was over the can (tracked above)
-    ok, detail = task_success(bench.world, task, truth, max_z, bench.pour_tilt)
-    if task == "grasp_and_pour":
-        ok, detail = pour_success(bench, truth, ok, detail, pred)
-    ok = ok and reason == "completed"
+    # the largest lift of the first task object, the tilt over a container: tracked every cycle
+    tracker, feed = run_tracker(bench.world, spec.judge_set("eval"), extra=spec.task_objects[:1])
+    reason = execute_prediction(bench, t_exec, p_exec, g_exec, feed)
+    verdict = judge_run(bench.world, spec, truth, tracker, "eval")
+    ok, detail = verdict.ok and reason == "completed", verdict.detail
     return EpisodeResult(
         index,
         ok,
@@ -312,21 +283,12 @@ def run_episode(bench: SimBench, task: str, skill: Any, index: int, seed: int) -
     )
 
 
-def pour_success(
-    bench: SimBench, truth: Mapping[str, FloatArray], ok: bool, detail: str, pred: Any
-) -> tuple[bool, str]:
-    """Poured: the box was tilted past 90° while over the can (tracked during execution)."""
-    tilt = bench.pour_tilt
-    return ok and tilt > 90.0, f"{detail}; max tilt over the can {tilt:.0f}°"
-
-
-def task_schema(task: str) -> Any:
+def task_schema(task: str | TaskSpec) -> Any:
     """The schema a person's description of ``task`` gives (the demo's offline schema generation)."""
     from services.agent.schema_gen import schema_from_description
-    from services.demo.main_job import TEACH_PLAN
 
-    plan = TEACH_PLAN[task]
-    return schema_from_description(plan["skill"], plan["explanation"], plan["fields"])
+    spec = task if isinstance(task, TaskSpec) else get_task(task)
+    return schema_from_description(spec.skill, spec.description, spec.schema_fields())
 
 
 def train(task: str, demos: Sequence[Any], library: Path, name: str | None = None, **hyper: Any) -> Any:
@@ -334,7 +296,7 @@ def train(task: str, demos: Sequence[Any], library: Path, name: str | None = Non
 
     return train_skill(
         library,
-        name or SKILL_OF_TASK[task],
+        name or get_task(task).skill,
         demos,
         schema=task_schema(task),
         overwrite=True,
@@ -357,10 +319,11 @@ COMBINED_WORLD = ("cracker_box", "master_chef_can", "bearing_ring", "ring_measur
 
 def run_combined_episode(bench: SimBench, skill: Any, index: int, seed: int) -> EpisodeResult:
     """One episode of the combined skill: pick the ring from its holder, insert it in the unit."""
-    from services.demo.main_job import judge_seated
     from services.robot.layouts import lay_out
-    from services.robot.teacher import task_success
     from services.robot.timing import prepare_execution
+    from services.sim.teacher import judge_run, run_tracker
+
+    ring = get_task("insert_ring")
 
     t0 = time.perf_counter()
     rng = np.random.default_rng([seed, 20_000 + index])
@@ -369,15 +332,20 @@ def run_combined_episode(bench: SimBench, skill: Any, index: int, seed: int) -> 
     scene_json = {k: np.round(v, 4).tolist() for k, v in truth.items()}
     frames = _task_frames(perceived, COMBINED_OBJECTS)
     if isinstance(frames, str):
-        return EpisodeResult(index, False, "perception missed an object", frames, scene_json, {},
-                             time.perf_counter() - t0)
+        return EpisodeResult(
+            index, False, "perception missed an object", frames, scene_json, {}, time.perf_counter() - t0
+        )
     pred = skill.predict(frames)
     t_exec, p_exec, g_exec = prepare_execution(pred.t, pred.poses, pred.gripper)
-    reason, max_z = execute_prediction(bench, t_exec, p_exec, g_exec, "bearing_ring")
-    seated, where = judge_seated(bench.world.object_poses())
-    contacts, detail = task_success(bench.world, "insert_ring", truth, max_z)
-    lifted = max_z - truth["bearing_ring"][2]
-    ok = reason == "completed" and seated and contacts
+    held = str(ring.objects.held)
+    tracker, feed = run_tracker(bench.world, (), extra=(held,))
+    reason = execute_prediction(bench, t_exec, p_exec, g_exec, feed)
+    # seated as the demo's turn 6 judges it (``live``) and on all three points (``demonstration``)
+    seated = judge(ring.judge_set("live"), bench.world.object_poses(), truth)
+    contacts = judge_run(bench.world, ring, truth, tracker, "demonstration")
+    where, detail = seated.detail, contacts.detail
+    lifted = tracker.max_z[held] - truth[held][2]
+    ok = reason == "completed" and seated.ok and contacts.ok
     return EpisodeResult(
         index,
         ok,

@@ -38,46 +38,12 @@ from typing import IO, Any
 import numpy as np
 
 from shared import objects as catalogue
+from shared.judge import Tracker, judge
+from shared.tasks import get_task
 
 
 class DemoError(RuntimeError):
     """The demo could not run (a service did not start, teaching failed...)."""
-
-
-#: The skills taught, with the description a person would give (their schemas are made from it).
-TEACH_PLAN: dict[str, dict[str, Any]] = {
-    "grasp_and_place": {
-        "skill": "SkillGraspAndPlace",
-        "demos": 4,
-        "explanation": "The robot takes hold of an object from above, lifts it, carries it over another "
-        "object and sets it down on top of that object, then opens the gripper and retreats.",
-        "fields": [
-            ("object_to_grasp", "The detected object the robot picks up from above."),
-            ("object_to_place", "The detected object where the grasped object is put down on top."),
-        ],
-    },
-    "grasp_and_pour": {
-        "skill": "SkillGraspAndPour",
-        "demos": 4,
-        "explanation": "The robot grasps an object from the side, brings it above a container and tilts it "
-        "so that its contents pour into the container, then turns it upright again and puts it back.",
-        "fields": [
-            (
-                "object_to_grasp",
-                "The detected object whose contents are poured; it is grasped from the side.",
-            ),
-            ("target_container", "The detected container the contents are poured into."),
-        ],
-    },
-    "insert_ring": {
-        "skill": "SkillInsertRing",
-        "demos": 6,
-        "explanation": "Quality inspection of a bearing ring. The skill assumes the robot is already holding "
-        "the ring in its gripper. The robot approaches the ring measurement unit, pushes the ring into its "
-        "measurement slot so the unit can measure it, lets go and moves away, leaving the ring inside.",
-        "fields": [("measurement_unit", "The ring measurement unit that performs the quality check.")],
-    },
-}
 
 
 @dataclass
@@ -85,7 +51,7 @@ class Turn:
     prompt: str
     layout: str  # which scene the robot lays out first: box_cans | ring
     expect: str  # motion | clarification | no_skill | combination | direct (run the combined skill)
-    judge: str | None = None  # grasp_and_place | grasp_and_pour | insert_ring (judged by physics)
+    judge: str | None = None  # the task whose ``success.live`` predicates judge it (by physics)
 
 
 FULL_TURNS = [
@@ -214,58 +180,6 @@ class Stack:
             c.log.close()
         self.children = []
         return codes
-
-
-# ---------------------------------------------------------------------------------------
-# physics judges (from the simulator's true poses)
-# ---------------------------------------------------------------------------------------
-
-
-def _tilt_deg(pose: np.ndarray) -> float:
-    from shared.geometry import quat_to_matrix
-
-    return float(np.degrees(np.arccos(np.clip(quat_to_matrix(pose[3:])[2, 2], -1.0, 1.0))))
-
-
-def judge_placed(truth: dict[str, np.ndarray]) -> tuple[bool, str]:
-    box, can = truth["cracker_box"], truth["master_chef_can"]
-    dz = float(box[2] - (can[2] + catalogue.get("master_chef_can").size[2]))
-    dxy = float(np.hypot(*(box[:2] - can[:2])))
-    tilt = _tilt_deg(box)
-    ok = abs(dz) < 0.01 and dxy < 0.03 and tilt < 10.0
-    return ok, f"box on the can: dz {dz * 1000:.1f} mm, dxy {dxy * 1000:.0f} mm, tilt {tilt:.0f}°"
-
-
-def box_tilt_over(box: np.ndarray, container: np.ndarray) -> float:
-    """The box's tilt (degrees) when its centre is within 12 cm of the container's axis, else 0."""
-    from shared.geometry import quat_to_matrix
-
-    R = quat_to_matrix(box[3:])
-    centre = box[:3] + R @ np.array([0.0, 0.0, catalogue.get("cracker_box").size[2] / 2])
-    if np.hypot(*(centre[:2] - container[:2])) > 0.12:
-        return 0.0
-    return _tilt_deg(box)
-
-
-def judge_poured(max_tilt: float, truth: dict[str, np.ndarray]) -> tuple[bool, str]:
-    tilt = _tilt_deg(truth["cracker_box"])
-    ok = max_tilt > 90.0
-    return ok, f"box tilted {max_tilt:.0f}° over the can (now {tilt:.0f}° upright)"
-
-
-def judge_seated(truth: dict[str, np.ndarray]) -> tuple[bool, str]:
-    from services.robot.world import RING_SEAT
-    from shared.geometry import quat_to_matrix
-
-    ring, unit = truth["bearing_ring"], truth["ring_measurement_unit"]
-    R_u = quat_to_matrix(unit[3:])
-    seat = unit[:3] + R_u @ RING_SEAT
-    R_r = quat_to_matrix(ring[3:])
-    centre = ring[:3] + R_r[:, 2] * catalogue.RING_WIDTH / 2
-    off = float(np.linalg.norm(centre - seat))
-    axis = float(np.degrees(np.arccos(np.clip(abs(R_r[:, 2] @ R_u[:, 0]), -1.0, 1.0))))
-    ok = off < 0.006 and axis < 10.0
-    return ok, f"ring centre {off * 1000:.1f} mm from the seat, axis {axis:.0f}° off the unit's"
 
 
 # ---------------------------------------------------------------------------------------
@@ -405,8 +319,8 @@ class DemoRun:
         from services.agent.schema_gen import schema_from_description
         from shared.messages import DataReply, DemonstrationData, SchemaGenerated, TrainRequest
 
-        plan = TEACH_PLAN[task]
-        schema = schema_from_description(plan["skill"], plan["explanation"], plan["fields"])
+        spec = get_task(task)
+        schema = schema_from_description(spec.skill, spec.description, spec.schema_fields())
         self.bus.emit(
             SchemaGenerated(
                 skill=schema.action_name, schema_yaml=schema.to_yaml(), attempts=1, backend="offline"
@@ -418,9 +332,7 @@ class DemoRun:
         ]
         reply = self.bus.get(
             self.bus.keys.skills_train,
-            TrainRequest(
-                name=plan["skill"], demos=data, schema_yaml=schema.to_yaml(), hyper={"overwrite": 1}
-            ),
+            TrainRequest(name=spec.skill, demos=data, schema_yaml=schema.to_yaml(), hyper={"overwrite": 1}),
             DataReply,
             timeout=300.0,
         )
@@ -516,7 +428,11 @@ class DemoRun:
             str(e.get("status", e.get("action", ""))) + (f": {e['error']}" if e.get("error") else "")
             for e in reply.executed
         ]
-        max_tilt = 0.0
+        # the turn's judge (the task file's ``success.live``); a tilt over a container is watched
+        # while the motion runs, polling the simulator's true poses
+        live = get_task(turn.judge).judge_set("live") if turn.judge is not None else ()
+        tracked = any(p.kind in Tracker.KINDS for p in live)
+        tracker: Tracker | None = None
         outcome = []
         for ex_id in ids:
             deadline = time.monotonic() + 300.0
@@ -533,9 +449,12 @@ class DemoRun:
                         None,
                     )
                 if done is None:
-                    if turn.judge == "grasp_and_pour":
+                    if tracked:
                         t = self.truth()
-                        max_tilt = max(max_tilt, box_tilt_over(t["cracker_box"], t["master_chef_can"]))
+                        tracker = tracker or Tracker.for_predicates(live, t)
+                        for n in tracker.watched:
+                            if n in t:
+                                tracker.observe_pose(n, t[n])
                     time.sleep(0.05)
             if done is None:
                 raise DemoError(f"execution {ex_id} did not finish within 300 s")
@@ -552,12 +471,10 @@ class DemoRun:
         )
         if turn.judge is not None:
             truth = self.truth()
-            if turn.judge == "grasp_and_place":
-                rec.success, rec.judged = judge_placed(truth)
-            elif turn.judge == "grasp_and_pour":
-                rec.success, rec.judged = judge_poured(max_tilt, truth)
-            else:
-                rec.success, rec.judged = judge_seated(truth)
+            if tracked and tracker is None:
+                tracker = Tracker.for_predicates(live, truth)  # nothing moved while watched
+            verdict = judge(live, truth, tracker.start if tracker else truth, tracker)
+            rec.success, rec.judged = verdict.ok, verdict.detail
             if not ids:
                 rec.success = False
                 rec.judged = "nothing was executed; " + rec.judged
@@ -573,7 +490,7 @@ class DemoRun:
         )
         self.start()
         for task in tasks:
-            n = TEACH_PLAN[task]["demos"]
+            n = get_task(task).demonstrations
             self.say(f"teaching {task}: {n} simulated kinesthetic demonstrations with perception")
             t1 = time.monotonic()
             demos = self.teach(task, n)

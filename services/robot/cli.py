@@ -13,8 +13,6 @@ from typing import Any
 
 from shared.cli import wait_until_stopped
 
-TASK_NAMES = ("grasp_and_place", "grasp_and_pour", "insert_ring")
-
 
 def register(sub: Any) -> None:
     robot = sub.add_parser(
@@ -31,7 +29,13 @@ def register(sub: Any) -> None:
     teach = rs.add_parser(
         "teach", help="record N demonstrations of a task with the simulated teacher, one MCAP episode each"
     )
-    teach.add_argument("task", choices=TASK_NAMES)
+    teach.add_argument("task", help="a task of the task folder (tasks/: grasp_and_place, ...)")
+    teach.add_argument(
+        "--tasks",
+        metavar="DIR",
+        default=None,
+        help="the task folder of an in-process robot (default: $SKILLWEAVE_TASKS, else tasks/)",
+    )
     teach.add_argument("--demos", type=int, default=3, help="number of demonstrations (1..20, default 3)")
     teach.add_argument("--seed", type=int, default=0, help="seed of the scenes and the teacher's variation")
     teach.add_argument(
@@ -139,6 +143,14 @@ def cmd_teach(args: argparse.Namespace) -> int:
 
     if not 1 <= args.demos <= 20:
         print("error: --demos must be within 1..20", file=sys.stderr)
+        return 2
+    from shared.tasks import TaskError, registry, use_tasks_folder
+
+    try:
+        use_tasks_folder(args.tasks)
+        registry().get(args.task)
+    except TaskError as exc:
+        print(f"error: {exc}", file=sys.stderr)
         return 2
     from shared.cli import Progress
 

@@ -13,13 +13,13 @@ Placements go beyond what the demonstrations saw, inside what the arm can reach 
 - grasp-and-pour (teacher: box x 0.45–0.62, |y| 0.06–0.16, yaw 3°–23° turned so that the face
   it grasps looks towards the centre line; the can beyond the box at |y| 0.22–0.36):
   :func:`pour_scene` — box x 0.42–0.68, |y| 0.03–0.22, yaw 2°–40°, where the measured
-  feasibility of the side grasp allows (``services.robot.teacher.pour_reachable``: the more
+  feasibility of the side grasp allows (``services.sim.task_paths.pour_reachable``: the more
   the hand must point forwards, the further out the box; joint 4 folds to its limit
   otherwise), the can 0.12–0.28 m beyond the box and ±0.10 m along x (within the reachable
   area), the meat can anywhere off the hand's path.
 - the measurement unit: x 0.45–0.64, |y| 0.04–0.26, ±20° about facing the centre line (the
   teacher x 0.48–0.60, |y| 0.08–0.22, ±14°); for ``ring_in_gripper`` the ring held flat as just
-  picked up in front of it (``services.robot.teacher.RING_PICK_EVAL``, wider than taught).
+  picked up in front of it (``services.sim.scenes.RING_PICK_EVAL``, wider than taught).
 - the ring holder (``ring``): x 0.40–0.64, |y| ≤ 0.30 inside the reachable area, any yaw, its
   axis at least 10 cm beyond the unit's footprint circle; the ring lies flat on it, any yaw, up
   to 2 mm off its axis.
@@ -77,7 +77,7 @@ def random_unit_pose(rng: np.random.Generator, world: Any | None = None) -> Floa
     reach: Any = None
     if world is not None:
         from services.robot.driver import MuJoCoDriver
-        from services.robot.teacher import ring_start_configuration
+        from services.sim.scenes import ring_start_configuration
 
         driver = MuJoCoDriver(world)
 
@@ -113,7 +113,7 @@ def lay_out(world: Any, robot: Any | None, layout: str, rng: np.random.Generator
         return pour_scene(world, rng)
     if layout == "ring_in_gripper":
         from services.robot.driver import MuJoCoDriver
-        from services.robot.teacher import RING_PICK_EVAL, draw_ring_pick, place_ring_in_gripper
+        from services.sim.scenes import RING_PICK_EVAL, draw_ring_pick, place_ring_in_gripper
 
         if robot is None:
             raise LayoutError("the ring_in_gripper layout needs the robot (to close the gripper)")
@@ -194,8 +194,9 @@ def pour_scene(world: Any, rng: np.random.Generator) -> dict[str, FloatArray]:
     """A novel grasp-and-pour scene (ranges in the module docstring): the box turned so that the
     face the skill grasps (its task frame's −y side) looks roughly towards the centre line, the
     can beyond it, the hand's corridor to the box and over the can free of the other objects."""
-    from services.robot.teacher import _corridor_clear, pour_reachable
     from services.robot.world import TABLE_Z
+    from services.sim.scenes import _corridor_clear
+    from services.sim.task_paths import pour_reachable
 
     names = [n for n in ("cracker_box", "master_chef_can", "potted_meat_can") if n in world.object_names]
     if names[:2] != ["cracker_box", "master_chef_can"]:

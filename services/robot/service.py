@@ -1,7 +1,7 @@
 """The robot node on the bus: the simulated arm's control loop, state stream, verbs and events.
 
 Thin on purpose — the behaviour is :class:`services.robot.arm.Robot` (modes, safety, execution,
-e-stop) and :mod:`services.robot.teacher` (the simulated teacher); this module moves messages.
+e-stop) and :mod:`services.sim.teacher` (the simulated teacher); this module moves messages.
 
 One control thread owns the simulation: it steps the :class:`Robot` at the physics rate
 (500 Hz simulated), paced to wall time × ``speed`` (``speed=0``: as fast as it goes), publishes
@@ -103,10 +103,10 @@ from services.robot.driver import MuJoCoDriver
 from services.robot.layouts import LayoutError, lay_out
 from services.robot.preparer import Preparer, PrepareRefused
 from services.robot.safety import Cancelled, Rejection, check_request_size
-from services.robot.teacher import TASK_OBJECTS, TASKS, random_task_scene, run_simulated_demonstration
 from services.robot.timing import prepare_execution
 from services.robot.trajectory import MAX_COORDINATE, QUATERNION_NORM_TOLERANCE
 from services.robot.world import World, home_pose, park_pose
+from services.sim.teacher import random_task_scene, run_simulated_demonstration
 from shared import objects as catalogue
 from shared.bus import Bus, BusError
 from shared.geometry import quat_angle
@@ -141,6 +141,7 @@ from shared.messages import (
     TeachRequest,
 )
 from shared.messages import ExecutionRejected as ExecutionRejectedEvent
+from shared.tasks import registry as task_registry
 
 log = logging.getLogger("skillweave.robot")
 
@@ -185,12 +186,6 @@ SETTLE_BEFORE_TRUTH = 0.8
 #: s of wall time a refreshed joint state gets to reach perception before a capture is asked for
 STATE_REACHES_PERCEPTION = 0.05
 DEFAULT_OBJECTS = tuple(catalogue.CATALOGUE)
-#: frames of each task in object order (what TP-KMP learns relative to)
-TASK_FRAMES: dict[str, tuple[str, ...]] = {
-    "grasp_and_place": ("cracker_box", "master_chef_can"),
-    "grasp_and_pour": ("cracker_box", "master_chef_can"),
-    "insert_ring": ("ring_measurement_unit",),
-}
 _MODE_NAMES = {
     "hold": "hold",
     "zero_gravity": "zero_gravity",
@@ -699,7 +694,7 @@ class RobotService:
             obj_poses = ep.get("object_poses", ep["poses"])
             frames = [
                 NamedFrame(name=n, pose=catalogue.task_frame(n, obj_poses[n]))
-                for n in TASK_FRAMES.get(ep["task"], ())
+                for n in (task_registry().get(ep["task"]).frames if ep["task"] in task_registry() else ())
                 if n in obj_poses
             ]
             self.bus.emit(
@@ -738,7 +733,7 @@ class RobotService:
                         self.robot,
                         task,
                         rng,
-                        scene={n: poses[n] for n in TASK_OBJECTS[task] if n in poses},
+                        scene={n: poses[n] for n in task_registry().get(task).task_objects if n in poses},
                         scene_ground_truth=source == "ground_truth",
                         on_cycle=self._on_cycle,
                     )
@@ -1112,9 +1107,11 @@ class RobotService:
 
     def _h_teach(self, req: TeachRequest) -> Reply:
         if req.verb == "run":
-            if req.task not in TASKS:
-                return Reply(ok=False, error=f"unknown teaching task {req.task!r}; known: {', '.join(TASKS)}")
-            missing = [n for n in TASK_OBJECTS[req.task] if n not in self.world.object_names]
+            tasks = task_registry()
+            if req.task not in tasks:
+                known = ", ".join(tasks.names())
+                return Reply(ok=False, error=f"unknown teaching task {req.task!r}; known: {known}")
+            missing = [n for n in tasks.get(str(req.task)).task_objects if n not in self.world.object_names]
             if missing:
                 return Reply(ok=False, error=f"task {req.task} needs {missing} in the simulated world")
             if self.teach_running or self.robot.recorder is not None:

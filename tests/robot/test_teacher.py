@@ -8,19 +8,19 @@ import pytest
 from services.robot.arm import ExecutionRejected, Robot
 from services.robot.driver import MuJoCoDriver
 from services.robot.layouts import lay_out
-from services.robot.teacher import (
-    TASK_OBJECTS,
-    SimulatedTeacher,
-    Variation,
-    Waypoint,
-    place_ring_in_gripper,
+from services.robot.world import RING_SEAT, World
+from services.sim.hand import SimulatedTeacher, Waypoint
+from services.sim.scenes import place_ring_in_gripper
+from services.sim.task_paths import Variation, ring_grip_pose
+from services.sim.teacher import (
     plan_task,
     random_task_scene,
-    ring_grip_pose,
     run_simulated_demonstration,
+    run_tracker,
+    task_objects,
+    task_spec,
     task_success,
 )
-from services.robot.world import RING_SEAT, World
 from shared.geometry import relative_pose
 
 
@@ -73,7 +73,7 @@ def test_unknown_task_and_missing_objects_fail_clearly() -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("task", ["grasp_and_pour", "insert_ring"])
 def test_pour_and_ring_insertion_succeed_in_random_scenes(task: str) -> None:
-    world = World(TASK_OBJECTS[task])
+    world = World(task_objects(task))
     driver = MuJoCoDriver(world)
     runs = [
         run_simulated_demonstration(world, driver, Robot(driver), task, np.random.default_rng(2000 + k))
@@ -92,7 +92,7 @@ def test_the_ring_jams_on_the_pin_when_pushed_straight_in_and_the_two_stage_moti
     nose, so what is asserted is the jam, not that it can never get in). The two-stage motion
     from the same start seats it with well under half that force.
     """
-    world = World(TASK_OBJECTS["insert_ring"])
+    world = World(task_objects("insert_ring"))
     driver = MuJoCoDriver(world)
     robot = Robot(driver)
     scene = random_task_scene(world, "insert_ring", np.random.default_rng(7))
@@ -107,7 +107,7 @@ def test_the_ring_jams_on_the_pin_when_pushed_straight_in_and_the_two_stage_moti
     assert line_up.peak_force > 15.0, line_up  # the nose already stops the ring's face
     face_x = relative_pose(unit, world.object_pose("bearing_ring"))[0]  # ring frame origin: its face
     assert face_x < 0.0, f"the ring's front face reached unit x {face_x * 1000:.1f} mm"
-    ok, detail = task_success(world, "insert_ring", scene, 0.0)
+    ok, detail = task_success(world, "insert_ring", scene)
     assert not ok, detail
     # while the two-stage motion from the same start seats it on all three points
     robot = Robot(driver)
@@ -120,7 +120,7 @@ def test_the_ring_jams_on_the_pin_when_pushed_straight_in_and_the_two_stage_moti
 
 @pytest.mark.slow
 def test_executing_a_recorded_demonstration_redoes_the_task_through_the_safety_checks() -> None:
-    world = World(TASK_OBJECTS["grasp_and_place"])
+    world = World(task_objects("grasp_and_place"))
     driver = MuJoCoDriver(world)
     for seed in (300, 301):
         run = run_simulated_demonstration(
@@ -132,15 +132,15 @@ def test_executing_a_recorded_demonstration_redoes_the_task_through_the_safety_c
         world.settle(0.3)
         robot = Robot(driver)
         robot.execute(run.demo.t, run.demo.poses, run.demo.gripper, commander="test")  # passes every check
-        box = world.model.body("cracker_box").id
-        lift = 0.0
+        # the box's largest lift, tracked every control cycle
+        tracker, feed = run_tracker(world, task_spec("grasp_and_place").judge_set(), extra=("cracker_box",))
         while robot.mode == "executing":
             robot.step()
-            lift = max(lift, float(world.data.xpos[box][2]))
+            feed()
         robot.run_for(0.5)
         assert robot.last_result is not None and robot.last_result.ok, robot.last_result
         assert robot.last_result.rms_error < 0.006  # a held 0.41 kg box sags ~5 mm at 750 N/m
-        ok, detail = task_success(world, "grasp_and_place", run.scene, lift)
+        ok, detail = task_success(world, "grasp_and_place", run.scene, tracker)
         assert ok, detail
 
 
@@ -157,7 +157,7 @@ def test_a_skill_learned_from_five_teacher_demonstrations_works_in_new_scenes(
     from services.skills.tpkmp import Demonstration as SkillDemo
     from shared.objects import task_frame
 
-    world = World(TASK_OBJECTS[task])
+    world = World(task_objects(task))
     driver = MuJoCoDriver(world)
     demos = []
     for k in range(5):
@@ -167,7 +167,7 @@ def test_a_skill_learned_from_five_teacher_demonstrations_works_in_new_scenes(
     model = TPKMP().fit(demos)
     results: list[tuple[bool, str]] = []
     refused: list[str] = []
-    watched = world.model.body(TASK_OBJECTS[task][0]).id
+    judged = task_spec(task).judge_set("demonstration")
     for k in range(6):
         # new scenes inside what the arm can reach for the task (services.robot.layouts); the
         # ring held as just picked up, from a wider range than taught
@@ -180,12 +180,13 @@ def test_a_skill_learned_from_five_teacher_demonstrations_works_in_new_scenes(
         except ExecutionRejected as exc:  # refused before any motion: counted, never executed
             refused.append(str(exc.rejection))
             continue
-        lift = 0.0
+        # the largest lift of the first task object, tracked every control cycle
+        tracker, feed = run_tracker(world, judged, extra=task_objects(task)[:1])
         while robot.mode == "executing":
             robot.step()
-            lift = max(lift, float(world.data.xpos[watched][2]))
+            feed()
         robot.run_for(0.5)
-        results.append(task_success(world, task, scene, lift))
+        results.append(task_success(world, task, scene, tracker))
     # measured with these seeds: grasp-and-place 5 of 6 (one refused: an end of the retreat at
     # the reach limit), insert-ring 6 of 6; every trajectory the safety check let through did the task
     assert all(ok for ok, _ in results), results
@@ -195,7 +196,7 @@ def test_a_skill_learned_from_five_teacher_demonstrations_works_in_new_scenes(
 def test_estop_during_a_demonstration_stops_the_teacher_and_the_arm() -> None:
     from services.robot.arm import RobotError
 
-    world = World(TASK_OBJECTS["grasp_and_place"])
+    world = World(task_objects("grasp_and_place"))
     driver = MuJoCoDriver(world)
     robot = Robot(driver)
 
@@ -223,7 +224,7 @@ def test_the_pour_grasp_approaches_the_same_face_in_the_box_task_frame() -> None
     """Demonstrations must agree in the frame the skill is learned in: the hand always moves along
     the box task frame's −y, whatever the box's place or yaw, and the two equal-looking yaws
     (yaw, yaw + π) give the same approach; it never points back at the robot's base."""
-    from services.robot.teacher import pour_approach_direction
+    from services.sim.task_paths import pour_approach_direction
     from shared.geometry import quat_to_matrix
     from shared.objects import task_frame
 
@@ -242,9 +243,9 @@ def test_the_pour_grasp_approaches_the_same_face_in_the_box_task_frame() -> None
 
 
 def test_teacher_pour_scenes_grasp_the_face_towards_the_centre_line_within_measured_reach() -> None:
-    from services.robot.teacher import pour_approach_direction, pour_reachable
+    from services.sim.task_paths import pour_approach_direction, pour_reachable
 
-    world = World(TASK_OBJECTS["grasp_and_pour"])
+    world = World(task_objects("grasp_and_pour"))
     for k in range(8):
         scene = random_task_scene(world, "grasp_and_pour", np.random.default_rng(700 + k), demo_index=k)
         box = scene["cracker_box"]
@@ -258,11 +259,11 @@ def test_pour_reachability_rule_matches_the_safety_checks() -> None:
     """``pour_reachable`` is a measured boundary: just inside it the teacher's path (slowed down)
     passes every safety check from home; 5 cm nearer the base the elbow (joint 4) hits its limit."""
     from services.robot.safety import check_trajectory
-    from services.robot.teacher import POUR_REACH, plan_grasp_and_pour, pour_reachable
     from services.robot.trajectory import Trajectory
     from services.robot.world import home_pose
+    from services.sim.task_paths import POUR_REACH, plan_grasp_and_pour, pour_reachable
 
-    world = World(TASK_OBJECTS["grasp_and_pour"])
+    world = World(task_objects("grasp_and_pour"))
     driver = MuJoCoDriver(world)
     world.reset_arm()
     q0 = world.q().copy()
@@ -301,7 +302,7 @@ def test_pour_reachability_rule_matches_the_safety_checks() -> None:
 def test_ring_pick_pose_turns_into_the_side_grip_by_a_pure_90_degree_pitch(unit_yaw: float) -> None:
     from scipy.spatial.transform import Rotation
 
-    from services.robot.teacher import RING_START_LOCAL, ring_pick_pose
+    from services.sim.task_paths import RING_START_LOCAL, ring_pick_pose
     from shared.geometry import quat_angle, quat_to_matrix
 
     unit = np.array(
@@ -334,8 +335,9 @@ def test_ring_pick_pose_turns_into_the_side_grip_by_a_pure_90_degree_pitch(unit_
 
 def test_grip_configuration_is_inside_the_margin_and_reaches_the_pose() -> None:
     from services.robot.kinematics import solve_ik
-    from services.robot.teacher import START_JOINT_MARGIN, grip_configuration, ring_pick_pose
     from services.robot.world import HOME_Q
+    from services.sim.scenes import START_JOINT_MARGIN, grip_configuration
+    from services.sim.task_paths import ring_pick_pose
     from shared.geometry import quat_to_matrix
 
     world = World(("ring_measurement_unit",))

@@ -119,7 +119,7 @@ def test_a_released_ring_is_pulled_home_onto_both_contacts(contact: int, dy: flo
     (the old model, friction 0.6 and soft contacts, left such a ring 0.4–1.1 mm off); after 1.5 s
     it touches both and the pin.
     """
-    from services.robot.teacher import ring_contact_gaps
+    from services.sim.scenes import ring_contact_gaps
 
     world = W.World(("bearing_ring", "ring_measurement_unit"))
     unit = np.array([0.55, 0.15, W.TABLE_Z, 0.0, 0.0, 0.0, 1.0])

@@ -1,0 +1,373 @@
+"""The task registry: what a teaching task *is*, one YAML file per task under ``tasks/``.
+
+Why one file per task: the task's name, the skill it teaches, the description its schema is made
+from, its objects and their roles, the scene sampler's ranges, how the simulated teacher
+demonstrates it and how success is judged used to live in six modules; adding a task meant
+editing all of them. Now the teacher (``services.sim.teacher``), the demo's main job, eval and
+the robot service read a :class:`TaskSpec`, and a new task is one file (docs/tasks.md).
+
+- :class:`TaskSpec` — the validated file (pydantic; unknown keys are errors, so a typo is caught).
+- :func:`load_task` — one file; :class:`TaskError` names the file and the field on bad input.
+- :class:`TaskRegistry` — the tasks of a folder (:meth:`TaskRegistry.from_folder`).
+- :func:`tasks_folder` — the one resolver of that folder: an explicit path, else
+  ``$SKILLWEAVE_TASKS``, else ``tasks/`` in the repository.
+- :func:`registry` — the registry of :func:`tasks_folder`, cached per folder.
+
+Numbers in the files are SI (m, s) except angles, which are degrees (``*_deg``).
+"""
+
+from __future__ import annotations
+
+import os
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, Literal
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from shared import objects as catalogue
+from shared.judge import PREDICATES, Predicate, parse_predicate
+
+ENV_TASKS = "SKILLWEAVE_TASKS"
+#: the repository's task folder (the default of :func:`tasks_folder`)
+REPO_TASKS = Path(__file__).resolve().parent.parent / "tasks"
+
+#: built-in path planners a task file may name (``path: {planner: NAME}``), in services.sim.task_paths
+BUILTIN_PLANNERS = ("grasp_and_place", "grasp_and_pour", "insert_ring")
+#: built-in scene samplers (``scene: {sampler: NAME}``), in services.sim.scenes
+BUILTIN_SAMPLERS = ("uniform", "side_grasp_pour", "ring_unit")
+#: how a held object gets into the gripper before a demonstration (services.sim.scenes)
+BUILTIN_HELD_STARTS = ("ring_pick",)
+#: measurements the simulated caller makes after a run for ``fact`` predicates (services.sim.scenes)
+BUILTIN_MEASUREMENTS = ("ring_contacts",)
+#: the human-like variations a generic waypoint may take (services.sim.task_paths.Variation)
+VARIATIONS = ("approach_height", "grasp_height", "place_offset", "bulge", "yaw", "carry_turn")
+#: the judge sets a task declares; ``eval`` and ``live`` default to ``demonstration``
+JUDGE_SETS = ("demonstration", "eval", "live")
+
+
+class TaskError(ValueError):
+    """A task file is unreadable or invalid, or a task is not in the registry."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class Roles(_Strict):
+    """The objects of a task and what each is for."""
+
+    #: the task frames the skill is learned relative to, in order (shared.objects.task_frame)
+    frames: tuple[str, ...] = Field(min_length=1)
+    #: the object already in the gripper when a demonstration starts (not a frame, not on the table)
+    held: str | None = None
+    #: further objects the simulated world holds (clutter), neither frames nor held
+    world: tuple[str, ...] = ()
+
+    @model_validator(mode="after")
+    def _known(self) -> Roles:
+        names = [*self.frames, *([self.held] if self.held else []), *self.world]
+        unknown = [n for n in names if n not in catalogue.CATALOGUE]
+        if unknown:
+            raise ValueError(
+                f"unknown object(s) {unknown}; the catalogue holds {', '.join(catalogue.CATALOGUE)}"
+            )
+        if len(set(names)) != len(names):
+            raise ValueError(f"an object has two roles: {names}")
+        return self
+
+
+class SceneSpec(_Strict):
+    """How the simulated teacher lays out a scene: a built-in sampler and its ranges."""
+
+    sampler: str = "uniform"
+    #: m, where ``uniform`` puts the objects (world.random_scene)
+    x: tuple[float, float] = (0.42, 0.68)
+    y: tuple[float, float] = (-0.3, 0.3)
+    #: sampler-specific ranges (m, rad as the sampler documents)
+    params: dict[str, Any] = Field(default_factory=dict)
+    #: built-in start for the held object (``ring_pick``) and its ranges
+    held_start: str | None = None
+    held_params: dict[str, Any] = Field(default_factory=dict)
+
+    @field_validator("sampler")
+    @classmethod
+    def _sampler(cls, v: str) -> str:
+        if v not in BUILTIN_SAMPLERS:
+            raise ValueError(f"unknown sampler {v!r}; known: {', '.join(BUILTIN_SAMPLERS)}")
+        return v
+
+    @field_validator("held_start")
+    @classmethod
+    def _held(cls, v: str | None) -> str | None:
+        if v is not None and v not in BUILTIN_HELD_STARTS:
+            raise ValueError(f"unknown held_start {v!r}; known: {', '.join(BUILTIN_HELD_STARTS)}")
+        return v
+
+
+class WaypointSpec(_Strict):
+    """One waypoint of the generic path vocabulary (services.sim.task_paths.plan_generic)."""
+
+    #: the object whose pose at the start the waypoint is relative to, or ``start`` (the hand's)
+    at: str
+    #: ``origin`` (the object's frame origin, its bottom centre) or ``top`` (+ its height)
+    reference: Literal["origin", "top"] = "origin"
+    #: m added to the reference point, along the world axes or the object's yaw-turned axes
+    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    axes: Literal["world", "object"] = "world"
+    #: top_down: gripper down, fingers across the object (its yaw); side: horizontal gripper
+    #: pointing along ``approach_deg`` from the object's x axis; keep: the previous waypoint's;
+    #: start: the hand's start orientation
+    orientation: Literal["top_down", "side", "keep", "start"] = "keep"
+    yaw_deg: float = 0.0
+    approach_deg: float = 0.0
+    duration: float = Field(gt=0.0)
+    gripper: Literal["open", "close"] | None = None
+    settle: bool = False
+    dwell: float = Field(0.0, ge=0.0)
+    #: which variations apply, with a factor (a list means factor 1 each)
+    vary: dict[str, float] = Field(default_factory=dict)
+
+    @field_validator("vary", mode="before")
+    @classmethod
+    def _vary(cls, v: Any) -> Any:
+        if isinstance(v, list):
+            v = dict.fromkeys(v, 1.0)
+        if isinstance(v, dict):
+            unknown = [k for k in v if k not in VARIATIONS]
+            if unknown:
+                raise ValueError(f"unknown variation(s) {unknown}; known: {', '.join(VARIATIONS)}")
+        return v
+
+
+class PathSpec(_Strict):
+    """How the simulated teacher demonstrates the task: a built-in planner or waypoints."""
+
+    planner: str | None = None
+    waypoints: tuple[WaypointSpec, ...] = ()
+
+    @model_validator(mode="after")
+    def _one(self) -> PathSpec:
+        if (self.planner is None) == (not self.waypoints):
+            raise ValueError("give either 'planner' (a built-in) or 'waypoints', not both or neither")
+        if self.planner is not None and self.planner not in BUILTIN_PLANNERS:
+            raise ValueError(f"unknown planner {self.planner!r}; known: {', '.join(BUILTIN_PLANNERS)}")
+        return self
+
+
+class TaskSpec(_Strict):
+    """One teaching task, as its file declares it (docs/tasks.md)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, arbitrary_types_allowed=True)
+
+    name: str = Field(pattern=r"^[a-z][a-z0-9_]*$")
+    #: the skill it teaches (SkillGraspAndPlace...)
+    skill: str = Field(pattern=r"^Skill[A-Za-z0-9]+$")
+    #: the description a person gives; the skill's schema is generated from it
+    description: str = Field(min_length=1)
+    #: schema fields (one per task frame, in order): name -> what it is
+    fields: dict[str, str] = Field(min_length=1)
+    demonstrations: int = Field(4, ge=1, le=50)
+    objects: Roles
+    scene: SceneSpec = SceneSpec()
+    #: the layout eval lays out (services.robot.layouts); None: the teacher's scene sampler
+    eval_layout: str | None = None
+    path: PathSpec
+    #: built-in measurements the simulated caller makes for ``fact`` predicates
+    measure: tuple[str, ...] = ()
+    #: judge sets: ``demonstration`` (the teacher), ``eval``, ``live`` (the demo's main job)
+    success: dict[str, tuple[Predicate, ...]]
+
+    @field_validator("success", mode="before")
+    @classmethod
+    def _success(cls, v: Any) -> Any:
+        if not isinstance(v, dict) or "demonstration" not in v:
+            raise ValueError("needs a 'demonstration' predicate list (and optionally 'eval', 'live')")
+        unknown = [k for k in v if k not in JUDGE_SETS]
+        if unknown:
+            raise ValueError(f"unknown judge set(s) {unknown}; known: {', '.join(JUDGE_SETS)}")
+        out = {}
+        for key, preds in v.items():
+            if not isinstance(preds, list) or not preds:
+                raise ValueError(f"{key}: a non-empty list of predicates")
+            out[key] = tuple(
+                p if not isinstance(p, dict) else _predicate(p, f"{key}[{i}]") for i, p in enumerate(preds)
+            )
+        return out
+
+    @field_validator("measure")
+    @classmethod
+    def _measure(cls, v: tuple[str, ...]) -> tuple[str, ...]:
+        unknown = [m for m in v if m not in BUILTIN_MEASUREMENTS]
+        if unknown:
+            raise ValueError(f"unknown measurement(s) {unknown}; known: {', '.join(BUILTIN_MEASUREMENTS)}")
+        return v
+
+    @model_validator(mode="after")
+    def _consistent(self) -> TaskSpec:
+        if len(self.fields) != len(self.objects.frames):
+            raise ValueError(
+                f"fields: {len(self.fields)} schema fields for {len(self.objects.frames)} task frames "
+                f"{list(self.objects.frames)} (one field per frame, in order)"
+            )
+        known = set(self.task_objects) | set(self.objects.world)
+        for key, preds in self.success.items():
+            for i, p in enumerate(preds):
+                stray = [n for n in p.objects() if n.split("/")[0] not in known]
+                if stray:
+                    raise ValueError(f"success.{key}[{i}] ({p.kind}): {stray} not among the task's objects")
+        for i, w in enumerate(self.path.waypoints):
+            if w.at != "start" and w.at not in known:
+                raise ValueError(f"path.waypoints[{i}].at: {w.at!r} is not among the task's objects")
+        return self
+
+    # -- derived ---------------------------------------------------------------------------
+    @property
+    def frames(self) -> tuple[str, ...]:
+        """The task frames in order (what TP-KMP learns relative to)."""
+        return self.objects.frames
+
+    @property
+    def task_objects(self) -> tuple[str, ...]:
+        """The objects a demonstration works with: the held one first, then the frames."""
+        return ((self.objects.held,) if self.objects.held else ()) + self.objects.frames
+
+    @property
+    def world_objects(self) -> tuple[str, ...]:
+        """The objects the simulated world of this task is built with."""
+        return self.task_objects + self.objects.world
+
+    def judge_set(self, which: str = "demonstration") -> tuple[Predicate, ...]:
+        """The predicates of judge set ``which`` (``eval``/``live`` fall back to ``demonstration``)."""
+        if which not in JUDGE_SETS:
+            raise TaskError(f"unknown judge set {which!r}; known: {', '.join(JUDGE_SETS)}")
+        return self.success.get(which, self.success["demonstration"])
+
+    def schema_fields(self) -> list[tuple[str, str]]:
+        return list(self.fields.items())
+
+
+def _predicate(raw: dict[str, Any], where: str) -> Predicate:
+    try:
+        return parse_predicate(raw)
+    except ValueError as exc:
+        raise ValueError(f"{where}: {exc}") from None
+
+
+def load_task(path: str | Path) -> TaskSpec:
+    """Read and validate one task file; :class:`TaskError` names the file and the field."""
+    p = Path(path)
+    try:
+        raw = yaml.safe_load(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise TaskError(f"{p}: cannot read: {exc.strerror or exc}") from None
+    except yaml.YAMLError as exc:
+        raise TaskError(f"{p}: not valid YAML: {exc}") from None
+    if not isinstance(raw, dict):
+        raise TaskError(f"{p}: a task file is a mapping (name: ..., skill: ...), got {type(raw).__name__}")
+    try:
+        spec = TaskSpec.model_validate(raw)
+    except ValidationError as exc:
+        problems = "; ".join(
+            f"{'.'.join(str(x) for x in e['loc']) or '(top level)'}: {e['msg'].removeprefix('Value error, ')}"
+            for e in exc.errors()
+        )
+        raise TaskError(f"{p}: {problems}") from None
+    if spec.name != p.stem:
+        raise TaskError(f"{p}: name: {spec.name!r} differs from the file name {p.stem!r}")
+    return spec
+
+
+class TaskRegistry:
+    """The tasks of one folder, by name."""
+
+    def __init__(self, tasks: dict[str, TaskSpec], folder: Path | None = None) -> None:
+        self.tasks = dict(tasks)
+        self.folder = folder
+
+    @classmethod
+    def from_folder(cls, folder: str | Path | None = None) -> TaskRegistry:
+        """Every ``*.yaml`` of ``folder`` (default :func:`tasks_folder`); errors name the file."""
+        f = tasks_folder(folder)
+        if not f.is_dir():
+            raise TaskError(f"{f}: no such task folder (set --tasks or ${ENV_TASKS})")
+        tasks: dict[str, TaskSpec] = {}
+        skills: dict[str, str] = {}
+        for path in sorted(f.glob("*.yaml")):
+            spec = load_task(path)
+            if spec.skill in skills:
+                raise TaskError(f"{path}: skill {spec.skill} is already taught by {skills[spec.skill]}")
+            tasks[spec.name] = spec
+            skills[spec.skill] = spec.name
+        if not tasks:
+            raise TaskError(f"{f}: no task files (*.yaml) in it")
+        return cls(tasks, f)
+
+    def names(self) -> tuple[str, ...]:
+        return tuple(self.tasks)
+
+    def __contains__(self, name: object) -> bool:
+        return name in self.tasks
+
+    def get(self, name: str) -> TaskSpec:
+        """The task ``name``; :class:`TaskError` ("unknown teaching task") lists the known ones."""
+        try:
+            return self.tasks[name]
+        except KeyError:
+            raise TaskError(
+                f"unknown teaching task {name!r}; known: {', '.join(self.tasks)}"
+                + (f" (from {self.folder})" if self.folder else "")
+            ) from None
+
+    def by_skill(self, skill: str) -> TaskSpec | None:
+        return next((t for t in self.tasks.values() if t.skill == skill), None)
+
+
+def tasks_folder(explicit: str | Path | None = None) -> Path:
+    """The task folder: ``explicit``, else ``$SKILLWEAVE_TASKS``, else ``tasks/`` in the repository."""
+    if explicit:
+        return Path(explicit).expanduser()
+    env = os.environ.get(ENV_TASKS)
+    return Path(env).expanduser() if env else REPO_TASKS
+
+
+@lru_cache(maxsize=8)
+def _cached(folder: str) -> TaskRegistry:
+    return TaskRegistry.from_folder(folder)
+
+
+def registry(folder: str | Path | None = None) -> TaskRegistry:
+    """The registry of :func:`tasks_folder` (read once per folder per process)."""
+    return _cached(str(tasks_folder(folder).resolve()))
+
+
+def get_task(name: str, folder: str | Path | None = None) -> TaskSpec:
+    """Shorthand: ``registry(folder).get(name)``."""
+    return registry(folder).get(name)
+
+
+def use_tasks_folder(folder: str | Path | None) -> None:
+    """Make ``folder`` the task folder of this process and its children (the ``--tasks`` flag)."""
+    if folder:
+        f = Path(folder).expanduser().resolve()
+        TaskRegistry.from_folder(f)  # fail here, with the file and field, not in a child process
+        os.environ[ENV_TASKS] = str(f)
+
+
+__all__ = [
+    "ENV_TASKS",
+    "PREDICATES",
+    "PathSpec",
+    "Roles",
+    "SceneSpec",
+    "TaskError",
+    "TaskRegistry",
+    "TaskSpec",
+    "WaypointSpec",
+    "get_task",
+    "load_task",
+    "registry",
+    "tasks_folder",
+    "use_tasks_folder",
+]
