@@ -33,6 +33,7 @@ as a person would say it ("on the can: dz -0.4 mm, dxy 3.6 mm").
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, ClassVar
@@ -120,17 +121,19 @@ class Tracker:
     def observe(self, name: str, position: ArrayLike, R: ArrayLike, centre: ArrayLike | None = None) -> None:
         """One observation of ``name``: frame origin, rotation matrix and (where the simulator
         knows it) its centre of mass; without it the geometric centre counts."""
-        z = float(np.asarray(position, float)[2])
-        if z > self.max_z.get(name, -np.inf):
+        # plain floats and math: this runs every control cycle (500 Hz) while a run is watched
+        z = float(position[2])  # type: ignore[index,arg-type]
+        if z > self.max_z.get(name, -math.inf):
             self.max_z[name] = z
-        t = tilt_deg(R)
+        t = math.degrees(math.acos(min(1.0, max(-1.0, float(R[2][2])))))  # type: ignore[index,arg-type]
         if t > self.max_tilt.get(name, 0.0):
             self.max_tilt[name] = t
         for key in self.over:
-            if key[0] != name:
+            if key[0] != name or t <= self.max_tilt_over[key]:
                 continue
             c = np.asarray(centre, float) if centre is not None else centre_of(name, position, R)
-            if np.hypot(*(c[:2] - self._over_xy[key])) < key[2] and t > self.max_tilt_over[key]:
+            ox, oy = self._over_xy[key]
+            if math.hypot(float(c[0]) - ox, float(c[1]) - oy) < key[2]:
                 self.max_tilt_over[key] = t
 
     def observe_pose(self, name: str, pose: ArrayLike) -> None:
