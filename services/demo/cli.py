@@ -181,7 +181,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
                 progress=stepper(bar, EVAL_STEP),
                 calibration=calibration,
             )
-        except EvalError as exc:
+        except (EvalError, TaskError) as exc:
             bar.close()
             print(f"error: {exc}", file=sys.stderr)
             return 2
