@@ -47,6 +47,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     demo.add_argument(
         "--json", action="store_true", help="print the result table as one JSON line at the end"
     )
+    _tasks_arg(demo)
     demo.set_defaults(func=cmd_demo)
 
     ev = subparsers.add_parser(
@@ -76,6 +77,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         "~/.local/share/skillweave)",
     )
     ev.add_argument("--json", action="store_true", help="print the report as one JSON line")
+    _tasks_arg(ev)
     ev.set_defaults(func=cmd_eval)
 
     from services.skills.rebuild_cli import REBUILD_DESCRIPTION, add_rebuild_arguments, cmd_rebuild
@@ -87,6 +89,27 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     add_rebuild_arguments(rt)
     rt.set_defaults(func=cmd_rebuild)
+
+
+def _tasks_arg(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--tasks",
+        metavar="DIR",
+        default=None,
+        help="the task folder, one YAML file per task (default: $SKILLWEAVE_TASKS, else tasks/ in the "
+        "repository; docs/tasks.md)",
+    )
+
+
+def use_tasks(args: argparse.Namespace) -> str | None:
+    """Apply ``--tasks`` to this process and its children; an error message if the folder is bad."""
+    from shared.tasks import TaskError, use_tasks_folder
+
+    try:
+        use_tasks_folder(getattr(args, "tasks", None))
+    except TaskError as exc:
+        return str(exc)
+    return None
 
 
 def stepper(bar: Progress, pattern: re.Pattern[str]) -> Callable[[str], None]:
@@ -103,21 +126,24 @@ def stepper(bar: Progress, pattern: re.Pattern[str]) -> Callable[[str], None]:
 
 def eval_steps(task: str, demos: int | None, episodes: int) -> int:
     """Steps of an eval's bar: the demonstrations to teach, then the episodes."""
-    from services.demo import inproc
+
+    from shared.tasks import get_task
 
     if task == "grasp_and_insert":
-        return inproc.DEFAULT_DEMOS["grasp_and_place"] + inproc.DEFAULT_DEMOS["insert_ring"] + episodes
-    return (demos if demos is not None else inproc.DEFAULT_DEMOS[task]) + episodes
+        n = get_task("grasp_and_place").demonstrations + get_task("insert_ring").demonstrations
+        return n + episodes
+    return (demos if demos is not None else get_task(task).demonstrations) + episodes
 
 
 def demo_steps(quick: bool) -> int:
     """Steps of the demo's bar: the services coming up, the demonstrations, the turns."""
     from services.demo import main_job
+    from shared.tasks import get_task
 
     tasks = ["grasp_and_place"] if quick else ["grasp_and_place", "grasp_and_pour", "insert_ring"]
     turns = main_job.QUICK_TURNS if quick else main_job.FULL_TURNS
     services = len(main_job.SERVICES) + 1  # and the viewer
-    return services + sum(int(main_job.TEACH_PLAN[t]["demos"]) for t in tasks) + len(turns)
+    return services + sum(get_task(t).demonstrations for t in tasks) + len(turns)
 
 
 def cmd_eval(args: argparse.Namespace) -> int:
@@ -126,12 +152,17 @@ def cmd_eval(args: argparse.Namespace) -> int:
     from shared.cli import Progress
     from shared.cliconfig import config_from_args
     from shared.config import EvalConfig
+    from shared.tasks import TaskError
 
+    bad = use_tasks(args)
+    if bad:
+        print(f"error: {bad}", file=sys.stderr)
+        return 2
     conf = config_from_args(EvalConfig, args)
     try:
         task = resolve_skill(conf.skill)
         total = eval_steps(task, conf.demos, max(conf.episodes, 0))
-    except EvalError as exc:
+    except (EvalError, TaskError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     calibration = conf.calibration
@@ -150,7 +181,7 @@ def cmd_eval(args: argparse.Namespace) -> int:
                 progress=stepper(bar, EVAL_STEP),
                 calibration=calibration,
             )
-        except EvalError as exc:
+        except (EvalError, TaskError) as exc:
             bar.close()
             print(f"error: {exc}", file=sys.stderr)
             return 2
@@ -166,6 +197,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from shared.cliconfig import config_from_args
     from shared.config import DemoConfig
 
+    bad = use_tasks(args)
+    if bad:
+        print(f"error: {bad}", file=sys.stderr)
+        return 2
     # the perception process the demo starts reads its calibration from conf.calibration: the
     # user's data folder (shared.config.calibration_file), not a calibration/ in the current folder
     conf = config_from_args(DemoConfig, args)
