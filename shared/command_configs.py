@@ -59,6 +59,8 @@ class TeachConfig(BusConfig):
     dir: Path = setting(Path("recordings"))
     speed: float = setting(0.0)
     timeout: float = setting(600.0)
+    #: the task folder (None: $SKILLWEAVE_TASKS, else tasks/ of the repository)
+    tasks: Path | None = setting(None)
 
 
 @dataclass(frozen=True)

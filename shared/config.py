@@ -389,6 +389,8 @@ class DemoConfig(Config):
     workdir: Path = setting(Path("demo-run"))
     json: bool = setting(False)
     calibration: Path = setting(factory=calibration_file, env=ENV_CALIBRATION)
+    #: the task folder (None: $SKILLWEAVE_TASKS, else tasks/ of the repository)
+    tasks: Path | None = setting(None)
 
 
 @dataclass(frozen=True)
@@ -404,3 +406,5 @@ class EvalConfig(Config):
     library: Path | None = setting(None)
     calibration: Path = setting(factory=calibration_file, env=ENV_CALIBRATION)
     json: bool = setting(False)
+    #: the task folder (None: $SKILLWEAVE_TASKS, else tasks/ of the repository)
+    tasks: Path | None = setting(None)

@@ -326,10 +326,9 @@ class TaskRegistry:
 
 def tasks_folder(explicit: str | Path | None = None) -> Path:
     """The task folder: ``explicit``, else ``$SKILLWEAVE_TASKS``, else ``tasks/`` in the repository."""
-    if explicit:
-        return Path(explicit).expanduser()
-    env = os.environ.get(ENV_TASKS)
-    return Path(env).expanduser() if env else REPO_TASKS
+    from shared.config import tasks_dir  # every variable is read there
+
+    return tasks_dir(explicit)
 
 
 @lru_cache(maxsize=8)
