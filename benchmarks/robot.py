@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 
 from services.robot.service import RobotService  # noqa: E402
 from services.robot.trajectory import straight_line  # noqa: E402
-from services.robot.world import World, top_down_quat  # noqa: E402
+from services.sim.world import World, top_down_quat  # noqa: E402
 from shared.bus import ENV_PORT, Bus, free_port  # noqa: E402
 from shared.messages import RobotState  # noqa: E402
 
@@ -69,7 +69,7 @@ def main() -> int:
 
         # the service's loop is not started: this thread is the control thread
         svc._thread = threading.current_thread()  # noqa: SLF001 - commands run inline here
-        robot.on_cycle = svc._on_cycle  # noqa: SLF001
+        robot.on_cycle = svc.on_cycle
         published0 = svc.states_published
         results["hold_rtf"] = run_steps(sim_s)
         hold_states = svc.states_published - published0
@@ -89,7 +89,7 @@ def main() -> int:
         rng = np.random.default_rng(0)
         t_sim0, t0 = drv.time, time.perf_counter()
         run = run_simulated_demonstration(
-            svc.world, drv, robot, "grasp_and_place", rng, on_cycle=svc._on_cycle
+            svc.backend.world, drv, robot, "grasp_and_place", rng, on_cycle=svc.on_cycle
         )  # noqa: SLF001
         results["teach_rtf"] = (drv.time - t_sim0) / (time.perf_counter() - t0)
         results["teach_success"] = float(run.success)

@@ -82,7 +82,7 @@ class SceneObject:
 
 # Bearing ring and measurement unit: our own models (thesis 5.2.3). The ring is a steel annulus;
 # the unit is a base with a vertical measurement plate, two fixed contact pins near the top and a
-# spring-loaded measurement pin at the bottom (geometry in services/robot/world.py).
+# spring-loaded measurement pin at the bottom (geometry in services/sim/world.py).
 RING_OUTER_RADIUS = 0.030
 RING_INNER_RADIUS = 0.022
 RING_WIDTH = 0.020

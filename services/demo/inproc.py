@@ -2,7 +2,7 @@
 
 Why in-process: ``skillweave eval`` runs dozens of episodes, and every bus hop would only add
 latency to what is the same code path — the plain modules the services are thin nodes over:
-:class:`~services.robot.world.World` + :class:`~services.robot.arm.Robot` (impedance control,
+:class:`~services.sim.world.World` + :class:`~services.robot.arm.Robot` (impedance control,
 safety checks before motion), :class:`~services.perception.system.PerceptionSystem` (the real
 RGB-D pipeline on an image rendered from a synchronised copy of the world), the skill library
 (TP-KMP fit/predict) and the simulated teacher. The physics is the referee: success is judged
@@ -80,8 +80,8 @@ class SimBench:
         self, objects: Sequence[str], perception: bool = True, calibration: Path | None = None
     ) -> None:
         from services.robot.arm import Robot
-        from services.robot.driver import MuJoCoDriver
-        from services.robot.world import World
+        from services.sim.driver import MuJoCoDriver
+        from services.sim.world import World
 
         self.world = World(tuple(objects))
         self.driver = MuJoCoDriver(self.world)
@@ -240,7 +240,7 @@ def execute_prediction(
 
 def random_eval_scene(bench: SimBench, task: str, rng: np.random.Generator) -> dict[str, FloatArray]:
     """A novel scene: wider placements and yaws than the demonstrations, inside the workspace."""
-    from services.robot.layouts import lay_out, pour_scene
+    from services.sim.layouts import lay_out, pour_scene
 
     if task == "grasp_and_pour":
         bench.world.reset_arm()
@@ -358,7 +358,7 @@ COMBINED_WORLD = ("cracker_box", "master_chef_can", "bearing_ring", "ring_measur
 def run_combined_episode(bench: SimBench, skill: Any, index: int, seed: int) -> EpisodeResult:
     """One episode of the combined skill: pick the ring from its holder, insert it in the unit."""
     from services.demo.main_job import judge_seated
-    from services.robot.layouts import lay_out
+    from services.sim.layouts import lay_out
     from services.robot.teacher import task_success
     from services.robot.timing import prepare_execution
 

@@ -254,7 +254,7 @@ def judge_poured(max_tilt: float, truth: dict[str, np.ndarray]) -> tuple[bool, s
 
 
 def judge_seated(truth: dict[str, np.ndarray]) -> tuple[bool, str]:
-    from services.robot.world import RING_SEAT
+    from services.sim.world import RING_SEAT
     from shared.geometry import quat_to_matrix
 
     ring, unit = truth["bearing_ring"], truth["ring_measurement_unit"]

@@ -533,7 +533,7 @@ def calibrate_in_simulation(
     """
     import mujoco
 
-    from services.robot.world import CAMERA_NAME, CheckerboardSpec, World
+    from services.sim.world import CAMERA_NAME, CheckerboardSpec, World
 
     board = board or Chessboard()
     spec = CheckerboardSpec(cols=board.cols, rows=board.rows, square=board.square)

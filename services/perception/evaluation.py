@@ -20,7 +20,7 @@ from numpy.typing import NDArray
 from services.perception.camera import DepthNoise, MujocoRGBDCamera
 from services.perception.metrics import pose_error
 from services.perception.pipeline import Detection, ScenePerceiver
-from services.perception.simworld import TableTop, build_tabletop, random_placements
+from services.sim.tabletop import TableTop, build_tabletop, random_placements
 from shared.geometry import pose_to_matrix
 
 FloatArray = NDArray[np.float64]
@@ -301,7 +301,7 @@ def evaluate_on_support(
     import mujoco
 
     from services.perception.declared import DeclaredObject
-    from services.robot.layouts import lay_out
+    from services.sim.layouts import lay_out
     from shared import objects as catalogue
     from shared.geometry import quat_to_matrix
 

@@ -2,7 +2,7 @@
 
 Why a copy: in the running system the robot service owns the MuJoCo simulation (physics at
 500 Hz in its own process). Perception keeps its *own* ``MjModel`` of the same world
-(:class:`services.robot.world.World`: arm, gripper, table, every catalogue object) and, before each
+(:class:`services.sim.world.World`: arm, gripper, table, every catalogue object) and, before each
 capture, sets it to what is physically there: the arm's joints and gripper from the robot's
 state, the objects' poses from the robot's simulator (``keys.robot_scene``). The camera then
 renders that state. This is the simulated stand-in for a real camera looking at the real
@@ -58,7 +58,7 @@ class SimulatedCamera:
     ) -> None:
         import mujoco
 
-        from services.robot.world import CAMERA_NAME, FINGER_OPEN, World
+        from services.sim.world import CAMERA_NAME, FINGER_OPEN, World
 
         self.world = World(objects=objects if objects is not None else tuple(catalogue.CATALOGUE))
         self.finger_open = FINGER_OPEN

@@ -95,12 +95,18 @@ def _service_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--timestep", type=float, default=0.002, help="physics and control period (s)")
     p.add_argument("--scene-seed", type=int, default=0, help="seed of the initial random scene")
     p.add_argument("--no-perception", action="store_true", help="never ask perception for the scene")
+    p.add_argument(
+        "--driver",
+        default="sim",
+        help="what drives the arm: a backend name (sim: the MuJoCo simulation, the default) or module:function",
+    )
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
     import signal
     import threading
 
+    from services.robot.backend import load_backend
     from services.robot.service import RobotService
     from shared.bus import Bus
 
@@ -108,17 +114,21 @@ def cmd_serve(args: argparse.Namespace) -> int:
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     # ready (liveliness token, health) only once the simulated world is loaded and the verbs answer
     with Bus.from_args("robot", args, ready=False) as bus:
+        try:
+            backend = load_backend(args.driver, timestep=args.timestep, scene_seed=args.scene_seed)
+        except ValueError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
         service = RobotService(
             bus,
+            backend,
             speed=args.speed,
-            timestep=args.timestep,
-            scene_seed=args.scene_seed,
             use_perception=not args.no_perception,
         ).start()
         bus.register_worker("robot-control", service._thread)
         bus.mark_ready()
         print(
-            f"robot: simulated iiwa serving on sw/{bus.keys.robot_id}/robot/* "
+            f"robot: {args.driver} arm serving on sw/{bus.keys.robot_id}/robot/* "
             f"(speed {args.speed or 'max'}, Ctrl-C stops)",
             flush=True,
         )
@@ -279,7 +289,7 @@ def cmd_home(args: argparse.Namespace) -> int:
     (The ``robot/home`` verb moves without a commander only when already near home.)"""
     import numpy as np
 
-    from services.robot.world import home_pose
+    from services.robot.workcell import home_pose
     from shared.messages import Trajectory
 
     home = home_pose()

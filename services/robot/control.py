@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from services.robot.driver import ArmDynamics
-from services.robot.world import HOME_Q
+from services.robot.workcell import HOME_Q
 
 FloatArray = NDArray[np.float64]
 

@@ -91,7 +91,11 @@ def _read_frame(stream: IO[bytes]) -> Any:
 class Preparer:
     """The parent's handle on the child process (one request at a time; thread-safe)."""
 
-    def __init__(self, timestep: float) -> None:
+    def __init__(self, timestep: float, kinematics_factory: str) -> None:
+        #: ``"module:function"`` the child calls with the timestep to build the
+        #: :class:`~services.robot.driver.RobotDriver` whose kinematics it checks with (the
+        #: driver backend names it, so this module imports no simulator)
+        self.kinematics_factory = kinematics_factory
         self.timestep = timestep
         self._lock = threading.Lock()
         self._proc: subprocess.Popen[bytes] | None = None
@@ -129,7 +133,7 @@ class Preparer:
             "import runpy\nrunpy.run_module('services.robot.preparer', run_name='__main__')"
         )
         proc = subprocess.Popen(
-            [sys.executable, "-c", boot, str(self.timestep)],
+            [sys.executable, "-c", boot, str(self.timestep), self.kinematics_factory],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             env=env,
@@ -247,17 +251,28 @@ class PrepareRefused(Exception):
 CHILD_NICENESS = 5
 
 
-def _serve(timestep: float) -> int:
+def load_factory(spec: str) -> Callable[..., Any]:
+    """The callable named by ``"package.module:function"`` (a plug-in chosen by configuration)."""
+    import importlib
+
+    module, sep, attr = spec.partition(":")
+    if not sep or not module or not attr:
+        raise ValueError(f"expected 'module:function', got {spec!r}")
+    fn = getattr(importlib.import_module(module), attr, None)
+    if not callable(fn):
+        raise ValueError(f"{spec!r} names nothing callable")
+    return fn  # type: ignore[no-any-return]
+
+
+def _serve(timestep: float, kinematics_factory: str) -> int:
     # the protocol owns the real stdout; anything a library prints goes to stderr
     out: BinaryIO = os.fdopen(os.dup(1), "wb")
     os.dup2(2, 1)
     from services.robot.arm import ExecutionRejected, Robot
-    from services.robot.driver import ArmState, MuJoCoDriver
+    from services.robot.driver import ArmState
     from services.robot.timing import prepare_execution
-    from services.robot.world import World
 
-    world = World((), timestep=timestep)
-    driver = MuJoCoDriver(world)
+    driver = load_factory(kinematics_factory)(timestep)
     robot = Robot(driver)
     inp: IO[bytes] = os.fdopen(0, "rb", buffering=0)  # unbuffered: select() sees every frame
     out.write(_pack({"ready": True}))
@@ -350,4 +365,6 @@ def _serve(timestep: float) -> int:
 
 if __name__ == "__main__":
     logging.basicConfig(level=logging.WARNING, stream=sys.stderr)
-    sys.exit(_serve(float(sys.argv[1]) if len(sys.argv) > 1 else 0.002))
+    if len(sys.argv) != 3:
+        sys.exit("usage: python -m services.robot.preparer TIMESTEP MODULE:FUNCTION")
+    sys.exit(_serve(float(sys.argv[1]), sys.argv[2]))

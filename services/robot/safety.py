@@ -23,7 +23,7 @@ from services.robot.kinematics import ArmKinematics, solve_ik
 from services.robot.trajectory import Cancelled, Trajectory, TrajectorySampler
 
 __all__ = ["Cancelled", "Rejection", "SafetyLimits", "check_request_size", "check_trajectory"]
-from services.robot.world import TABLE_Z
+from services.robot.workcell import TABLE_Z
 
 FloatArray = NDArray[np.float64]
 

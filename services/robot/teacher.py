@@ -37,9 +37,9 @@ from scipy.spatial.transform import Rotation
 
 from services.robot.arm import Demonstration, Robot
 from services.robot.control import orientation_error
-from services.robot.driver import MuJoCoDriver
 from services.robot.trajectory import min_jerk
-from services.robot.world import RING_SEAT, TABLE_Z, World, grasp_yaw, home_pose, top_down_quat
+from services.sim.driver import MuJoCoDriver
+from services.sim.world import RING_SEAT, TABLE_Z, World, grasp_yaw, home_pose, top_down_quat
 from shared import objects as catalogue
 from shared.geometry import quat_angle, quat_to_matrix
 
@@ -665,7 +665,7 @@ TOUCH_TOLERANCE = 0.0004
 
 def ring_contact_gaps(world: World, unit_pose: ArrayLike) -> dict[str, float]:
     """Gaps (m) between the ring's rim and each contact pin, and how far the ring sits over them."""
-    from services.robot.world import CONTACT_ANGLES
+    from services.sim.world import CONTACT_ANGLES
     from shared.geometry import relative_pose
 
     ring = relative_pose(unit_pose, world.object_pose("bearing_ring"))

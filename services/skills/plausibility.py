@@ -27,7 +27,7 @@ from .errors import DemonstrationError, FrameError, SkillError
 
 FloatArray = NDArray[np.float64]
 
-#: Table top height in the robot base frame (``services.robot.world.TABLE_Z``; not imported so
+#: Table top height in the robot base frame (``services.sim.world.TABLE_Z``; not imported so
 #: the skills service does not load the simulator; a test checks they agree).
 TABLE_Z = 0.0
 #: A frame (an object on or near the table) farther than this from the robot base is no object of

@@ -4,7 +4,7 @@ Why here and not in ``services/robot``: the viewer runs where the robot does not
 container, a laptop replaying a recording), and a :class:`~shared.messages.RobotState` carries
 only the joint angles ``q`` and the gripper opening. So the viewer loads the same MJCF the
 simulator is built from (the ``robosuite`` package's ``robots/iiwa/robot.xml`` with
-``grippers/panda_gripper.xml`` attached at ``right_hand``, as ``services/robot/world.py``
+``grippers/panda_gripper.xml`` attached at ``right_hand``, as ``services/sim/world.py``
 assembles it), keeps only the visual geoms, and lets MuJoCo's own forward kinematics
 (``mj_kinematics``) give every body's pose from ``q`` — no kinematics written twice.
 
@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-#: metres per finger at "fully open" (services/robot/world.py FINGER_OPEN; gripper = width / 0.08)
+#: metres per finger at "fully open" (services/sim/world.py FINGER_OPEN; gripper = width / 0.08)
 FINGER_OPEN = 0.04
 #: body name in the compiled model → entity name under ``world/robot``
 _ENTITY = {

@@ -193,6 +193,7 @@ def test_the_table_covers_every_key_event_and_service() -> None:
 #: `cli`: `skillweave say` hosts the agent in the command line's process; so does the demo).
 EMITTERS = {"robot": {"robot"}, "skills": {"skills"}, "agent": {"agent", "cli"}, "demo": {"cli"}}
 EMITTERS |= {d: {d} for d in ("perception", "recorder", "viewer")}
+EMITTERS["sim"] = {"robot"}  # the simulation backend runs in the robot's process
 
 
 def emitted_events() -> dict[str, set[str]]:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.robot.world import RING_SEAT
+from services.sim.world import RING_SEAT
 from shared import objects as catalogue
 from shared.geometry import quat_to_matrix
 

@@ -82,8 +82,8 @@ def test_come_to_rest_brakes_a_moving_end() -> None:
 
 
 def test_layouts_are_new_random_scenes() -> None:
-    from services.robot.layouts import LayoutError, lay_out
-    from services.robot.world import World
+    from services.sim.layouts import LayoutError, lay_out
+    from services.sim.world import World
 
     world = World(("cracker_box", "master_chef_can", "potted_meat_can"))
     a = lay_out(world, None, "box_cans", np.random.default_rng(1))
@@ -102,8 +102,8 @@ def test_layouts_are_new_random_scenes() -> None:
 def test_box_layouts_cover_the_reachable_area_beyond_the_demonstrated_rectangle() -> None:
     """40 layouts: every object inside the measured reach; some beyond the teacher's x 0.42–0.68,
     y ±0.30 (nearer the base or further sideways), yaws all round."""
-    from services.robot.layouts import PLACE_REACH_R, in_reach, reachable_scene
-    from services.robot.world import World
+    from services.sim.layouts import PLACE_REACH_R, in_reach, reachable_scene
+    from services.sim.world import World
 
     world = World(("cracker_box", "master_chef_can"))
     rng = np.random.default_rng(4)
@@ -120,9 +120,9 @@ def test_box_layouts_cover_the_reachable_area_beyond_the_demonstrated_rectangle(
 
 
 def test_pour_scenes_are_novel_reachable_and_keep_the_hand_corridor_free() -> None:
-    from services.robot.layouts import in_reach, pour_scene
+    from services.sim.layouts import in_reach, pour_scene
     from services.robot.teacher import _corridor_clear, pour_approach_direction, pour_reachable
-    from services.robot.world import World
+    from services.sim.world import World
 
     world = World(("cracker_box", "master_chef_can", "potted_meat_can"))
     rng = np.random.default_rng(5)

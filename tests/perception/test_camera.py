@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from services.perception.camera import CameraIntrinsics, DepthNoise, MujocoRGBDCamera, backproject
-from services.perception.simworld import build_tabletop, yaw_pose
+from services.sim.tabletop import build_tabletop, yaw_pose
 
 
 def test_intrinsics_follow_the_mujoco_pinhole() -> None:

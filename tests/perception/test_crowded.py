@@ -16,7 +16,7 @@ import pytest
 from services.perception.camera import DepthNoise
 from services.perception.evaluation import evaluate_scenes
 from services.perception.pipeline import ScenePerceiver
-from services.perception.simworld import TableTop, footprint_hull, polygon_distance
+from services.sim.tabletop import TableTop, footprint_hull, polygon_distance
 
 
 def gap(a: tuple[str, np.ndarray], b: tuple[str, np.ndarray]) -> float:

@@ -14,7 +14,7 @@ import pytest
 from services.perception.camera import DepthNoise, MujocoRGBDCamera
 from services.perception.metrics import pose_error
 from services.perception.pipeline import CONFIDENCE_THRESHOLD, Detection, ScenePerceiver
-from services.perception.simworld import build_tabletop, footprint_hull, polygon_distance, yaw_pose
+from services.sim.tabletop import build_tabletop, footprint_hull, polygon_distance, yaw_pose
 from shared.geometry import pose_to_matrix
 
 

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 
-from services.perception.simworld import yaw_pose
+from services.sim.tabletop import yaw_pose
 from services.perception.system import scene_changed
 from shared.messages import Scene, SceneObject
 

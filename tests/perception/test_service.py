@@ -65,7 +65,7 @@ class RobotStandIn:
         return SimSceneReply(objects=objs)
 
     def _publish_state(self) -> None:
-        from services.robot.world import HOME_Q, home_pose
+        from services.sim.world import HOME_Q, home_pose
 
         while not self._stop.wait(0.05):
             self.bus.publish(
@@ -87,7 +87,7 @@ class RobotStandIn:
 
 @pytest.fixture(scope="module")
 def truth() -> dict[str, np.ndarray]:
-    from services.robot.world import World
+    from services.sim.world import World
 
     world = World(objects=("cracker_box", "master_chef_can", "mug"))
     return world.random_scene(np.random.default_rng(5), names=["cracker_box", "master_chef_can", "mug"])

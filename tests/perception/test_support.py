@@ -23,7 +23,7 @@ from services.perception.evaluation import RestingResult, evaluate_on_support, r
 from services.perception.segmentation import Cluster, Support, resting_support, supports_in_table
 from services.perception.source import SimulatedCamera, declared_exclusions, declared_supports
 from services.perception.system import PerceptionSystem
-from services.robot.world import park_pose
+from services.sim.world import park_pose
 from shared import objects as catalogue
 
 RING_WORLD = ("bearing_ring", "ring_measurement_unit", "ring_holder")

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 
 from services.robot.arm import Robot
-from services.robot.driver import MuJoCoDriver
-from services.robot.world import World
+from services.sim.driver import MuJoCoDriver
+from services.sim.world import World
 
 
 @pytest.fixture()

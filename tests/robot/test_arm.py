@@ -7,7 +7,7 @@ import pytest
 
 from services.robot.arm import ExecutionRejected, RobotError
 from services.robot.trajectory import point_to_point, straight_line
-from services.robot.world import home_pose, top_down_quat
+from services.sim.world import home_pose, top_down_quat
 from tests.robot.conftest import ee_speed
 
 

@@ -6,10 +6,10 @@ import numpy as np
 
 from services.robot.arm import Robot
 from services.robot.control import CartesianImpedanceController, ImpedanceGains, rotation_log
-from services.robot.driver import MuJoCoDriver
+from services.sim.driver import MuJoCoDriver
 from services.robot.kinematics import solve_ik
 from services.robot.trajectory import TrajectorySampler, straight_line
-from services.robot.world import HOME_Q, World, top_down_quat
+from services.sim.world import HOME_Q, World, top_down_quat
 from shared.geometry import rotation_about
 
 

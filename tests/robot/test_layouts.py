@@ -1,4 +1,4 @@
-"""The layouts the robot node serves (``services/robot/layouts.py``; the evaluation re-exports them)."""
+"""The layouts the robot node serves (``services/sim/layouts.py``; the evaluation re-exports them)."""
 
 from __future__ import annotations
 
@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from services.robot.arm import Robot
-from services.robot.driver import MuJoCoDriver
-from services.robot.layouts import LayoutError, lay_out
-from services.robot.world import World
+from services.sim.driver import MuJoCoDriver
+from services.sim.layouts import LayoutError, lay_out
+from services.sim.world import World
 
 
 def _fresh() -> tuple[World, Robot]:
@@ -25,7 +25,7 @@ def test_unknown_or_impossible_layouts_are_refused() -> None:
 
 
 def test_ring_layout_lays_the_ring_flat_on_its_holder_clear_of_the_unit() -> None:
-    from services.robot.layouts import HOLDER_GAP, PLACE_REACH_R
+    from services.sim.layouts import HOLDER_GAP, PLACE_REACH_R
     from shared import objects as catalogue
     from shared.geometry import quat_to_matrix
 

@@ -38,7 +38,7 @@ import sys, time, numpy as np
 from shared.bus import Bus
 from shared.messages import ExecuteRequest, ExecuteReply, Trajectory
 from services.robot.trajectory import straight_line
-from services.robot.world import top_down_quat
+from services.sim.world import top_down_quat
 robot_id, exec_id = sys.argv[1], sys.argv[2]
 tr = straight_line(np.r_[0.5, 0.0, 0.45, top_down_quat()], np.r_[0.5, 0.3, 0.45, top_down_quat()], 0.05)
 with Bus("commander_x", robot_id) as bus:
@@ -417,7 +417,7 @@ def test_predicted_trajectories_are_timed_for_the_limits_and_judged_by_ground_tr
 
 
 def test_sim_layout_lays_out_a_scene_and_publishes_its_ground_truth(robot_process: tuple[str, int]) -> None:
-    from services.robot.layouts import PLACE_REACH_R
+    from services.sim.layouts import PLACE_REACH_R
     from shared.messages import Empty, GroundTruthScene, SimLayoutRequest, SimSceneReply
 
     robot_id, _ = robot_process

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from services.robot.arm import ExecutionRejected, Robot
-from services.robot.driver import MuJoCoDriver
-from services.robot.layouts import lay_out
+from services.sim.driver import MuJoCoDriver
+from services.sim.layouts import lay_out
 from services.robot.teacher import (
     TASK_OBJECTS,
     SimulatedTeacher,
@@ -20,7 +20,7 @@ from services.robot.teacher import (
     run_simulated_demonstration,
     task_success,
 )
-from services.robot.world import RING_SEAT, World
+from services.sim.world import RING_SEAT, World
 from shared.geometry import relative_pose
 
 
@@ -169,7 +169,7 @@ def test_a_skill_learned_from_five_teacher_demonstrations_works_in_new_scenes(
     refused: list[str] = []
     watched = world.model.body(TASK_OBJECTS[task][0]).id
     for k in range(6):
-        # new scenes inside what the arm can reach for the task (services.robot.layouts); the
+        # new scenes inside what the arm can reach for the task (services.sim.layouts); the
         # ring held as just picked up, from a wider range than taught
         robot = Robot(driver)
         layout = "ring_in_gripper" if task == "insert_ring" else "box_can"
@@ -260,7 +260,7 @@ def test_pour_reachability_rule_matches_the_safety_checks() -> None:
     from services.robot.safety import check_trajectory
     from services.robot.teacher import POUR_REACH, plan_grasp_and_pour, pour_reachable
     from services.robot.trajectory import Trajectory
-    from services.robot.world import home_pose
+    from services.sim.world import home_pose
 
     world = World(TASK_OBJECTS["grasp_and_pour"])
     driver = MuJoCoDriver(world)
@@ -335,7 +335,7 @@ def test_ring_pick_pose_turns_into_the_side_grip_by_a_pure_90_degree_pitch(unit_
 def test_grip_configuration_is_inside_the_margin_and_reaches_the_pose() -> None:
     from services.robot.kinematics import solve_ik
     from services.robot.teacher import START_JOINT_MARGIN, grip_configuration, ring_pick_pose
-    from services.robot.world import HOME_Q
+    from services.sim.world import HOME_Q
     from shared.geometry import quat_to_matrix
 
     world = World(("ring_measurement_unit",))

@@ -441,7 +441,7 @@ def test_deeply_nested_demos_and_frames_json_are_clear_errors(tmp_path: Path, tr
 
 
 def test_the_table_height_is_the_robots() -> None:
-    from services.robot.world import TABLE_Z
+    from services.sim.world import TABLE_Z
 
     assert plausibility.TABLE_Z == TABLE_Z
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from services.robot.world import ARM_JOINTS, HOME_Q, World
+from services.sim.world import ARM_JOINTS, HOME_Q, World
 from services.viewer.rerun_log import RerunLogger, blueprint, new_recording
 from services.viewer.robot_model import LINK_ENTITIES, arm_model, simplify
 from services.viewer.rrd import EntitySummary, blueprint_views, summarize_rrd

@@ -11,7 +11,7 @@ import time
 
 import numpy as np
 
-from services.robot.world import HOME_Q
+from services.sim.world import HOME_Q
 from services.viewer.robot_model import arm_model
 from shared.messages import (
     CameraImage,
@@ -88,7 +88,7 @@ def look_at(position: tuple[float, float, float], target: tuple[float, float, fl
     return np.concatenate([position, matrix_to_quat(np.stack([right, down, forward], axis=1))])
 
 
-#: where the simulator's scene camera is (services/robot/world.py): in front of the table, looking at it
+#: where the simulator's scene camera is (services/sim/world.py): in front of the table, looking at it
 CAMERA_POSE = look_at((0.55, -1.05, 0.70), (0.55, 0.0, 0.05))
 
 

@@ -72,12 +72,12 @@ def random_unit_pose(rng: np.random.Generator, world: Any | None = None) -> Floa
     """A measurement-unit pose beyond the teacher's: its plate faces the robot's centre line from
     either side (as the teacher places it), with wider position and yaw ranges; with ``world``,
     only poses where the arm can hold the ring in front of the unit are drawn."""
-    from services.robot.world import TABLE_Z
+    from services.sim.world import TABLE_Z
 
     reach: Any = None
     if world is not None:
-        from services.robot.driver import MuJoCoDriver
         from services.robot.teacher import ring_start_configuration
+        from services.sim.driver import MuJoCoDriver
 
         driver = MuJoCoDriver(world)
 
@@ -112,8 +112,8 @@ def lay_out(world: Any, robot: Any | None, layout: str, rng: np.random.Generator
     if layout == "pour":
         return pour_scene(world, rng)
     if layout == "ring_in_gripper":
-        from services.robot.driver import MuJoCoDriver
         from services.robot.teacher import RING_PICK_EVAL, draw_ring_pick, place_ring_in_gripper
+        from services.sim.driver import MuJoCoDriver
 
         if robot is None:
             raise LayoutError("the ring_in_gripper layout needs the robot (to close the gripper)")
@@ -143,7 +143,7 @@ def lay_out(world: Any, robot: Any | None, layout: str, rng: np.random.Generator
 def ring_holder_pose(rng: np.random.Generator, unit: FloatArray) -> FloatArray:
     """A ring-holder pose in the holder range and inside the reachable area of the top grasp
     (:data:`PLACE_REACH_R`; nearer the base joint 4 folds to its limit), clear of the unit."""
-    from services.robot.world import TABLE_Z
+    from services.sim.world import TABLE_Z
     from shared import objects as catalogue
 
     sx, sy, _ = catalogue.get("ring_measurement_unit").size
@@ -195,7 +195,7 @@ def pour_scene(world: Any, rng: np.random.Generator) -> dict[str, FloatArray]:
     face the skill grasps (its task frame's −y side) looks roughly towards the centre line, the
     can beyond it, the hand's corridor to the box and over the can free of the other objects."""
     from services.robot.teacher import _corridor_clear, pour_reachable
-    from services.robot.world import TABLE_Z
+    from services.sim.world import TABLE_Z
 
     names = [n for n in ("cracker_box", "master_chef_can", "potted_meat_can") if n in world.object_names]
     if names[:2] != ["cracker_box", "master_chef_can"]:

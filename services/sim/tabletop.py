@@ -1,6 +1,6 @@
 """A minimal table-top MuJoCo world for perception alone: table, objects, the fixed side camera.
 
-Why it exists next to the robot's world (``services/robot/world.py``): perception's accuracy
+Why it exists next to the robot's world (``services/sim/world.py``): perception's accuracy
 tests need hundreds of scenes, and compiling the arm for each costs time without changing what
 the camera sees of the objects. This world uses the same catalogue meshes, colours and object
 frame convention (origin at the bottom-face centre, z up), the same table height and the same

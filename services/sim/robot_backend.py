@@ -1,0 +1,226 @@
+"""The simulated arm behind the robot service: ``skillweave robot --driver sim`` (the default).
+
+Builds the MuJoCo :class:`~services.sim.world.World` and its :class:`~services.sim.driver.MuJoCoDriver`
+and registers what exists only in simulation (see :mod:`services.robot.backend` for the seam):
+
+- ``robot/sim_scene``: the simulator's true object poses, answered from a snapshot taken after
+  each published state (never blocking the control thread); fixtures (declared, never detected)
+  are reported even when parked, so a renderer's copy of the world follows where they are;
+- ``robot/sim_layout`` (:class:`SimLayoutRequest` → :class:`SimSceneReply`): a new random scene
+  (:func:`services.sim.layouts.lay_out`) laid out in the control thread with the arm at home;
+- :class:`GroundTruthScene` events: the true poses after each layout and 0.8 s of simulated
+  time after each execution ends (objects at rest), so outcomes can be judged by physics;
+- ``robot/teach run``: the simulated teacher's demonstrations (its hand pushes the arm in zero
+  gravity), each in a freshly laid out scene.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from services.robot.teacher import TASK_OBJECTS, TASKS, random_task_scene, run_simulated_demonstration
+from services.sim.driver import MuJoCoDriver
+from services.sim.layouts import LayoutError, lay_out
+from services.sim.world import World, park_pose
+from shared import objects as catalogue
+from shared.messages import Empty, GroundTruthScene, Reply, SimLayoutRequest, SimSceneReply, TeachRequest
+
+if TYPE_CHECKING:
+    from services.robot.service import RobotService
+
+log = logging.getLogger("skillweave.robot.sim")
+
+DEFAULT_OBJECTS = tuple(catalogue.CATALOGUE)
+#: s of simulated time the objects get to come to rest after an execution before they are judged
+SETTLE_BEFORE_TRUTH = 0.8
+#: s ``robot/sim_layout`` waits for the control thread (a ring layout solves IK)
+LAYOUT_TIMEOUT = 20.0
+#: objects of the initial random scene (those the world holds)
+INITIAL_SCENE = ("cracker_box", "master_chef_can", "potted_meat_can")
+
+
+class SimBackend:
+    """The MuJoCo world and arm, and the simulation-only verbs (see the module docstring)."""
+
+    kinematics_factory = "services.sim.driver:kinematics_driver"
+
+    def __init__(
+        self, objects: Sequence[str] = DEFAULT_OBJECTS, timestep: float = 0.002, scene_seed: int | None = 0
+    ) -> None:
+        self.world = World(tuple(objects), timestep=timestep)
+        self.driver = MuJoCoDriver(self.world)
+        self.object_names = self.world.object_names
+        if scene_seed is not None:
+            self.world.random_scene(
+                np.random.default_rng(scene_seed), [n for n in INITIAL_SCENE if n in self.object_names]
+            )
+        self._lock = threading.Lock()
+        self._snapshot: dict[str, np.ndarray] = self.world.object_poses()
+        self._truth_due: list[tuple[float, str, str]] = []  # (t_sim due, reason, execution id)
+        self._service: RobotService | None = None
+
+    @property
+    def service(self) -> RobotService:
+        if self._service is None:
+            raise RuntimeError("the simulation backend is not attached to a robot service")
+        return self._service
+
+    # -- RobotBackend ----------------------------------------------------------------------------
+    def attach(self, service: RobotService) -> None:
+        self._service = service
+        k = service.bus.keys
+        service.bus.queryable(k.robot_scene, Empty, self._h_scene)
+        service.bus.queryable(k.robot_sim_layout, SimLayoutRequest, self._h_sim_layout)
+
+    def on_cycle(self) -> None:
+        due = self._truth_due
+        while due and self.driver.time >= due[0][0]:
+            _, reason, ex_id = due.pop(0)
+            try:
+                self.service.bus.emit(self.truth_event(reason, ex_id))
+            except Exception:  # noqa: BLE001 - never stop the arm for a report
+                log.exception("could not publish the ground truth")
+
+    def state_published(self) -> None:
+        self.refresh_snapshot()
+
+    def execution_ended(self, execution_id: str, ok: bool) -> None:
+        reason = "execution finished" if ok else "execution aborted"
+        self._truth_due.append((self.driver.time + SETTLE_BEFORE_TRUTH, reason, execution_id))
+
+    def object_poses(self) -> dict[str, np.ndarray]:
+        return self.world.object_poses()
+
+    def teach_refusal(self, req: TeachRequest) -> str | None:
+        if req.task not in TASKS:
+            return f"unknown teaching task {req.task!r}; known: {', '.join(TASKS)}"
+        missing = [n for n in TASK_OBJECTS[req.task] if n not in self.object_names]
+        if missing:
+            return f"task {req.task} needs {missing} in the simulated world"
+        return None
+
+    def close(self) -> None:
+        self._service = None
+
+    # -- ground truth and layouts ----------------------------------------------------------------
+    def refresh_snapshot(self) -> None:
+        with self._lock:
+            self._snapshot = self.world.object_poses()
+
+    def truth_event(self, reason: str, execution_id: str | None = None) -> GroundTruthScene:
+        """The simulator's true object poses now (for judging outcomes by physics)."""
+        from services.robot.teaching import scene_from_poses
+
+        return GroundTruthScene(
+            reason=reason,
+            execution_id=execution_id,
+            t_sim=float(self.driver.time),
+            objects=scene_from_poses(self.world.object_poses(), "ground_truth").objects,
+        )
+
+    def _h_scene(self, _req: Empty) -> Reply:
+        from services.robot.teaching import scene_from_poses
+
+        with self._lock:
+            snap = dict(self._snapshot)
+        for name in self.object_names:
+            if name not in snap and not catalogue.get(name).detectable:
+                snap[name] = park_pose(name)
+        return SimSceneReply(objects=scene_from_poses(snap).objects)
+
+    def _h_sim_layout(self, req: SimLayoutRequest) -> Reply:
+        from services.robot.arm import RobotError
+        from services.robot.service import verb_wait_long
+        from services.robot.teaching import scene_from_poses
+
+        svc = self.service
+        robot = svc.robot
+        if svc.teach_running or robot.recorder is not None:
+            return Reply(ok=False, error="a demonstration is running; lay out the scene after it")
+        if robot.mode in ("executing", "streaming"):
+            return Reply(ok=False, error="the arm is moving; stop it first")
+        if robot.mode == "estop" or robot.estop_pending:
+            return Reply(ok=False, error="e-stop is active; reset it first (skillweave robot mode hold)")
+
+        def do() -> dict[str, np.ndarray]:
+            if robot.mode in ("executing", "streaming") or robot.recorder is not None:
+                raise RobotError("the arm is moving or a demonstration runs; lay out the scene after it")
+            with svc.long("sim_layout"):
+                poses = lay_out(self.world, robot, req.layout, np.random.default_rng(req.seed))
+            robot.impedance.posture = self.world.q().copy()
+            self.refresh_snapshot()
+            svc.bus.emit(self.truth_event("layout"))
+            return poses
+
+        try:
+            poses = svc.call(do, timeout=min(LAYOUT_TIMEOUT, verb_wait_long("robot.sim_layout")))
+        except (LayoutError, RuntimeError) as exc:
+            return Reply(ok=False, error=str(exc))
+        return SimSceneReply(objects=scene_from_poses(poses, "ground_truth").objects)
+
+    # -- the simulated teacher -------------------------------------------------------------------
+    def run_teach_job(self, req: TeachRequest) -> None:
+        """The demonstrations of ``req``, each in a new scene, in the control thread."""
+        from services.robot.arm import RobotError
+        from services.robot.teaching import TeachAborted
+
+        svc = self.service
+        task = str(req.task)
+        svc.teach_running = True
+        try:
+            for k in range(req.demos):
+                rng = np.random.default_rng([req.seed, k])
+                if svc.robot.mode == "estop" or svc.robot.estop_pending:
+                    break
+                # a new scene (the arm is reset to home); the index lets a teacher alternate sides
+                with svc.long("laying out a teaching scene"):
+                    random_task_scene(self.world, task, rng, demo_index=k)
+                svc.robot.set_mode("hold")
+                # what a camera sees now is the new scene: publish it before anyone asks
+                svc.refresh_state()
+                ep, poses, _scene, source = svc.begin_episode(task)
+                try:
+                    run = run_simulated_demonstration(
+                        self.world,
+                        self.driver,
+                        svc.robot,
+                        task,
+                        rng,
+                        scene={n: poses[n] for n in TASK_OBJECTS[task] if n in poses},
+                        scene_ground_truth=source == "ground_truth",
+                        on_cycle=svc.on_cycle,
+                    )
+                except TeachAborted:
+                    raise
+                except Exception as exc:  # noqa: BLE001
+                    log.exception("demonstration failed")
+                    svc.robot.recorder = None  # discard the partial recording
+                    svc.finish_episode(None, "failed", str(exc))
+                    continue
+                log.info(
+                    "demonstration %d/%d of %s: %s (%s)",
+                    k + 1,
+                    req.demos,
+                    task,
+                    "success" if run.success else "FAILED",
+                    run.detail,
+                )
+                svc.finish_episode(run.demo, "completed" if run.success else "failed", run.detail)
+        except (TeachAborted, RobotError) as exc:
+            log.warning("teaching run stopped: %s", exc)
+            svc.robot.recorder = None
+            self.driver.clear_hand_wrench()
+            svc.finish_episode(None, "aborted", f"teaching stopped: {exc}")
+        finally:
+            svc.teach_running = False
+            svc.robot.on_cycle = svc.on_cycle
+
+
+def make_backend(**options: Any) -> SimBackend:
+    """``--driver sim``: the simulated iiwa (options: ``objects``, ``timestep``, ``scene_seed``)."""
+    return SimBackend(**options)
