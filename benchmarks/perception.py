@@ -27,10 +27,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import numpy as np  # noqa: E402
 
-from services.perception.calibration import calibrate_in_simulation, load_calibration  # noqa: E402
+from services.perception.calibration import load_calibration  # noqa: E402
 from services.perception.camera import DepthNoise  # noqa: E402
-from services.perception.source import SimulatedCamera  # noqa: E402
 from services.perception.system import PerceptionSystem, default_calibration_path  # noqa: E402
+from services.sim.calibration import calibrate_in_simulation  # noqa: E402
+from services.sim.camera import SimulatedCamera  # noqa: E402
 from shared import objects as catalogue  # noqa: E402
 
 
@@ -41,8 +42,19 @@ def stats(xs: list[float]) -> dict[str, float]:
 
 def bus_round_trip(system: PerceptionSystem, truth: dict[str, np.ndarray], n: int) -> list[float]:
     from services.perception.service import PerceptionService
+    from services.robot.workcell import HOME_Q, home_pose
+    from services.sim.camera import BusSyncedCamera
     from shared.bus import ENV_PORT, Bus, free_port
-    from shared.messages import CaptureRequest, Empty, Reply, SceneObject, SceneReply, SimSceneReply
+    from shared.messages import (
+        CaptureRequest,
+        Empty,
+        Reply,
+        RobotState,
+        SceneObject,
+        SceneReply,
+        SimSceneReply,
+        StateReply,
+    )
 
     os.environ.setdefault(ENV_PORT, str(free_port()))
     robot_id = f"bench{os.getpid()}"
@@ -58,7 +70,18 @@ def bus_round_trip(system: PerceptionSystem, truth: dict[str, np.ndarray], n: in
         def scene(_req: Empty) -> Reply:
             return SimSceneReply(objects=objs)
 
+        def state(_req: Empty) -> Reply:
+            z = np.zeros(7)
+            return StateReply(
+                state=RobotState(
+                    t_sim=0.0, q=HOME_Q, dq=z, tau=z, ee_pose=home_pose(), gripper=1.0, mode="hold"
+                )
+            )
+
         rbus.queryable(rbus.keys.robot_scene, Empty, scene)
+        rbus.queryable(rbus.keys.robot_state, Empty, state)
+        # the running system's camera: synchronised with the robot over the bus at each frame
+        system.camera = BusSyncedCamera(pbus, noise=getattr(system.camera.camera, "noise", None))
         service = PerceptionService(pbus, system, period=0.0).start()
         try:
             time.sleep(0.5)
@@ -104,7 +127,7 @@ def main() -> int:
             parts.setdefault(k, []).append(v)
         totals.append(total)
         counts.append(sum(1 for o in cap.scene.objects if o.source == "detected"))
-    cam.close()  # the service renders on its own thread: it opens a fresh context there
+    cam.disconnect()  # the service renders on its own thread: it opens a fresh context there
     bus_ms = bus_round_trip(system, truth, args.bus) if args.bus > 0 else []
     print(
         f"{args.scenes} scenes, {np.mean(counts):.1f} objects detected per scene (load average "

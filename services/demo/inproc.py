@@ -94,8 +94,8 @@ class SimBench:
     # -- perception ----------------------------------------------------------------------
     def _perception(self) -> Any:
         if self._system is None:
-            from services.perception.source import SimulatedCamera
             from services.perception.system import PerceptionSystem, obtain_calibration
+            from services.sim.camera import SimulatedCamera
 
             cam = SimulatedCamera(objects=self.world.object_names)
             cal = obtain_calibration(self._calibration_path)
@@ -358,9 +358,9 @@ COMBINED_WORLD = ("cracker_box", "master_chef_can", "bearing_ring", "ring_measur
 def run_combined_episode(bench: SimBench, skill: Any, index: int, seed: int) -> EpisodeResult:
     """One episode of the combined skill: pick the ring from its holder, insert it in the unit."""
     from services.demo.main_job import judge_seated
-    from services.sim.layouts import lay_out
     from services.robot.teacher import task_success
     from services.robot.timing import prepare_execution
+    from services.sim.layouts import lay_out
 
     t0 = time.perf_counter()
     rng = np.random.default_rng([seed, 20_000 + index])

@@ -43,6 +43,11 @@ def register(subparsers: Any) -> None:
         default=1.0,
         help="seconds between periodic captures (scene published when it changes); 0 = on request only",
     )
+    p.add_argument(
+        "--camera",
+        default="sim",
+        help="camera backend: sim (the simulated camera, the default) or a module path",
+    )
     p.add_argument("--width", type=int, default=640)
     p.add_argument("--height", type=int, default=480)
     p.add_argument(
@@ -67,6 +72,11 @@ def register(subparsers: Any) -> None:
         "--fit-distortion", action="store_true", help="also fit lens distortion (not needed in sim)"
     )
     c.add_argument("--json", action="store_true", help="print the result as JSON")
+    c.add_argument(
+        "--camera",
+        default="sim",
+        help="camera backend: sim (the simulated camera, the default) or a module path",
+    )
     c.set_defaults(func=_calibrate)
 
     s = subparsers.add_parser(
@@ -85,6 +95,11 @@ def register(subparsers: Any) -> None:
         help="calibration file for --offline, made there on first use (default: "
         "$SKILLWEAVE_CALIBRATION, else calibration/scene_camera.yaml in the data folder "
         "$SKILLWEAVE_DATA or ~/.local/share/skillweave)",
+    )
+    s.add_argument(
+        "--camera",
+        default="sim",
+        help="camera backend: sim (the simulated camera, the default) or a module path",
     )
     s.add_argument("--save-image", default=None, help="write the camera image to this PNG file")
     s.add_argument("--timeout", type=float, default=None, help="seconds to wait for the service")
@@ -106,21 +121,26 @@ def _perception(args: argparse.Namespace) -> int:
 def _calibrate(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from services.perception.calibration import CalibrationError, calibrate_in_simulation, save_calibration
+    from services.perception.calibration import CalibrationError, save_calibration
+    from services.perception.source import load_camera_module
     from services.perception.system import default_calibration_path
 
     if args.views < 4:
         print("calibrate: --views must be at least 4 (10 or more recommended)", file=sys.stderr)
         return 2
     try:
-        run = calibrate_in_simulation(
+        calibration_run = getattr(load_camera_module(args.camera), "calibration_run", None)
+        if calibration_run is None:
+            print(f"calibrate: camera {args.camera!r} has no calibration procedure", file=sys.stderr)
+            return 2
+        run = calibration_run(
             views=args.views,
             seed=args.seed,
             pixel_noise=args.pixel_noise,
             method=args.method,
             fit_distortion=args.fit_distortion,
         )
-    except CalibrationError as exc:
+    except (CalibrationError, ValueError) as exc:
         print(f"calibrate: {exc}", file=sys.stderr)
         return 1
     out = Path(args.out) if args.out else default_calibration_path()
@@ -221,7 +241,8 @@ def _scene_offline(args: argparse.Namespace) -> int:
     from services.perception.calibration import CalibrationError, load_calibration
     from services.perception.declared import load_declared
     from services.perception.metrics import pose_error
-    from services.perception.system import obtain_calibration, offline_scene
+    from services.perception.source import load_camera_module
+    from services.perception.system import obtain_calibration
     from shared.cli import calibration_file
     from shared.geometry import pose_to_matrix
 
@@ -232,8 +253,11 @@ def _scene_offline(args: argparse.Namespace) -> int:
         cal = (
             load_calibration(Path(args.calibration))
             if args.calibration
-            else obtain_calibration(calibration_file())
+            else obtain_calibration(calibration_file(), camera=args.camera)
         )
+        offline_scene = getattr(load_camera_module(args.camera), "offline_scene", None)
+        if offline_scene is None:
+            raise ValueError(f"camera {args.camera!r} cannot make an offline scene (a simulated one can)")
         cap, truth, system = offline_scene(seed, args.objects, cal, declared=load_declared())
     except (CalibrationError, ValueError) as exc:
         print(f"scene: {exc}", file=sys.stderr)
@@ -276,5 +300,5 @@ def _scene_offline(args: argparse.Namespace) -> int:
             print(f"  not detected: {', '.join(missed)}")
         t = cap.timings
         print(f"  render {t.get('render_ms', 0):.0f} ms, pipeline {t.get('pipeline_ms', 0):.0f} ms")
-    system.camera.close()
+    system.camera.disconnect()
     return 0

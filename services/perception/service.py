@@ -5,19 +5,23 @@
 - publishes :class:`Scene` on ``keys.perception_scene`` when it changes (periodic captures,
   ``--period`` seconds) and after every requested capture, and :class:`CameraImage` on
   ``keys.perception_image`` with each published scene;
-- subscribes to ``keys.robot_state`` (joints and gripper) and asks the robot's simulator
-  ``keys.robot_scene`` (:class:`SimSceneReply`) where the objects physically are, to set its
-  own copy of the world before rendering (see :mod:`services.perception.source` for why);
-  detection never reads those poses.
+- reads its frames from a :class:`~services.perception.source.CameraSource` chosen by
+  configuration (``--camera sim``: :mod:`services.sim.camera`, whose simulated camera asks the
+  robot's simulator for the state it renders; this service knows no simulator);
+- fixtures' poses come from the declarations (``declared.yaml``), read before each capture
+  from a ``declarations`` provider (the camera backend's ``make_declarations``: in simulation
+  the simulator updates them when it moves a fixture, as a person would); detection never
+  reads them.
 
-When the robot is not reachable a capture answers ``ok=False`` with the reason; the periodic
-loop waits and tries again.
+When the camera cannot give a frame (the simulated one: the robot is not reachable) a capture
+answers ``ok=False`` with the reason; the periodic loop waits and tries again.
 
 Readiness: ``skillweave perception`` opens its Bus with ``ready=False``, so its liveliness token
 (and ``ready`` in its health answer, which ``skillweave health perception`` and compose check)
-appears only once a capture has worked — before that the camera's world may still be compiling
-or the robot's simulator may be unreachable, and a "healthy" perception would answer every
-capture with an error. A probe thread tries a capture every ``READY_PROBE_S`` until one works.
+appears only once a capture has worked — before that the camera may still be starting (the
+simulated one compiling its world) or the robot's simulator may be unreachable, and a "healthy"
+perception would answer every capture with an error. A probe thread tries a capture every
+``READY_PROBE_S`` until one works.
 """
 
 from __future__ import annotations
@@ -25,21 +29,17 @@ from __future__ import annotations
 import logging
 import signal
 import threading
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from services.perception.declared import DeclaredObject
 from services.perception.system import Capture, PerceptionSystem, scene_changed
 from shared.bus import Bus, BusError
-from shared.messages import CaptureRequest, RobotState, Scene, SceneReply, SimSceneReply
+from shared.messages import CaptureRequest, Scene, SceneReply
 
 log = logging.getLogger(__name__)
-
-#: a simulator pose below this height (m) is a fixture parked off the table (on the floor)
-OFF_TABLE_Z = -0.05
 
 #: seconds between readiness probes (captures) until the first one works
 READY_PROBE_S = 0.5
@@ -47,18 +47,22 @@ READY_PROBE_S = 0.5
 
 class PerceptionService:
     def __init__(
-        self, bus: Bus, system: PerceptionSystem, period: float = 1.0, sync_timeout: float = 2.0
+        self,
+        bus: Bus,
+        system: PerceptionSystem,
+        period: float = 1.0,
+        declarations: Callable[[], list[DeclaredObject]] | None = None,
     ) -> None:
         if period < 0:
             raise ValueError("period must be >= 0 (0 = capture only on request)")
         self.bus = bus
         self.system = system
-        #: the declarations as configured (declared.yaml); in simulation they follow the simulator
+        #: the declarations as configured (declared.yaml)
         self.declared_config = list(system.declared)
+        #: where the current declarations come from before each capture (default: as configured)
+        self.declarations = declarations
         self.period = period
-        self.sync_timeout = sync_timeout
         self._render_thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="perception-render")
-        self._state: RobotState | None = None
         self._last_published: Scene | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -69,7 +73,6 @@ class PerceptionService:
     # -- wiring -------------------------------------------------------------------------------
     def start(self) -> PerceptionService:
         k = self.bus.keys
-        self.bus.subscribe(k.robot_state, RobotState, self._on_state, queue_size=10)
         self.bus.queryable(k.perception_capture, CaptureRequest, self.handle_capture)
         if self.period > 0:
             self._thread = threading.Thread(target=self._loop, name="perception-loop", daemon=True)
@@ -102,50 +105,21 @@ class PerceptionService:
         for thread in (self._thread, self._ready_thread):
             if thread is not None:
                 thread.join(timeout=5.0)
-        self._render_thread.submit(self.system.camera.close).result(timeout=5.0)
+        self._render_thread.submit(self.system.camera.disconnect).result(timeout=5.0)
         self._render_thread.shutdown(wait=True)
 
-    def _on_state(self, state: RobotState) -> None:
-        self._state = state
-
     # -- capturing ----------------------------------------------------------------------------
-    def sync_world(self) -> None:
-        """Set the camera's copy of the world to the robot's simulator (raises BusError if absent)."""
-        reply = self.bus.get(self.bus.keys.robot_scene, None, SimSceneReply, timeout=self.sync_timeout)
-        poses = {o.object_class if o.object_class != "unknown" else o.name: o.pose for o in reply.objects}
-        known = set(self.system.camera.world.object_names)
-        skipped = sorted(set(poses) - known)
-        if skipped:
-            log.warning("simulator objects unknown to perception's world, not rendered: %s", skipped)
-        state = self._state
-        self.system.camera.sync(
-            q=state.q if state is not None else None,
-            gripper=state.gripper if state is not None else None,
-            objects={n: p for n, p in poses.items() if n in known},
-        )
-        self._follow_declared(poses)
-
-    def _follow_declared(self, sim_poses: dict[str, Any]) -> None:
-        """In simulation a declared fixture's configured pose is where the simulator put it.
-
-        A person who moves the measurement unit updates its declaration; the simulator's layouts
-        move (or park) it, so the declaration follows the simulator's pose, and a fixture parked
-        off the table (the simulator reports it below the table) is not declared. A declaration
-        the simulator says nothing about stays as configured. Detection never uses these poses.
-        """
-        updated: list[DeclaredObject] = []
-        for d in self.declared_config:
-            pose = sim_poses.get(d.object_class)
-            if pose is None:
-                updated.append(d)
-            elif float(np.asarray(pose)[2]) > OFF_TABLE_Z:
-                updated.append(DeclaredObject(d.name, d.object_class, np.asarray(pose, dtype=float)))
+    def update_declared(self, declared: list[DeclaredObject]) -> bool:
+        """Use ``declared`` from now on; the segmenter's exclusions are rebuilt only when they
+        changed. True when they did."""
 
         def key(ds: list[DeclaredObject]) -> list[tuple[str, list[float]]]:
             return [(d.name, d.pose.tolist()) for d in ds]
 
-        if key(updated) != key(self.system.declared):
-            self.system.set_declared(updated)
+        if key(declared) == key(self.system.declared):
+            return False
+        self.system.set_declared(declared)
+        return True
 
     def capture(self) -> Capture:
         """Sync, render and perceive, always on the one render thread.
@@ -157,8 +131,10 @@ class PerceptionService:
         return self._render_thread.submit(self._capture_now).result()
 
     def _capture_now(self) -> Capture:
-        self.sync_world()
-        cap = self.system.capture()
+        frame = self.system.camera.read()
+        if self.declarations is not None:
+            self.update_declared(self.declarations())
+        cap = self.system.process(frame)
         self.captures += 1
         self.last_timings = cap.timings
         return cap
@@ -176,7 +152,9 @@ class PerceptionService:
             cap = self.capture()
         except BusError as exc:
             return SceneReply(
-                ok=False, error=f"robot simulation not reachable ({exc}); is `skillweave robot` running?"
+                ok=False,
+                error=f"no camera frame: robot simulation not reachable ({exc}); "
+                "is `skillweave robot` running?",
             )
         self.publish(cap, force=True)
         self.bus.mark_ready()
@@ -198,22 +176,27 @@ class PerceptionService:
 def run_service(args: Any) -> int:
     """``skillweave perception``: serve until interrupted."""
 
-    from services.perception.camera import DepthNoise
     from services.perception.declared import load_declared
-    from services.perception.source import SimulatedCamera
+    from services.perception.source import load_camera_module
     from services.perception.system import obtain_calibration
 
+    camera_module = load_camera_module(args.camera)
     calibration = obtain_calibration(
-        Path(args.calibration) if args.calibration else None, auto=not args.no_auto_calibrate
+        Path(args.calibration) if args.calibration else None,
+        auto=not args.no_auto_calibrate,
+        camera=args.camera,
     )
     declared = load_declared(args.declared)
-    camera = SimulatedCamera(
-        width=args.width, height=args.height, noise=DepthNoise() if args.depth_noise else None
-    )
-    system = PerceptionSystem(camera, calibration, declared)
     # ready (liveliness token) only once a capture works: see the module docstring
     with Bus.from_args("perception", args, ready=False) as bus:
-        service = PerceptionService(bus, system, period=args.period).start()
+        camera = camera_module.make_camera_source(
+            bus, width=args.width, height=args.height, depth_noise=args.depth_noise
+        )
+        camera.connect()
+        system = PerceptionSystem(camera, calibration, declared)
+        make_declarations = getattr(camera_module, "make_declarations", None)
+        declarations = make_declarations(camera, declared) if make_declarations is not None else None
+        service = PerceptionService(bus, system, period=args.period, declarations=declarations).start()
         log.info(
             "perception serving on %s (period %.1f s, calibration %s)",
             bus.keys.perception_capture,

@@ -1,31 +1,24 @@
-"""Where images come from: the fixed camera rendered from a copy of the robot's simulated world.
+"""Where images come from: the :class:`CameraSource` protocol and what declarations exclude.
 
-Why a copy: in the running system the robot service owns the MuJoCo simulation (physics at
-500 Hz in its own process). Perception keeps its *own* ``MjModel`` of the same world
-(:class:`services.sim.world.World`: arm, gripper, table, every catalogue object) and, before each
-capture, sets it to what is physically there: the arm's joints and gripper from the robot's
-state, the objects' poses from the robot's simulator (``keys.robot_scene``). The camera then
-renders that state. This is the simulated stand-in for a real camera looking at the real
-table, nothing more: detection and pose estimation run on the rendered RGB-D only and never
-see the poses used to place the objects.
-
-Robot self-filtering (what ROS' ``robot_self_filter`` does with the URDF and joint states):
-pixels showing the robot itself are removed from the depth image using a segmentation render
-of the robot's own model at its reported joint state, so the arm, or the gripper reaching
-into the scene, is not mistaken for an object.
+A camera source is what perception reads RGB-D frames from, as LeRobot's ``Camera``:
+``connect()``, ``read()`` → :class:`Frame` (RGB, metric planar depth, the ideal intrinsics and a
+timestamp), ``disconnect()``. Which one runs is configuration (``skillweave perception --camera
+NAME``: the module ``services.NAME.camera`` provides ``make_camera_source``); the simulated camera
+is :mod:`services.sim.camera`, and a real RGB-D camera would be another module. Nothing here
+knows a simulator.
 """
 
 from __future__ import annotations
 
-import time
-from collections.abc import Mapping
+import importlib
 from dataclasses import dataclass, replace
-from typing import Any
+from types import ModuleType
+from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 
-from services.perception.camera import CameraIntrinsics, DepthNoise, MujocoRGBDCamera
+from services.perception.camera import CameraIntrinsics
 from services.perception.segmentation import Support, Workspace
 from shared import objects as catalogue
 
@@ -40,92 +33,46 @@ class Frame:
     depth: NDArray[np.float32]
     intrinsics: CameraIntrinsics  # of the ideal simulated camera (the pipeline uses the calibrated one)
     stamp: float
-    render_ms: float
+    render_ms: float  # ms the source took to produce it
 
 
-class SimulatedCamera:
-    """The fixed side camera of the robot's world, rendered from a synchronised copy of it."""
-
-    def __init__(
-        self,
-        width: int = 640,
-        height: int = 480,
-        noise: DepthNoise | None = None,
-        self_filter: bool = True,
-        seed: int = 0,
-        objects: tuple[str, ...] | None = None,
-        fast: bool = True,
-    ) -> None:
-        import mujoco
-
-        from services.sim.world import CAMERA_NAME, FINGER_OPEN, World
-
-        self.world = World(objects=objects if objects is not None else tuple(catalogue.CATALOGUE))
-        self.finger_open = FINGER_OPEN
-        self.camera = MujocoRGBDCamera(
-            self.world.model, CAMERA_NAME, width, height, noise=noise, seed=seed, fast=fast
-        )
-        self.self_filter = self_filter
-        m = self.world.model
-        robot_bodies = {
-            b
-            for b in range(m.nbody)
-            if mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b)
-            and str(mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_BODY, b)).startswith("iiwa/")
-        }
-        self.robot_geoms = np.array(
-            [g for g in range(m.ngeom) if int(m.geom_bodyid[g]) in robot_bodies], dtype=np.int32
-        )
-        self.world.park(self.world.object_names)
+@runtime_checkable
+class CameraSource(Protocol):
+    """An RGB-D camera perception can read (see the module docstring)."""
 
     @property
     def intrinsics(self) -> CameraIntrinsics:
-        return self.camera.intrinsics
+        """The camera's ideal intrinsics at its image size (the pipeline uses the calibrated one)."""
+        ...
 
-    def true_camera_pose(self) -> FloatArray:
-        """Simulator's camera pose (base frame): ground truth, for scoring calibrations only."""
-        return self.camera.true_pose(self.world.data)
+    @property
+    def is_connected(self) -> bool: ...
 
-    def sync(
-        self,
-        q: ArrayLike | None = None,
-        gripper: float | None = None,
-        objects: Mapping[str, ArrayLike] | None = None,
-    ) -> None:
-        """Set the copy to the robot's state: joints ``q``, gripper opening 0..1, object poses.
+    def connect(self) -> None:
+        """Open the device (a no-op where there is nothing to open)."""
 
-        Objects not in ``objects`` are taken off the table; unknown names raise.
-        """
-        import mujoco
+    def read(self) -> Frame:
+        """The next frame (blocking); raises when the camera cannot give one."""
+        ...
 
-        w = self.world
-        if objects is not None:
-            for name in objects:
-                w._check(name)
-            w.park([n for n in w.object_names if n not in objects])
-            w.place({n: np.asarray(p, dtype=np.float64) for n, p in objects.items()})
-        if q is not None:
-            qa = np.asarray(q, dtype=np.float64).reshape(-1)
-            if qa.shape != (7,) or not np.all(np.isfinite(qa)):
-                raise ValueError(f"joint state must be 7 finite numbers, got {q!r}")
-            w.data.qpos[w.arm_qpos] = qa
-        if gripper is not None:
-            if not np.isfinite(gripper):
-                raise ValueError("gripper opening must be finite")
-            o = float(np.clip(gripper, 0.0, 1.0)) * self.finger_open
-            w.data.qpos[w.finger_qpos] = [o, -o]
-        mujoco.mj_forward(w.model, w.data)
+    def disconnect(self) -> None:
+        """Release the device; ``read`` fails afterwards."""
 
-    def capture(self) -> Frame:
-        t0 = time.perf_counter()
-        rgb, depth = self.camera.capture(self.world.data)
-        if self.self_filter and len(self.robot_geoms):
-            seg = self.camera.render_segmentation(self.world.data)
-            depth[np.isin(seg, self.robot_geoms)] = 0.0
-        return Frame(rgb, depth, self.camera.intrinsics, time.time(), (time.perf_counter() - t0) * 1e3)
 
-    def close(self) -> None:
-        self.camera.close()
+DEFAULT_CAMERA = "sim"
+
+
+def load_camera_module(name: str = DEFAULT_CAMERA) -> ModuleType:
+    """The camera backend ``name``: the module ``services.<name>.camera`` (or a dotted module
+    path), which provides ``make_camera_source(bus=None, *, width, height, depth_noise, seed)``
+    and may provide ``make_declarations``, ``calibrate`` and ``offline_scene``."""
+    module = name if "." in name else f"services.{name}.camera"
+    if not all(part.isidentifier() for part in module.split(".")):
+        raise ValueError(f"unknown camera {name!r}: give a backend name (sim) or a module path")
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        raise ValueError(f"unknown camera {name!r}: {exc}") from None
 
 
 #: How far above a support fixture's top its exclusion box reaches: enough for the depth noise

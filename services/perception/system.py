@@ -20,7 +20,6 @@ from numpy.typing import NDArray
 from services.perception.calibration import (
     CalibrationError,
     CameraCalibration,
-    calibrate_in_simulation,
     load_calibration,
     save_calibration,
 )
@@ -28,7 +27,13 @@ from services.perception.camera import CameraIntrinsics
 from services.perception.declared import DeclaredObject
 from services.perception.pipeline import Detection, ScenePerceiver
 from services.perception.segmentation import TableSegmenter, Workspace
-from services.perception.source import Frame, SimulatedCamera, declared_workspace
+from services.perception.source import (
+    DEFAULT_CAMERA,
+    CameraSource,
+    Frame,
+    declared_workspace,
+    load_camera_module,
+)
 from shared import objects as catalogue
 from shared.geometry import matrix_to_pose, quat_to_matrix, rotation_angle, yaw_matrix
 from shared.messages import CameraImage, Scene, SceneObject
@@ -55,21 +60,28 @@ def scaled_intrinsics(intr: CameraIntrinsics, width: int, height: int) -> Camera
     )
 
 
-def obtain_calibration(path: Path | None = None, auto: bool = True, views: int = 15) -> CameraCalibration:
-    """The calibration at ``path``; when missing and ``auto``, calibrate in simulation and save it."""
+def obtain_calibration(
+    path: Path | None = None, auto: bool = True, views: int = 15, camera: str = DEFAULT_CAMERA
+) -> CameraCalibration:
+    """The calibration at ``path``; when missing and ``auto``, calibrate the ``camera`` backend
+    (its module's ``calibrate(views)``: the simulated camera calibrates in simulation) and save it."""
     p = path or default_calibration_path()
     if p.is_file() or not auto:
         return load_calibration(p)
-    log.info("no calibration at %s: calibrating in simulation with %d views", p, views)
-    run = calibrate_in_simulation(views=views)
-    save_calibration(run.calibration, p)
+    calibrate = getattr(load_camera_module(camera), "calibrate", None)
+    if calibrate is None:
+        raise CalibrationError(f"no calibration at {p}, and camera {camera!r} cannot calibrate itself")
+    log.info("no calibration at %s: calibrating camera %s with %d views", p, camera, views)
+    calibration: CameraCalibration = calibrate(views=views)
+    save_calibration(calibration, p)
+    err = calibration.truth_error or {}
     log.info(
         "calibration saved to %s (error vs simulator %.2f mm, %.3f deg)",
         p,
-        run.error["translation_mm"],
-        run.error["rotation_deg"],
+        err.get("translation_mm", float("nan")),
+        err.get("rotation_deg", float("nan")),
     )
-    return run.calibration
+    return calibration
 
 
 def detection_to_message(d: Detection) -> SceneObject:
@@ -155,7 +167,7 @@ class PerceptionSystem:
 
     def __init__(
         self,
-        camera: SimulatedCamera,
+        camera: CameraSource,
         calibration: CameraCalibration,
         declared: list[DeclaredObject] | None = None,
         perceiver: ScenePerceiver | None = None,
@@ -205,40 +217,8 @@ class PerceptionSystem:
         return Capture(scene, image, dets, timings)
 
     def capture(self) -> Capture:
-        frame = self.camera.capture()
+        frame = self.camera.read()
         return self.process(frame)
-
-
-def offline_scene(
-    seed: int,
-    n_objects: int | None = None,
-    calibration: CameraCalibration | None = None,
-    noise: bool = False,
-    declared: list[DeclaredObject] | None = None,
-) -> tuple[Capture, dict[str, FloatArray], PerceptionSystem]:
-    """A random simulated scene, captured and perceived without the bus.
-
-    The declared objects are put into the simulated world where they are declared (so the scene
-    is consistent) and random objects are placed around them. Returns the capture, the
-    simulator's true object poses (for scoring only) and the system.
-    """
-    from services.perception.camera import DepthNoise
-
-    rng = np.random.default_rng(seed)
-    cam = SimulatedCamera(noise=DepthNoise() if noise else None, seed=seed)
-    pool = [n for n in catalogue.names(detectable_only=True) if catalogue.get(n).ycb_id]
-    k = n_objects if n_objects is not None else int(rng.integers(2, 5))
-    if not 1 <= k <= len(pool):
-        raise ValueError(f"n_objects must be in 1..{len(pool)}, got {k}")
-    names = list(rng.choice(pool, size=k, replace=False))
-    decl = list(declared or [])
-    fixed = {d.object_class: d.pose for d in decl}
-    truth = cam.world.random_scene(rng, names=names, fixed=fixed)
-    for d in decl:
-        truth.pop(d.object_class, None)
-    cal = calibration if calibration is not None else obtain_calibration()
-    system = PerceptionSystem(cam, cal, decl)
-    return system.capture(), truth, system
 
 
 __all__ = [
@@ -246,6 +226,5 @@ __all__ = [
     "Capture",
     "PerceptionSystem",
     "obtain_calibration",
-    "offline_scene",
     "scene_changed",
 ]

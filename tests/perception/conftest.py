@@ -13,7 +13,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 @pytest.fixture(scope="session")
 def calibration_file(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A calibration from 12 simulated views, saved where the service and CLI can load it."""
-    from services.perception.calibration import calibrate_in_simulation, save_calibration
+    from services.perception.calibration import save_calibration
+    from services.sim.calibration import calibrate_in_simulation
 
     run = calibrate_in_simulation(views=12, seed=1)
     path = tmp_path_factory.mktemp("calibration") / "scene_camera.yaml"

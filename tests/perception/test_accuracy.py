@@ -18,9 +18,9 @@ import pytest
 
 from services.perception.calibration import load_calibration
 from services.perception.camera import DepthNoise
-from services.perception.evaluation import Evaluation, ObjectResult, evaluate_robot_world
-from services.perception.source import SimulatedCamera
 from services.perception.system import PerceptionSystem
+from services.sim.camera import SimulatedCamera
+from services.sim.perception_eval import Evaluation, ObjectResult, evaluate_robot_world
 
 X_RANGE = (0.35, 0.78)
 Y_RANGE = (-0.40, 0.40)
@@ -43,7 +43,7 @@ def evaluation(calibration_file: Path) -> Evaluation:
         system = PerceptionSystem(cam, load_calibration(calibration_file))
         return evaluate_robot_world(system, list(range(100, 150)), x_range=X_RANGE, y_range=Y_RANGE)
     finally:
-        cam.close()
+        cam.disconnect()
 
 
 @pytest.mark.slow

@@ -12,10 +12,10 @@ from services.perception.calibration import (
     CalibrationError,
     Chessboard,
     HandEyeCalibrator,
-    calibrate_in_simulation,
     load_calibration,
     save_calibration,
 )
+from services.sim.calibration import calibrate_in_simulation
 
 
 @pytest.mark.parametrize("seed", [3, 4])

@@ -7,7 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from services.perception.camera import CameraIntrinsics, DepthNoise, MujocoRGBDCamera, backproject
+from services.perception.camera import CameraIntrinsics, DepthNoise, backproject
+from services.sim.camera import MujocoRGBDCamera
 from services.sim.tabletop import build_tabletop, yaw_pose
 
 

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 from services.perception.camera import DepthNoise
-from services.perception.evaluation import evaluate_scenes
 from services.perception.pipeline import ScenePerceiver
+from services.sim.perception_eval import evaluate_scenes
 from services.sim.tabletop import TableTop, footprint_hull, polygon_distance
 
 

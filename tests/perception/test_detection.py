@@ -11,9 +11,10 @@ import math
 import numpy as np
 import pytest
 
-from services.perception.camera import DepthNoise, MujocoRGBDCamera
+from services.perception.camera import DepthNoise
 from services.perception.metrics import pose_error
 from services.perception.pipeline import CONFIDENCE_THRESHOLD, Detection, ScenePerceiver
+from services.sim.camera import MujocoRGBDCamera
 from services.sim.tabletop import build_tabletop, footprint_hull, polygon_distance, yaw_pose
 from shared.geometry import pose_to_matrix
 

@@ -6,8 +6,8 @@ import math
 
 import numpy as np
 
-from services.sim.tabletop import yaw_pose
 from services.perception.system import scene_changed
+from services.sim.tabletop import yaw_pose
 from shared.messages import Scene, SceneObject
 
 

@@ -37,13 +37,16 @@ from shared.messages import (
     SceneObject,
     SceneReply,
     SimSceneReply,
+    StateReply,
 )
 
 REPO = Path(__file__).resolve().parents[2]
 
 
 class RobotStandIn:
-    """What the robot service offers perception: joint state and the simulator's object poses."""
+    """What the robot service offers perception's simulated camera: joint state (streamed and
+    answered on ``robot_state``, which the camera asks at each frame) and the simulator's object
+    poses."""
 
     def __init__(self, bus: Bus, poses: dict[str, np.ndarray]) -> None:
         self.bus = bus
@@ -51,6 +54,7 @@ class RobotStandIn:
         self.queries = 0
         self._stop = threading.Event()
         bus.queryable(bus.keys.robot_scene, Empty, self._scene)
+        bus.queryable(bus.keys.robot_state, Empty, self._state)
         self._thread = threading.Thread(target=self._publish_state, daemon=True)
         self._thread.start()
 
@@ -64,22 +68,26 @@ class RobotStandIn:
         ]
         return SimSceneReply(objects=objs)
 
-    def _publish_state(self) -> None:
-        from services.sim.world import HOME_Q, home_pose
+    @staticmethod
+    def _robot_state() -> RobotState:
+        from services.robot.workcell import HOME_Q, home_pose
 
+        return RobotState(
+            t_sim=time.time(),
+            q=HOME_Q,
+            dq=np.zeros(7),
+            tau=np.zeros(7),
+            ee_pose=home_pose(),
+            gripper=1.0,
+            mode="hold",
+        )
+
+    def _state(self, _req: Empty) -> Reply:
+        return StateReply(state=self._robot_state())
+
+    def _publish_state(self) -> None:
         while not self._stop.wait(0.05):
-            self.bus.publish(
-                self.bus.keys.robot_state,
-                RobotState(
-                    t_sim=time.time(),
-                    q=HOME_Q,
-                    dq=np.zeros(7),
-                    tau=np.zeros(7),
-                    ee_pose=home_pose(),
-                    gripper=1.0,
-                    mode="hold",
-                ),
-            )
+            self.bus.publish(self.bus.keys.robot_state, self._robot_state())
 
     def stop(self) -> None:
         self._stop.set()

@@ -19,10 +19,11 @@ import pytest
 from services.perception.calibration import load_calibration
 from services.perception.camera import DepthNoise
 from services.perception.declared import DeclaredObject
-from services.perception.evaluation import RestingResult, evaluate_on_support, resting_summary
 from services.perception.segmentation import Cluster, Support, resting_support, supports_in_table
-from services.perception.source import SimulatedCamera, declared_exclusions, declared_supports
+from services.perception.source import declared_exclusions, declared_supports
 from services.perception.system import PerceptionSystem
+from services.sim.camera import SimulatedCamera
+from services.sim.perception_eval import RestingResult, evaluate_on_support, resting_summary
 from services.sim.world import park_pose
 from shared import objects as catalogue
 
@@ -118,7 +119,7 @@ def system(calibration_file: Path) -> Iterator[PerceptionSystem]:
     try:
         yield PerceptionSystem(cam, load_calibration(calibration_file))
     finally:
-        cam.close()
+        cam.disconnect()
 
 
 def check_layouts(rows: list[RestingResult], min_rate: float = 0.95) -> dict[str, float]:
@@ -151,7 +152,7 @@ def test_ring_on_the_holder_with_depth_noise_as_well_as_on_the_table(calibration
         rows = evaluate_on_support(system, list(range(24)))
         table = resting_summary(evaluate_on_support(system, list(range(24)), on_table=True))
     finally:
-        cam.close()
+        cam.disconnect()
     print("on the table:", json.dumps(table, indent=1))
     # measured: 22 of 23 (the 23rd posed 5 mm towards the camera, so unsure: reported unknown),
     # median 0.4 mm, p95 2.5 mm, worst 2.8 mm, along the viewing direction (the ring's 8 mm

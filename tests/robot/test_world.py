@@ -6,7 +6,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from services.robot import world as W
+from services.sim import mjcf
+from services.sim import world as W
 from shared import objects
 from shared.geometry import quat_angle, quat_to_matrix
 
@@ -94,7 +95,7 @@ def test_camera_sees_the_table_and_checkerboard_hook_attaches() -> None:
 
 def _ring_touching(world: W.World, unit: np.ndarray, contact: int, dy: float) -> None:
     """Put the ring at rest against one contact pin, ``dy`` sideways of the seat, on the pin."""
-    L = W._R + W._CONTACT_R
+    L = mjcf._R + mjcf._CONTACT_R
     ang = W.CONTACT_ANGLES[contact]
     # centre offset (y, z) from the seat on the circle of radius L about that contact pin
     dz = L * np.sin(ang) - np.sqrt(L**2 - (dy - L * np.cos(ang)) ** 2) - 2e-5

@@ -1,4 +1,6 @@
-"""In simulation a declared fixture's declaration follows where the simulator put it."""
+"""In simulation a declared fixture's declaration follows where the simulator put it: the
+simulation updates the declarations (as a person who moves a fixture would) and perception
+only reads them (``PerceptionService.update_declared``)."""
 
 from __future__ import annotations
 
@@ -8,9 +10,11 @@ import numpy as np
 
 from services.perception.declared import DeclaredObject
 from services.perception.service import PerceptionService
+from services.sim.camera import declarations_in_simulation
 
-CONFIGURED = DeclaredObject("ring_measurement_unit", "ring_measurement_unit",
-                            np.array([0.60, 0.30, 0.0, 0.0, 0.0, 0.0, 1.0]))
+CONFIGURED = DeclaredObject(
+    "ring_measurement_unit", "ring_measurement_unit", np.array([0.60, 0.30, 0.0, 0.0, 0.0, 0.0, 1.0])
+)
 
 
 class RecordingSystem:
@@ -32,21 +36,25 @@ def make_service() -> Any:
     return service
 
 
+def follow(service: Any, sim_poses: dict[str, Any]) -> None:
+    service.update_declared(declarations_in_simulation(service.declared_config, sim_poses))
+
+
 def test_moved_fixture_is_declared_where_the_simulator_put_it() -> None:
     service = make_service()
     moved = np.array([0.52, -0.18, 0.0, 0.0, 0.0, 0.2588, 0.9659])
-    service._follow_declared({"ring_measurement_unit": moved, "cracker_box": np.zeros(7)})
+    follow(service, {"ring_measurement_unit": moved, "cracker_box": np.zeros(7)})
     (unit,) = service.system.declared
     np.testing.assert_allclose(unit.pose, moved)
     # the same pose again changes nothing (the segmenter's exclusions are not rebuilt)
-    service._follow_declared({"ring_measurement_unit": moved})
+    follow(service, {"ring_measurement_unit": moved})
     assert len(service.system.calls) == 1
 
 
 def test_parked_fixture_is_not_declared_and_unreported_one_keeps_its_configuration() -> None:
     service = make_service()
-    service._follow_declared({"ring_measurement_unit": np.array([1.6, 1.6, -0.75, 0, 0, 0, 1.0])})
+    follow(service, {"ring_measurement_unit": np.array([1.6, 1.6, -0.75, 0, 0, 0, 1.0])})
     assert service.system.declared == []
-    service._follow_declared({"cracker_box": np.zeros(7)})  # the simulator says nothing of the unit
+    follow(service, {"cracker_box": np.zeros(7)})  # the simulator says nothing of the unit
     (unit,) = service.system.declared
     np.testing.assert_allclose(unit.pose, CONFIGURED.pose)

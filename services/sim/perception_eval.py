@@ -17,9 +17,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from services.perception.camera import DepthNoise, MujocoRGBDCamera
+from services.perception.camera import DepthNoise
 from services.perception.metrics import pose_error
 from services.perception.pipeline import Detection, ScenePerceiver
+from services.sim.camera import MujocoRGBDCamera
 from services.sim.tabletop import TableTop, build_tabletop, random_placements
 from shared.geometry import pose_to_matrix
 
@@ -223,7 +224,7 @@ def evaluate_robot_world(
     """Like :func:`evaluate_scenes`, in the robot's own world (arm in view, physics-settled objects).
 
     ``system`` is a :class:`~services.perception.system.PerceptionSystem` over a
-    :class:`~services.perception.source.SimulatedCamera`; it runs with its *calibrated* camera,
+    :class:`~services.sim.camera.SimulatedCamera`; it runs with its *calibrated* camera,
     so the errors include the calibration's.
     """
     import mujoco
