@@ -2,9 +2,9 @@
 
 Depth is metric *planar* depth (distance along the optical axis), so back-projection is the
 plain pinhole inverse; everything uses the OpenCV convention (``z`` forward, ``y`` down). The
-MuJoCo rendering of the simulated camera is :mod:`services.sim.camera`; why its principal point
-is the centre of the pixel grid, ``((W - 1) / 2, (H - 1) / 2)``, and ``fx = fy = (H / 2) /
-tan(fovy / 2)`` (:meth:`CameraIntrinsics.from_fovy`) is told there.
+MuJoCo rendering of the simulated camera is the simulation package's ``camera`` module; why
+its principal point is the centre of the pixel grid, ``((W - 1) / 2, (H - 1) / 2)``, and
+``fx = fy = (H / 2) / tan(fovy / 2)`` (:meth:`CameraIntrinsics.from_fovy`) is told there.
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Commands: ``skillweave perception``, ``skillweave calibrate``, ``skillweave scene``.
 
-Module-level imports stay cheap; mujoco, open3d and cv2 load inside the handlers.
+Module-level imports stay cheap; open3d, cv2 and the camera backend load inside the handlers.
 """
 
 from __future__ import annotations

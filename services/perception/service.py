@@ -6,7 +6,7 @@
   ``--period`` seconds) and after every requested capture, and :class:`CameraImage` on
   ``keys.perception_image`` with each published scene;
 - reads its frames from a :class:`~services.perception.source.CameraSource` chosen by
-  configuration (``--camera sim``: :mod:`services.sim.camera`, whose simulated camera asks the
+  configuration (``--camera sim``: the simulation package's ``camera`` module, whose simulated camera asks the
   robot's simulator for the state it renders; this service knows no simulator);
 - fixtures' poses come from the declarations (``declared.yaml``), read before each capture
   from a ``declarations`` provider (the camera backend's ``make_declarations``: in simulation

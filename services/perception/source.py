@@ -4,7 +4,7 @@ A camera source is what perception reads RGB-D frames from, as LeRobot's ``Camer
 ``connect()``, ``read()`` → :class:`Frame` (RGB, metric planar depth, the ideal intrinsics and a
 timestamp), ``disconnect()``. Which one runs is configuration (``skillweave perception --camera
 NAME``: the module ``services.NAME.camera`` provides ``make_camera_source``); the simulated camera
-is :mod:`services.sim.camera`, and a real RGB-D camera would be another module. Nothing here
+is the simulation package's ``camera`` module, and a real RGB-D camera would be another module. Nothing here
 knows a simulator.
 """
 

@@ -35,9 +35,7 @@ from __future__ import annotations
 
 import threading
 import time
-import uuid
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -50,30 +48,31 @@ from services.robot.control import (
     ZeroGravityController,
 )
 from services.robot.driver import ArmState, RobotDriver
+from services.robot.preparation import PreparationMixin
+from services.robot.records import (
+    Demonstration,
+    DemonstrationRecorder,
+    ExecutionRejected,
+    ExecutionResult,
+    PreparedExecution,
+    RobotError,
+    RobotEvent,
+    _Execution,
+)
 from services.robot.safety import (
-    MAX_PREPARED_DURATION_S,
     Rejection,
     SafetyLimits,
-    check_request_size,
-    check_trajectory,
 )
 from services.robot.trajectory import (
     QUATERNION_NORM_TOLERANCE,
-    Trajectory,
-    TrajectoryError,
-    TrajectorySampler,
-    point_to_point,
 )
-from services.robot.trajectory import retime as retime_trajectory
-from shared.geometry import quat_angle, quat_to_matrix
+from shared.geometry import quat_to_matrix
 
 FloatArray = NDArray[np.float64]
 
 MODES = ("hold", "zero_gravity", "executing", "streaming", "estop")
 SETTLE_AFTER_S = 0.3  # s the executor keeps tracking the final pose before it reports
 ABORT_TRACKING_ERROR = 0.05  # m: larger deviation during execution means a collision → abort
-APPROACH_SPEED = 0.10  # m/s of the automatic approach to a trajectory's first pose
-APPROACH_TOLERANCE = 0.005  # m: closer than this, no approach segment is added
 REST_SPEED = 0.002  # m/s: below this the arm counts as halted
 #: how far the arm may have moved between the start of a trajectory's check and its start
 #: (the approach was planned from there) before the check is void
@@ -81,132 +80,7 @@ START_TOLERANCE = 0.002  # m of the end-effector
 START_TOLERANCE_Q = 0.01  # rad of any joint
 
 
-class RobotError(RuntimeError):
-    """A command the robot cannot take in its current state (the message says why)."""
-
-
-@dataclass
-class ExecutionResult:
-    execution_id: str
-    ok: bool
-    reason: (
-        str  # "completed" | "stopped" | "estop" | "commander lost" | "stale targets" | "tracking error" ...
-    )
-    duration: float  # s of simulated time
-    rms_error: float  # m over the execution
-    max_error: float  # m
-    final_error: float  # m at the end
-
-
-@dataclass
-class RobotEvent:
-    kind: str  # "execution_started" | "progress" | "execution_finished" | "mode" | "estop" | "demo_*"
-    data: dict[str, Any] = field(default_factory=dict)
-
-
-@dataclass
-class _Execution:
-    id: str
-    sampler: TrajectorySampler
-    t0: float
-    commander: str | None
-    errors: list[float] = field(default_factory=list)
-    last_progress: float = -1.0
-
-
-@dataclass
-class PreparedExecution:
-    """A trajectory checked and tabulated for the control loop, valid from ``q_start``."""
-
-    id: str
-    trajectory: Trajectory  # as it runs: with the approach from the start state
-    sampler: TrajectorySampler
-    commander: str | None
-    q_start: FloatArray
-    ee_start: FloatArray
-
-
-@dataclass
-class Demonstration:
-    """One recorded kinesthetic demonstration (100 Hz)."""
-
-    demo_id: str
-    task: str
-    t: FloatArray  # (N,) s from the start
-    poses: FloatArray  # (N, 7)
-    gripper: FloatArray  # (N,) commanded opening 0..1
-    gripper_width: FloatArray  # (N,) m
-    q: FloatArray  # (N, 7)
-    dq: FloatArray  # (N, 7)
-    scene: dict[str, FloatArray]  # object poses at the start
-    scene_ground_truth: bool  # True: from the simulator, not perception
-    metadata: dict[str, Any] = field(default_factory=dict)
-
-
-class DemonstrationRecorder:
-    """Samples the arm at a fixed rate (100 Hz) while recording; pause/resume keep one time base."""
-
-    def __init__(
-        self,
-        task: str,
-        scene: dict[str, FloatArray],
-        ground_truth: bool,
-        rate: float = 100.0,
-        metadata: dict[str, Any] | None = None,
-    ) -> None:
-        self.demo_id = uuid.uuid4().hex[:12]
-        self.task = task
-        self.scene = {k: np.asarray(v, float).copy() for k, v in scene.items()}
-        self.ground_truth = ground_truth
-        self.period = 1.0 / rate
-        self.metadata = dict(metadata or {})
-        self.paused = False
-        self._next_t: float | None = None
-        self._rows: list[tuple[float, FloatArray, float, float, FloatArray, FloatArray]] = []
-
-    def sample(self, s: ArmState) -> None:
-        """Take a sample when one is due; time counts recorded samples, so a pause leaves no gap."""
-        if self.paused:
-            self._next_t = None  # after resuming, sample at once and continue the time base
-            return
-        if self._next_t is None or s.t + 1e-9 >= self._next_t:
-            self._rows.append(
-                (
-                    len(self._rows) * self.period,
-                    s.ee_pose.copy(),
-                    s.gripper_command,
-                    s.gripper_width,
-                    s.q.copy(),
-                    s.dq.copy(),
-                )
-            )
-            self._next_t = (s.t if self._next_t is None else self._next_t) + self.period
-            while self._next_t <= s.t:
-                self._next_t += self.period
-
-    def __len__(self) -> int:
-        return len(self._rows)
-
-    def finish(self) -> Demonstration:
-        if len(self._rows) < 2:
-            raise RobotError("the demonstration recorded fewer than 2 samples")
-        t, poses, g, gw, q, dq = zip(*self._rows, strict=True)
-        return Demonstration(
-            demo_id=self.demo_id,
-            task=self.task,
-            t=np.asarray(t),
-            poses=np.asarray(poses),
-            gripper=np.asarray(g),
-            gripper_width=np.asarray(gw),
-            q=np.asarray(q),
-            dq=np.asarray(dq),
-            scene=self.scene,
-            scene_ground_truth=self.ground_truth,
-            metadata=self.metadata,
-        )
-
-
-class Robot:
+class Robot(PreparationMixin):
     """Modes, safety and control on one driver; see the module docstring."""
 
     def __init__(
@@ -306,34 +180,6 @@ class Robot:
             raise RobotError(f"gripper opening must be within 0..1, got {opening}")
         self.driver.command_gripper(float(opening))
 
-    def validate(
-        self,
-        traj: Trajectory,
-        start: ArmState | None = None,
-        kinematics: Any = None,
-        cancelled: Callable[[], bool] | None = None,
-    ) -> tuple[Trajectory, Rejection | None]:
-        """The trajectory as it would run (with an approach from ``start``, default: the arm now)
-        and its safety verdict. ``kinematics`` (default: the driver) is what IK runs on; a thread
-        other than the control loop passes a detached copy (:meth:`RobotDriver.kinematics`)."""
-        s = self.driver.state() if start is None else start
-        start_pose = traj.poses[0]
-        dist = float(np.linalg.norm(start_pose[:3] - s.ee_pose[:3]))
-        ang = float(quat_angle(start_pose[3:], s.ee_pose[3:]))
-        full = traj
-        if dist > APPROACH_TOLERANCE or ang > np.deg2rad(2.0):
-            dur = max(1.0, 1.875 * dist / APPROACH_SPEED, 1.875 * ang / 0.5)
-            approach = point_to_point(s.ee_pose, start_pose, dur, gripper=float(traj.gripper[0]))
-            full = traj.prepend(approach)
-        if full.duration > MAX_PREPARED_DURATION_S:
-            return full, Rejection(
-                "too_large",
-                f"the trajectory would run {full.duration:.0f} s with its approach and retiming, "
-                f"beyond the limit of {MAX_PREPARED_DURATION_S:g} s",
-            )
-        kin = self.driver if kinematics is None else kinematics
-        return full, check_trajectory(full, kin, s.q, self.limits, cancelled=cancelled)
-
     def _refuse_busy(self) -> None:
         if self.mode == "estop" or self.estop_pending:
             raise ExecutionRejected(Rejection("estop", "e-stop is active; reset it first"))
@@ -341,56 +187,6 @@ class Robot:
             raise ExecutionRejected(Rejection("busy", f"execution {self._execution.id} is still running"))
         if self.recorder is not None:
             raise ExecutionRejected(Rejection("busy", f"demonstration {self.recorder.demo_id} is recording"))
-
-    def prepare(
-        self,
-        t: ArrayLike,
-        poses: ArrayLike,
-        gripper: ArrayLike | None = None,
-        commander: str | None = None,
-        execution_id: str | None = None,
-        retime: bool = False,
-        start: ArmState | None = None,
-        kinematics: Any = None,
-        cancelled: Callable[[], bool] | None = None,
-        check_size: bool = True,
-    ) -> PreparedExecution:
-        """Check a trajectory from ``start`` (default: the arm now) and tabulate its reference;
-        raises :class:`ExecutionRejected`. Touches nothing of the robot when ``start`` and
-        ``kinematics`` are given, so it may run in a worker thread; the hard limits (points,
-        duration, bytes: :func:`services.robot.safety.check_request_size`) come first, then
-        the trajectory's own validity (finite, unit quaternions, increasing time). A caller
-        that checked the request's size already passes ``check_size=False`` with the arrays it
-        derived from it (a retimed prediction may have more points than were sent)."""
-        too_big = check_request_size(t, poses, gripper) if check_size else None
-        if too_big is not None:
-            raise ExecutionRejected(too_big)
-        try:
-            traj = Trajectory.from_arrays(t, poses, gripper)
-        except TrajectoryError as exc:
-            raise ExecutionRejected(Rejection("malformed", str(exc))) from None
-        if retime:
-            lim = self.limits
-            traj = retime_trajectory(
-                traj,
-                lim.max_speed,
-                lim.max_angular_speed,
-                lim.max_acceleration,
-                lim.max_angular_acceleration,
-                cancelled=cancelled,
-            )
-        s = self.driver.state() if start is None else start
-        full, rejection = self.validate(traj, start=s, kinematics=kinematics, cancelled=cancelled)
-        if rejection is not None:
-            raise ExecutionRejected(rejection)
-        return PreparedExecution(
-            id=execution_id or uuid.uuid4().hex[:12],
-            trajectory=full,
-            sampler=TrajectorySampler(full, dt=self.driver.dt),
-            commander=commander,
-            q_start=np.asarray(s.q, float).copy(),
-            ee_start=np.asarray(s.ee_pose, float).copy(),
-        )
 
     def start_prepared(self, prep: PreparedExecution) -> str:
         """Start a prepared execution (control thread, instant); refused (``moved``) when the arm
@@ -648,11 +444,3 @@ class Robot:
     def run_for(self, seconds: float) -> None:
         for _ in range(int(round(seconds / self.driver.dt))):
             self.step()
-
-
-class ExecutionRejected(RobotError):
-    """A trajectory refused before any motion; ``rejection`` carries the code and reason."""
-
-    def __init__(self, rejection: Rejection) -> None:
-        super().__init__(str(rejection))
-        self.rejection = rejection

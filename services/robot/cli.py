@@ -98,7 +98,7 @@ def _service_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--driver",
         default="sim",
-        help="what drives the arm: a backend name (sim: the MuJoCo simulation, the default) or module:function",
+        help="what drives the arm: a backend name (sim: the simulation, the default) or module:function",
     )
 
 

@@ -7,13 +7,14 @@ torques), take joint torques *on top of* its own gravity compensation, command t
 engage the brakes, and pace the control cycle. Everything above this module (control, safety,
 teaching, execution, the bus service) only talks to this interface.
 
-:class:`services.sim.driver.MuJoCoDriver` is the simulated arm: one control cycle is one physics step of
-:class:`services.sim.world.World` (2 ms → 500 Hz by default). Gravity compensation ``g(q)``
-is done by MuJoCo's ``gravcomp`` on every arm and gripper body, which is what a real arm's
+The simulation package's ``MuJoCoDriver`` is the simulated arm: one control cycle is one
+physics step of its ``World`` (2 ms → 500 Hz by default). Gravity compensation ``g(q)`` is
+done by MuJoCo's ``gravcomp`` on every arm and gripper body, which is what a real arm's
 built-in compensation does (exactly, with no payload model). Brakes are modelled as a large
 dry-friction limit on the arm joints, so an e-stop stops the arm through physics, not by
-overwriting velocities. The simulated teacher's hand acts through ``MuJoCoDriver.apply_hand_wrench``,
-which has no counterpart on a real arm (there, a person pushes).
+overwriting velocities. The simulated teacher's hand acts through
+``MuJoCoDriver.apply_hand_wrench``, which has no counterpart on a real arm (there, a person
+pushes).
 """
 
 from __future__ import annotations

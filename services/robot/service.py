@@ -1,7 +1,11 @@
-"""The robot node on the bus: the simulated arm's control loop, state stream, verbs and events.
+"""The robot node on the bus: the arm's control loop, state stream, verbs and events.
 
 Thin on purpose — the behaviour is :class:`services.robot.arm.Robot` (modes, safety, execution,
-e-stop) and :mod:`services.robot.teacher` (the simulated teacher); this module moves messages.
+e-stop); this module moves messages, with executions in :mod:`services.robot.execution` and
+demonstrations in :mod:`services.robot.teaching` (mixins, split along those seams). The arm
+comes from a :class:`~services.robot.backend.RobotBackend` chosen by configuration
+(``--driver sim``, the default: the simulation package's ``robot_backend``, which also brings the
+simulation-only verbs and the simulated teacher); this package imports no simulator.
 
 One control thread owns the simulation: it steps the :class:`Robot` at the physics rate
 (500 Hz simulated), paced to wall time × ``speed`` (``speed=0``: as fast as it goes), publishes
@@ -50,23 +54,18 @@ Bus (keys from :mod:`shared.keys`):
   rejection reasons), ``robot/stop``, ``robot/estop``, ``robot/teach`` (:class:`TeachRequest`:
   ``run`` a simulated teacher for N demonstrations, or ``start``/``pause``/``resume``/``stop``/
   ``cancel``/``gripper_open``/``gripper_close`` for a hand-guided one), ``robot/home`` and
-  ``robot/sim_scene`` (simulator ground truth, answered from a snapshot, never blocking);
-- simulation only (the driver is the MuJoCo simulation): the queryable ``robot/sim_layout``
-  (:class:`SimLayoutRequest` → :class:`SimSceneReply`: a new random scene,
-  :func:`services.robot.layouts.lay_out`, laid out in the control thread with the arm at home)
-  and :class:`GroundTruthScene` events — the simulator's true object poses after each layout and
-  0.8 s of simulated time after each execution ends (objects at rest), so outcomes can be judged
-  from the recordings by physics;
+  ``robot/state`` (the latest state, for a one-shot get);
+- simulation only (registered by the simulation backend): ``robot/sim_scene`` (ground truth,
+  answered from a snapshot), ``robot/sim_layout`` and :class:`GroundTruthScene` events (see
+  the simulation package's ``robot_backend``);
 - subscribes ``robot/target`` (:class:`TargetPose`, streamed targets within 5 cm of the hand):
   tracked in mode ``streaming``; when none arrives for 0.2 s of simulated time the robot holds;
 - watches every liveliness token: when the process that commanded the current execution
   disappears, the robot aborts and holds.
 
 The scene at the start of a demonstration comes from perception (``perception/capture``) when
-it answers within its timeout, else from the simulator's true object poses, flagged
-``ground_truth``. Before asking, the service refreshes what perception syncs its copy of the
-world from (the object snapshot of ``robot/sim_scene`` and the joint state): a demonstration's
-scene is laid out just before, with no control cycle in between to publish it.
+it answers within its timeout, else from the backend's true object poses, flagged
+``ground_truth`` (:mod:`services.robot.teaching`).
 
 An execution request that names a skill (a predicted trajectory) is brought to rest and slowed
 to the limits (:func:`services.robot.timing.prepare_execution`) before the safety checks; a
@@ -86,9 +85,7 @@ from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
 from typing import Any
 
-import numpy as np
-
-from services.robot.arm import Demonstration, Robot, RobotError, RobotEvent
+from services.robot.arm import Demonstration, Robot, RobotError
 from services.robot.backend import DEFAULT_BACKEND, RobotBackend, load_backend
 from services.robot.execution import (
     COMMAND_TIMEOUT,
@@ -103,6 +100,7 @@ from services.robot.execution import (
     verb_wait_long,
 )
 from services.robot.preparer import Preparer
+from services.robot.publishing import PublishingMixin
 from services.robot.teaching import TeachAborted, TeachingMixin, scene_from_poses
 from shared import objects as catalogue
 from shared.bus import Bus
@@ -110,11 +108,7 @@ from shared.messages import (
     DemonstrationRecorded,
     Empty,
     EpisodeStopped,
-    EStopTriggered,
     ExecuteRequest,
-    ExecutionAborted,
-    ExecutionFinished,
-    ExecutionProgress,
     GripperRequest,
     ModeRequest,
     NamedFrame,
@@ -152,13 +146,6 @@ TASK_FRAMES: dict[str, tuple[str, ...]] = {
     "grasp_and_pour": ("cracker_box", "master_chef_can"),
     "insert_ring": ("ring_measurement_unit",),
 }
-_MODE_NAMES = {
-    "hold": "hold",
-    "zero_gravity": "zero_gravity",
-    "executing": "execute",
-    "streaming": "execute",
-    "estop": "estop",
-}
 
 
 class _Command:
@@ -174,7 +161,7 @@ class _Command:
         self.state = "pending"
 
 
-class RobotService(ExecutionMixin, TeachingMixin):
+class RobotService(ExecutionMixin, TeachingMixin, PublishingMixin):
     """The arm on the bus; see the module docstring."""
 
     log = log
@@ -360,82 +347,7 @@ class RobotService(ExecutionMixin, TeachingMixin):
             self.robot.step()
         self._drain_events()
 
-    # -- state and events ----------------------------------------------------------------------
-    def _announced_episode(self, execution_id: str) -> str | None:
-        """The running execution's episode, once its ``EpisodeStarted`` has been emitted."""
-        ep = self._exec_episode.get(execution_id)
-        return ep if ep in self._announced else None
-
-    def _publish_state(self) -> None:
-        s = self.robot.state
-        mode = _MODE_NAMES.get(self.robot.mode, "hold")
-        if self.robot.recorder is not None:
-            mode = "teach"
-        ex = self.robot._execution
-        msg = RobotState(
-            t_sim=s.t,
-            q=s.q,
-            dq=s.dq,
-            tau=s.tau,
-            ee_pose=s.ee_pose,
-            gripper=float(np.clip(s.gripper_width / 0.08, 0.0, 1.0)),
-            mode=mode,  # type: ignore[arg-type]
-            execution_id=ex.id if ex is not None else None,
-            episode_id=self._episode["id"] if self._episode else self._announced_episode(ex.id if ex else ""),
-        )
-        self.bus.publish(self.bus.keys.robot_state, msg, drop_if_congested=True)
-        self._latest_state = msg
-        self.states_published += 1
-        self.backend.state_published()
-
-    def _drain_events(self) -> None:
-        events, self.robot.events = self.robot.events, []
-        for ev in events:
-            try:
-                self._publish_event(ev)
-            except Exception:  # noqa: BLE001 - a bad event must not stop the arm
-                log.exception("could not publish %s", ev.kind)
-
-    def _publish_event(self, ev: RobotEvent) -> None:
-        d = ev.data
-        if ev.kind == "progress":
-            self.bus.publish(
-                self.bus.keys.robot_progress,
-                ExecutionProgress(
-                    execution_id=d["execution_id"],
-                    fraction=float(d["fraction"]),
-                    tracking_error_mm=float(d["tracking_error"]) * 1000,
-                    t_sim=self.driver.time,
-                ),
-                drop_if_congested=True,
-            )
-        elif ev.kind == "execution_started":
-            pass  # published by the execute handler (it knows the skill and point count)
-        elif ev.kind == "execution_finished":
-            if d["ok"]:
-                self.bus.emit(
-                    ExecutionFinished(
-                        execution_id=d["execution_id"],
-                        rms_error_mm=d["rms_error"] * 1000,
-                        max_error_mm=d["max_error"] * 1000,
-                        duration=d["duration"],
-                    )
-                )
-            else:
-                self.bus.emit(ExecutionAborted(execution_id=d["execution_id"], reason=d["reason"]))
-            self.backend.execution_ended(d["execution_id"], bool(d["ok"]))
-            ep = self._exec_episode.pop(d["execution_id"], None)
-            self._announced.discard(ep or "")
-            if ep is not None:
-                outcome: Any = "completed" if d["ok"] else "aborted"
-                self.bus.emit(EpisodeStopped(episode_id=ep, outcome=outcome, reason=d["reason"]))
-                if self._episode and self._episode["id"] == ep:
-                    self._episode = None
-        elif ev.kind == "estop":
-            self.bus.emit(EStopTriggered(source=str(d.get("source", "unknown")), reason="e-stop"))
-        elif ev.kind == "mode":
-            log.info("mode %s -> %s (%s)", d["previous"], d["mode"], d["reason"])
-
+    # -- demonstrations ------------------------------------------------------------------------
     def finish_episode(self, demo: Demonstration | None, outcome: Any, reason: str = "") -> None:
         ep = self._episode
         if ep is None:

@@ -1,7 +1,7 @@
 """Where the arm works: the table plane, the home posture and top-down orientations.
 
 Facts of the work cell that the controller, the safety checks and the verbs need whatever
-drives the arm (the simulation in :mod:`services.sim.world` or a real iiwa): kept here, free of
+drives the arm (the simulation package or a real iiwa): kept here, free of
 any simulator, so :mod:`services.robot` never imports one. The world frame is the robot base
 frame; the table top is the plane ``z = TABLE_Z``. Poses are ``[x, y, z, qx, qy, qz, qw]``.
 """

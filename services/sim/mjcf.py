@@ -91,7 +91,7 @@ _CONTACT_TIP: dict[str, Any] = dict(
 _PIN_TIP: dict[str, Any] = {**_CONTACT_TIP, "friction": [0.005, 0.005, 0.0001]}
 
 
-def _assets_root() -> Path:
+def assets_root() -> Path:
     spec = importlib.util.find_spec("robosuite")
     if spec is None or not spec.submodule_search_locations:
         raise FileNotFoundError("the robosuite package (assets only) is not installed")
@@ -99,6 +99,32 @@ def _assets_root() -> Path:
     if not (root / "robots" / "iiwa" / "robot.xml").is_file():
         raise FileNotFoundError(f"robosuite iiwa assets missing under {root}")
     return root
+
+
+def robot_specs(visual_only: bool = False) -> tuple[mujoco.MjSpec, mujoco.MjSpec]:
+    """The iiwa 7 and the Panda gripper as robosuite ships them, not yet joined
+    (:func:`attach_gripper`). ``visual_only`` keeps only the visual meshes (group 1): what the
+    viewer draws, without the collision meshes that cost compile time."""
+    root = assets_root()
+    arm = mujoco.MjSpec.from_file(str(root / "robots" / "iiwa" / "robot.xml"))
+    gripper = mujoco.MjSpec.from_file(str(root / "grippers" / "panda_gripper.xml"))
+    if visual_only:
+        for spec in (arm, gripper):
+            used: set[str] = set()
+            for g in list(spec.geoms):
+                if g.group != 1 or g.type != mujoco.mjtGeom.mjGEOM_MESH:
+                    spec.delete(g)
+                else:
+                    used.add(g.meshname)
+            for mesh in list(spec.meshes):
+                if mesh.name not in used:
+                    spec.delete(mesh)
+    return arm, gripper
+
+
+def attach_gripper(arm: mujoco.MjSpec, gripper: mujoco.MjSpec) -> None:
+    """Mount the gripper at the arm's flange (``right_hand``); its names get ``gripper/``."""
+    arm.body("right_hand").add_frame().attach_body(gripper.worldbody.first_body(), "gripper/", "")
 
 
 def _wxyz(q_xyzw: ArrayLike) -> list[float]:
@@ -341,9 +367,7 @@ def build_spec(
     if not (0.0002 <= timestep <= 0.005):
         raise ValueError(f"timestep {timestep} s outside the stable range 0.2..5 ms")
 
-    root = _assets_root()
-    arm = mujoco.MjSpec.from_file(str(root / "robots" / "iiwa" / "robot.xml"))
-    gripper = mujoco.MjSpec.from_file(str(root / "grippers" / "panda_gripper.xml"))
+    arm, gripper = robot_specs()
     for j in arm.joints:
         j.armature = 0.1
         j.damping = [0.1, 0.0, 0.0]
@@ -355,8 +379,7 @@ def build_spec(
             g.solref = [0.01, 0.5]
     for b in list(arm.bodies) + list(gripper.bodies):
         b.gravcomp = 1.0
-    frame = arm.body("right_hand").add_frame()
-    frame.attach_body(gripper.worldbody.first_body(), "gripper/", "")
+    attach_gripper(arm, gripper)
 
     spec = mujoco.MjSpec()
     spec.modelname = "skillweave_iiwa"

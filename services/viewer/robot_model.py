@@ -22,10 +22,8 @@ assembles it), keeps only the visual geoms, and lets MuJoCo's own forward kinema
 from __future__ import annotations
 
 import functools
-import importlib.util
 import threading
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -59,17 +57,6 @@ class LinkMesh:
     faces: NDArray[np.uint32]
     normals: NDArray[np.float32]
     color: tuple[int, int, int]
-
-
-def assets_root() -> Path:
-    """The ``models/assets`` folder of the installed ``robosuite`` package (assets only)."""
-    spec = importlib.util.find_spec("robosuite")
-    if spec is None or not spec.submodule_search_locations:
-        raise FileNotFoundError("the robosuite package (iiwa and Panda meshes) is not installed")
-    root = Path(list(spec.submodule_search_locations)[0]) / "models" / "assets"
-    if not (root / "robots" / "iiwa" / "robot.xml").is_file():
-        raise FileNotFoundError(f"robosuite iiwa assets missing under {root}")
-    return root
 
 
 def simplify(
@@ -136,20 +123,10 @@ class ArmModel:
     def __init__(self, cell: float = MESH_CELL_M) -> None:
         import mujoco
 
-        root = assets_root()
-        arm = mujoco.MjSpec.from_file(str(root / "robots" / "iiwa" / "robot.xml"))
-        gripper = mujoco.MjSpec.from_file(str(root / "grippers" / "panda_gripper.xml"))
-        for spec in (arm, gripper):  # visual geoms only: the collision meshes cost compile time
-            used: set[str] = set()
-            for g in list(spec.geoms):
-                if g.group != 1 or g.type != mujoco.mjtGeom.mjGEOM_MESH:
-                    spec.delete(g)
-                else:
-                    used.add(g.meshname)
-            for mesh in list(spec.meshes):
-                if mesh.name not in used:
-                    spec.delete(mesh)
-        arm.body("right_hand").add_frame().attach_body(gripper.worldbody.first_body(), "gripper/", "")
+        from services.sim.mjcf import attach_gripper, robot_specs
+
+        arm, gripper = robot_specs(visual_only=True)  # the collision meshes cost compile time
+        attach_gripper(arm, gripper)
         self._mj: Any = mujoco
         self.model: Any = arm.compile()
         self.data: Any = mujoco.MjData(self.model)

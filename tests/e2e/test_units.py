@@ -120,8 +120,8 @@ def test_box_layouts_cover_the_reachable_area_beyond_the_demonstrated_rectangle(
 
 
 def test_pour_scenes_are_novel_reachable_and_keep_the_hand_corridor_free() -> None:
-    from services.sim.layouts import in_reach, pour_scene
     from services.robot.teacher import _corridor_clear, pour_approach_direction, pour_reachable
+    from services.sim.layouts import in_reach, pour_scene
     from services.sim.world import World
 
     world = World(("cracker_box", "master_chef_can", "potted_meat_can"))

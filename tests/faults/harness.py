@@ -276,8 +276,8 @@ def calibration_cache() -> Path:
     """
     h = hashlib.sha256()
     # what the calibration is computed from (not the service or its CLI, which change often)
-    sources = ["perception/calibration.py", "perception/camera.py", "perception/simworld.py"]
-    sources += ["perception/system.py", "robot/world.py"]
+    sources = ["perception/calibration.py", "perception/camera.py", "sim/calibration.py", "sim/camera.py"]
+    sources += ["perception/system.py", "sim/world.py", "sim/mjcf.py"]
     for src in sources:
         path = REPO / "services" / src
         h.update(path.read_bytes() if path.exists() else src.encode())

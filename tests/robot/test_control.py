@@ -6,9 +6,9 @@ import numpy as np
 
 from services.robot.arm import Robot
 from services.robot.control import CartesianImpedanceController, ImpedanceGains, rotation_log
-from services.sim.driver import MuJoCoDriver
 from services.robot.kinematics import solve_ik
 from services.robot.trajectory import TrajectorySampler, straight_line
+from services.sim.driver import MuJoCoDriver
 from services.sim.world import HOME_Q, World, top_down_quat
 from shared.geometry import rotation_about
 

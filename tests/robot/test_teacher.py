@@ -6,8 +6,6 @@ import numpy as np
 import pytest
 
 from services.robot.arm import ExecutionRejected, Robot
-from services.sim.driver import MuJoCoDriver
-from services.sim.layouts import lay_out
 from services.robot.teacher import (
     TASK_OBJECTS,
     SimulatedTeacher,
@@ -20,6 +18,8 @@ from services.robot.teacher import (
     run_simulated_demonstration,
     task_success,
 )
+from services.sim.driver import MuJoCoDriver
+from services.sim.layouts import lay_out
 from services.sim.world import RING_SEAT, World
 from shared.geometry import relative_pose
 

@@ -9,7 +9,6 @@ import pytest
 from numpy.typing import NDArray
 
 from services.robot.arm import Robot
-from services.sim.driver import MuJoCoDriver
 from services.robot.timing import (
     GRIPPER_DWELL,
     RETIME_ANGULAR,
@@ -22,6 +21,7 @@ from services.robot.timing import (
     resample,
 )
 from services.robot.trajectory import Trajectory, TrajectorySampler, min_jerk, retime
+from services.sim.driver import MuJoCoDriver
 from services.sim.world import World, top_down_quat
 from shared.geometry import quat_to_matrix
 
