@@ -171,7 +171,7 @@ class TaskSpec(_Strict):
     demonstrations: int = Field(4, ge=1, le=50)
     objects: Roles
     scene: SceneSpec = SceneSpec()
-    #: the layout eval lays out (services.robot.layouts); None: the teacher's scene sampler
+    #: the layout eval lays out (services.sim.layouts); None: the teacher's scene sampler
     eval_layout: str | None = None
     path: PathSpec
     #: built-in measurements the simulated caller makes for ``fact`` predicates

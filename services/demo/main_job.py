@@ -35,7 +35,6 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from services.stack.supervisor import Supervisor
-from shared import objects as catalogue
 from shared.judge import Tracker, judge
 from shared.tasks import get_task
 

@@ -19,8 +19,8 @@ from scipy.spatial.transform import Rotation
 
 from services.robot.arm import Robot
 from services.robot.control import orientation_error
-from services.robot.driver import MuJoCoDriver
 from services.robot.trajectory import min_jerk
+from services.sim.driver import MuJoCoDriver
 from shared.geometry import quat_angle, quat_to_matrix
 
 FloatArray = NDArray[np.float64]

@@ -17,8 +17,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
 from services.robot.arm import Robot
-from services.robot.driver import MuJoCoDriver
-from services.robot.world import RING_SEAT, TABLE_Z, World, home_pose
+from services.sim.driver import MuJoCoDriver
 from services.sim.task_paths import (
     RING_START_LOCAL,
     pour_approach_direction,
@@ -26,6 +25,7 @@ from services.sim.task_paths import (
     ring_grip_pose,
     ring_pick_pose,
 )
+from services.sim.world import RING_SEAT, TABLE_Z, World, home_pose
 from shared import objects as catalogue
 from shared.geometry import quat_to_matrix
 from shared.tasks import TaskSpec
@@ -152,7 +152,7 @@ TOUCH_TOLERANCE = 0.0004
 
 def ring_contact_gaps(world: World, unit_pose: ArrayLike) -> dict[str, float]:
     """Gaps (m) between the ring's rim and each contact pin, and how far the ring sits over them."""
-    from services.robot.world import CONTACT_ANGLES
+    from services.sim.world import CONTACT_ANGLES
     from shared.geometry import relative_pose
 
     ring = relative_pose(unit_pose, world.object_pose("bearing_ring"))

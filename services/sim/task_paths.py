@@ -30,8 +30,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
-from services.robot.world import RING_SEAT, TABLE_Z, grasp_yaw, top_down_quat
 from services.sim.hand import Waypoint
+from services.sim.world import RING_SEAT, TABLE_Z, grasp_yaw, top_down_quat
 from shared import objects as catalogue
 from shared.geometry import quat_to_matrix
 from shared.tasks import WaypointSpec

@@ -20,11 +20,11 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from services.robot.arm import Demonstration, Robot
-from services.robot.driver import MuJoCoDriver
-from services.robot.world import World
+from services.sim.driver import MuJoCoDriver
 from services.sim.hand import TeachOutcome, Waypoint, teacher_for
 from services.sim.scenes import HELD_STARTS, MEASUREMENTS, SAMPLERS
 from services.sim.task_paths import PLANNERS, Variation, plan_generic
+from services.sim.world import World
 from shared.judge import Predicate, Tracker, Verdict, contact_pairs, judge
 from shared.tasks import TaskSpec, registry
 

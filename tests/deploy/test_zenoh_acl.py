@@ -188,6 +188,7 @@ def test_the_table_covers_every_key_event_and_service() -> None:
 #: `agent`: `skillweave say` is a thin client of the agent service; the demo runs as `cli`).
 EMITTERS = {"robot": {"robot"}, "skills": {"skills"}, "agent": {"agent"}, "demo": {"cli"}}
 EMITTERS |= {d: {d} for d in ("perception", "recorder", "viewer")}
+EMITTERS["sim"] = {"robot"}  # the simulation backend runs in the robot's process
 
 
 def emitted_events() -> dict[str, set[str]]:

@@ -57,7 +57,7 @@ def write_task(folder: Path, text: str = LIFT_TASK, stem: str = "grasp_and_lift"
 
 
 def test_the_repository_tasks_declare_what_the_code_used_to_hard_wire() -> None:
-    from services.robot.world import RING_SEAT
+    from services.sim.world import RING_SEAT
 
     reg = TaskRegistry.from_folder(REPO_TASKS)
     assert reg.names() == ("grasp_and_place", "grasp_and_pour", "insert_ring")
@@ -149,9 +149,9 @@ def test_unreadable_files_and_folders_are_clear_errors(tmp_path: Path) -> None:
 
 
 def test_the_generic_path_is_relative_to_the_object_with_its_variations(tmp_path: Path) -> None:
-    from services.robot.world import grasp_yaw, top_down_quat
     from services.sim.task_paths import Variation
     from services.sim.teacher import plan_task
+    from services.sim.world import grasp_yaw, top_down_quat
 
     spec = load_task(write_task(tmp_path))
     yaw = 0.3
@@ -176,8 +176,8 @@ def test_the_generic_path_is_relative_to_the_object_with_its_variations(tmp_path
 
 @pytest.fixture(scope="module")
 def lift_world():  # type: ignore[no-untyped-def]
-    from services.robot.driver import MuJoCoDriver
-    from services.robot.world import World
+    from services.sim.driver import MuJoCoDriver
+    from services.sim.world import World
 
     world = World(("potted_meat_can",))
     return world, MuJoCoDriver(world)

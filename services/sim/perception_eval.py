@@ -17,10 +17,11 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from services.perception.camera import DepthNoise, MujocoRGBDCamera
+from services.perception.camera import DepthNoise
 from services.perception.metrics import pose_error
 from services.perception.pipeline import Detection, ScenePerceiver
-from services.perception.simworld import TableTop, build_tabletop, random_placements
+from services.sim.camera import MujocoRGBDCamera
+from services.sim.tabletop import TableTop, build_tabletop, random_placements
 from shared.geometry import pose_to_matrix
 
 FloatArray = NDArray[np.float64]
@@ -223,7 +224,7 @@ def evaluate_robot_world(
     """Like :func:`evaluate_scenes`, in the robot's own world (arm in view, physics-settled objects).
 
     ``system`` is a :class:`~services.perception.system.PerceptionSystem` over a
-    :class:`~services.perception.source.SimulatedCamera`; it runs with its *calibrated* camera,
+    :class:`~services.sim.camera.SimulatedCamera`; it runs with its *calibrated* camera,
     so the errors include the calibration's.
     """
     import mujoco
@@ -301,7 +302,7 @@ def evaluate_on_support(
     import mujoco
 
     from services.perception.declared import DeclaredObject
-    from services.robot.layouts import lay_out
+    from services.sim.layouts import lay_out
     from shared import objects as catalogue
     from shared.geometry import quat_to_matrix
 
