@@ -87,6 +87,7 @@ class CalibrateConfig(Config):
     seed: int = setting(0)
     pixel_noise: float = setting(0.0)
     method: str = setting("park")
+    camera: str = setting("sim")
     fit_distortion: bool = setting(False)
     json: bool = setting(False)
 
@@ -97,6 +98,7 @@ class SceneConfig(BusConfig):
 
     json: bool = setting(False)
     offline: bool = setting(False)
+    camera: str = setting("sim")
     sim_seed: int | None = setting(None)
     objects: int | None = setting(None)
     calibration: Path = setting(factory=calibration_file)

@@ -274,6 +274,8 @@ class RobotConfig(BusConfig):
     speed: float = setting(1.0, help="execution speed factor (0: as fast as the physics allows)")
     timestep: float = setting(0.002, help="physics timestep (s)")
     scene_seed: int = setting(0, help="seed of the simulated scene")
+    #: what drives the arm: a backend name (``sim``: services.sim.robot_backend) or module:function
+    driver: str = setting("sim")
     no_perception: bool = setting(False, help="teach without asking perception for the scene")
 
 
@@ -285,6 +287,8 @@ class PerceptionConfig(BusConfig):
     calibration: Path = setting(factory=service_calibration_file, env=ENV_CALIBRATION)
     no_auto_calibrate: bool = setting(False)
     declared: str | None = setting(None)
+    #: the camera backend: ``sim`` (the simulated camera) or a module path
+    camera: str = setting("sim")
     period: float = setting(1.0)
     width: int = setting(640)
     height: int = setting(480)
