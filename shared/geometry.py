@@ -3,6 +3,9 @@
 Conventions, used everywhere in skillweave:
 
 - A pose is 7 numbers ``[x, y, z, qx, qy, qz, qw]`` (scipy's scalar-last quaternion order).
+  The conversions are scipy's ``Rotation`` (this module is the one place that converts);
+  ``matrix_to_quat`` and ``normalize_quat`` return the canonical sign ``qw >= 0``.
+  MuJoCo is scalar-first: convert with ``quat_to_wxyz`` / ``quat_from_wxyz``.
 - Rotation matrices act on column vectors; ``T`` is a 4x4 homogeneous transform.
 - The 6D rotation representation is ``r = [R[:, 0], R[:, 1]]`` (two columns, 6 numbers).
   It is continuous and linear under rotation (``R' @ R`` maps to ``blockdiag(R', R') r``),
@@ -15,14 +18,44 @@ returns ``(..., 3, 3)``.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+if TYPE_CHECKING:
+    from scipy.spatial.transform import Rotation
+
 FloatArray = NDArray[np.float64]
 
 _EPS = 1e-12
+
+
+@functools.cache
+def _rotation() -> type[Rotation]:
+    """scipy's ``Rotation``, imported on first use.
+
+    Why not at import time: ``scipy.spatial.transform`` takes ~0.6 s to import, and light
+    importers of this module (``shared.eventlog`` in the recorder and the ``log`` commands)
+    rarely convert a rotation.
+    """
+    from scipy.spatial.transform import Rotation
+
+    return Rotation
+
+
+def quat_to_wxyz(q: ArrayLike) -> FloatArray:
+    """Scalar-first ``[qw, qx, qy, qz]`` (MuJoCo's order) of scalar-last quaternion(s)."""
+    qa = np.asarray(q, dtype=np.float64)
+    return np.concatenate([qa[..., 3:4], qa[..., 0:3]], axis=-1)
+
+
+def quat_from_wxyz(q_wxyz: ArrayLike) -> FloatArray:
+    """Scalar-last ``[qx, qy, qz, qw]`` (this module's order) of scalar-first quaternion(s)."""
+    qa = np.asarray(q_wxyz, dtype=np.float64)
+    return np.concatenate([qa[..., 1:4], qa[..., 0:1]], axis=-1)
 
 
 def normalize_quat(q: ArrayLike) -> FloatArray:
@@ -38,48 +71,38 @@ def normalize_quat(q: ArrayLike) -> FloatArray:
 
 def quat_to_matrix(q: ArrayLike) -> FloatArray:
     """Rotation matrix from quaternion(s) ``[qx, qy, qz, qw]``; normalises first."""
-    q = normalize_quat(q)
-    x, y, z, w = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-    xx, yy, zz = x * x, y * y, z * z
-    xy, xz, yz = x * y, x * z, y * z
-    wx, wy, wz = w * x, w * y, w * z
-    R = np.empty(q.shape[:-1] + (3, 3))
-    R[..., 0, 0] = 1 - 2 * (yy + zz)
-    R[..., 0, 1] = 2 * (xy - wz)
-    R[..., 0, 2] = 2 * (xz + wy)
-    R[..., 1, 0] = 2 * (xy + wz)
-    R[..., 1, 1] = 1 - 2 * (xx + zz)
-    R[..., 1, 2] = 2 * (yz - wx)
-    R[..., 2, 0] = 2 * (xz - wy)
-    R[..., 2, 1] = 2 * (yz + wx)
-    R[..., 2, 2] = 1 - 2 * (xx + yy)
-    return R
+    qa = normalize_quat(q)
+    flat = qa.reshape(-1, 4)
+    R = _rotation().from_quat(flat).as_matrix()
+    return np.asarray(R, dtype=np.float64).reshape(qa.shape[:-1] + (3, 3))
 
 
 def matrix_to_quat(R: ArrayLike) -> FloatArray:
     """Quaternion(s) ``[qx, qy, qz, qw]`` (``qw >= 0``) from rotation matrices.
 
-    Uses the numerically stable branch selection (largest diagonal term) per matrix.
+    The sign is canonical: ``qw > 0``, or for a half turn (``qw == 0``) the component of the
+    axis with the largest diagonal entry positive.
+
+    scipy's branch selection (the largest of the diagonal terms and the trace) is the numerically
+    stable one. ``assume_valid``: the matrix is used as given, as the hand-written conversion this
+    replaces did (no re-orthogonalisation of a matrix a few ulp off), which also keeps a single
+    conversion cheap (the 500 Hz control loop reads the end-effector's quaternion).
     """
-    R = np.asarray(R, dtype=np.float64)
-    batch = R.shape[:-2]
-    Rf = R.reshape(-1, 3, 3)
-    out = np.empty((Rf.shape[0], 4))
-    for i, m in enumerate(Rf):
-        tr = m[0, 0] + m[1, 1] + m[2, 2]
-        if tr > 0:
-            s = np.sqrt(tr + 1.0) * 2
-            out[i] = [(m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s, 0.25 * s]
-        elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-            s = np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2]) * 2
-            out[i] = [0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s, (m[2, 1] - m[1, 2]) / s]
-        elif m[1, 1] > m[2, 2]:
-            s = np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2]) * 2
-            out[i] = [(m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s, (m[0, 2] - m[2, 0]) / s]
-        else:
-            s = np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1]) * 2
-            out[i] = [(m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s, (m[1, 0] - m[0, 1]) / s]
-    return normalize_quat(out).reshape(batch + (4,))
+    Ra = np.asarray(R, dtype=np.float64)
+    if Ra.shape[-2:] != (3, 3):
+        raise ValueError(f"rotation matrices must have shape (..., 3, 3), got {Ra.shape}")
+    flat = Ra.reshape(-1, 3, 3)
+    q = normalize_quat(np.asarray(_rotation().from_matrix(flat, assume_valid=True).as_quat()))
+    half_turn = q[:, 3] == 0.0
+    if np.any(half_turn):
+        # q and -q both have qw = 0: the component of the largest diagonal entry is positive
+        # (ties to the later axis), the sign skillweave's quaternions have always had there
+        d = np.diagonal(flat[half_turn], axis1=1, axis2=2)
+        axis = np.where((d[:, 0] > d[:, 1]) & (d[:, 0] > d[:, 2]), 0, np.where(d[:, 1] > d[:, 2], 1, 2))
+        rows = q[half_turn]
+        rows[rows[np.arange(len(axis)), axis] < 0.0] *= -1.0
+        q[half_turn] = rows
+    return q.reshape(Ra.shape[:-2] + (4,))
 
 
 def matrix_to_sixd(R: ArrayLike) -> FloatArray:
@@ -114,20 +137,15 @@ def sixd_to_quat(r: ArrayLike) -> FloatArray:
 
 
 def quat_multiply(a: ArrayLike, b: ArrayLike) -> FloatArray:
-    """Hamilton product ``a * b`` (rotation ``b`` first, then ``a``), scalar-last."""
-    a = np.asarray(a, dtype=np.float64)
-    b = np.asarray(b, dtype=np.float64)
-    ax, ay, az, aw = np.moveaxis(a, -1, 0)
-    bx, by, bz, bw = np.moveaxis(b, -1, 0)
-    return np.stack(
-        [
-            aw * bx + ax * bw + ay * bz - az * by,
-            aw * by - ax * bz + ay * bw + az * bx,
-            aw * bz + ax * by - ay * bx + az * bw,
-            aw * bw - ax * bx - ay * by - az * bz,
-        ],
-        axis=-1,
-    )
+    """Hamilton product ``a * b`` (rotation ``b`` first, then ``a``), scalar-last; broadcasts.
+
+    Unit inputs give the exact product (no sign canonicalisation, as before); scipy composes
+    normalised rotations, so the result is a unit quaternion even for inputs that drifted.
+    """
+    qa, qb = np.broadcast_arrays(np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64))
+    rot = _rotation()
+    out = (rot.from_quat(qa.reshape(-1, 4)) * rot.from_quat(qb.reshape(-1, 4))).as_quat()
+    return np.asarray(out, dtype=np.float64).reshape(qa.shape)
 
 
 def rotation_angle(Ra: ArrayLike, Rb: ArrayLike) -> FloatArray:
@@ -150,9 +168,10 @@ def quat_angle(qa: ArrayLike, qb: ArrayLike) -> FloatArray:
 def rotation_about(axis: ArrayLike, angle: float) -> FloatArray:
     """Rotation matrix of ``angle`` radians about ``axis`` (Rodrigues)."""
     k = np.asarray(axis, dtype=np.float64)
-    k = k / np.linalg.norm(k)
-    K = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(angle) * K + (1 - np.cos(angle)) * (K @ K)
+    n = float(np.linalg.norm(k))
+    if k.shape != (3,) or n < _EPS:
+        raise ValueError(f"rotation axis must be a non-zero 3-vector, got {axis!r}")
+    return np.asarray(_rotation().from_rotvec(k / n * angle).as_matrix(), dtype=np.float64)
 
 
 def yaw_matrix(yaw: float) -> FloatArray:
