@@ -51,7 +51,7 @@ class ObjectWords:
     """Every way of naming one detected object."""
 
     name: str
-    object_class: str
+    object_class: str  # catalogue name (shared.objects), or "unknown"
     phrases: frozenset[tuple[str, ...]]  # full names: ("cracker", "box"), ("cheez-it",), ("box",)
     heads: frozenset[str]  # single tokens inside multi-word names ("cracker" of "cracker box")
     attributes: frozenset[str]
@@ -116,7 +116,7 @@ def catalogue_words() -> dict[str, ObjectWords]:
         heads = {t for p in phrases if len(p) > 1 for t in p if t not in STOPWORDS}
         out[entry.name] = ObjectWords(
             entry.name,
-            entry.object_class,
+            entry.name,
             frozenset(phrases),
             frozenset(heads),
             frozenset(singular(a) for a in entry.attributes),

@@ -32,7 +32,7 @@ class ObjectModel:
     """Perception's view of one catalogue object (object frame: bottom-face centre, z up)."""
 
     name: str
-    object_class: str
+    object_class: str  # catalogue name (== name; the wire field of its detections)
     points: FloatArray  # (N, 3) surface samples
     normals: FloatArray  # (N, 3) outward unit normals
     size: FloatArray  # (3,) bounding-box extents
@@ -171,7 +171,7 @@ def build_model(name: str, spacing: float = 0.003, seed: int = 0) -> ObjectModel
     feature = _yaw_feature(pts, sym)
     return ObjectModel(
         name=name,
-        object_class=obj.object_class,
+        object_class=name,
         points=pts,
         normals=nrm,
         size=np.asarray(size, dtype=np.float64),

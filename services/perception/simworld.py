@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shared import objects as catalogue
-from shared.geometry import matrix_to_quat
+from shared.geometry import matrix_to_quat, quat_to_wxyz
 
 FloatArray = NDArray[np.float64]
 
@@ -50,8 +50,7 @@ def look_at_quat(pos: tuple[float, float, float], target: tuple[float, float, fl
     right /= np.linalg.norm(right)
     up = np.cross(right, fwd)
     R = np.stack([right, up, -fwd], axis=1)  # MuJoCo camera: x right, y up, looks along -z
-    q = matrix_to_quat(R)
-    return np.array([q[3], q[0], q[1], q[2]])
+    return quat_to_wxyz(matrix_to_quat(R))
 
 
 def yaw_pose(x: float, y: float, z: float, yaw: float) -> FloatArray:

@@ -127,8 +127,9 @@ class PreparedExecution:
 
 
 @dataclass
-class Demonstration:
-    """One recorded kinesthetic demonstration (100 Hz)."""
+class RecordedDemonstration:
+    """One recorded kinesthetic demonstration (100 Hz), as the arm sampled it; the skill engine's
+    training sample is :class:`services.skills.tpkmp.Demonstration`."""
 
     demo_id: str
     task: str
@@ -187,11 +188,11 @@ class DemonstrationRecorder:
     def __len__(self) -> int:
         return len(self._rows)
 
-    def finish(self) -> Demonstration:
+    def finish(self) -> RecordedDemonstration:
         if len(self._rows) < 2:
             raise RobotError("the demonstration recorded fewer than 2 samples")
         t, poses, g, gw, q, dq = zip(*self._rows, strict=True)
-        return Demonstration(
+        return RecordedDemonstration(
             demo_id=self.demo_id,
             task=self.task,
             t=np.asarray(t),
@@ -574,7 +575,7 @@ class Robot:
             RobotEvent("demo_paused" if paused else "demo_resumed", {"demo_id": self.recorder.demo_id})
         )
 
-    def stop_demonstration(self, cancel: bool = False) -> Demonstration | None:
+    def stop_demonstration(self, cancel: bool = False) -> RecordedDemonstration | None:
         """End the demonstration (hold); returns it, or ``None`` when cancelled."""
         if self.recorder is None:
             raise RobotError("no demonstration is recording")

@@ -92,9 +92,9 @@ from typing import Any
 import numpy as np
 
 from services.robot.arm import (
-    Demonstration,
     ExecutionRejected,
     PreparedExecution,
+    RecordedDemonstration,
     Robot,
     RobotError,
     RobotEvent,
@@ -689,7 +689,7 @@ class RobotService:
         }
         return ep, poses, scene, source
 
-    def _finish_episode(self, demo: Demonstration | None, outcome: Any, reason: str = "") -> None:
+    def _finish_episode(self, demo: RecordedDemonstration | None, outcome: Any, reason: str = "") -> None:
         ep = self._episode
         if ep is None:
             return

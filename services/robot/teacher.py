@@ -35,7 +35,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy.spatial.transform import Rotation
 
-from services.robot.arm import Demonstration, Robot
+from services.robot.arm import RecordedDemonstration, Robot
 from services.robot.control import orientation_error
 from services.robot.driver import MuJoCoDriver
 from services.robot.trajectory import min_jerk
@@ -604,7 +604,7 @@ def home_start(world: World) -> FloatArray:
 class DemoRun:
     """A simulated demonstration and whether the task really happened in the physics."""
 
-    demo: Demonstration
+    demo: RecordedDemonstration
     outcome: TeachOutcome
     success: bool
     detail: str

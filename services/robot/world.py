@@ -64,7 +64,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from shared import objects as catalogue
-from shared.geometry import matrix_to_quat
+from shared.geometry import matrix_to_quat, quat_from_wxyz, quat_to_wxyz
 
 FloatArray = NDArray[np.float64]
 
@@ -152,12 +152,11 @@ def _assets_root() -> Path:
 
 
 def _wxyz(q_xyzw: ArrayLike) -> list[float]:
-    q_xyzw = np.asarray(q_xyzw, dtype=np.float64)
-    return [float(q_xyzw[3]), float(q_xyzw[0]), float(q_xyzw[1]), float(q_xyzw[2])]
+    return [float(v) for v in quat_to_wxyz(q_xyzw)]
 
 
 def _xyzw(q_wxyz: Sequence[float]) -> FloatArray:
-    return np.array([q_wxyz[1], q_wxyz[2], q_wxyz[3], q_wxyz[0]], dtype=np.float64)
+    return quat_from_wxyz(q_wxyz)
 
 
 @dataclass(frozen=True)

@@ -31,6 +31,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from shared.geometry import quat_from_wxyz, quat_to_matrix
+
 #: metres per finger at "fully open" (services/robot/world.py FINGER_OPEN; gripper = width / 0.08)
 FINGER_OPEN = 0.04
 #: body name in the compiled model → entity name under ``world/robot``
@@ -120,14 +122,8 @@ def vertex_normals(vertices: NDArray[np.float64], faces: NDArray[np.int64]) -> N
 
 
 def _rotation(q_wxyz: NDArray[np.float64]) -> NDArray[np.float64]:
-    w, x, y, z = q_wxyz
-    return np.array(
-        [
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ]
-    )
+    """Rotation matrix of a MuJoCo (w-first) quaternion."""
+    return quat_to_matrix(quat_from_wxyz(q_wxyz))
 
 
 class ArmModel:
@@ -204,8 +200,7 @@ class ArmModel:
             self._forward(q, gripper)
             out = {}
             for entity, body in self._bodies:
-                w, x, y, z = self.data.xquat[body]
-                out[entity] = (self.data.xpos[body].copy(), np.array([x, y, z, w]))
+                out[entity] = (self.data.xpos[body].copy(), quat_from_wxyz(self.data.xquat[body]))
             return out
 
     def grip_pose(self, q: ArrayLike, gripper: float = 1.0) -> NDArray[np.float64]:

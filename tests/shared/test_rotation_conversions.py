@@ -99,7 +99,9 @@ def test_quat_to_matrix_equals_the_hand_written_one() -> None:
     q = _random_quats(1)
     np.testing.assert_allclose(g.quat_to_matrix(q), _ref_quat_to_matrix(q), rtol=0, atol=TOL)
     # batched over any leading axes, and one quaternion alone
-    np.testing.assert_allclose(g.quat_to_matrix(q.reshape(10, 25, 4, 4)), _ref_quat_to_matrix(q).reshape(10, 25, 4, 3, 3), atol=TOL)
+    np.testing.assert_allclose(
+        g.quat_to_matrix(q.reshape(10, 25, 4, 4)), _ref_quat_to_matrix(q).reshape(10, 25, 4, 3, 3), atol=TOL
+    )
     assert g.quat_to_matrix(q[0]).shape == (3, 3)
 
 
