@@ -1,7 +1,8 @@
 # The object catalogue: every kind of object the robot can meet, one entry each.
 # Loaded (and checked) by shared/objects.py; shipped as package data (pyproject: "*.yaml").
 #
-# Adding an object is one entry here. Keys of an entry (SI units: m, kg):
+# Adding an object is one entry here, keyed by its name: lower-case snake_case ending in a letter
+# (a scene names repeats master_chef_can_2, ...). Keys of an entry (SI units: m, kg):
 #   category     what kind of thing it is, one lower-case word ("box", "can", "ring"); a word people
 #                use for it, so it is also one of the object's words. Not the wire field
 #                `object_class`, which is always the catalogue name (the key of the entry).

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import fnmatch
 import json
+import re
 import tomllib
 from pathlib import Path
 from typing import Any
@@ -187,7 +188,7 @@ def test_a_bad_entry_fails_naming_the_entry_and_key(
 def test_a_bad_file_fails_clearly(tmp_path: Path, text: str, message: str) -> None:
     path = tmp_path / "objects.yaml"
     path.write_text(text)
-    with pytest.raises(catalogue.CatalogueError, match=message.replace("[", r"\[").replace(".", r"\.")):
+    with pytest.raises(catalogue.CatalogueError, match=re.escape(message)):
         catalogue.load_catalogue(path)
     with pytest.raises(catalogue.CatalogueError, match="cannot read"):
         catalogue.load_catalogue(tmp_path / "missing.yaml")
