@@ -26,7 +26,7 @@ API
 - :func:`load_mesh` — ``(vertices (V, 3) float64, faces (F, 3) int32)`` of an object in its own
   frame: re-centred (bounding-box centre at x = y = 0, bottom at z = 0), read with ``trimesh``
   with duplicate vertices merged to the µm (the YCB STLs are triangle soup); our own objects get
-  a ``trimesh`` primitive. Cached.
+  a generated mesh (:func:`shared.meshes.shape_mesh`). Cached.
 - :func:`load_catalogue` — read and check a catalogue file (bad entries raise
   :class:`CatalogueError` naming the file, the entry and the key).
 - :func:`ycb_stl_dir` — the folder of the installed YCB STL files.
@@ -348,7 +348,7 @@ def ycb_stl_dir() -> Path:
 
 
 # ---------------------------------------------------------------------------------------
-# Meshes (built with trimesh by shared.meshes)
+# Meshes (shared.meshes: scans read with trimesh, our own models generated)
 # ---------------------------------------------------------------------------------------
 
 
@@ -372,9 +372,7 @@ def _load_mesh_cached(name: str) -> tuple[NDArray[np.float64], NDArray[np.int32]
         verts, faces = scan_mesh(obj.mesh_path)
     else:
         assert obj.shape is not None  # the loader requires ycb_id or shape
-        m = shape_mesh(obj.shape)
-        verts = np.asarray(m.vertices, dtype=np.float64)
-        faces = np.asarray(m.faces, dtype=np.int32)
+        verts, faces = shape_mesh(obj.shape)
     verts = recentre(verts)
     verts.setflags(write=False)
     faces.setflags(write=False)

@@ -65,9 +65,8 @@ def test_task_frames_are_unchanged() -> None:
 @pytest.mark.parametrize("name", list(BEFORE["meshes"]))
 def test_meshes_match_the_hand_parsed_ones(name: str) -> None:
     """Scans: the same vertices in the same order and the same faces; vertices within 1e-6 m (the
-    old parser rounded them to the µm; measured: 7.5e-9 m). Our own models (trimesh
-    primitives): the same surface — bounds, area and enclosed volume — triangulated along the
-    other diagonal of each quad."""
+    old parser rounded them to the µm; measured: 7.5e-9 m). Our own models are generated as
+    before: the same bounds, area and enclosed volume (to the float)."""
     v, f = catalogue.load_mesh(name)
     ref = BEFORE["meshes"][name]
     assert (len(v), len(f)) == (ref["n_vertices"], ref["n_faces"])
