@@ -50,11 +50,11 @@ from services.robot.control import (
 from services.robot.driver import ArmState, RobotDriver
 from services.robot.preparation import PreparationMixin
 from services.robot.records import (
-    Demonstration,
     DemonstrationRecorder,
     ExecutionRejected,
     ExecutionResult,
     PreparedExecution,
+    RecordedDemonstration,
     RobotError,
     RobotEvent,
     _Execution,
@@ -370,7 +370,7 @@ class Robot(PreparationMixin):
             RobotEvent("demo_paused" if paused else "demo_resumed", {"demo_id": self.recorder.demo_id})
         )
 
-    def stop_demonstration(self, cancel: bool = False) -> Demonstration | None:
+    def stop_demonstration(self, cancel: bool = False) -> RecordedDemonstration | None:
         """End the demonstration (hold); returns it, or ``None`` when cancelled."""
         if self.recorder is None:
             raise RobotError("no demonstration is recording")

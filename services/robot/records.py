@@ -64,7 +64,7 @@ class PreparedExecution:
 
 
 @dataclass
-class Demonstration:
+class RecordedDemonstration:
     """One recorded kinesthetic demonstration (100 Hz)."""
 
     demo_id: str
@@ -124,11 +124,11 @@ class DemonstrationRecorder:
     def __len__(self) -> int:
         return len(self._rows)
 
-    def finish(self) -> Demonstration:
+    def finish(self) -> RecordedDemonstration:
         if len(self._rows) < 2:
             raise RobotError("the demonstration recorded fewer than 2 samples")
         t, poses, g, gw, q, dq = zip(*self._rows, strict=True)
-        return Demonstration(
+        return RecordedDemonstration(
             demo_id=self.demo_id,
             task=self.task,
             t=np.asarray(t),

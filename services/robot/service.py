@@ -85,7 +85,7 @@ from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
 from typing import Any
 
-from services.robot.arm import Demonstration, Robot, RobotError
+from services.robot.arm import RecordedDemonstration, Robot, RobotError
 from services.robot.backend import DEFAULT_BACKEND, RobotBackend, load_backend
 from services.robot.execution import (
     COMMAND_TIMEOUT,
@@ -343,7 +343,7 @@ class RobotService(ExecutionMixin, TeachingMixin, PublishingMixin):
         self._drain_events()
 
     # -- demonstrations ------------------------------------------------------------------------
-    def finish_episode(self, demo: Demonstration | None, outcome: Any, reason: str = "") -> None:
+    def finish_episode(self, demo: RecordedDemonstration | None, outcome: Any, reason: str = "") -> None:
         ep = self._episode
         if ep is None:
             return

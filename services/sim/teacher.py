@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from services.robot.arm import Demonstration, Robot
+from services.robot.arm import RecordedDemonstration, Robot
 from services.sim.driver import MuJoCoDriver
 from services.sim.hand import TeachOutcome, Waypoint, teacher_for
 from services.sim.scenes import HELD_STARTS, MEASUREMENTS, SAMPLERS
@@ -60,7 +60,7 @@ def plan_task(
 class DemoRun:
     """A simulated demonstration and whether the task really happened in the physics."""
 
-    demo: Demonstration
+    demo: RecordedDemonstration
     outcome: TeachOutcome
     success: bool
     detail: str
