@@ -8,7 +8,7 @@ gives the intrinsics and each view's board pose in the camera; OpenCV's hand-eye
 pose in the base frame. A final bundle adjustment refines intrinsics, camera pose and the board's
 mounting on the hand together by minimising the corner reprojection error.
 
-Why distortion is fixed to zero (measured, see the field notes): the simulated camera is an ideal
+Why distortion is fixed to zero (measured, docs/perception.md): the simulated camera is an ideal
 pinhole; fitting the full distortion model from 15 views invents k3 ≈ −0.37 and costs up to 4 mm
 across the workspace (13 mm with image noise), fixing it gives ≤ 0.7 mm. A real lens would need
 the distortion terms; :class:`HandEyeCalibrator` takes ``fit_distortion=True`` for that.

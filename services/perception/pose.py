@@ -1,6 +1,6 @@
 """6D pose of an upright object from its partial point cloud: the upright-prior registration.
 
-Why an upright prior (measured, see the field notes): objects stand on the table, so the table
+Why an upright prior (measured in this project: docs/perception.md): objects stand on the table, so the table
 plane fixes roll, pitch and height and leaves (x, y, yaw). Seeding yaw from the footprint's
 minimum-area rectangle (4 hypotheses for boxes, 1 for round objects, 12 for the mug) and running
 coarse-to-fine point-to-plane ICP in those three degrees of freedom is reliable; global feature

@@ -1,6 +1,6 @@
 """From a depth image to what stands on the table: back-projection, table plane, clusters.
 
-Measured parameters (field notes): 5 mm voxels, RANSAC plane with an 8 mm threshold, DBSCAN with
+Measured parameters (docs/perception.md): 5 mm voxels, RANSAC plane with an 8 mm threshold, DBSCAN with
 eps 15 mm. The table is found in a crop of the workspace so the floor (a larger plane further
 away) never wins; regions the pipeline is told to ignore (the robot's base, declared objects)
 are cut out before clustering, so they are neither detected nor reported as unknown.

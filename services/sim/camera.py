@@ -1,7 +1,7 @@
 """The simulated RGB-D camera: MuJoCo offscreen rendering of the work cell's fixed camera, as a
 :class:`~services.perception.source.CameraSource` (``skillweave perception --camera sim``).
 
-Why these formulas (measured, see the field notes): MuJoCo's ``Renderer`` with depth rendering
+Why these formulas (measured in this project: docs/perception.md): MuJoCo's ``Renderer`` with depth rendering
 enabled returns metric *planar* depth (distance along the optical axis), so back-projection is
 the plain pinhole inverse. The principal point of a MuJoCo camera is the centre of the pixel grid,
 ``((W - 1) / 2, (H - 1) / 2)`` (``W / 2`` costs 0.7 px), and ``fx = fy = (H / 2) / tan(fovy / 2)``.
@@ -69,7 +69,7 @@ class MujocoRGBDCamera:
     """A fixed camera of a MuJoCo model rendered offscreen: RGB (uint8) and metric depth (float32).
 
     The renderer is created lazily (EGL context) and reused. Depth is rendered in its own pass:
-    depth read back after an RGB pass is blended at outlines (field notes). Pixels that see
+    depth read back after an RGB pass is blended at outlines (measured). Pixels that see
     nothing (beyond the far plane) get depth 0, like a real sensor's missing return.
 
     ``fast``: no shadows and no multisampling. With software OpenGL (no GPU here) an RGB render

@@ -234,7 +234,7 @@ def ring_grip_pose(unit: ArrayLike, ring_centre_local: ArrayLike) -> FloatArray:
 #: s the teacher holds the just-picked ring still before bringing it to the unit (a person takes
 #: hold of the arm, then moves). Why it matters: the unit's frame is unsure of the hand for the
 #: first half of the motion and sure of it in the second (the insertion), which is what lets the
-#: grasp of another skill take the first half of a combination (thesis 5.4, design TPKMP.md).
+#: grasp of another skill take the first half of a combination (thesis 5.4; docs/skills.md).
 RING_HOLD_S = 9.0
 
 

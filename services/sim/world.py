@@ -44,7 +44,7 @@ API (for the robot's simulation backend, the simulated camera and tests)
   ``ring_measurement_unit/pin``, contact geoms ``ring_measurement_unit/contact_a|b`` and
   ``ring_measurement_unit/pin_tip``.
 
-Physics settings follow the measured recipe (design/FIELD-NOTES.md): elliptic friction cones,
+Physics settings follow a recipe measured in this project (docs/robot.md): elliptic friction cones,
 ``impratio`` 10, implicitfast integration at 2 ms, finger pads friction 2 with condim 4, objects
 friction 1 with condim 4, finger position actuators kp 1000 limited to ±20 N, fingers initialised
 open, every arm and gripper body with ``gravcomp = 1`` (the exact ``g(q)`` term; see
