@@ -32,6 +32,8 @@ from typing import Any, ClassVar, TypeVar, Union
 
 #: The repository's root (``tasks/`` lives there unless ``$SKILLWEAVE_TASKS`` says otherwise).
 REPO_ROOT = Path(__file__).resolve().parents[1]
+#: the repository's task folder (the default of :func:`tasks_dir`)
+REPO_TASKS = REPO_ROOT / "tasks"
 
 
 class ConfigError(ValueError):
@@ -162,7 +164,7 @@ def service_calibration_file(explicit: str | os.PathLike[str] | None = None) -> 
 
 def tasks_dir(explicit: str | os.PathLike[str] | None = None) -> Path:
     """The task registry: ``explicit``, else ``$SKILLWEAVE_TASKS``, else ``tasks/`` of the repository."""
-    return _explicit_or(ENV_TASKS, explicit) or REPO_ROOT / "tasks"
+    return _explicit_or(ENV_TASKS, explicit) or REPO_TASKS
 
 
 # -- configs -------------------------------------------------------------------------------------

@@ -27,11 +27,8 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from shared import objects as catalogue
+from shared.config import ENV_TASKS, REPO_TASKS, tasks_dir
 from shared.judge import PREDICATES, Predicate, parse_predicate
-
-ENV_TASKS = "SKILLWEAVE_TASKS"
-#: the repository's task folder (the default of :func:`tasks_folder`)
-REPO_TASKS = Path(__file__).resolve().parent.parent / "tasks"
 
 #: built-in path planners a task file may name (``path: {planner: NAME}``), in services.sim.task_paths
 BUILTIN_PLANNERS = ("grasp_and_place", "grasp_and_pour", "insert_ring")
@@ -325,9 +322,8 @@ class TaskRegistry:
 
 
 def tasks_folder(explicit: str | Path | None = None) -> Path:
-    """The task folder: ``explicit``, else ``$SKILLWEAVE_TASKS``, else ``tasks/`` in the repository."""
-    from shared.config import tasks_dir  # every variable is read there
-
+    """The task folder: ``explicit``, else ``$SKILLWEAVE_TASKS``, else ``tasks/`` in the repository
+    (:func:`shared.config.tasks_dir`, where every variable is read)."""
     return tasks_dir(explicit)
 
 
@@ -356,6 +352,7 @@ def use_tasks_folder(folder: str | Path | None) -> None:
 
 __all__ = [
     "ENV_TASKS",
+    "REPO_TASKS",
     "PREDICATES",
     "PathSpec",
     "Roles",
