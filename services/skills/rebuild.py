@@ -142,7 +142,7 @@ def read_events(paths: Source, skipped: list[tuple[str, str]] | None = None) -> 
     out, and a ``DemonstrationRecorded`` not sent by the robot or physically impossible is
     dropped; each goes into ``skipped`` as ``(what, why)`` and the rest is still replayed.
     """
-    from shared.eventlog import read_messages, recording_files
+    from shared.eventlog import read_merged, recording_files
 
     if isinstance(paths, (str, os.PathLike)):
         paths = [paths]
@@ -154,32 +154,17 @@ def read_events(paths: Source, skipped: list[tuple[str, str]] | None = None) -> 
         raise RebuildError(str(exc)) from None
     if not files:
         raise RebuildError(f"no .mcap recordings under {', '.join(str(p) for p in paths)}")
-    out: list[tuple[float, int, Any]] = []
-    seen: set[str] = set()
+    events: list[Any] = []
     rejected: dict[str, str] = {}
-    for path in files:
-        try:
-            logged_all = list(read_messages(path, types=EVENT_TYPES))
-        except Exception as exc:  # noqa: BLE001 - mcap/zstd raise their own types for a corrupt file
-            why = f"cannot be read ({type(exc).__name__}: {exc})"
-            log.warning("skipping %s: %s", path, why)
-            left_out.append((str(path), why))
-            continue
-        for logged in logged_all:
-            envelope = logged.envelope
-            if envelope.id in seen:  # the same event in a file and its repaired copy
+    for logged in read_merged(files, types=EVENT_TYPES, skipped=left_out):
+        message = logged.message
+        if isinstance(message, DemonstrationRecorded):
+            problem = event_problem(message, logged.envelope.source)
+            if problem is not None:
+                log.warning("rejecting episode %s: %s", message.episode_id, problem)
+                rejected[message.episode_id] = problem
                 continue
-            seen.add(envelope.id)
-            message = logged.message
-            if isinstance(message, DemonstrationRecorded):
-                problem = event_problem(message, envelope.source)
-                if problem is not None:
-                    log.warning("rejecting episode %s in %s: %s", message.episode_id, path, problem)
-                    rejected[message.episode_id] = problem
-                    continue
-            out.append((logged.log_time, len(out), message))
-    out.sort(key=lambda x: (x[0], x[1]))
-    events = [ev for _, _, ev in out]
+        events.append(message)
     kept = {ev.episode_id for ev in events if isinstance(ev, DemonstrationRecorded)}
     left_out += [(f"episode {eid}", why) for eid, why in rejected.items() if eid not in kept]
     return events

@@ -208,18 +208,34 @@ def read_messages(
 
 
 def read_merged(
-    paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str]], *, types: Iterable[str] | None = None
+    paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str]],
+    *,
+    types: Iterable[str] | None = None,
+    skipped: list[tuple[str, str]] | None = None,
 ) -> list[LoggedMessage]:
     """Every valid message in the recordings (files and/or directories), each envelope once,
     in log-time order.
 
     Why the dedupe: the recorder copies an execution's plan events (written to the session
     file as they arrive) into the execution's own file, and ``repair`` writes a file's copy;
-    a reader merging a directory would otherwise see those envelopes twice."""
+    a reader merging a directory would otherwise see those envelopes twice.
+
+    With ``skipped`` a file that cannot be read (truncated, corrupt) is left out whole and
+    listed there as ``(path, why)``, and the others are still read; without it the error is
+    raised."""
     seen: set[str] = set()
     out: list[LoggedMessage] = []
     for path in recording_files(paths):
-        for logged in read_messages(path, types=types):
+        try:
+            logged_all = list(read_messages(path, types=types))
+        except Exception as exc:  # noqa: BLE001 - mcap/zstd/lz4 raise their own types for a corrupt file
+            if skipped is None:
+                raise
+            why = f"cannot be read ({type(exc).__name__}: {exc})"
+            log.warning("skipping %s: %s", path, why)
+            skipped.append((str(path), why))
+            continue
+        for logged in logged_all:
             ident = logged.envelope.id
             if ident in seen:
                 continue

@@ -543,3 +543,18 @@ def test_view_times_never_go_back_per_channel(tmp_path: Path) -> None:
     (path,) = tmp_path.glob("*.mcap")
     assert monotonic_violations(path) == {}
     assert validate_file(path).errors == []
+
+
+def test_a_merged_read_leaves_out_an_unreadable_file_only_when_asked(tmp_path: Path) -> None:
+    """``read_merged(skipped=...)`` lists a corrupt file and still returns the others' events
+    (what retrain needs); without ``skipped`` the error is raised, not silently swallowed."""
+    demo_like_run(tmp_path)
+    whole = read_merged(tmp_path)
+    (tmp_path / "zz_corrupt.mcap").write_bytes(b"\x89MCAP0\r\n" + b"\x00" * 64)
+    skipped: list[tuple[str, str]] = []
+    kept = read_merged(tmp_path, skipped=skipped)
+    assert [m.envelope.id for m in kept] == [m.envelope.id for m in whole]
+    assert [p for p, _ in skipped] == [str(tmp_path / "zz_corrupt.mcap")]
+    assert "cannot be read" in skipped[0][1]
+    with pytest.raises(Exception):  # noqa: B017, PT011 - mcap raises its own types
+        read_merged(tmp_path)
