@@ -81,6 +81,11 @@ class TurnRecord:
     success: bool | None = None  # None: nothing to judge by physics
     judged: str = ""
     seconds: float = 0.0
+    #: what the agent said the turn came to (``SayReply.outcome``; "direct" for the direct turn)
+    outcome: str = ""
+    #: the turn did what the script expects of it (:func:`expectation_met`); the demo fails if not
+    met: bool = False
+    unmet: str = ""
 
     def to_json(self) -> dict[str, Any]:
         return dict(self.__dict__)
@@ -367,6 +372,8 @@ class DemoRun:
                 rec.judged = "nothing was executed; " + rec.judged
         else:
             rec.judged = reply.messages[0][:100] if reply.messages else ""
+        rec.outcome = "direct" if turn.expect == "direct" else reply.outcome
+        rec.met, rec.unmet = expectation_met(turn.expect, rec.outcome, len(ids), rec.success)
         rec.seconds = time.monotonic() - t0
         return rec
 
@@ -391,6 +398,8 @@ class DemoRun:
             self.say(
                 f"  {', '.join(row.tool_calls) or '(no tool call)'}: {row.executed}{verdict} {row.judged}"
             )
+            if not row.met:
+                self.say(f"  turn {k + 1} NOT AS EXPECTED: {row.unmet}")
         self.timings["total_s"] = time.monotonic() - t0
 
     def close(self) -> dict[str, int | None]:
@@ -406,11 +415,35 @@ class DemoRun:
         return self.stack.exit_codes()
 
 
+def expectation_met(expect: str, outcome: str, executions: int, success: bool | None) -> tuple[bool, str]:
+    """Whether a turn did what the script expects of it, and if not, why (said to the person).
+
+    A motion turn must have moved (at least one execution) and succeeded by physics; a turn that
+    expects a question, a refusal or a combination must have come to that outcome *and* moved
+    nothing: a robot that moves where the script expects a question (two cans, "the can") is a
+    failed turn even if what it did happened to succeed.
+    """
+    if expect in ("motion", "direct"):
+        if executions == 0:
+            return (
+                False,
+                f"expected a motion, but nothing was executed (the agent's outcome: {outcome or '-'})",
+            )
+        if success is not True:
+            return False, "the motion did not succeed by physics"
+        return True, ""
+    if executions:
+        return False, f"expected {expect}, but the robot moved ({executions} execution(s))"
+    if outcome != expect:
+        return False, f"expected {expect}, the agent's outcome was {outcome or '-'}"
+    return True, ""
+
+
 def format_table(rows: Sequence[TurnRecord]) -> str:
     """The result table: prompt -> tool call -> executed -> success judged by physics."""
     from shared.tables import render_table
 
-    head = ["prompt", "tool call", "executed", "success (physics)"]
+    head = ["prompt", "tool call", "executed", "success (physics)", "as expected"]
     body = []
     for r in rows:
         verdict = "-" if r.success is None else ("yes" if r.success else "NO")
@@ -420,6 +453,7 @@ def format_table(rows: Sequence[TurnRecord]) -> str:
                 "; ".join(r.tool_calls)[:70] or "-",
                 r.executed[:40] or "-",
                 f"{verdict} {r.judged}"[:70],
+                "yes" if r.met else f"NO: {r.unmet}"[:60],
             ]
         )
     return "\n".join(render_table(head, body, ruled=True))
@@ -461,6 +495,10 @@ def run_demo(conf: DemoConfig, emit: Callable[[str], None] | None = None) -> int
     total = run.timings.get("total_s")
     if total is not None:
         print(f"wall time:  {total:.0f} s")
+    unmet = [f"turn {k + 1}: {r.unmet}" for k, r in enumerate(run.rows) if not r.met]
+    if failed is None and unmet:
+        failed = "turns not as expected: " + "; ".join(unmet)
+        print(f"error: {failed}", file=sys.stderr, flush=True)
     summary = {
         "ok": failed is None,
         "error": failed,
