@@ -348,8 +348,9 @@ def cmd_say(args: argparse.Namespace) -> int:
             result = agent.say(args.text, scene=scene, dry_run=args.dry_run)
         else:
             from shared.bus import Bus
+            from shared.cliconfig import bus_config
 
-            with Bus.from_args("cli", args) as bus:
+            with Bus.from_config("cli", bus_config(args)) as bus:
                 client = AgentClient(bus, getattr(args, "session", None) or "default")
                 result = _confirmed_say(client, args.text, args.dry_run, confirm)
     except AgentUnavailable as exc:
@@ -373,8 +374,9 @@ def cmd_chat(args: argparse.Namespace) -> int:
             agent = build_agent(agent_config(args), confirm=confirm)
             return _repl(agent, scene, args.dry_run)
         from shared.bus import Bus
+        from shared.cliconfig import bus_config
 
-        with Bus.from_args("cli", args) as bus:
+        with Bus.from_config("cli", bus_config(args)) as bus:
             client = AgentClient(bus, getattr(args, "session", None) or f"chat-{uuid.uuid4().hex[:8]}")
             return _repl(client, None, args.dry_run, confirm)
     except AgentUnavailable as exc:
@@ -418,7 +420,7 @@ def _repl(agent: Any, scene: Any, dry_run: bool, confirm: Any = None) -> int:
 def cmd_agent(args: argparse.Namespace) -> int:
     from .service import run_service
 
-    return run_service(args)
+    return run_service(agent_config(args))
 
 
 def cmd_schema_generate(args: argparse.Namespace) -> int:

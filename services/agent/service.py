@@ -12,7 +12,6 @@ line of the conversation as an ``AgentMessage`` and the facts as events.
 
 from __future__ import annotations
 
-import argparse
 import contextlib
 import dataclasses
 import logging
@@ -22,6 +21,7 @@ import time
 from typing import Any
 
 from shared.cli import wait_until_stopped
+from shared.config import AgentConfig
 from shared.messages import (
     AgentMessage,
     CaptureRequest,
@@ -388,10 +388,6 @@ def _refresh(agent: Any, port: BusPort) -> None:
         agent.registry.add(schema)
 
 
-def _margin(args: argparse.Namespace) -> float:
-    return float(getattr(args, "motion_margin", None) or 30.0)
-
-
 def say_reply(result: Any) -> SayReply:
     """The reply to ``agent/say``: ``ok`` only when nothing failed (a motion counts once the robot
     reported it finished, or accepted it when the caller asked not to wait); ``error`` is the
@@ -415,8 +411,9 @@ class _Session:
     lock: threading.Lock = dataclasses.field(default_factory=threading.Lock)
 
 
-def run_service(args: argparse.Namespace) -> int:
-    """``skillweave agent``: answer ``say`` queries until SIGINT/SIGTERM.
+def run_service(conf: AgentConfig) -> int:
+    """``skillweave agent``: answer ``say`` queries until SIGINT/SIGTERM (``conf``: where the
+    bus is, the library, the model and the motion margin; the command line builds it from flags).
 
     A ``say`` waits for its motion's outcome (unless the request says ``wait: false``), which
     can take the motion's whole duration; meanwhile a request of the same session (a "stop!")
@@ -424,18 +421,18 @@ def run_service(args: argparse.Namespace) -> int:
     """
     from shared.bus import Bus
 
-    from .cli import agent_config, build_agent
+    from .cli import build_agent
 
     stop = threading.Event()
-    with Bus.from_args("agent", args, ready=False) as bus:
+    with Bus.from_config("agent", conf, ready=False) as bus:
         # the service outlives the motion (it is the commander the robot watches), so with
         # wait=False it may answer once the robot accepted; the caller then follows the events
-        port = BusPort(bus, wait_margin_s=_margin(args))
+        port = BusPort(bus, wait_margin_s=conf.motion_margin)
         sessions: dict[str, _Session] = {}
         sessions_lock = threading.Lock()
 
         def new_agent(session: str) -> Any:
-            agent = build_agent(agent_config(args), port=port, events=_event_sink(bus))
+            agent = build_agent(conf, port=port, events=_event_sink(bus))
             agent.session = session
             return agent
 
@@ -466,7 +463,7 @@ def run_service(args: argparse.Namespace) -> int:
 
         bus.queryable(bus.keys.agent_say, SayRequest, say, workers=4)
         bus.mark_ready()  # health says ready once ``say`` is served
-        log.info("agent ready on %s (backend %s)", bus.keys.agent_say, args.backend)
+        log.info("agent ready on %s (backend %s)", bus.keys.agent_say, conf.backend)
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         wait_until_stopped(stop)
     return 0

@@ -110,9 +110,11 @@ def _perception(args: argparse.Namespace) -> int:
     from services.perception.calibration import CalibrationError
     from services.perception.declared import DeclaredObjectError
     from services.perception.service import run_service
+    from shared.cliconfig import config_from_args
+    from shared.config import PerceptionConfig
 
     try:
-        return run_service(args)
+        return run_service(config_from_args(PerceptionConfig, args))
     except (CalibrationError, DeclaredObjectError, ValueError) as exc:
         print(f"perception: {exc}", file=sys.stderr)
         return 2
@@ -207,11 +209,12 @@ def _scene(args: argparse.Namespace) -> int:
     if args.offline or args.sim_seed is not None:
         return _scene_offline(args)
     from shared.bus import Bus, BusError
+    from shared.cliconfig import bus_config
     from shared.keys import timeout as verb_timeout
     from shared.messages import CaptureRequest, SceneReply
 
     try:
-        with Bus.from_args("cli", args, status_period=None) as bus:
+        with Bus.from_config("cli", bus_config(args), status_period=None) as bus:
             reply = bus.get(
                 bus.keys.perception_capture,
                 CaptureRequest(include_image=bool(args.save_image)),

@@ -32,11 +32,11 @@ import threading
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
-from typing import Any
 
 from services.perception.declared import DeclaredObject
 from services.perception.system import Capture, PerceptionSystem, scene_changed
 from shared.bus import Bus, BusError
+from shared.config import PerceptionConfig
 from shared.messages import CaptureRequest, Scene, SceneReply
 
 log = logging.getLogger(__name__)
@@ -173,34 +173,33 @@ class PerceptionService:
                 log.exception("periodic capture failed")
 
 
-def run_service(args: Any) -> int:
-    """``skillweave perception``: serve until interrupted."""
+def run_service(conf: PerceptionConfig) -> int:
+    """``skillweave perception``: serve until interrupted (``conf``: the camera backend, its
+    calibration and declarations, the capture period; the command line builds it from flags)."""
 
     from services.perception.declared import load_declared
     from services.perception.source import load_camera_module
     from services.perception.system import obtain_calibration
 
-    camera_module = load_camera_module(args.camera)
+    camera_module = load_camera_module(conf.camera)
     calibration = obtain_calibration(
-        Path(args.calibration) if args.calibration else None,
-        auto=not args.no_auto_calibrate,
-        camera=args.camera,
+        Path(conf.calibration), auto=not conf.no_auto_calibrate, camera=conf.camera
     )
-    declared = load_declared(args.declared)
+    declared = load_declared(conf.declared)
     # ready (liveliness token) only once a capture works: see the module docstring
-    with Bus.from_args("perception", args, ready=False) as bus:
+    with Bus.from_config("perception", conf, ready=False) as bus:
         camera = camera_module.make_camera_source(
-            bus, width=args.width, height=args.height, depth_noise=args.depth_noise
+            bus, width=conf.width, height=conf.height, depth_noise=conf.depth_noise
         )
         camera.connect()
         system = PerceptionSystem(camera, calibration, declared)
         make_declarations = getattr(camera_module, "make_declarations", None)
         declarations = make_declarations(camera, declared) if make_declarations is not None else None
-        service = PerceptionService(bus, system, period=args.period, declarations=declarations).start()
+        service = PerceptionService(bus, system, period=conf.period, declarations=declarations).start()
         log.info(
             "perception serving on %s (period %.1f s, calibration %s)",
             bus.keys.perception_capture,
-            args.period,
+            conf.period,
             calibration.method or "loaded",
         )
         stop = threading.Event()

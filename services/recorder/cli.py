@@ -8,8 +8,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from shared.cli import wait_until_stopped
-
 DEFAULT_DIR = "recordings"
 
 
@@ -53,25 +51,11 @@ def register(sub: Any) -> None:
 
 
 def run_recorder(args: argparse.Namespace) -> int:
-    import logging
-    import signal
-    import threading
+    from services.recorder.service import run_service
+    from shared.cliconfig import config_from_args
+    from shared.config import RecorderConfig
 
-    from services.recorder.service import RecorderService
-    from shared.bus import Bus
-
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    with Bus.from_args("recorder", args, ready=False) as bus:
-        service = RecorderService(bus, args.dir, foxglove=not args.no_foxglove)
-        bus.mark_ready()  # subscribed and serving episodes/read: health says ready from here on
-        logging.getLogger("skillweave.recorder").info("recording %s into %s/", bus.keys.all, args.dir)
-        print(f"recorder: recording {bus.keys.all} into {args.dir}/ (Ctrl-C stops)", flush=True)
-        try:
-            wait_until_stopped(stop)
-        finally:
-            service.close()
-    return 0
+    return run_service(config_from_args(RecorderConfig, args))
 
 
 def _fail(message: str) -> int:
@@ -173,6 +157,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
     from services.recorder.replay import remap_key, replay
     from shared.bus import Bus
+    from shared.cliconfig import bus_config
     from shared.eventlog import RecordingError, check_mcap, read_envelopes
 
     path = Path(args.file)
@@ -186,9 +171,10 @@ def cmd_replay(args: argparse.Namespace) -> int:
     if first is None:
         return _fail(f"replay: {path} holds no messages")
     stop = threading.Event()
-    with Bus.from_args("replay", args) as bus:
+    conf = bus_config(args)
+    with Bus.from_config("replay", conf) as bus:
         robot_id = None if args.keep_robot_id else bus.keys.robot_id
-        if getattr(args, "zenoh_config", None) and not str(robot_id or "").startswith("replay"):
+        if conf.zenoh_config and not str(robot_id or "").startswith("replay"):
             # the shipped access control lets a replay publish only under robot ids replay*
             # (anything else would forge a live robot's keys); the router drops it silently
             print(

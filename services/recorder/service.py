@@ -23,6 +23,8 @@ from typing import Any
 
 from services.recorder.recorder import Recorder
 from shared.bus import Bus, Received
+from shared.cli import wait_until_stopped
+from shared.config import RecorderConfig
 from shared.eventlog import RecordingError
 from shared.messages import Empty, EpisodeListReply, ReadEpisodeReply, ReadEpisodeRequest, Reply
 
@@ -185,3 +187,23 @@ class RecorderService:
         self._monitor.join(timeout=2.0)
         self.subscription.close()
         self.recorder.close()
+
+
+def run_service(conf: RecorderConfig) -> int:
+    """``skillweave recorder``: record ``sw/<robot_id>/**`` into ``conf.dir`` until SIGTERM /
+    Ctrl-C (``conf``, not the parsed flags: a test or a script starts it with a config built
+    in code)."""
+    import signal
+
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    with Bus.from_config("recorder", conf, ready=False) as bus:
+        service = RecorderService(bus, conf.dir, foxglove=not conf.no_foxglove)
+        bus.mark_ready()  # subscribed and serving episodes/read: health says ready from here on
+        logging.getLogger("skillweave.recorder").info("recording %s into %s/", bus.keys.all, conf.dir)
+        print(f"recorder: recording {bus.keys.all} into {conf.dir}/ (Ctrl-C stops)", flush=True)
+        try:
+            wait_until_stopped(stop)
+        finally:
+            service.close()
+    return 0

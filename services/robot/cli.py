@@ -11,8 +11,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from shared.cli import wait_until_stopped
-
 
 def register(sub: Any) -> None:
     robot = sub.add_parser(
@@ -107,40 +105,11 @@ def _service_args(p: argparse.ArgumentParser) -> None:
 
 
 def cmd_serve(args: argparse.Namespace) -> int:
-    import signal
-    import threading
+    from services.robot.serve import run_service
+    from shared.cliconfig import config_from_args
+    from shared.config import RobotConfig
 
-    from services.robot.backend import load_backend
-    from services.robot.service import RobotService
-    from shared.bus import Bus
-
-    stop = threading.Event()
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    # ready (liveliness token, health) only once the simulated world is loaded and the verbs answer
-    with Bus.from_args("robot", args, ready=False) as bus:
-        try:
-            backend = load_backend(args.driver, timestep=args.timestep, scene_seed=args.scene_seed)
-        except ValueError as exc:
-            print(f"error: {exc}", file=sys.stderr)
-            return 2
-        service = RobotService(
-            bus,
-            backend,
-            speed=args.speed,
-            use_perception=not args.no_perception,
-        ).start()
-        bus.register_worker("robot-control", service._thread)
-        bus.mark_ready()
-        print(
-            f"robot: {args.driver} arm serving on sw/{bus.keys.robot_id}/robot/* "
-            f"(speed {args.speed or 'max'}, Ctrl-C stops)",
-            flush=True,
-        )
-        try:
-            wait_until_stopped(stop)
-        finally:
-            service.close()
-    return 0
+    return run_service(config_from_args(RobotConfig, args))
 
 
 def cmd_teach(args: argparse.Namespace) -> int:
@@ -149,6 +118,7 @@ def cmd_teach(args: argparse.Namespace) -> int:
 
     from services.robot.service import RobotService
     from shared.bus import Bus
+    from shared.cliconfig import bus_config
     from shared.messages import DemonstrationRecorded, EpisodeStopped, TeachRequest
 
     if not 1 <= args.demos <= 20:
@@ -165,20 +135,20 @@ def cmd_teach(args: argparse.Namespace) -> int:
     from shared.cli import Progress
 
     owned: list[Any] = []
-    with Progress(args.demos, f"teach {args.task}") as bar, Bus.from_args("cli", args) as bus:
+    with Progress(args.demos, f"teach {args.task}") as bar, Bus.from_config("cli", bus_config(args)) as bus:
         alive = bus.alive_services(timeout=1.0)
         try:
             if "recorder" not in alive:
                 from services.recorder.service import RecorderService
 
-                rbus = Bus.from_args("recorder", args)
+                rbus = Bus.from_config("recorder", bus_config(args))
                 owned.append(rbus)
                 owned.append(RecorderService(rbus, args.dir))
                 print(
                     f"teach: no recorder on the bus; recording into {args.dir}/ in this process", flush=True
                 )
             if "robot" not in alive:
-                robus = Bus.from_args("robot", args)
+                robus = Bus.from_config("robot", bus_config(args))
                 owned.append(robus)
                 owned.append(RobotService(robus, speed=args.speed, scene_seed=None).start())
                 print("teach: no robot service on the bus; simulating the arm in this process", flush=True)
@@ -254,8 +224,9 @@ def _verb(args: argparse.Namespace, key_attr: str, request: Any, reply_type: Any
 
 def _connected(args: argparse.Namespace) -> Any:
     from shared.bus import Bus
+    from shared.cliconfig import bus_config
 
-    bus = Bus.from_args("cli", args)
+    bus = Bus.from_config("cli", bus_config(args))
     bus.wait_alive("robot", timeout=3.0)
     return bus
 
@@ -341,11 +312,12 @@ def cmd_state(args: argparse.Namespace) -> int:
     import threading
 
     from shared.bus import Bus
+    from shared.cliconfig import bus_config
     from shared.messages import RobotState
 
     got: list[RobotState] = []
     ev = threading.Event()
-    with Bus.from_args("cli", args) as bus:
+    with Bus.from_config("cli", bus_config(args)) as bus:
 
         def on_state(s: RobotState) -> None:
             got.append(s)

@@ -267,7 +267,7 @@ def main(conf: SkillsConfig) -> int:
     recordings = str(conf.recordings)
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    with Bus("skills", conf.robot_id, config_file=conf.zenoh_config, ready=False) as bus:
+    with Bus.from_config("skills", conf, ready=False) as bus:
         SkillsService(bus, library, recordings)
         bus.mark_ready()  # the verbs are declared: health says ready from here on
         n = len(library.names())

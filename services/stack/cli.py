@@ -166,11 +166,14 @@ def cmd_echo(args: argparse.Namespace) -> int:
     import zenoh
 
     from shared.bus import Bus
+    from shared.cliconfig import bus_config
 
     key = resolve_key(args.key, args.robot_id)
     items: queue.Queue[tuple[str, bytes]] = queue.Queue()
     signal.signal(signal.SIGTERM, lambda *_: items.put(("", b"")))
-    with Bus.from_args("cli", args, liveliness=False, status_period=None, error_events=False) as bus:
+    with Bus.from_config(
+        "cli", bus_config(args), liveliness=False, status_period=None, error_events=False
+    ) as bus:
 
         def on_sample(sample: zenoh.Sample) -> None:
             try:
@@ -205,8 +208,9 @@ def cmd_echo(args: argparse.Namespace) -> int:
 
 def cmd_alive(args: argparse.Namespace) -> int:
     from shared.bus import Bus
+    from shared.cliconfig import bus_config
 
-    with Bus.from_args("cli", args, liveliness=False, status_period=None) as bus:
+    with Bus.from_config("cli", bus_config(args), liveliness=False, status_period=None) as bus:
         names = sorted(bus.alive_services(timeout=2.0))
     print("\n".join(names) if names else "(no service is alive)")
     return 0

@@ -160,7 +160,7 @@ def run_up(conf: UpConfig) -> int:
         if conf.router:
             sup.start("router", ["router"], token=False)
             stop.wait(1.0)
-        with Bus("up", conf.robot_id, config_file=conf.zenoh_config, status_period=None) as bus:
+        with Bus.from_config("up", conf, status_period=None) as bus:
             bus.watch_alive(None, sup.on_alive)
             for name, argv in services.items():
                 sup.start(name, argv)

@@ -148,9 +148,7 @@ class _SaveTarget:
             self.partial.unlink(missing_ok=True)
 
 
-def _open_sink(
-    args: argparse.Namespace, rec: Any, default_save: Path | None
-) -> tuple[str, _SaveTarget | None]:
+def _open_sink(conf: ViewerConfig, rec: Any, default_save: Path | None) -> tuple[str, _SaveTarget | None]:
     """Attach the chosen sink to ``rec``; returns a line telling the user where to look, and for a
     file sink the :class:`_SaveTarget` to commit on success or discard on failure."""
     import rerun as rr
@@ -158,15 +156,15 @@ def _open_sink(
     from services.viewer.rerun_log import blueprint
 
     bp = blueprint()
-    if args.spawn:
+    if conf.spawn:
         if not _has_display():
             raise RuntimeError(
                 "--spawn needs a display (DISPLAY/WAYLAND_DISPLAY unset): use --serve and open the "
                 "web viewer in a browser, or --save FILE.rrd"
             )
-        rec.spawn(port=args.grpc_port, default_blueprint=bp)
-        return f"native viewer spawned (gRPC port {args.grpc_port})", None
-    save = Path(args.save) if args.save else default_save
+        rec.spawn(port=conf.grpc_port, default_blueprint=bp)
+        return f"native viewer spawned (gRPC port {conf.grpc_port})", None
+    save = Path(conf.save) if conf.save else default_save
     if save is not None:
         if save.suffix != ".rrd":
             raise ValueError(f"--save wants a .rrd file name, got {save}")
@@ -176,10 +174,10 @@ def _open_sink(
         target = _SaveTarget(save)
         rec.save(target.partial, default_blueprint=bp)
         return f"saving to {save}", target
-    uri = rec.serve_grpc(grpc_port=args.grpc_port, default_blueprint=bp)
-    rr.serve_web_viewer(web_port=args.web_port, open_browser=False, connect_to=uri)
-    public_uri = uri.replace("127.0.0.1", args.public_host).replace("0.0.0.0", args.public_host)
-    return f"web viewer: http://{args.public_host}:{args.web_port}/?url={public_uri}", None
+    uri = rec.serve_grpc(grpc_port=conf.grpc_port, default_blueprint=bp)
+    rr.serve_web_viewer(web_port=conf.web_port, open_browser=False, connect_to=uri)
+    public_uri = uri.replace("127.0.0.1", conf.public_host).replace("0.0.0.0", conf.public_host)
+    return f"web viewer: http://{conf.public_host}:{conf.web_port}/?url={public_uri}", None
 
 
 def run_view(args: argparse.Namespace) -> int:
@@ -187,42 +185,46 @@ def run_view(args: argparse.Namespace) -> int:
     from shared.config import ViewerConfig
 
     # the ports and host: the flag, else the variable, else the default (shared.config)
-    conf = config_from_args(ViewerConfig, args)
-    args.web_port, args.grpc_port, args.public_host = conf.web_port, conf.grpc_port, conf.public_host
-    if args.summary:
+    return view(config_from_args(ViewerConfig, args))
+
+
+def view(conf: ViewerConfig) -> int:
+    """``skillweave view`` from its config: a recording's summary, a recording drawn, or the
+    live bus bridged into rerun."""
+    if conf.summary:
         from services.viewer.rrd import blueprint_views, format_summary, summarize_rrd
 
         try:
-            print(format_summary(summarize_rrd(args.summary)))
-            for kind, name, origin in blueprint_views(args.summary):
+            print(format_summary(summarize_rrd(conf.summary)))
+            for kind, name, origin in blueprint_views(conf.summary):
                 print(f"blueprint view: {kind:10} {origin:16} {name}")
         except (FileNotFoundError, ValueError) as exc:
             print(f"skillweave view: {exc}", file=sys.stderr)
             return 1
         return 0
-    if args.sigma <= 0 or args.max_ellipsoids < 0:
+    if conf.sigma <= 0 or conf.max_ellipsoids < 0:
         print("skillweave view: --sigma must be > 0 and --max-ellipsoids >= 0", file=sys.stderr)
         return 2
-    if args.recording:
-        return _view_recording(args)
-    return _view_live(args)
+    if conf.recording:
+        return _view_recording(conf)
+    return _view_live(conf)
 
 
-def _make_logger(args: argparse.Namespace) -> tuple[Any, Any]:
+def _make_logger(conf: ViewerConfig) -> tuple[Any, Any]:
     from services.viewer.rerun_log import RerunLogger, new_recording
 
     rec = new_recording()
     logger = RerunLogger(
-        rec, sigma=args.sigma, max_ellipsoids=args.max_ellipsoids, log_depth=not args.no_depth
+        rec, sigma=conf.sigma, max_ellipsoids=conf.max_ellipsoids, log_depth=not conf.no_depth
     )
     return rec, logger
 
 
-def _view_recording(args: argparse.Namespace) -> int:
+def _view_recording(conf: ViewerConfig) -> int:
     from services.viewer.service import draw_recording
     from shared.eventlog import recording_files
 
-    path = Path(args.recording)
+    path = Path(str(conf.recording))
     try:
         files = recording_files(path)
     except FileNotFoundError:
@@ -232,12 +234,12 @@ def _view_recording(args: argparse.Namespace) -> int:
         print(f"skillweave view: no .mcap files under {path}", file=sys.stderr)
         return 1
     default = path / "recordings.rrd" if path.is_dir() else path.with_suffix(".rrd")
-    default_save = None if (args.serve or args.spawn or args.save) else default
-    rec, logger = _make_logger(args)
+    default_save = None if (conf.serve or conf.spawn or conf.save) else default
+    rec, logger = _make_logger(conf)
     target: _SaveTarget | None = None
     done = False
     try:
-        where, target = _open_sink(args, rec, default_save)
+        where, target = _open_sink(conf, rec, default_save)
         for f in files:
             drawn = draw_recording(f, logger)
             print(f"{f}: {drawn.messages} messages, {drawn.drawn} drawn, {drawn.failed} failed")
@@ -255,29 +257,29 @@ def _view_recording(args: argparse.Namespace) -> int:
         return 0
     rec.flush()
     print(where)
-    if args.serve or args.spawn:
+    if conf.serve or conf.spawn:
         print("serving; Ctrl-C to stop", flush=True)
-        _Stop(args.duration).wait()
+        _Stop(conf.duration).wait()
     rec.disconnect()
     return 0
 
 
-def _view_live(args: argparse.Namespace) -> int:
+def _view_live(conf: ViewerConfig) -> int:
     from services.viewer.service import ViewerBridge
     from shared.bus import Bus
 
-    if not (args.spawn or args.save):
-        args.serve = True
-    rec, logger = _make_logger(args)
+    if not (conf.spawn or conf.save):
+        conf = conf.replace(serve=True)
+    rec, logger = _make_logger(conf)
     try:
-        where, target = _open_sink(args, rec, None)
+        where, target = _open_sink(conf, rec, None)
     except (RuntimeError, ValueError, OSError) as exc:
         print(f"skillweave view: {exc}", file=sys.stderr)
         return 1
-    stop = _Stop(args.duration)
+    stop = _Stop(conf.duration)
     done = False
     try:
-        with Bus.from_args("viewer", args) as bus:
+        with Bus.from_config("viewer", conf) as bus:
             bridge = ViewerBridge(bus, logger)
             print(f"viewer bridge on {bus.keys.all}; {where}", flush=True)
             try:
@@ -314,11 +316,14 @@ def run_health(args: argparse.Namespace) -> int:
     only once its service said it is ready. A dead worker never comes back: that exits 1 at once.
     """
     from shared.bus import Bus, BusError, BusTimeout
+    from shared.cliconfig import bus_config
     from shared.messages import Empty, HealthReply
 
     deadline = time.monotonic() + max(0.1, args.timeout)
     try:
-        bus = Bus.from_args("health", args, liveliness=False, status_period=None, error_events=False)
+        bus = Bus.from_config(
+            "health", bus_config(args), liveliness=False, status_period=None, error_events=False
+        )
     except Exception as exc:  # noqa: BLE001 - no router, bad config: unhealthy, with the reason
         print(f"unhealthy: cannot open the bus: {exc}", file=sys.stderr)
         return 1

@@ -9,7 +9,7 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import zenoh
 
@@ -22,6 +22,9 @@ from .errors import BusError, clip
 from .health import HealthMixin
 from .queryable import QueryMixin
 from .subscription import Counters, Received, Subscription
+
+if TYPE_CHECKING:
+    from shared.config import BusConfig
 
 log = logging.getLogger(__name__)
 
@@ -125,10 +128,11 @@ class Bus(QueryMixin, HealthMixin):
                 return
 
     @classmethod
-    def from_args(cls, service: str, args: Any, **kwargs: Any) -> Bus:
-        """Open from the global CLI flags (``--robot-id``, ``--zenoh-config``)."""
-        robot_id = getattr(args, "robot_id", "arm0")
-        return cls(service, robot_id, config_file=getattr(args, "zenoh_config", None), **kwargs)
+    def from_config(cls, service: str, conf: BusConfig, **kwargs: Any) -> Bus:
+        """Open where ``conf`` says (its robot id and Zenoh config file): every service's config
+        is a :class:`shared.config.BusConfig`, so a service opens its bus from its own config and
+        the command line's ``--robot-id``/``--zenoh-config`` reach it only through that config."""
+        return cls(service, conf.robot_id, config_file=conf.zenoh_config, **kwargs)
 
     # -- publish ------------------------------------------------------------------------
     def _publisher(self, key: str, drop: bool) -> zenoh.Publisher:
