@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import signal
 import subprocess
 import sys
@@ -18,10 +19,23 @@ from .conftest import SKILLS_DIR
 ROOT = Path(__file__).resolve().parents[2]
 
 
+@dataclasses.dataclass
+class AgentProcess:
+    """The running agent service; once the ``with`` block is left, how it ended: ``returncode``
+    and its ``output`` (stdout and stderr), so a test can assert it stopped cleanly on SIGTERM."""
+
+    proc: subprocess.Popen[str]
+    output: str = ""
+
+    @property
+    def returncode(self) -> int | None:
+        return self.proc.returncode
+
+
 @contextlib.contextmanager
 def agent_service(
     bus: Bus, env: dict[str, str], robot_id: str, skills: Path = SKILLS_DIR
-) -> Iterator[subprocess.Popen[str]]:
+) -> Iterator[AgentProcess]:
     """``skillweave agent`` in a child process, once its ``say`` verb is routed; SIGTERM after."""
     proc = subprocess.Popen(
         [sys.executable, "-m", "shared.cli", "--robot-id", robot_id, "agent", "--skills", str(skills)],
@@ -31,6 +45,7 @@ def agent_service(
         stderr=subprocess.STDOUT,
         text=True,
     )
+    agent = AgentProcess(proc)
     try:
         assert bus.wait_alive("agent", timeout=60), "agent service did not come up"
         deadline = time.time() + 20
@@ -43,11 +58,11 @@ def agent_service(
                 if time.time() > deadline:
                     raise
                 time.sleep(0.2)
-        yield proc
+        yield agent
     finally:
         proc.send_signal(signal.SIGTERM)
         try:
-            proc.communicate(timeout=20)
+            agent.output, _ = proc.communicate(timeout=20)
         except subprocess.TimeoutExpired:
             proc.kill()
-            proc.communicate()
+            agent.output, _ = proc.communicate()

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -21,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from shared.bus import ENV_PORT, Bus, NoResponder, free_port
+from shared.bus import ENV_PORT, Bus, free_port
 from shared.messages import (
     PredictRequest,
     SayReply,
@@ -63,30 +62,13 @@ def say(env: dict[str, str], robot_id: str, *args: str) -> subprocess.CompletedP
 
 def test_agent_service_answers_say_and_drives_the_other_services(bus_env):
     bus, services, env, robot_id = bus_env
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "shared.cli", "--robot-id", robot_id, "agent", "--skills", str(SKILLS_DIR)],
-        cwd=ROOT,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-    )
-    try:
-        assert bus.wait_alive("agent", timeout=60), "agent service did not come up"
-        reply = None
-        deadline = time.time() + 20
-        while reply is None:  # the token is up a moment before the queryable is routed
-            try:
-                reply = bus.get(
-                    bus.keys.agent_say,
-                    SayRequest(text="pour the crackers into the coffee can"),
-                    SayReply,
-                    timeout=90,
-                )
-            except NoResponder:
-                if time.time() > deadline:
-                    raise
-                time.sleep(0.2)
+    with agent_service(bus, env, robot_id) as agent:  # up and its ``say`` routed
+        reply = bus.get(
+            bus.keys.agent_say,
+            SayRequest(text="pour the crackers into the coffee can"),
+            SayReply,
+            timeout=90,
+        )
         assert [(c.name, c.arguments) for c in reply.tool_calls] == [
             ("SkillGraspAndPour", {"object_to_grasp": "cracker_box", "target_container": "master_chef_can"})
         ]
@@ -165,14 +147,7 @@ def test_agent_service_answers_say_and_drives_the_other_services(bus_env):
         while len(services.events) < 2 and time.time() < deadline:
             time.sleep(0.1)
         assert any(e.call.name == "SkillGraspAndPour" and e.valid for e in services.events)
-    finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            out, _ = proc.communicate(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            out, _ = proc.communicate()
-    assert proc.returncode == 0, out[-2000:]
+    assert agent.returncode == 0, agent.output[-2000:]  # SIGTERM stops it cleanly
 
 
 def test_say_without_scene_asks_perception_and_dry_run_stops_before_motion(say_env):

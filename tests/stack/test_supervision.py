@@ -147,6 +147,42 @@ def table(lines: list[str], service: str) -> list[tuple[str, str, int, str]]:
     return rows
 
 
+def test_the_status_table_lists_every_service_with_its_state_in_aligned_columns() -> None:
+    """One service in each state; the table (drawn with rich) has one row per service, its pid
+    while it runs ("-" once it exited), its state, restarts and last exit, each column at the
+    header's offset."""
+    out = io.StringIO()
+    sup = Supervisor(out=out, policy=RestartPolicy(backoff_s=20.0, backoff_max_s=20.0))
+    try:
+        router = sup.start("router", [], cmd=SLEEP, token=False)  # no token: running
+        recorder = sup.start("recorder", [], cmd=SLEEP)  # its token seen: ready
+        robot = sup.start("robot", [], cmd=SLEEP)  # no token yet: starting
+        skills = sup.start("skills", [], cmd=CRASH)  # crashed, waiting out its back-off
+        agent = sup.start("agent", [], cmd=child_cmd("pass"))  # exit 0: finished, stopped
+        sup.on_alive("recorder", True)
+        run_for(sup, 20.0, until=lambda: skills.state == "restarting" and agent.state == "stopped")
+        start = len(out.getvalue())
+        sup.print_table(force=True)
+        printed = out.getvalue()[start:].splitlines()
+        assert all(ln.startswith("[    status] ") for ln in printed), printed
+        head, *rows = (ln.removeprefix("[    status] ") for ln in printed)
+        assert head.split() == ["service", "pid", "state", "restarts", "last", "exit"], printed
+        want = {
+            "router": (str(router.pid), "running", 0, "-"),
+            "recorder": (str(recorder.pid), "ready", 0, "-"),
+            "robot": (str(robot.pid), "starting", 0, "-"),
+            "skills": ("-", "restarting", 0, "code 3"),
+            "agent": ("-", "stopped", 0, "code 0"),
+        }
+        assert {name: table(printed, name) for name in want} == {n: [w] for n, w in want.items()}, printed
+        assert [r.split()[0] for r in rows] == list(want)  # one row each, in start order
+        state_at, exit_at = head.index("state"), head.index("last exit")
+        for row, (_, state, _, last) in zip(rows, want.values(), strict=True):
+            assert row[state_at:].split()[0] == state and row[exit_at:] == last, printed
+    finally:
+        sup.stop(grace=5)
+
+
 @pytest.mark.slow
 def test_up_restarts_each_killed_service_until_ready_and_ctrl_c_stops_in_order(
     tmp_path: Path, robot_id: str
