@@ -30,8 +30,6 @@ from shared import objects as catalogue
 from shared.config import ENV_TASKS, REPO_TASKS, tasks_dir
 from shared.judge import PREDICATES, Predicate, parse_predicate
 
-#: built-in path planners a task file may name (``path: {planner: NAME}``), in services.sim.task_paths
-BUILTIN_PLANNERS = ("grasp_and_place", "grasp_and_pour", "insert_ring")
 #: built-in scene samplers (``scene: {sampler: NAME}``), in services.sim.scenes
 BUILTIN_SAMPLERS = ("uniform", "side_grasp_pour", "ring_unit")
 #: how a held object gets into the gripper before a demonstration (services.sim.scenes)
@@ -39,7 +37,7 @@ BUILTIN_HELD_STARTS = ("ring_pick",)
 #: measurements the simulated caller makes after a run for ``fact`` predicates (services.sim.scenes)
 BUILTIN_MEASUREMENTS = ("ring_contacts",)
 #: the human-like variations a generic waypoint may take (services.sim.task_paths.Variation)
-VARIATIONS = ("approach_height", "grasp_height", "place_offset", "bulge", "yaw", "carry_turn")
+VARIATIONS = ("approach_height", "grasp_height", "place_offset", "bulge", "yaw", "carry_turn", "tilt")
 #: the judge sets a task declares; ``eval`` and ``live`` default to ``demonstration``
 JUDGE_SETS = ("demonstration", "eval", "live")
 
@@ -103,28 +101,95 @@ class SceneSpec(_Strict):
         return v
 
 
+#: variations whose factor may be a 3-vector (m along the offset's axes) instead of a number (up)
+VECTOR_VARIATIONS = ("approach_height", "grasp_height")
+Vec3 = tuple[float, float, float]
+
+
+class ReferencePoint(_Strict):
+    """A point of the ``at`` object other than its origin or top: exactly one of ``size`` (fractions
+    of its size along its x, y, z from its frame origin: ``[0, 0.5, 0.62]`` is on its +y face, 62 %
+    up) or ``point`` (m in its frame, turned by its yaw: a seat, a slot)."""
+
+    size: Vec3 | None = None
+    point: Vec3 | None = None
+
+    @model_validator(mode="after")
+    def _one(self) -> ReferencePoint:
+        if (self.size is None) == (self.point is None):
+            raise ValueError("a reference point is either {size: [fx, fy, fz]} or {point: [x, y, z]}")
+        return self
+
+
+class HeightSpec(_Strict):
+    """A height expression: the waypoint's z before ``offset`` and the variations.
+
+    ``from`` the table top (``table``), an object's frame origin, an earlier waypoint's height (its
+    ``name``) or, left out, the reference point's; plus ``heights`` (object: factor × its height in
+    the catalogue: "over the can with the box held" adds the can's); plus ``grip`` (an earlier
+    waypoint's ``name``: how far above its object's origin the hand was there, the depth of a grasp
+    then carried, so the held object's bottom keeps its place relative to the hand)."""
+
+    model_config = ConfigDict(extra="forbid", frozen=True, populate_by_name=True)
+
+    from_: str | None = Field(None, alias="from")
+    heights: dict[str, float] = Field(default_factory=dict)
+    grip: str | None = None
+
+
+class TiltSpec(_Strict):
+    """A turn of the hand's orientation about a horizontal (or any) axis, after its orientation is
+    chosen: ``axis`` in the yaw-turned axes of ``yaw_of`` (``[0, -1, 0]``: its −y), ``deg`` plus the
+    ``tilt`` variation × its factor (a pour's 100–120°)."""
+
+    axis: Vec3
+    deg: float = 0.0
+
+    @field_validator("axis")
+    @classmethod
+    def _unit(cls, v: Vec3) -> Vec3:
+        n = sum(x * x for x in v) ** 0.5
+        if abs(n - 1.0) > 1e-9:
+            raise ValueError(f"tilt axis {list(v)} must be a unit vector (length {n:.4g})")
+        return v
+
+
 class WaypointSpec(_Strict):
     """One waypoint of the generic path vocabulary (services.sim.task_paths.plan_generic)."""
 
-    #: the object whose pose at the start the waypoint is relative to, or ``start`` (the hand's)
+    #: a name later waypoints refer to (``at``, ``z.from``, ``z.grip``)
+    name: str | None = Field(None, pattern=r"^[a-z][a-z0-9_]*$")
+    #: the object whose pose at the start the waypoint is relative to, ``start`` (the hand's start
+    #: pose) or an earlier waypoint's ``name`` (its pose)
     at: str
-    #: ``origin`` (the object's frame origin, its bottom centre) or ``top`` (+ its height)
-    reference: Literal["origin", "top"] = "origin"
+    #: ``origin`` (the object's frame origin, its bottom centre), ``top`` (+ its height) or a point
+    #: of the object (:class:`ReferencePoint`)
+    reference: Literal["origin", "top"] | ReferencePoint = "origin"
+    #: the height, when it is not the reference's (:class:`HeightSpec`)
+    z: HeightSpec | None = None
     #: m added to the reference point, along the world axes or the object's yaw-turned axes
-    offset: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    offset: Vec3 = (0.0, 0.0, 0.0)
     axes: Literal["world", "object"] = "world"
-    #: top_down: gripper down, fingers across the object (its yaw); side: horizontal gripper
-    #: pointing along ``approach_deg`` from the object's x axis; keep: the previous waypoint's;
-    #: start: the hand's start orientation
-    orientation: Literal["top_down", "side", "keep", "start"] = "keep"
+    #: top_down: gripper down, fingers across the object (its yaw folded to [0, π)); down: gripper
+    #: down, fingers along the object's x (not folded); side: horizontal gripper pointing along
+    #: ``approach_deg`` from the object's x axis; keep: the previous waypoint's; start: the hand's
+    #: start orientation; same: the orientation of the pose ``at`` names (start or a waypoint)
+    orientation: Literal["top_down", "down", "side", "keep", "start", "same"] = "keep"
+    #: the object whose yaw the orientation and ``tilt`` follow (default: ``at``)
+    yaw_of: str | None = None
+    #: which yaw of an object the waypoint uses: its pose's, or its task frame's (canonical for
+    #: symmetric objects: of a box's two equal-looking faces always the same one)
+    frame: Literal["pose", "task"] = "pose"
     yaw_deg: float = 0.0
     approach_deg: float = 0.0
+    tilt: TiltSpec | None = None
     duration: float = Field(gt=0.0)
     gripper: Literal["open", "close"] | None = None
     settle: bool = False
     dwell: float = Field(0.0, ge=0.0)
-    #: which variations apply, with a factor (a list means factor 1 each)
-    vary: dict[str, float] = Field(default_factory=dict)
+    #: which variations apply, with a factor (a list means factor 1 each); the height variations
+    #: may take a 3-vector of factors along the offset's axes (``[0, 0.3, 0]``: sideways)
+    vary: dict[str, float | Vec3] = Field(default_factory=dict)
 
     @field_validator("vary", mode="before")
     @classmethod
@@ -135,22 +200,16 @@ class WaypointSpec(_Strict):
             unknown = [k for k in v if k not in VARIATIONS]
             if unknown:
                 raise ValueError(f"unknown variation(s) {unknown}; known: {', '.join(VARIATIONS)}")
+            vector = [k for k, f in v.items() if isinstance(f, list | tuple) and k not in VECTOR_VARIATIONS]
+            if vector:
+                raise ValueError(f"{vector}: only {', '.join(VECTOR_VARIATIONS)} take a 3-vector of factors")
         return v
 
 
 class PathSpec(_Strict):
-    """How the simulated teacher demonstrates the task: a built-in planner or waypoints."""
+    """How the simulated teacher demonstrates the task: waypoints in the path vocabulary."""
 
-    planner: str | None = None
-    waypoints: tuple[WaypointSpec, ...] = ()
-
-    @model_validator(mode="after")
-    def _one(self) -> PathSpec:
-        if (self.planner is None) == (not self.waypoints):
-            raise ValueError("give either 'planner' (a built-in) or 'waypoints', not both or neither")
-        if self.planner is not None and self.planner not in BUILTIN_PLANNERS:
-            raise ValueError(f"unknown planner {self.planner!r}; known: {', '.join(BUILTIN_PLANNERS)}")
-        return self
+    waypoints: tuple[WaypointSpec, ...] = Field(min_length=1)
 
 
 class TaskSpec(_Strict):
@@ -214,9 +273,7 @@ class TaskSpec(_Strict):
                 stray = [n for n in p.objects() if n.split("/")[0] not in known]
                 if stray:
                     raise ValueError(f"success.{key}[{i}] ({p.kind}): {stray} not among the task's objects")
-        for i, w in enumerate(self.path.waypoints):
-            if w.at != "start" and w.at not in known:
-                raise ValueError(f"path.waypoints[{i}].at: {w.at!r} is not among the task's objects")
+        _check_path(self.path.waypoints, known)
         return self
 
     # -- derived ---------------------------------------------------------------------------
@@ -243,6 +300,52 @@ class TaskSpec(_Strict):
 
     def schema_fields(self) -> list[tuple[str, str]]:
         return list(self.fields.items())
+
+
+def _check_path(steps: tuple[WaypointSpec, ...], objects: set[str]) -> None:
+    """Every name a waypoint uses is a task object, ``start`` or an earlier waypoint's name."""
+    named: dict[str, str] = {}  # waypoint name -> its ``at``
+    for i, w in enumerate(steps):
+        where = f"path.waypoints[{i}]"
+
+        def need(key: str, value: str, kinds: str, ok: bool, where: str = where) -> None:
+            if not ok:
+                raise ValueError(f"{where}.{key}: {value!r} is not {kinds}")
+
+        anchors = "among the task's objects, 'start' or an earlier waypoint's name"
+        need("at", w.at, anchors, w.at in objects or w.at == "start" or w.at in named)
+        on_object = w.at in objects
+        if w.reference != "origin" and not on_object:
+            raise ValueError(f"{where}.reference: a point of an object; 'at' is the pose {w.at!r}")
+        if w.orientation == "same" and on_object:
+            raise ValueError(
+                f"{where}.orientation: 'same' takes the orientation of a pose ('start' or a waypoint)"
+            )
+        if w.yaw_of is not None:
+            need("yaw_of", w.yaw_of, "among the task's objects", w.yaw_of in objects)
+        if w.z is not None:
+            if w.z.from_ is not None:
+                need(
+                    "z.from",
+                    w.z.from_,
+                    "'table', one of the task's objects or an earlier waypoint's name",
+                    w.z.from_ in ("table", *objects, *named) and w.z.from_ != "start",
+                )
+            for n in w.z.heights:
+                need("z.heights", n, "among the task's objects", n in objects)
+            if w.z.grip is not None:
+                need(
+                    "z.grip",
+                    w.z.grip,
+                    "an earlier waypoint's name at an object",
+                    named.get(w.z.grip) in objects,
+                )
+        if w.name is not None:
+            if w.name in named or w.name in objects or w.name in ("start", "table"):
+                raise ValueError(
+                    f"{where}.name: {w.name!r} is taken (an object, 'start', 'table' or an earlier name)"
+                )
+            named[w.name] = w.at
 
 
 def _predicate(raw: dict[str, Any], where: str) -> Predicate:

@@ -18,9 +18,28 @@ scene:
   y: [-0.30, 0.30]
 eval_layout: box_cans
 path:
-  # a measured planner (services/sim/task_paths.py): the carry height depends on the can's height
-  # and the grasp depth together, which the generic vocabulary does not express
-  planner: grasp_and_place
+  # measured against the arm's reach and the box's physics (docs/tasks.md, the path vocabulary)
+  waypoints:
+    # above the box, fingers across its 72 mm side (the top grasp's yaw, folded to [0, π))
+    - {name: above_box, at: cracker_box, reference: top, orientation: top_down, duration: 2.0,
+       vary: [approach_height, bulge, yaw]}
+    # the grasp 10 mm below the top, the pads' centre line: the depth the skill carries to every
+    # object it is used on, the middle of a 20 mm bearing ring lying flat (the palm, 31 mm above,
+    # clears the box's top; the pads still cover 14 mm of its sides)
+    - {name: grasp, at: cracker_box, reference: top, offset: [0, 0, -0.010], duration: 1.6,
+       vary: [grasp_height], gripper: close, settle: true, dwell: 0.6}
+    # carried with the box's bottom 24 mm (+ half the approach variation) over the can's top, as
+    # the can would stand on the table: higher, cans at the far edge of the reach were out of reach
+    - {name: lift, at: cracker_box, z: {from: table, heights: {master_chef_can: 1}, grip: grasp},
+       offset: [0, 0, 0.024], duration: 1.4, vary: {approach_height: 0.5}}
+    # over the can, the box turned 12–35° on the way (a person carrying it does; any yaw sits on a
+    # can: the box's frame is sure of the hand while grasping, of its orientation only then)
+    - {name: over_can, at: master_chef_can, z: {from: lift}, orientation: top_down, yaw_of: cracker_box,
+       duration: 2.0, vary: {place_offset: 1, bulge: -1, yaw: 1, carry_turn: 1}}
+    # the box's bottom 6 mm over the can's top, let go
+    - {at: master_chef_can, reference: top, z: {grip: grasp}, offset: [0, 0, 0.006], duration: 1.4,
+       vary: [place_offset], gripper: open, settle: true, dwell: 0.5}
+    - {at: over_can, offset: [0, 0, 0.05], duration: 1.0}
 success:
   demonstration: &placed
     - lifted: {object: cracker_box, min: 0.05}

@@ -24,7 +24,33 @@ scene:
     tries: 100
 eval_layout: pour
 path:
-  planner: grasp_and_pour
+  # the hand always takes the same narrow face of the box in its task frame (frame: task, the
+  # frame's −y: of the two equal-looking faces the canonical frame picks one, so every
+  # demonstration approaches the same way in the frame the skill is learned in); the scene sampler
+  # keeps the box where that face can be reached (services/sim/task_paths.py pour_reachable)
+  waypoints:
+    # 7 cm (+ 30 % of the approach variation) out from the face, 62 % up the box
+    - {name: pre, at: cracker_box, frame: task, reference: {size: [0, 0.5, 0.62]}, offset: [0, 0.07, 0],
+       axes: object, orientation: side, approach_deg: -90, duration: 2.4,
+       vary: {approach_height: [0, 0.3, 0], grasp_height: 1, yaw: 1, bulge: 1}}
+    # the site 25 mm in from the edge: the palm (31 mm behind it) stays clear of the box
+    - {name: grasp, at: cracker_box, frame: task, reference: {size: [0, 0.5, 0.62]},
+       offset: [0, -0.025, 0], axes: object, duration: 1.6, vary: [grasp_height], gripper: close,
+       settle: true, dwell: 0.6}
+    - {name: lift, at: grasp, z: {from: table, heights: {master_chef_can: 1, cracker_box: 0.4}},
+       offset: [0, 0, 0.07], duration: 1.4, vary: {approach_height: 0.5}}
+    # the hand over the can's centre (the same place in the can's frame whatever the box's yaw)
+    - {name: over, at: master_chef_can, z: {from: lift}, duration: 2.0, vary: {place_offset: 1, bulge: -1}}
+    # tilted 100–120° about the approach direction (past the vertical, as one empties a box); the
+    # box's centre stays within ~65 mm of the can's axis
+    - {at: over, offset: [0, 0, 0.02], orientation: same, yaw_of: cracker_box, frame: task,
+       tilt: {axis: [0, -1, 0]}, duration: 1.8, dwell: 0.6, vary: [tilt]}
+    - {at: over, orientation: same, duration: 1.6}
+    - {at: lift, orientation: same, duration: 2.0}
+    # lowered until the box stands (it may have slipped a little), let go, back off
+    - {name: down, at: grasp, offset: [0, 0, 0.004], orientation: same, duration: 1.4, dwell: 0.4}
+    - {at: down, orientation: same, duration: 0.3, gripper: open, dwell: 0.5}
+    - {at: pre, offset: [0, 0, 0.004], orientation: same, duration: 1.2}
 success:
   demonstration:
     - lifted: {object: cracker_box, min: 0.05}

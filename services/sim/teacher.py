@@ -1,8 +1,8 @@
 """A simulated teacher: a hand that guides the floating arm through a task, as a person would.
 
 What a task is comes from the task registry (``tasks/*.yaml``, :mod:`shared.tasks`): its objects
-and their roles, the scene sampler, the path (a built-in measured planner or the generic path
-vocabulary, :mod:`services.sim.task_paths`) and the success predicates (:mod:`shared.judge`).
+and their roles, the scene sampler, the path (waypoints in the path vocabulary,
+:mod:`services.sim.task_paths`) and the success predicates (:mod:`shared.judge`).
 This module ties them to the simulator: lay out a scene (:func:`random_task_scene`), plan the
 path (:func:`plan_task`), guide the arm along it with the PD hand
 (:class:`services.sim.hand.SimulatedTeacher`), watch the run and judge it from the physics
@@ -23,7 +23,7 @@ from services.robot.arm import RecordedDemonstration, Robot
 from services.sim.driver import MuJoCoDriver
 from services.sim.hand import TeachOutcome, Waypoint, teacher_for
 from services.sim.scenes import HELD_STARTS, MEASUREMENTS, SAMPLERS
-from services.sim.task_paths import PLANNERS, Variation, plan_generic
+from services.sim.task_paths import Variation, plan_generic
 from services.sim.world import World
 from shared.judge import Predicate, Tracker, Verdict, contact_pairs, judge
 from shared.tasks import TaskSpec, registry
@@ -50,10 +50,7 @@ def plan_task(
     missing = [n for n in spec.task_objects if n not in scene and n != held]
     if missing:
         raise ValueError(f"task {spec.name!r} needs {missing} in the scene, which holds {sorted(scene)}")
-    start_pose = np.asarray(start, float)
-    if spec.path.planner is not None:
-        return PLANNERS[spec.path.planner](scene, start_pose, variation)
-    return plan_generic(spec.path.waypoints, scene, start_pose, variation)
+    return plan_generic(spec.path.waypoints, scene, np.asarray(start, float), variation)
 
 
 @dataclass

@@ -260,7 +260,7 @@ def test_pour_reachability_rule_matches_the_safety_checks() -> None:
     passes every safety check from home; 5 cm nearer the base the elbow (joint 4) hits its limit."""
     from services.robot.safety import check_trajectory
     from services.robot.trajectory import Trajectory
-    from services.sim.task_paths import POUR_REACH, plan_grasp_and_pour, pour_reachable
+    from services.sim.task_paths import POUR_REACH, pour_reachable
     from services.sim.world import home_pose
 
     world = World(task_objects("grasp_and_pour"))
@@ -270,7 +270,7 @@ def test_pour_reachability_rule_matches_the_safety_checks() -> None:
 
     def check(box: np.ndarray) -> object:
         can = _box(box[0], box[1] + np.sign(box[1]) * 0.2, 0.0)
-        wps = plan_grasp_and_pour({"cracker_box": box, "master_chef_can": can}, home_pose(), Variation())
+        wps = plan_task("grasp_and_pour", {"cracker_box": box, "master_chef_can": can}, home_pose(), Variation())
         t, poses, grip, g = [0.0], [home_pose()], [1.0], 1.0
         for w in wps:
             t.append(t[-1] + 3 * w.duration)

@@ -108,8 +108,9 @@ def test_the_folder_resolver_takes_the_flag_then_the_environment_then_the_reposi
             r"success.demonstration\[0\] \(lifted\): \['cracker_box'\] not among the task's objects",
         ),
         ({"success": {"judged": []}}, "needs a 'demonstration' predicate list"),
-        ({"path": {"planner": "teleport"}}, "unknown planner 'teleport'"),
-        ({"path": {}}, "give either 'planner'"),
+        ({"path": {"planner": "teleport"}}, "path.planner: Extra inputs are not permitted"),
+        ({"path": {}}, "path.waypoints: Field required"),
+        ({"path": {"waypoints": []}}, "path.waypoints: Tuple should have at least 1 item"),
         ({"scene": {"sampler": "chaos"}}, "scene.sampler: unknown sampler 'chaos'"),
         ({"fields": {"a": "x", "b": "y"}}, "2 schema fields for 1 task frames"),
         ({"demonstrations": 0}, "demonstrations: Input should be greater than or equal to 1"),
@@ -226,3 +227,28 @@ def test_eval_teaches_trains_and_judges_the_fourth_task_from_its_file_alone(
     assert r.success, r.detail
     lifted = float(r.detail.split("lifted ", 1)[1].split(" mm", 1)[0])
     assert lifted > 100.0 and r.detail.startswith("completed; "), r.detail
+
+
+@pytest.mark.parametrize(
+    ("step", "message"),
+    [
+        ({"at": "lift"}, r"waypoints\[1\].at: 'lift' is not among the task's objects, 'start' or an earlier"),
+        ({"at": "start", "reference": "top"}, r"waypoints\[1\].reference: a point of an object"),
+        ({"at": "potted_meat_can", "orientation": "same"}, r"waypoints\[1\].orientation: 'same' takes"),
+        ({"at": "potted_meat_can", "z": {"grip": "nowhere"}}, r"waypoints\[1\].z.grip: 'nowhere' is not an"),
+        ({"at": "potted_meat_can", "z": {"from": "moon"}}, r"waypoints\[1\].z.from: 'moon' is not 'table'"),
+        ({"at": "potted_meat_can", "z": {"heights": {"bowl": 1}}}, r"z.heights: 'bowl' is not among"),
+        ({"at": "potted_meat_can", "yaw_of": "bowl"}, r"waypoints\[1\].yaw_of: 'bowl' is not among"),
+        ({"at": "potted_meat_can", "name": "above"}, r"waypoints\[1\].name: 'above' is taken"),
+        ({"at": "potted_meat_can", "vary": {"yaw": [0, 1, 0]}}, r"\['yaw'\]: only approach_height, grasp_height"),
+        ({"at": "potted_meat_can", "tilt": {"axis": [0, 2, 0]}}, r"tilt axis \[0.0, 2.0, 0.0\] must be a unit"),
+        ({"at": "potted_meat_can", "reference": {"size": [0, 0, 1], "point": [0, 0, 0]}}, "either {size"),
+    ],
+)
+def test_a_path_naming_what_it_cannot_refer_to_is_refused(tmp_path: Path, step: dict, message: str) -> None:
+    """Names in a path (``at``, ``z.from``, ``z.grip``, ``yaw_of``) are the task's objects, ``start``
+    or earlier waypoints' names; what a key cannot mean is refused with the waypoint named."""
+    first = {"name": "above", "at": "potted_meat_can", "reference": "top", "duration": 1.0}
+    path = write_task(tmp_path, path={"waypoints": [first, {"duration": 1.0, **step}]})
+    with pytest.raises(TaskError, match=message):
+        load_task(path)
