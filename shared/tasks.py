@@ -38,6 +38,8 @@ BUILTIN_HELD_STARTS = ("ring_pick",)
 BUILTIN_MEASUREMENTS = ("ring_contacts",)
 #: the human-like variations a generic waypoint may take (services.sim.task_paths.Variation)
 VARIATIONS = ("approach_height", "grasp_height", "place_offset", "bulge", "yaw", "carry_turn", "tilt")
+#: the skill engine's scripted stand-ins a task may name (``synthetic: NAME``), in services.skills.synthetic
+SYNTHETIC_GENERATORS = ("place", "pour", "insert")
 #: the judge sets a task declares; ``eval`` and ``live`` default to ``demonstration``
 JUDGE_SETS = ("demonstration", "eval", "live")
 
@@ -232,6 +234,8 @@ class TaskSpec(_Strict):
     path: PathSpec
     #: built-in measurements the simulated caller makes for ``fact`` predicates
     measure: tuple[str, ...] = ()
+    #: the skill engine's scripted demonstrations of this task's shape (``skillweave skills synth``)
+    synthetic: str | None = None
     #: judge sets: ``demonstration`` (the teacher), ``eval``, ``live`` (the demo's main job)
     success: dict[str, tuple[Predicate, ...]]
 
@@ -251,6 +255,13 @@ class TaskSpec(_Strict):
                 p if not isinstance(p, dict) else _predicate(p, f"{key}[{i}]") for i, p in enumerate(preds)
             )
         return out
+
+    @field_validator("synthetic")
+    @classmethod
+    def _synthetic(cls, v: str | None) -> str | None:
+        if v is not None and v not in SYNTHETIC_GENERATORS:
+            raise ValueError(f"unknown synthetic generator {v!r}; known: {', '.join(SYNTHETIC_GENERATORS)}")
+        return v
 
     @field_validator("measure")
     @classmethod

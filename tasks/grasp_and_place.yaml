@@ -17,6 +17,8 @@ scene:
   x: [0.42, 0.68]
   y: [-0.30, 0.30]
 eval_layout: box_cans
+# the skill engine's scripted demonstrations of this shape (skillweave skills synth grasp_and_place)
+synthetic: place
 path:
   # measured against the arm's reach and the box's physics (docs/tasks.md, the path vocabulary)
   waypoints:

@@ -23,6 +23,8 @@ scene:
     container_abs_y: [0.22, 0.36]
     tries: 100
 eval_layout: pour
+# the skill engine's scripted demonstrations of this shape (skillweave skills synth grasp_and_pour)
+synthetic: pour
 path:
   # the hand always takes the same narrow face of the box in its task frame (frame: task, the
   # frame's −y: of the two equal-looking faces the canonical frame picks one, so every

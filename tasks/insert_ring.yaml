@@ -27,6 +27,8 @@ scene:
     z: [0.10, 0.16]
     yaw: [-1.05, 1.05]
 eval_layout: ring_in_gripper
+# the skill engine's scripted demonstrations of this shape (skillweave skills synth insert_ring)
+synthetic: insert
 path:
   # offsets in the unit's frame about the seat (x towards the plate, z up); the side grip points
   # the gripper along the unit's +x and pinches the ring across its horizontal diameter, so the

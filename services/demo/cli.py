@@ -55,7 +55,9 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
         help="teach a skill and measure its success rate on novel randomised scenes (in one process)",
     )
     ev.add_argument(
-        "--skill", required=True, help="grasp_and_place | grasp_and_pour | insert_ring (or their skill names)"
+        "--skill",
+        required=True,
+        help="a task of the task folder (tasks/*.yaml), its skill name, or grasp_and_insert (combined)",
     )
     ev.add_argument("--episodes", type=int, default=20, help="novel scenes to run (default 20)")
     ev.add_argument("--seed", type=int, default=0)
@@ -130,8 +132,9 @@ def eval_steps(task: str, demos: int | None, episodes: int) -> int:
     from shared.tasks import get_task
 
     if task == "grasp_and_insert":
-        n = get_task("grasp_and_place").demonstrations + get_task("insert_ring").demonstrations
-        return n + episodes
+        from services.demo.inproc import combined_tasks
+
+        return sum(get_task(t).demonstrations for t in combined_tasks()) + episodes
     return (demos if demos is not None else get_task(task).demonstrations) + episodes
 
 
@@ -140,8 +143,8 @@ def demo_steps(quick: bool) -> int:
     from services.demo import main_job
     from shared.tasks import get_task
 
-    tasks = ["grasp_and_place"] if quick else ["grasp_and_place", "grasp_and_pour", "insert_ring"]
     turns = main_job.QUICK_TURNS if quick else main_job.FULL_TURNS
+    tasks = main_job.tasks_to_teach(turns)
     services = len(main_job.SERVICES) + 1  # and the viewer
     return services + sum(get_task(t).demonstrations for t in tasks) + len(turns)
 

@@ -148,8 +148,9 @@ def evaluate_combined(
     progress: Callable[[str], None] | None,
     calibration: Path | None = None,
 ) -> EvalReport:
-    """Teach grasp-and-place (4) and insert-ring (6), combine the grasp frame of the first with
-    the second (no new demonstration) and run the combination: pick the ring, insert it."""
+    """Teach the combination's source tasks (grasp-and-place 4, insert-ring 6), combine the grasp
+    frame of the first with the second (no new demonstration) and run the combination: pick the
+    ring, insert it."""
     from services.skills.library import combine_skills
     from shared.tasks import get_task
 
@@ -162,14 +163,11 @@ def evaluate_combined(
     report = EvalReport(inproc.COMBINED_NAME, "grasp_and_insert", episodes, 10, seed, perception)
     lib = library or Path(tempfile.mkdtemp(prefix="skillweave-eval-"))
     t0 = time.perf_counter()
-    n = get_task("grasp_and_place").demonstrations
-    say(f"teaching grasp_and_place with {n} simulated demonstrations (seed {seed})")
-    runs = bench.teach("grasp_and_place", n, seed, progress=say)
-    inproc.train("grasp_and_place", inproc.demonstrations_from_runs("grasp_and_place", runs), lib)
-    n = get_task("insert_ring").demonstrations
-    say(f"teaching insert_ring with {n} simulated demonstrations (seed {seed})")
-    ir_runs = bench.teach("insert_ring", n, seed, progress=say)
-    inproc.train("insert_ring", inproc.demonstrations_from_runs("insert_ring", ir_runs), lib)
+    for task in inproc.combined_tasks():  # the combination's sources, taught as their tasks say
+        n = get_task(task).demonstrations
+        say(f"teaching {task} with {n} simulated demonstrations (seed {seed})")
+        runs = bench.teach(task, n, seed, progress=say)
+        inproc.train(task, inproc.demonstrations_from_runs(task, runs), lib)
     t1 = time.perf_counter()
     report.teach_s = t1 - t0
     from services.skills.errors import CompatibilityError

@@ -27,7 +27,7 @@ from numpy.typing import NDArray
 
 from shared import objects as catalogue
 from shared.judge import judge
-from shared.tasks import TaskSpec, get_task
+from shared.tasks import TaskSpec, get_task, registry
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # offscreen rendering for the camera (no display here)
 
@@ -311,6 +311,19 @@ COMBINED_SOURCES = [
     ("SkillInsertRing", "self.measurement_unit"),
 ]
 COMBINED_NAME = "SkillGraspAndInsertRing"
+
+
+def combined_tasks() -> tuple[str, ...]:
+    """The registry's tasks that teach :data:`COMBINED_SOURCES`' skills, in source order (the last
+    one's judges judge the combination: it ends the motion)."""
+    reg = registry()
+    found = [reg.by_skill(skill) for skill, _ in COMBINED_SOURCES]
+    missing = [s for (s, _), t in zip(COMBINED_SOURCES, found, strict=True) if t is None]
+    if missing:
+        raise EvalError(f"no task of {reg.folder} teaches {', '.join(missing)} (the combination's sources)")
+    return tuple(t.name for t in found if t is not None)
+
+
 COMBINED_OBJECTS = ("bearing_ring", "ring_measurement_unit")
 #: the world of the combined skill's episodes: the ring lies on its holder, the box tasks' objects
 #: are there to teach grasp-and-place
@@ -323,7 +336,7 @@ def run_combined_episode(bench: SimBench, skill: Any, index: int, seed: int) -> 
     from services.sim.layouts import lay_out
     from services.sim.teacher import judge_run, run_tracker
 
-    ring = get_task("insert_ring")
+    ring = get_task(combined_tasks()[-1])
 
     t0 = time.perf_counter()
     rng = np.random.default_rng([seed, 20_000 + index])

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import sys
 import threading
 import time
@@ -35,7 +36,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from shared.judge import Tracker, judge
-from shared.tasks import get_task
+from shared.tasks import get_task, registry
 
 from .processes import SERVICES, demo_supervisor, service_command
 
@@ -70,6 +71,21 @@ FULL_TURNS = [
     Turn("(run the combined skill on the ring and the unit)", "ring", "direct", "insert_ring"),
 ]
 QUICK_TURNS = [FULL_TURNS[0], FULL_TURNS[2], FULL_TURNS[3]]
+
+
+def tasks_to_teach(turns: Sequence[Turn]) -> list[str]:
+    """The registry's tasks the ``turns`` need taught, in the order they first need them: the
+    task a turn is judged by, and the tasks teaching the skills a turn names (a combination)."""
+    reg = registry()
+    out: list[str] = []
+    for turn in turns:
+        at = {
+            t.name: m.start() for t in reg.tasks.values() if (m := re.search(rf"\b{t.skill}\b", turn.prompt))
+        }
+        for task in [*([turn.judge] if turn.judge else []), *sorted(at, key=at.__getitem__)]:
+            if task not in out:
+                out.append(reg.get(task).name)
+    return out
 
 
 @dataclass
@@ -431,8 +447,8 @@ def run_demo(conf: DemoConfig, emit: Callable[[str], None] | None = None) -> int
     workdir = Path(conf.workdir).resolve()
     workdir.mkdir(parents=True, exist_ok=True)
     quick = conf.quick
-    tasks = ["grasp_and_place"] if quick else ["grasp_and_place", "grasp_and_pour", "insert_ring"]
     turns = QUICK_TURNS if quick else FULL_TURNS
+    tasks = tasks_to_teach(turns)
 
     def out(msg: str) -> None:
         line = f"[{time.strftime('%H:%M:%S')}] {msg}"

@@ -110,7 +110,7 @@ def place_ring_in_gripper(
 
     The ring is held across its diameter with its axis along the gripper's approach axis and its
     centre at the end-effector site, as insert-ring holds it (and as a top grasp 10 mm below the
-    top of a ring lying flat picks it, :data:`TOP_GRASP_DEPTH`).
+    top of a ring lying flat picks it, the grasp's 10 mm depth in ``tasks/grasp_and_place.yaml``).
     """
     ee = np.asarray(grip, float) if grip is not None else ring_grip_pose(unit_pose, RING_START_LOCAL)
     q_start = grip_configuration(robot.driver, ee, world.q())  # type: ignore[arg-type]

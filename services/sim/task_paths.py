@@ -100,7 +100,7 @@ def pour_approach_direction(box: ArrayLike) -> FloatArray:
 
 
 #: Where the side grasp and pour is feasible for this arm (measured: ``check_trajectory`` on
-#: :func:`plan_grasp_and_pour`, slowed down, from home, with the 3° joint margin): the more the
+#: the side grasp's path (``tasks/grasp_and_pour.yaml``), slowed down, from home, with the 3° joint margin): the more the
 #: hand has to point forwards (``θ`` from the ±y axis), the further out the box must stand,
 #: else joint 4 (the elbow) folds to its limit; also a little further out beyond |y| 0.13 m.
 #: x ≥ 0.44 + 0.24·θ (+0.3·(|y| − 0.13)) was the boundary; :func:`pour_reachable` adds 2 cm.

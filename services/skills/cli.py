@@ -142,7 +142,12 @@ def register(subparsers: Any) -> None:
         description="Scripted demonstrations with known frame-relative key poses, for trying "
         "the engine without a robot (services/skills/synthetic.py).",
     )
-    sy.add_argument("skill", choices=("grasp_and_place", "grasp_and_pour", "insert"))
+    sy.add_argument(
+        "skill",
+        metavar="TASK",
+        help="a task of the task folder whose file names a synthetic generator (synthetic: in "
+        "tasks/*.yaml), or a generator: place, pour, insert",
+    )
     sy.add_argument("--demos", type=int, default=4, help="number of demonstrations (4)")
     sy.add_argument("--seed", type=int, default=0)
     sy.add_argument("--out", default="demos.json", help="DEMOS.json to write")
@@ -427,8 +432,13 @@ def _synth(args: argparse.Namespace) -> int:
     from shared.geometry import matrix_to_pose
 
     from .demos import demos_to_data
-    from .synthetic import make_skill_demos
+    from .synthetic import generator_for, make_skill_demos
 
+    try:
+        generator_for(args.skill)
+    except ValueError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
     demos, _ = make_skill_demos(args.skill, args.demos, seed=args.seed)
     Path(args.out).write_text(json.dumps(demos_to_data(demos)))
     print(f"wrote {len(demos)} {args.skill} demonstration(s) to {args.out}")

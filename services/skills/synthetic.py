@@ -7,20 +7,26 @@ for objects it has never seen. Paths are minimum-jerk in position and slerp in
 orientation between key poses, sampled at 100 Hz, with small per-demonstration noise
 so the reference covariances are not degenerate.
 
-Skills generated (frame-relative key poses; the end-effector z axis is the approach axis):
+Generators, named for the motion's shape (frame-relative key poses; the end-effector z axis is
+the approach axis):
 
-- ``grasp_and_place``: grasp object 1 from above, put it on object 2 (frames: object to
-  grasp, object to place on). Objects vary in position, yaw and tilt (~25°).
-- ``grasp_and_pour``: grasp object 1 from the side, pour over object 2. Objects vary in
-  position only (upright, fixed yaw), so orientation is consistent in every frame — the
-  situation of thesis Figure 5.5.
+- ``place``: grasp object 1 from above, put it on object 2 (frames: object to grasp, object to
+  place on). Objects vary in position, yaw and tilt (~25°).
+- ``pour``: grasp object 1 from the side, pour over object 2. Objects vary in position only
+  (upright, fixed yaw), so orientation is consistent in every frame — the situation of thesis
+  Figure 5.5.
 - ``insert``: one frame (a measurement unit); the first half holds an arbitrary pose, the
   second half approaches and inserts (thesis 5.2.3), so the first half has high variance.
+
+Which task a generator stands in for is the task file's (``synthetic: place``, tasks/*.yaml):
+:func:`make_skill_demos` takes a generator's name or a task's (:func:`generator_for`), and
+``skillweave skills synth`` offers the registry's tasks that name one.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,6 +35,9 @@ from scipy.spatial.transform import Rotation, Slerp
 from shared.geometry import matrix_to_pose, pose_to_matrix, rotation_about
 
 from .tpkmp import Demonstration
+
+if TYPE_CHECKING:
+    from shared.tasks import TaskRegistry
 
 FloatArray = NDArray[np.float64]
 
@@ -96,11 +105,45 @@ INSERT_KEYS = (
     Key(0.92, 0, INSERT, 1.0),
     Key(1.00, 0, PRE_INSERT, 1.0),
 )
+#: the generators by name (shared.tasks.SYNTHETIC_GENERATORS lists the same names for the task files)
 SKILL_KEYS = {
-    "grasp_and_place": GRASP_AND_PLACE_KEYS,
-    "grasp_and_pour": GRASP_AND_POUR_KEYS,
+    "place": GRASP_AND_PLACE_KEYS,
+    "pour": GRASP_AND_POUR_KEYS,
     "insert": INSERT_KEYS,
 }
+
+
+def generator_for(name: str) -> str:
+    """The generator ``name`` is, or the one the task ``name`` declares (``synthetic:`` in its file,
+    from the task registry); ValueError lists what there is."""
+    if name in SKILL_KEYS:
+        return name
+    from shared.tasks import TaskError, registry
+
+    try:
+        reg = registry()
+        spec = reg.get(name) if name in reg else None
+    except TaskError:
+        reg, spec = None, None
+    if spec is not None and spec.synthetic is not None:
+        return spec.synthetic
+    tasks = synthetic_tasks(reg)
+    raise ValueError(
+        f"unknown synthetic skill {name!r}; generators: {', '.join(SKILL_KEYS)}"
+        + (f"; tasks with one: {', '.join(tasks)}" if tasks else "")
+    )
+
+
+def synthetic_tasks(reg: TaskRegistry | None = None) -> tuple[str, ...]:
+    """The registry's tasks whose file names a synthetic generator (``synthetic:``), in order."""
+    if reg is None:
+        from shared.tasks import TaskError, registry
+
+        try:
+            reg = registry()
+        except TaskError:
+            return ()
+    return tuple(n for n, t in reg.tasks.items() if t.synthetic is not None)
 
 
 def _min_jerk(u: FloatArray) -> FloatArray:
@@ -192,33 +235,33 @@ def make_skill_demos(
     rate: float = 100.0,
     tilt_deg: float | None = None,
 ) -> tuple[list[Demonstration], list[list[FloatArray]]]:
-    """``n_demos`` demonstrations of one scripted skill and the object poses (4×4) used for each."""
+    """``n_demos`` demonstrations of one scripted skill (a generator's name or a task's that
+    declares one, :func:`generator_for`) and the object poses (4×4) used for each."""
     rng = np.random.default_rng(seed)
-    keys = SKILL_KEYS[skill]
+    shape = generator_for(skill)
+    keys = SKILL_KEYS[shape]
     demos, scenes = [], []
     for _ in range(n_demos):
-        if skill == "grasp_and_place":
+        if shape == "place":
             tilt = 25.0 if tilt_deg is None else tilt_deg
             frames = [
                 random_object_pose(rng, (0.55, 0.25, 0.05), tilt_deg=tilt),
                 random_object_pose(rng, (0.55, -0.25, 0.05), tilt_deg=tilt),
             ]
             start = None
-        elif skill == "grasp_and_pour":
+        elif shape == "pour":
             tilt = 0.0 if tilt_deg is None else tilt_deg
             frames = [
                 random_object_pose(rng, (0.55, 0.25, 0.05), tilt_deg=tilt, yaw_deg=0.0),
                 random_object_pose(rng, (0.55, -0.25, 0.05), tilt_deg=tilt, yaw_deg=0.0),
             ]
             start = None
-        elif skill == "insert":
+        else:  # insert
             frames = [
                 random_object_pose(rng, (0.60, 0.0, 0.05), tilt_deg=0.0 if tilt_deg is None else tilt_deg)
             ]
             R = Rotation.random(random_state=int(rng.integers(1 << 31))).as_matrix()
             start = local_pose(tuple(HOME + rng.uniform(-0.25, 0.25, 3)), R)
-        else:
-            raise ValueError(f"unknown synthetic skill {skill!r}; have {', '.join(SKILL_KEYS)}")
         demos.append(scripted_demo(keys, frames, duration, rate, start=start, rng=rng))
         scenes.append(frames)
     return demos, scenes

@@ -14,7 +14,7 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 import pytest
-from numpy.typing import ArrayLike, NDArray
+from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from services.sim.hand import Waypoint
@@ -162,23 +162,33 @@ def pour_scene(rng: np.random.Generator) -> tuple[dict[str, FloatArray], FloatAr
     # both signs of yaw near the canonical yaw's cut at 0 and π, so both faces of the box occur
     yaw = -side * rng.uniform(0.06, 0.40) + float(rng.choice([0.0, np.pi]))
     box = _yaw_pose(rng.uniform(0.45, 0.62), side * rng.uniform(0.06, 0.16), TABLE_Z + 0.001, yaw)
-    can = _yaw_pose(rng.uniform(0.40, 0.68), side * rng.uniform(0.22, 0.36), TABLE_Z, rng.uniform(-np.pi, np.pi))
+    can = _yaw_pose(
+        rng.uniform(0.40, 0.68), side * rng.uniform(0.22, 0.36), TABLE_Z, rng.uniform(-np.pi, np.pi)
+    )
     return {"cracker_box": _settled(box, rng), "master_chef_can": _settled(can, rng)}, _hand_start(rng)
 
 
 def ring_scene(rng: np.random.Generator) -> tuple[dict[str, FloatArray], FloatArray]:
     side = float(rng.choice([-1.0, 1.0]))
     unit = _yaw_pose(
-        rng.uniform(0.48, 0.60), side * rng.uniform(0.08, 0.22), TABLE_Z, side * np.pi / 2 + rng.uniform(-0.25, 0.25)
+        rng.uniform(0.48, 0.60),
+        side * rng.uniform(0.08, 0.22),
+        TABLE_Z,
+        side * np.pi / 2 + rng.uniform(-0.25, 0.25),
     )
     start = ring_pick_pose(
-        unit, (rng.uniform(-0.24, -0.16), rng.uniform(-0.08, 0.08)), rng.uniform(0.10, 0.16), rng.uniform(-1.05, 1.05)
+        unit,
+        (rng.uniform(-0.24, -0.16), rng.uniform(-0.08, 0.08)),
+        rng.uniform(0.10, 0.16),
+        rng.uniform(-1.05, 1.05),
     )
     return {"ring_measurement_unit": unit}, start
 
 
 Planner = Callable[[Mapping[str, FloatArray], FloatArray, Variation], list[Waypoint]]
-CASES: dict[str, tuple[Planner, Callable[[np.random.Generator], tuple[dict[str, FloatArray], FloatArray]]]] = {
+CASES: dict[
+    str, tuple[Planner, Callable[[np.random.Generator], tuple[dict[str, FloatArray], FloatArray]]]
+] = {
     "grasp_and_place": (plan_grasp_and_place, place_scene),
     "grasp_and_pour": (plan_grasp_and_pour, pour_scene),
     "insert_ring": (plan_insert_ring, ring_scene),
@@ -199,6 +209,8 @@ def test_the_data_path_gives_the_planners_waypoints_over_50_scenes_and_variation
             where = f"{task} scene {k} waypoint {i}"
             np.testing.assert_allclose(g.pose, w.pose, rtol=0, atol=1e-9, err_msg=where)
             np.testing.assert_allclose(g.bulge, w.bulge, rtol=0, atol=1e-9, err_msg=where)
-            assert (g.duration, g.gripper, g.settle, g.dwell) == (w.duration, w.gripper, w.settle, w.dwell), where
+            assert (g.duration, g.gripper, g.settle, g.dwell) == (w.duration, w.gripper, w.settle, w.dwell), (
+                where
+            )
             worst = max(worst, float(np.max(np.abs(g.pose - w.pose))))
     print(f"{task}: largest difference {worst:.2e}")

@@ -240,8 +240,14 @@ def test_eval_teaches_trains_and_judges_the_fourth_task_from_its_file_alone(
         ({"at": "potted_meat_can", "z": {"heights": {"bowl": 1}}}, r"z.heights: 'bowl' is not among"),
         ({"at": "potted_meat_can", "yaw_of": "bowl"}, r"waypoints\[1\].yaw_of: 'bowl' is not among"),
         ({"at": "potted_meat_can", "name": "above"}, r"waypoints\[1\].name: 'above' is taken"),
-        ({"at": "potted_meat_can", "vary": {"yaw": [0, 1, 0]}}, r"\['yaw'\]: only approach_height, grasp_height"),
-        ({"at": "potted_meat_can", "tilt": {"axis": [0, 2, 0]}}, r"tilt axis \[0.0, 2.0, 0.0\] must be a unit"),
+        (
+            {"at": "potted_meat_can", "vary": {"yaw": [0, 1, 0]}},
+            r"\['yaw'\]: only approach_height, grasp_height",
+        ),
+        (
+            {"at": "potted_meat_can", "tilt": {"axis": [0, 2, 0]}},
+            r"tilt axis \[0.0, 2.0, 0.0\] must be a unit",
+        ),
         ({"at": "potted_meat_can", "reference": {"size": [0, 0, 1], "point": [0, 0, 0]}}, "either {size"),
     ],
 )

@@ -185,3 +185,33 @@ def test_summary_of_a_file_that_is_not_an_rrd(tmp_path: Path) -> None:
         summarize_rrd(bad)
     with pytest.raises(FileNotFoundError):
         summarize_rrd(tmp_path / "missing.rrd")
+
+
+def test_task_colours_come_from_the_registry_not_from_names_in_the_code(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The registry's tasks take the palette in its order (distinct colours); any other task name
+    takes a free palette entry by a stable hash; no task is grey."""
+    import shutil
+    import zlib
+
+    from services.viewer.rerun_log import TASK_PALETTE, task_color
+    from services.viewer.rerun_log.style import DEFAULT_TASK_COLOR
+    from shared.tasks import REPO_TASKS, registry
+
+    names = registry().names()
+    assert [task_color(n) for n in names] == list(TASK_PALETTE[: len(names)])
+    assert len({task_color(n) for n in names}) == len(names)
+    free = TASK_PALETTE[len(names) :]
+    assert task_color("grasp_and_lift") == free[zlib.crc32(b"grasp_and_lift") % len(free)]
+    assert task_color("grasp_and_lift") not in {task_color(n) for n in names}
+    assert task_color(None) == task_color("") == DEFAULT_TASK_COLOR
+    # a folder with one more task file: it gets its own colour, the others keep theirs (sorted order)
+    for f in REPO_TASKS.glob("*.yaml"):
+        shutil.copy(f, tmp_path / f.name)
+    text = (REPO_TASKS / "grasp_and_place.yaml").read_text()
+    (tmp_path / "zz_stack.yaml").write_text(
+        text.replace("name: grasp_and_place", "name: zz_stack").replace("SkillGraspAndPlace", "SkillZzStack")
+    )
+    monkeypatch.setenv("SKILLWEAVE_TASKS", str(tmp_path))
+    assert [task_color(n) for n in (*names, "zz_stack")] == list(TASK_PALETTE[: len(names) + 1])

@@ -46,15 +46,16 @@ from __future__ import annotations
 
 from .logger import DRAWN_TYPES, RerunLogger
 from .primitives import covariance_ellipsoids, subsample_indices
-from .style import APPLICATION_ID, TASK_COLORS, blueprint, new_recording
+from .style import APPLICATION_ID, TASK_PALETTE, blueprint, new_recording, task_color
 
 __all__ = [
     "APPLICATION_ID",
     "DRAWN_TYPES",
-    "TASK_COLORS",
+    "TASK_PALETTE",
     "RerunLogger",
     "blueprint",
     "covariance_ellipsoids",
     "new_recording",
     "subsample_indices",
+    "task_color",
 ]

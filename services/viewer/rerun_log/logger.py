@@ -36,14 +36,13 @@ from .primitives import (
     subsample_indices,
 )
 from .style import (
-    DEFAULT_TASK_COLOR,
     ELLIPSOID_COLOR,
     GRIPPER_COLOR,
     OBJECT_COLOR,
     PATH_COLOR,
     PLAN_COLOR,
-    TASK_COLORS,
     TRACKING_COLOR,
+    task_color,
 )
 
 log = logging.getLogger(__name__)
@@ -230,10 +229,10 @@ class RerunLogger:
 
     # -- demonstrations and plans ---------------------------------------------------------
     def _demonstration(self, msg: DemonstrationRecorded) -> bool:
-        color = TASK_COLORS.get(msg.task, DEFAULT_TASK_COLOR)
+        color = task_color(msg.task)
         path = f"world/demos/{entity_name(msg.task)}/{entity_name(msg.episode_id)}"
         # no text: demonstrations start and end together, so their labels overlap into clutter; the
-        # colour is the task's (TASK_COLORS) and the entity path, shown on hover, names the episode
+        # colour is the task's (task_color) and the entity path, shown on hover, names the episode
         self.rec.log(path, rr.LineStrips3D([msg.pose[:, :3]], colors=[color], radii=[0.0015]))
         self._frames(f"{path}/frames", msg.frames, set(), scale=0.4)
         # where the person closed or opened the gripper: the moments a skill's frames matter most

@@ -1,17 +1,25 @@
 """How the view looks: the application id, colours, the blueprint of views and where the 3D
 camera starts."""
 
+import zlib
+
 import rerun as rr
 import rerun.blueprint as rrb
 
 APPLICATION_ID = "skillweave"
 
-# Colours (RGB 0..255): one per demonstrated task, the rest for the live entities.
-TASK_COLORS: dict[str, tuple[int, int, int]] = {
-    "grasp_and_place": (66, 135, 245),
-    "grasp_and_pour": (245, 166, 35),
-    "insert_ring": (155, 89, 182),
-}
+# Colours (RGB 0..255): one per demonstrated task (task_color), the rest for the live entities.
+#: the tasks' palette; none of it is a live entity's colour below
+TASK_PALETTE: tuple[tuple[int, int, int], ...] = (
+    (66, 135, 245),  # blue
+    (245, 166, 35),  # orange
+    (155, 89, 182),  # purple
+    (26, 188, 156),  # teal
+    (241, 196, 15),  # yellow
+    (233, 30, 99),  # pink
+    (121, 85, 72),  # brown
+    (0, 150, 136),  # dark cyan
+)
 DEFAULT_TASK_COLOR = (120, 120, 120)
 PLAN_COLOR = (46, 204, 113)
 ELLIPSOID_COLOR = (46, 204, 113, 90)
@@ -22,6 +30,28 @@ GRIPPER_COLOR = (52, 152, 219)
 #: where the web viewer's 3D camera starts: in front of the table, right of the arm, looking at the workspace
 EYE_POSITION = (1.4, -1.1, 0.9)
 EYE_TARGET = (0.35, 0.0, 0.3)
+
+
+def task_color(task: str | None) -> tuple[int, int, int]:
+    """The colour a task's demonstrations are drawn in.
+
+    The tasks of the task registry (``tasks/*.yaml``) take the palette in the registry's order, so
+    the tasks of one folder differ in colour (the first eight); any other name takes one of the
+    entries they leave by a stable hash of the name (crc32: the same colour in every process and
+    session), so no task is named here. No task (an unnamed demonstration): grey.
+    """
+    if not task:
+        return DEFAULT_TASK_COLOR
+    from shared.tasks import TaskError, registry
+
+    try:
+        names = registry().names()
+    except TaskError:  # no readable task folder: the viewer still draws, by the hash
+        names = ()
+    if task in names and names.index(task) < len(TASK_PALETTE):
+        return TASK_PALETTE[names.index(task)]
+    free = TASK_PALETTE[len(names) :] or TASK_PALETTE
+    return free[zlib.crc32(task.encode("utf-8")) % len(free)]
 
 
 def blueprint() -> rrb.Blueprint:
