@@ -99,10 +99,11 @@ def pour_approach_direction(box: ArrayLike) -> FloatArray:
     return np.array([np.sin(yaw), -np.cos(yaw)])
 
 
-#: Where the side grasp and pour is feasible for this arm (measured: ``check_trajectory`` on
-#: the side grasp's path (``tasks/grasp_and_pour.yaml``), slowed down, from home, with the 3° joint margin): the more the
-#: hand has to point forwards (``θ`` from the ±y axis), the further out the box must stand,
-#: else joint 4 (the elbow) folds to its limit; also a little further out beyond |y| 0.13 m.
+#: Where the side grasp and pour is feasible for this arm (measured: ``check_trajectory`` on the
+#: side grasp's path, ``tasks/grasp_and_pour.yaml``, slowed down, from home, with the 3° joint
+#: margin): the more the hand has to point forwards (``θ`` from the ±y axis), the further out
+#: the box must stand, else joint 4 (the elbow) folds to its limit; also a little further out
+#: beyond |y| 0.13 m.
 #: x ≥ 0.44 + 0.24·θ (+0.3·(|y| − 0.13)) was the boundary; :func:`pour_reachable` adds 2 cm.
 POUR_REACH = {"x0": 0.46, "per_rad": 0.24, "y_knee": 0.13, "per_m_y": 0.3}
 
@@ -201,6 +202,14 @@ def _factor(f: float | Sequence[float]) -> FloatArray:
     return np.array([0.0, 0.0, float(f)]) if isinstance(f, int | float) else np.asarray(f, float)
 
 
+def _scalar(vary: Mapping[str, float | Sequence[float]], key: str) -> float:
+    """A variation's factor that is a number (the registry refuses a vector for all but the heights)."""
+    f = vary.get(key, 0.0)
+    if not isinstance(f, int | float):
+        raise ValueError(f"vary.{key}: a number, got {list(f)}")
+    return float(f)
+
+
 def plan_generic(
     steps: Sequence[WaypointSpec], scene: Mapping[str, FloatArray], start: FloatArray, v: Variation
 ) -> list[Waypoint]:
@@ -267,9 +276,9 @@ def plan_generic(
         )
         if step.axes == "object":
             off = _turned(yaw_at, off)
-        off[:2] += float(f.get("place_offset", 0.0)) * np.asarray(v.place_offset)  # type: ignore[arg-type]
-        turn = np.deg2rad(step.yaw_deg) + float(f.get("yaw", 0.0)) * v.yaw  # type: ignore[arg-type]
-        carry = float(f.get("carry_turn", 0.0)) * v.carry_turn  # type: ignore[arg-type]
+        off[:2] += _scalar(f, "place_offset") * np.asarray(v.place_offset)
+        turn = np.deg2rad(step.yaw_deg) + _scalar(f, "yaw") * v.yaw
+        carry = _scalar(f, "carry_turn") * v.carry_turn
         yaw_of = step.yaw_of or step.at
         if step.orientation == "top_down":
             q = top_down_quat(grasp_yaw(yaw(yaw_of) + turn) + carry)
@@ -282,10 +291,10 @@ def plan_generic(
             q = _turn_about_z(source[3:], turn + carry)
         if step.tilt is not None:
             axis = _turned(yaw(yaw_of), step.tilt.axis)
-            angle = np.deg2rad(step.tilt.deg) + float(f.get("tilt", 0.0)) * v.tilt  # type: ignore[arg-type]
+            angle = np.deg2rad(step.tilt.deg) + _scalar(f, "tilt") * v.tilt
             q = (Rotation.from_rotvec(axis * angle) * Rotation.from_quat(q)).as_quat()
         pose = _pose(base + off, q)
-        b = float(f.get("bulge", 0.0))  # type: ignore[arg-type]
+        b = _scalar(f, "bulge")
         bulge = _bulge(prev, pose, v.bulge * abs(b), float(np.sign(b)) * v.bulge_dir) if b else np.zeros(3)
         gripper = {"close": 0.0, "open": 1.0}.get(step.gripper) if step.gripper else None
         out.append(

@@ -270,7 +270,9 @@ def test_pour_reachability_rule_matches_the_safety_checks() -> None:
 
     def check(box: np.ndarray) -> object:
         can = _box(box[0], box[1] + np.sign(box[1]) * 0.2, 0.0)
-        wps = plan_task("grasp_and_pour", {"cracker_box": box, "master_chef_can": can}, home_pose(), Variation())
+        wps = plan_task(
+            "grasp_and_pour", {"cracker_box": box, "master_chef_can": can}, home_pose(), Variation()
+        )
         t, poses, grip, g = [0.0], [home_pose()], [1.0], 1.0
         for w in wps:
             t.append(t[-1] + 3 * w.duration)
