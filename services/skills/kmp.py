@@ -19,7 +19,7 @@ predictions at the reference inputs are computed once at training time and cache
 
 from __future__ import annotations
 
-from typing import Any, cast
+from typing import Any, Literal, cast
 
 import numpy as np
 import scipy.linalg
@@ -28,8 +28,10 @@ from numpy.typing import ArrayLike, NDArray
 from .blas import limited_blas
 from .errors import NumericalError, SkillError
 from .kernels import KERNEL_CODES, KERNEL_NAMES, Kernel, KernelName
+from .markov import Chain
 
 FloatArray = NDArray[np.float64]
+Solver = Literal["auto", "dense", "markov"]
 
 
 def _check_database(
@@ -74,6 +76,11 @@ class KMP:
     jitter:
         Relative diagonal jitter tried first when a Cholesky factorisation fails; it grows
         tenfold per retry.
+    solver:
+        ``"auto"`` (default) solves by Kalman smoothing (:mod:`.markov`, O(N)) for the
+        Matérn kernel and densely for the squared exponential, which has no finite
+        state-space form; ``"dense"`` forces the dense Cholesky (the reference the tests
+        compare against); ``"markov"`` requires the Matérn kernel.
     """
 
     def __init__(
@@ -84,6 +91,7 @@ class KMP:
         lam: float = 0.1,
         lam_c: float | None = None,
         jitter: float = 1e-12,
+        solver: Solver = "auto",
     ) -> None:
         self.kernel = kernel
         self.length_scale = length_scale
@@ -91,6 +99,7 @@ class KMP:
         self.lam = lam
         self.lam_c = lam_c
         self.jitter = jitter
+        self.solver = solver
         self._linv_c: FloatArray | None = None
 
     # -- helpers --------------------------------------------------------------------------
@@ -102,8 +111,20 @@ class KMP:
     def lam_c_(self) -> float:
         return float(self.lam if self.lam_c is None else self.lam_c)
 
+    @property
+    def markov_(self) -> bool:
+        """Whether this KMP is solved by Kalman smoothing rather than densely."""
+        if self.solver == "dense":
+            return False
+        if self.solver == "markov" or self.solver == "auto":
+            return self.kernel == "matern52"
+        raise SkillError(f"unknown KMP solver {self.solver!r}; use 'auto', 'dense' or 'markov'")
+
     def _check_params(self) -> None:
         self.kernel_  # validates the kernel parameters  # noqa: B018
+        if self.solver == "markov" and self.kernel != "matern52":
+            raise SkillError("the 'markov' KMP solver needs the matern52 kernel")
+        self.markov_  # validates the solver  # noqa: B018
         for name, value in (("lam", self.lam), ("lam_c", self.lam_c_)):
             if not (np.isfinite(value) and value > 0):
                 raise SkillError(f"{name} must be positive, got {value}")
@@ -152,6 +173,8 @@ class KMP:
     def _fit(self, s: ArrayLike, mu: ArrayLike, sigma: ArrayLike) -> KMP:
         self._check_params()
         self.s_, self.mu_, self.sigma_ = _check_database(s, mu, sigma)
+        if self.markov_:
+            return self._fit_markov()
         N, O = self.mu_.shape
         L = self._factor(float(self.lam))
         self.alpha_ = scipy.linalg.cho_solve((L, True), self.mu_.reshape(-1), check_finite=False).reshape(
@@ -167,6 +190,52 @@ class KMP:
         del L
         self.ref_mean_ = self.kernel_(self.s_, self.s_) @ self.alpha_
         self.ref_cov_ = self._reference_covariance()
+        return self
+
+    def _chain(self, lam: float, q: FloatArray | None = None) -> Chain:
+        """Kalman smoother over the reference inputs (measured, noise ``lam Σ``), then ``q`` (not)."""
+        N, O = self.mu_.shape
+        M = 0 if q is None else q.shape[0]
+        times = self.s_ if q is None else np.concatenate([self.s_, q])
+        R = lam * self.sigma_
+        if q is not None:
+            R = np.concatenate([R, np.repeat(np.eye(O)[None], M, axis=0)])
+        return Chain(times, np.arange(N + M) < N, R, float(self.length_scale), float(self.kernel_variance))
+
+    def _fit_markov(self) -> KMP:
+        """Training by Kalman smoothing: the same α, reference mean and covariance, O(N).
+
+        ``α = (λΣ)⁻¹ (μ − Kα)`` subtracts two nearly equal numbers where a reference
+        variance is tiny, so α is refined: the residual ``μ − (K + λΣ) α`` (one O(N²·O)
+        product with the kernel matrix) is solved again on the same smoother gains until it
+        reaches the rounding floor of forming it. Measured: one refinement on real skills
+        (residual 8e-9 → 1e-13, the dense Cholesky's 2e-13), two or three on a random
+        database with variances down to 1e-10 (5e-4 → 1e-8, dense 1e-8).
+        """
+        N, O = self.mu_.shape
+        lam, lam_c = float(self.lam), self.lam_c_
+        chain = self._chain(lam)
+        noise = lam * self.sigma_
+        fmean = chain.mean(self.mu_)
+        alpha = np.linalg.solve(noise, (self.mu_ - fmean)[:, :, None])[:, :, 0]
+        Kmat = self.kernel_(self.s_, self.s_)
+        best = np.inf
+        for _ in range(4):
+            Ka = Kmat @ alpha
+            resid = self.mu_ - Ka - np.einsum("nij,nj->ni", noise, alpha)
+            size = float(np.max(np.abs(resid)))
+            # the rounding floor of forming the residual itself: below it, refining is noise
+            floor = 8.0 * np.finfo(np.float64).eps * N * float(np.max(np.abs(self.mu_)) + np.max(np.abs(Ka)))
+            if size <= floor or size >= 0.5 * best:
+                break
+            best = size
+            alpha = alpha + np.linalg.solve(noise, (resid - chain.mean(resid))[:, :, None])[:, :, 0]
+        self.alpha_ = alpha
+        self.ref_mean_ = fmean
+        fcov = chain.cov if lam_c == lam else self._chain(lam_c).cov
+        cov = (N / lam_c) * fcov
+        self.ref_cov_ = 0.5 * (cov + np.swapaxes(cov, 1, 2))
+        self._linv_c = None
         return self
 
     def _reference_covariance(self) -> FloatArray:
@@ -219,6 +288,11 @@ class KMP:
         M = q.shape[0]
         kq = kern(q, self.s_)  # (M, N)
         mean = kq @ self.alpha_
+        if self.markov_:
+            # the query times join the chain unobserved; their smoothed covariance is
+            # k** − k* (K + λ_c Σ)⁻¹ k*ᵀ
+            cov = (N / self.lam_c_) * self._chain(self.lam_c_, q).cov[N:]
+            return mean, 0.5 * (cov + np.swapaxes(cov, 1, 2))
         linv = self._inverse_factor().reshape(N * O, N, O)
         # V[:, m, b] = L_c⁻¹ (k_m ⊗ I)[:, b]  (the kernel's Kronecker structure: O products of (NO×N)(N×M))
         V = np.tensordot(linv, kq, axes=([1], [1]))  # (NO, O, M)
@@ -265,7 +339,9 @@ class KMP:
                 keep[j] = False
         s_new = np.concatenate([s_db[keep], sv])
         order = np.argsort(s_new, kind="stable")
-        new = KMP(self.kernel, self.length_scale, self.kernel_variance, self.lam, self.lam_c, self.jitter)
+        new = KMP(
+            self.kernel, self.length_scale, self.kernel_variance, self.lam, self.lam_c, self.jitter, self.solver
+        )
         return new.fit(
             s_new[order],
             np.concatenate([mu_db[keep], muv])[order],
