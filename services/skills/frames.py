@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from shared.geometry import matrix_to_quat, quat_to_matrix, sixd_to_matrix
+from shared.geometry import matrix_to_quat, quat_to_matrix
 
 from .errors import FrameError, NumericalError
 
@@ -54,9 +54,13 @@ def check_frame_poses(frames: ArrayLike, n_frames: int | None = None, what: str 
     return arr
 
 
-def frame_maps(frames: ArrayLike) -> tuple[FloatArray, FloatArray]:
-    """``M`` (P, 10, 10) and ``b`` (P, 10) of frame poses (P, 7)."""
-    f = check_frame_poses(frames)
+def frame_maps(frames: ArrayLike, checked: bool = False) -> tuple[FloatArray, FloatArray]:
+    """``M`` (P, 10, 10) and ``b`` (P, 10) of frame poses (P, 7).
+
+    ``checked=True``: the poses already came through :func:`check_frame_poses` (a
+    prediction's hot path checks them once, not twice).
+    """
+    f = np.asarray(frames, dtype=np.float64) if checked else check_frame_poses(frames)
     A = quat_to_matrix(f[:, 3:7])
     P = f.shape[0]
     M = np.zeros((P, OUTPUT_DIM, OUTPUT_DIM))
@@ -73,9 +77,33 @@ def to_local(zeta: FloatArray, M: FloatArray, b: FloatArray) -> FloatArray:
     return (zeta - b) @ M
 
 
+_EPS = 1e-12
+
+
+def _gram_schmidt(a: FloatArray, b: FloatArray) -> FloatArray:
+    """:func:`shared.geometry.sixd_to_matrix` for rows (N, 3) with fewer array operations
+    (a prediction's hot path: ~40 µs instead of ~100 µs for N = 150); the same numbers."""
+    na = np.sqrt(np.einsum("ij,ij->i", a, a))
+    if na.min() < _EPS:
+        raise NumericalError("predicted 6D rotation has a zero first column")
+    e1 = a / na[:, None]
+    b = b - np.einsum("ij,ij->i", e1, b)[:, None] * e1
+    nb = np.sqrt(np.einsum("ij,ij->i", b, b))
+    if nb.min() < _EPS:
+        raise NumericalError("predicted 6D rotation has parallel columns")
+    e2 = b / nb[:, None]
+    R = np.empty((a.shape[0], 3, 3))
+    R[:, :, 0] = e1
+    R[:, :, 1] = e2
+    R[:, 0, 2] = e1[:, 1] * e2[:, 2] - e1[:, 2] * e2[:, 1]
+    R[:, 1, 2] = e1[:, 2] * e2[:, 0] - e1[:, 0] * e2[:, 2]
+    R[:, 2, 2] = e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0]
+    return R
+
+
 def outputs_to_poses(mean: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Rotation matrices (N, 3, 3), poses (N, 7) and gripper (N,) from fused outputs (N, 10)."""
-    R = sixd_to_matrix(mean[:, ROTATION])
+    R = _gram_schmidt(mean[:, 3:6], mean[:, 6:9])
     poses = np.concatenate([mean[:, POSITION], matrix_to_quat(R)], axis=1)
     return R, poses, np.clip(mean[:, GRIPPER], 0.0, 1.0)
 
@@ -112,13 +140,50 @@ def product_of_gaussians(means: ArrayLike, covs: ArrayLike) -> tuple[FloatArray,
     return solve_information(lam, eta)
 
 
+def _sweep_inverse(x: FloatArray) -> FloatArray:
+    """``−x⁻¹`` in place for a stack ``(O, O, N)`` of symmetric positive definite matrices.
+
+    Goodnight's sweep over every pivot, vectorised over the stack: pivots of a positive
+    definite matrix stay positive, so no pivoting is needed and it is as stable as a
+    Cholesky-based inverse. The stack index is last so every elementwise step runs over N
+    contiguous numbers (with it first numpy's inner loops are only O long, ~10× slower).
+    A pivot that is not positive and finite raises :class:`NumericalError`.
+    """
+    O = x.shape[0]
+    pivots = np.empty((O, x.shape[2]))
+    buf = np.empty_like(x)
+    for k in range(O):
+        d = pivots[k] = x[k, k].copy()
+        row = x[k] / d
+        np.multiply(x[:, k, None, :], row[None], out=buf)
+        x -= buf
+        x[k] = row
+        x[:, k] = row
+        x[k, k] = -1.0 / d
+    if not (np.all(pivots > 0.0) and np.all(np.isfinite(pivots))):
+        raise NumericalError("a fused precision is not positive definite")
+    return x
+
+
+def spd_inverse(a: FloatArray) -> FloatArray:
+    """Inverses of a stack ``(N, O, O)`` of symmetric positive definite matrices, symmetrised.
+
+    For N = 150, O = 10: ~0.2 ms (best of many runs on this machine) where numpy's batched
+    ``inv`` (one LAPACK LU per matrix) took 0.5 ms.
+    """
+    x = _sweep_inverse(np.ascontiguousarray(np.transpose(np.asarray(a, dtype=np.float64), (1, 2, 0))))
+    out = np.transpose(x, (2, 0, 1))
+    return -0.5 * (out + np.swapaxes(out, 1, 2))
+
+
 def solve_information(lam: FloatArray, eta: FloatArray) -> tuple[FloatArray, FloatArray]:
     """Mean (N, O) and covariance (N, O, O) from summed precisions ``Λ`` and information
     vectors ``η``: ``Σ = Λ⁻¹`` (symmetrised: the inverse of a symmetric sum drifts in the last
     bits), ``μ = Σ η``."""
-    cov: FloatArray = np.linalg.inv(lam).astype(np.float64, copy=False)
-    cov = 0.5 * (cov + np.swapaxes(cov, 1, 2))
-    return np.einsum("nij,nj->ni", cov, eta), cov
+    x = _sweep_inverse(np.ascontiguousarray(np.transpose(lam, (1, 2, 0))))  # −Σ, (O, O, N)
+    mean = -np.einsum("ijn,nj->ni", x, eta)
+    cov = np.transpose(x, (2, 0, 1))
+    return mean, -0.5 * (cov + np.swapaxes(cov, 1, 2))
 
 
 def fuse_in_base(
@@ -128,10 +193,18 @@ def fuse_in_base(
 
     ``Λ_p = M_p Λ̃_p M_pᵀ`` and ``Λ_p μ_p = M_p η̃_p + Λ_p b_p`` (M orthogonal), so each time
     step needs one batched inverse of ``Σ_p Λ_p``: ``Σ̄ = (Σ_p Λ_p)⁻¹``, ``μ̄ = Σ̄ Σ_p Λ_p μ_p``.
+    One frame's rotation of all N precisions is two plain matrix products over the stacked
+    blocks (``Λ̃ Mᵀ`` on the (N·O, O) stack, then ``M (·)`` via the transpose, Λ symmetric)
+    rather than N small batched products.
     """
-    Mt = np.swapaxes(M, 1, 2)
-    lam_p = np.matmul(np.matmul(M[:, None], precs), Mt[:, None])  # (P, N, O, O)
-    eta_p = np.einsum("pij,pnj->pni", M, infos) + np.einsum("pnij,pj->pni", lam_p, b)
-    lam = lam_p.sum(axis=0)
-    eta = eta_p.sum(axis=0)
+    P, N, O = infos.shape
+    lam = np.zeros((N, O, O))
+    eta = np.zeros((N, O))
+    for p in range(P):
+        Mt = M[p].T
+        w = (precs[p].reshape(N * O, O) @ Mt).reshape(N, O, O)  # Λ̃_n Mᵀ
+        lam_p = (np.swapaxes(w, 1, 2).reshape(N * O, O) @ Mt).reshape(N, O, O)  # (M Λ̃_n Mᵀ)ᵀ
+        lam += lam_p
+        eta += infos[p] @ Mt
+        eta += (lam_p.reshape(N * O, O) @ b[p]).reshape(N, O)
     return solve_information(lam, eta)

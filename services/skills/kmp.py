@@ -340,7 +340,13 @@ class KMP:
         s_new = np.concatenate([s_db[keep], sv])
         order = np.argsort(s_new, kind="stable")
         new = KMP(
-            self.kernel, self.length_scale, self.kernel_variance, self.lam, self.lam_c, self.jitter, self.solver
+            self.kernel,
+            self.length_scale,
+            self.kernel_variance,
+            self.lam,
+            self.lam_c,
+            self.jitter,
+            self.solver,
         )
         return new.fit(
             s_new[order],

@@ -38,9 +38,9 @@ FloatArray = NDArray[np.float64]
 _SQRT5 = float(np.sqrt(5.0))
 
 
-def matern52_transitions(gaps: FloatArray, length_scale: float, variance: float) -> tuple[
-    FloatArray, FloatArray, FloatArray
-]:
+def matern52_transitions(
+    gaps: FloatArray, length_scale: float, variance: float
+) -> tuple[FloatArray, FloatArray, FloatArray]:
     """Scaled-state transition ``A (G, 3, 3)``, process noise ``Q (G, 3, 3)`` and ``P∞ (3, 3)``.
 
     ``F + λI`` is nilpotent (F's characteristic polynomial is (x + λ)³), so
@@ -111,11 +111,14 @@ class Chain:
         P_pred = np.empty((E, D, D))
         P_filt = np.empty((E, D, D))
         P = _kron_eye(pinf3[None], O)[0]
-        Al, Ql, obs = list(self.A), list(Qf), self.observed.tolist()
+        # (A ⊗ I_O) M is A applied to M's rows grouped in three blocks of O: a (3 × 3)(3 × ·)
+        # product instead of a (3O × 3O) one; for symmetric P, A P Aᵀ = A (A P)ᵀ
+        a3, Ql, obs = list(A3), list(Qf), self.observed.tolist()
         for i, e in enumerate(order.tolist()):
             if i > 0:
-                A = Al[i - 1]
-                P = A @ P @ A.T + Ql[i - 1]
+                a = a3[i - 1]
+                X = (a @ P.reshape(3, -1)).reshape(D, D)
+                P = (a @ X.T.reshape(3, -1)).reshape(D, D) + Ql[i - 1]
             P_pred[i] = P
             if obs[i]:
                 # Kalman gain Gᵀ = S⁻¹ P[:O, :] with S = P_ff + R symmetric positive definite
@@ -130,7 +133,7 @@ class Chain:
         for i in range(E - 2, -1, -1):
             Pp = P_pred[i + 1]
             # J = P_i Aᵀ P⁻_{i+1}⁻¹, by a solve against the (symmetric) predicted covariance
-            J = self.J[i] = _spd_solve(Pp, Al[i] @ P_filt[i]).T
+            J = self.J[i] = _spd_solve(Pp, (a3[i] @ P_filt[i].reshape(3, -1)).reshape(D, D)).T
             Ps = P_filt[i] + J @ (Ps - Pp) @ J.T
             Ps = 0.5 * (Ps + Ps.T)
             cov[order[i]] = Ps[:O, :O]
@@ -154,7 +157,7 @@ class Chain:
         u = np.einsum("edo,eo->ed", self.G, y[order])  # G_i y_i (zero where unobserved)
         m_filt = np.empty((E, 3 * O))
         m = m_filt[0] = u[0]
-        for i, (T, ui) in enumerate(zip(self._T, u[1:]), start=1):
+        for i, (T, ui) in enumerate(zip(self._T, u[1:], strict=True), start=1):
             m = m_filt[i] = T @ m + ui
         out = np.empty((E, O))
         if E > 1:

@@ -272,6 +272,36 @@ class TPKMP:
         return len(self.frames_)
 
     # -- prediction -----------------------------------------------------------------------
+    def _reference_stack(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray] | None:
+        """The frames' cached reference predictions stacked once: ``s``, precisions (P, N, O, O),
+        information vectors (P, N, O), means (P, N, O), covariances (P, N, O, O); ``None`` when
+        the frames are on different grids. Kept until the list of frames (or a frame's KMP)
+        changes, so a prediction does not copy the P·N blocks again."""
+        key = tuple(f.kmp for f in self.frames_)
+        cache = getattr(self, "_stack_cache", None)
+        if (
+            cache is not None
+            and len(cache[0]) == len(key)
+            and all(a is b for a, b in zip(cache[0], key, strict=True))
+        ):
+            return cache[1]
+        ref_s = self.frames_[0].kmp.s_
+        same_grid = all(
+            f.kmp.s_.shape == ref_s.shape and np.array_equal(f.kmp.s_, ref_s) for f in self.frames_
+        )
+        stack = None
+        if same_grid:
+            local = [f.reference_precision() for f in self.frames_]
+            stack = (
+                ref_s,
+                np.stack([x[0] for x in local]),
+                np.stack([x[1] for x in local]),
+                np.stack([f.kmp.ref_mean_ for f in self.frames_]),
+                np.stack([f.kmp.ref_cov_ for f in self.frames_]),
+            )
+        self._stack_cache = (key, stack)
+        return stack
+
     def local_predictions(self, s: ArrayLike | None = None) -> tuple[FloatArray, FloatArray, FloatArray]:
         """Each frame's own prediction in its frame: s (N,), means (P, N, O), covs (P, N, O, O)."""
         self._check_fitted()
@@ -302,18 +332,11 @@ class TPKMP:
         dur = self.duration_ if duration is None else float(duration)
         if not (np.isfinite(dur) and dur > 0):
             raise SkillError(f"duration must be positive, got {duration}")
-        M, b = frame_maps(poses)
-        ref_s = self.frames_[0].kmp.s_
-        same_grid = all(
-            f.kmp.s_.shape == ref_s.shape and np.array_equal(f.kmp.s_, ref_s) for f in self.frames_
-        )
-        if n_points is None and same_grid:
-            s = ref_s
-            local = [f.reference_precision() + (f.kmp.ref_mean_, f.kmp.ref_cov_) for f in self.frames_]
-            precs = np.stack([x[0] for x in local])
-            infos = np.stack([x[1] for x in local])
-            lmeans = np.stack([x[2] for x in local])
-            lcovs = np.stack([x[3] for x in local]) if return_frames else None
+        M, b = frame_maps(poses, checked=True)
+        cached = self._reference_stack() if n_points is None else None
+        if cached is not None:
+            s, precs, infos, lmeans, lcovs_ref = cached
+            lcovs = lcovs_ref if return_frames else None
         else:
             if n_points is None:
                 # frames on different grids (a via-point replaced or added an input): predict
