@@ -216,6 +216,13 @@ def _train(args: argparse.Namespace) -> int:
                     args.recordings, task=args.task, warn=lambda m: bar.line(f"warning: {m}")
                 )
                 provenance = {"source": {"recordings": [str(p) for p in args.recordings]}}
+            for i, d in enumerate(demos):
+                if d.repeated_samples:
+                    which = f"demonstration {i}" + (f" ({d.episode_id})" if d.episode_id else "")
+                    bar.line(
+                        f"note: {which}: {d.repeated_samples} sample(s) repeated the previous "
+                        "timestamp and were merged (the first sample of each time kept)"
+                    )
             bar.advance()
             bar.describe(f"{args.name}: fitting {len(demos)} demonstration(s)")
             schema = load_schema(args.schema) if args.schema else None
@@ -250,6 +257,7 @@ def _train(args: argparse.Namespace) -> int:
         "n_frames": skill.n_frames,
         "fields": skill.schema.object_order,
         "train_s": round(dt, 4),
+        "repeated_samples_merged": sum(d.repeated_samples for d in demos),
     }
     if args.json:
         print(json.dumps(out))

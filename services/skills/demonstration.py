@@ -20,7 +20,8 @@ FloatArray = NDArray[np.float64]
 class Demonstration:
     """One kinesthetic demonstration in the robot base frame.
 
-    ``t`` (T,) seconds, increasing; ``pose`` (T, 7) end-effector ``[x, y, z, qx, qy, qz, qw]``;
+    ``t`` (T,) seconds, strictly increasing (repeated timestamps are merged at creation,
+    :func:`merge_repeated_times`); ``pose`` (T, 7) end-effector ``[x, y, z, qx, qy, qz, qw]``;
     ``gripper`` (T,) opening 0..1; ``frames`` (P, 7) object poses at the start, in object order.
     """
 
@@ -31,6 +32,8 @@ class Demonstration:
     frame_names: tuple[str, ...] = ()
     episode_id: str | None = None
     task: str | None = None
+    #: samples dropped at creation because they repeated the previous sample's time
+    repeated_samples: int = 0
 
     @classmethod
     def create(
@@ -81,12 +84,7 @@ class Demonstration:
                 raise DemonstrationError(
                     f"{label}: '{name}' contains NaN or infinite values (first at {what} {first})"
                 )
-        dt = np.diff(t_arr)
-        if np.any(dt <= 0):
-            i = int(np.argmax(dt <= 0))
-            raise DemonstrationError(
-                f"{label}: 't' must strictly increase (sample {i + 1}: {t_arr[i + 1]} after {t_arr[i]})"
-            )
+        t_arr, pose_arr, g_arr, repeated = merge_repeated_times(t_arr, pose_arr, g_arr, label)
         qn = np.linalg.norm(pose_arr[:, 3:7], axis=1)
         if np.any(qn < 1e-6):
             raise DemonstrationError(
@@ -104,7 +102,7 @@ class Demonstration:
         )
         if len(names) != len(frames_arr):
             raise DemonstrationError(f"{label}: {len(names)} frame names for {len(frames_arr)} frames")
-        return cls(t_arr, pose_arr, np.clip(g_arr, 0.0, 1.0), frames_arr, names, episode_id, task)
+        return cls(t_arr, pose_arr, np.clip(g_arr, 0.0, 1.0), frames_arr, names, episode_id, task, repeated)
 
     @property
     def n_frames(self) -> int:
@@ -121,6 +119,36 @@ class Demonstration:
             [self.pose[:, :3], quat_to_sixd(self.pose[:, 3:7]), self.gripper[:, None]], axis=1
         )
         return s, zeta
+
+
+def merge_repeated_times(
+    t: FloatArray, pose: FloatArray, gripper: FloatArray, label: str = "demonstration"
+) -> tuple[FloatArray, FloatArray, FloatArray, int]:
+    """Real recordings repeat timestamps: keep the first sample of each run of equal times.
+
+    The public SARA demonstrations of DLR's TP-KMP do (a sensor that publishes the same stamp
+    twice, or a newer sample under a stale stamp). Keeping the first rather than averaging
+    the run: the first sample is the one the stamp belongs to — a later one under the same
+    stamp was taken later, so averaging would move a later pose to an earlier time — and
+    averaging quaternions needs sign alignment that a duplicate never needs. Returns the
+    arrays without the repeats and how many samples were dropped. Time that goes back is
+    refused, naming the sample: it is a broken recording, not a repeat.
+    """
+    dt = np.diff(t)
+    back = dt < 0
+    if np.any(back):
+        i = int(np.argmax(back)) + 1
+        raise DemonstrationError(
+            f"{label}: 't' goes back at sample {i} ({t[i]} after {t[i - 1]}); "
+            "time may repeat but must not decrease"
+        )
+    keep = np.concatenate([[True], dt > 0])
+    repeated = int(len(t) - np.count_nonzero(keep))
+    if repeated == 0:
+        return t, pose, gripper, 0
+    if np.count_nonzero(keep) < 2:
+        raise DemonstrationError(f"{label}: every sample has the same time {t[0]}; it needs at least 2 times")
+    return t[keep], pose[keep], gripper[keep], repeated
 
 
 def shrink_covariances(mu: FloatArray, sigma: FloatArray, beta: float) -> tuple[FloatArray, FloatArray]:

@@ -132,10 +132,11 @@ def demonstration_problem(
 ) -> str | None:
     """Why a recorded demonstration cannot have happened in this cell, or ``None`` when it could.
 
-    Checked: finite numbers, time increasing over at most :data:`MAX_DEMO_DURATION_S`, the
-    end-effector above the table (:data:`MIN_DEMO_Z_M`), within :data:`MAX_DEMO_DISTANCE_M` of
-    the base, no faster than :data:`MAX_DEMO_SPEED_M_S`, unit quaternions, gripper in [0, 1],
-    and plausible object frames (:func:`check_frames`).
+    Checked: finite numbers, time non-decreasing (a repeated timestamp is merged when the
+    demonstration is created) over at most :data:`MAX_DEMO_DURATION_S`, the end-effector
+    above the table (:data:`MIN_DEMO_Z_M`), within :data:`MAX_DEMO_DISTANCE_M` of the base,
+    no faster than :data:`MAX_DEMO_SPEED_M_S`, unit quaternions, gripper in [0, 1], and
+    plausible object frames (:func:`check_frames`).
     """
     try:
         t_arr = np.asarray(t, dtype=np.float64)
@@ -149,8 +150,15 @@ def demonstration_problem(
         if arr is not None and not np.all(np.isfinite(arr)):
             return f"'{name}' contains NaN or infinite values"
     dt = np.diff(t_arr)
-    if np.any(dt <= 0):
-        return "time does not strictly increase"
+    if np.any(dt < 0):  # repeated timestamps are merged when the demonstration is created
+        return f"time goes back at sample {int(np.argmax(dt < 0)) + 1}"
+    if not dt.any():
+        return "every sample has the same time"
+    if not np.all(dt > 0):  # judge the samples training keeps (the first of each repeat)
+        keep = np.concatenate([[True], dt > 0])
+        t_arr, p_arr = t_arr[keep], p_arr[keep]
+        g_arr = None if g_arr is None else g_arr[keep]
+        dt = np.diff(t_arr)
     span = float(t_arr[-1] - t_arr[0])
     if span > MAX_DEMO_DURATION_S:
         return f"it lasts {span:.6g} s (a demonstration lasts at most {MAX_DEMO_DURATION_S:g} s)"

@@ -173,7 +173,7 @@ def test_demonstration_errors_name_the_problem(grasp_place_demos):
     bad[17, 2] = np.nan
     with pytest.raises(DemonstrationError, match=r"'pose' contains NaN .*sample 17"):
         Demonstration.create(d.t, bad, d.frames, d.gripper)
-    with pytest.raises(DemonstrationError, match="strictly increase"):
+    with pytest.raises(DemonstrationError, match=r"'t' goes back at sample 1 .*must not decrease"):
         Demonstration.create(d.t[::-1], d.pose, d.frames, d.gripper)
     with pytest.raises(DemonstrationError, match="shape"):
         Demonstration.create(d.t, d.pose[:, :6], d.frames, d.gripper)

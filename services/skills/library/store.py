@@ -1,4 +1,4 @@
-"""The library directory: list, load (checked, cached by modification time), save
+"""The library directory: list, load (checked, cached until the files change on disk), save
 (atomically), delete."""
 
 from __future__ import annotations
@@ -41,6 +41,29 @@ def default_library_path() -> Path:
     return skills_dir()
 
 
+_SKILL_FILES = ("schema.yaml", "model.npz", "skill.yaml")
+
+
+def _stamp(d: Path) -> tuple[int, ...]:
+    """What identifies the version of a skill's files on disk without reading them.
+
+    Modification time in nanoseconds, inode and size of each file: :meth:`SkillLibrary.save`
+    writes a new directory and renames it into place, so a re-trained, combined or rebuilt
+    skill has new inodes even when its files are written within the file system's time
+    resolution of the old ones (by this process or another: the CLI, ``skills rebuild``).
+    """
+    out: list[int] = []
+    for f in _SKILL_FILES:
+        st = (d / f).stat()
+        out.extend((st.st_mtime_ns, st.st_ino, st.st_size))
+    return tuple(out)
+
+
+def read_model_bytes(path: Path) -> bytes:
+    """The bytes of a model.npz (one place, so tests can count the reads a load makes)."""
+    return path.read_bytes()
+
+
 def now() -> str:
     return _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds").replace("+00:00", "Z")
 
@@ -50,7 +73,9 @@ class SkillLibrary:
 
     def __init__(self, path: str | Path | None = None) -> None:
         self.path = Path(path) if path is not None else default_library_path()
-        self._cache: dict[str, tuple[tuple[float, ...], Skill]] = {}
+        # name -> (stamp of its three files, the loaded skill): a prediction of a skill loaded
+        # before costs three stat calls and no read (the skills service holds one library)
+        self._cache: dict[str, tuple[tuple[int, ...], Skill]] = {}
 
     def __repr__(self) -> str:
         return f"SkillLibrary({str(self.path)!r})"
@@ -98,7 +123,7 @@ class SkillLibrary:
         With ``verify`` (the default) each skill is loaded as a prediction would load it
         (:meth:`verify`), so a truncated model.npz or a malformed skill.yaml shows up here as
         ``{"name", "error"}`` instead of as a skill that fails when used. Loads are cached by
-        file modification time, so listing again is cheap.
+        the files' modification time, inode and size, so listing again is cheap.
         """
         out: list[dict[str, Any]] = []
         for name in self._skill_dirs():
@@ -169,7 +194,7 @@ class SkillLibrary:
                 )
             raise self._unknown(name)
         try:
-            stamp = tuple((d / f).stat().st_mtime for f in ("schema.yaml", "model.npz", "skill.yaml"))
+            stamp = _stamp(d)
         except OSError:
             raise ModelFileError(f"skill {name} in {self.path} is incomplete (missing skill.yaml)") from None
         hit = self._cache.get(name)
@@ -179,7 +204,7 @@ class SkillLibrary:
         if schema.action_name != name:
             raise ModelFileError(f"{d / 'schema.yaml'} names the skill {schema.action_name!r}, not {name!r}")
         info = read_info(d)
-        raw = (d / "model.npz").read_bytes()
+        raw = read_model_bytes(d / "model.npz")
         digest = hashlib.sha256(raw).hexdigest()
         if info.get("model_sha256") not in (None, digest):
             raise ModelFileError(
