@@ -5,10 +5,15 @@ Data: synthetic grasp-and-place demonstrations (services/skills/synthetic.py) at
 extra object the motion ignores), C = 26 components, N = 150 reference points; then
 N = 150, 500, 1000 for P = 2.
 
-- train: ``TPKMP().fit(demos)`` (resampling, one GMM + GMR + KMP per frame).
+- train: ``TPKMP().fit(demos)`` (resampling, one GMM + GMR + KMP per frame). The KMP is
+  solved by Kalman smoothing (services/skills/markov.py), O(N); before issue 16 it was a
+  dense (10N)² Cholesky per frame (N = 1000: 38 s for two frames here).
 - predict+fuse: ``model.predict(frames)`` at the reference inputs: rotate the cached local
   precisions into the base frame, fuse, Gram–Schmidt, quaternions out. ``fuse only`` is the
   product of Gaussians alone (no pose conversion).
+- service path: what ``skills/predict`` costs beyond the prediction: ``SkillLibrary.load`` of
+  a skill already in memory (three stat calls) + predict, against loading it from disk each
+  time (a new library object: read, checksum, parse).
 
 Each figure is the median of repeated runs (train: 3–5, predict: 200), wall clock, on
 whatever else the machine is doing (``min s`` is the fastest training run, ``cpu s`` this
@@ -109,6 +114,25 @@ def bench(
     }
 
 
+def service_path(repeat: int = 200) -> tuple[float, float]:
+    """Median ms of load + predict with the skill in memory, and with a fresh load from disk."""
+    import tempfile
+
+    from services.skills.library import SkillLibrary, train_skill
+
+    demos = demos_with_frames(4, 10.0, 2, seed=42)
+    frames = test_frames(2)
+    with tempfile.TemporaryDirectory() as tmp:
+        train_skill(tmp, "SkillBenchmark", demos)
+        lib = SkillLibrary(tmp)
+        lib.load("SkillBenchmark").predict(frames)
+        cached, _ = timed(lambda: lib.load("SkillBenchmark").predict(frames), repeat)
+        disk, _ = timed(
+            lambda: SkillLibrary(tmp).load("SkillBenchmark").predict(frames), max(repeat // 10, 5)
+        )
+    return 1e3 * cached, 1e3 * disk
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--quick", action="store_true", help="skip N = 1000")
@@ -138,7 +162,14 @@ def main() -> int:
     for N in (500,) + (() if args.quick else (1000,)):
         show(bench(4, 15.0, 2, N, train_repeat=1, predict_repeat=20))
 
+    cached_ms, disk_ms = service_path()
+    print(
+        f"service path (N = 150, P = 2): load from memory + predict {cached_ms:.3f} ms, "
+        f"from disk {disk_ms:.3f} ms"
+    )
+
     base = next(r for r in rows if r["demos"] == 4 and r["P"] == 2 and r["N"] == 150)
+    by_n = {r["N"]: r for r in rows if r["demos"] == 4 and r["P"] == 2 and r["N"] != 150}
     summary = {
         "benchmark": "skills",
         "train_2frame_s": base["train_s"],
@@ -146,8 +177,13 @@ def main() -> int:
         "train_2frame_cpu_s": base["train_cpu_s"],
         "predict_fuse_N150_P2_ms": base["predict_fuse_ms"],
         "fuse_only_N150_P2_ms": base["fuse_only_ms"],
-        "target_train_s": 0.3,
-        "target_predict_ms": 2.0,
+        **{f"train_2frame_N{n}_s": r["train_s"] for n, r in by_n.items()},
+        **{f"predict_fuse_N{n}_P2_ms": r["predict_fuse_ms"] for n, r in by_n.items()},
+        "service_load_predict_cached_ms": round(cached_ms, 3),
+        "service_load_predict_disk_ms": round(disk_ms, 3),
+        "target_train_s": 0.1,
+        "target_predict_ms": 0.5,
+        "target_train_N1000_s": 2.0,
         "load_avg_1min": round(os.getloadavg()[0], 2),
         "rows": rows,
     }
