@@ -10,11 +10,16 @@ and a kernel ``k``, with ``K = [k(s_i, s_j) I_O]`` (N·O × N·O), ``Σ = blockd
 The ``N/λ_c`` scale is kept: it is what makes the covariances of different frames
 comparable when a TP-KMP fuses them.
 
-Cost: training factorises ``K + λΣ`` once by Cholesky (with a jitter retry) and solves for
-``α = (K + λΣ)⁻¹ μ``; the covariance term keeps ``L_c⁻¹`` (the inverse of the triangular
-factor, from LAPACK ``trtri``), so a covariance at any query is ``k** − ‖L_c⁻¹ k*ᵀ‖²``
-with one matrix product, never a solve against an explicit inverse of ``K + λΣ``. The
-predictions at the reference inputs are computed once at training time and cached.
+Cost: for the Matérn kernel (the default) training is a Kalman smoother over the reference
+inputs (:mod:`.markov`): the Matérn 5/2 GP is a three-state Markov chain, so the same α, mean
+and covariance cost O(N) instead of the dense O((N·O)³) (N = 1000: 0.3 s per frame, dense
+19 s), and a covariance at other queries runs the chain with them as unobserved times. The
+squared-exponential kernel has no finite state-space form and is solved densely (and any
+kernel with ``solver="dense"``): ``K + λΣ`` factorised once by Cholesky (with a jitter retry),
+``α = (K + λΣ)⁻¹ μ`` by a solve, and ``L_c⁻¹`` (LAPACK ``trtri``) for the covariance term, so a
+covariance at any query is ``k** − ‖L_c⁻¹ k*ᵀ‖²`` with one matrix product, never a solve
+against an explicit inverse of ``K + λΣ``. Either way the predictions at the reference inputs
+are computed once at training time and cached.
 """
 
 from __future__ import annotations

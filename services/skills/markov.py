@@ -15,8 +15,10 @@ reference input. Then, exactly (no approximation, only a different order of oper
 The Kalman filter and Rauch–Tung–Striebel smoother run on a 3·O = 30 dimensional state,
 one step per input: O(N·(3O)³) work and O(N·(3O)²) memory, against the dense path's
 (N·O)³/3 Cholesky and its (N·O)² matrix (800 MB at N = 1000). Measured on this 2-core
-machine: N = 1000 in ~0.1 s per frame where the dense factorisation and triangular inverse
-took ~19 s; the results agree with the dense solve to ~1e-10 (tests/skills/test_kmp.py).
+machine under load (1-minute load 2–5): N = 1000, O = 10 in 0.3–0.4 s per frame where the
+dense factorisation and triangular inverse took 19 s; N = 150 in ~0.04 s (dense 0.15–0.3 s).
+The results agree with the dense solve to 1e-13 (means, real skills) and 1e-8 relative
+(random databases with variances down to 1e-10), tests/skills/test_scaling.py.
 
 The state is scaled to ``(f, f'/λ, f''/λ²)`` with ``λ = √5/ℓ`` so its stationary covariance
 has entries of order ``h`` whatever the length scale, which keeps the 30×30 solves well
