@@ -16,9 +16,9 @@ N = 150, 500, 1000 for P = 2.
   time (a new library object: read, checksum, parse).
 
 Each figure is the median of repeated runs (train: 3–5, predict: 200), wall clock, on
-whatever else the machine is doing (``min s`` is the fastest training run, ``cpu s`` this
-process's CPU time over all its threads: both less sensitive to other load); the last line
-is one JSON object.
+whatever else the machine is doing (``min`` is the fastest run, ``cpu`` this process's CPU
+time over all its threads: both less sensitive to other load); the last line is one JSON
+object.
 
     .venv/bin/python benchmarks/skills.py [--quick]   # --quick skips N = 1000
 """
@@ -94,7 +94,7 @@ def bench(
     t_train, t_min, c_train, model = cpu_timed(lambda: TPKMP(n_points=n_points).fit(demos), train_repeat)
     frames = test_frames(n_frames)
     model.predict(frames)  # first call caches the local precisions
-    t_pred, _ = timed(lambda: model.predict(frames), predict_repeat)
+    t_pred, t_pred_min, c_pred, _ = cpu_timed(lambda: model.predict(frames), predict_repeat)
     M, b = frame_maps(frames)
     cached = [f.reference_precision() for f in model.frames_]
     precs = np.stack([c[0] for c in cached])
@@ -110,6 +110,8 @@ def bench(
         "train_min_s": round(t_min, 4),
         "train_cpu_s": round(c_train, 4),
         "predict_fuse_ms": round(1e3 * t_pred, 3),
+        "predict_fuse_min_ms": round(1e3 * t_pred_min, 3),
+        "predict_fuse_cpu_ms": round(1e3 * c_pred, 3),
         "fuse_only_ms": round(1e3 * t_fuse, 3),
     }
 
@@ -144,15 +146,15 @@ def main() -> int:
     )
     print(
         f"{'demos':>5} {'samples':>7} {'P':>2} {'N':>5} {'train s':>9} {'min s':>7} {'cpu s':>7} "
-        f"{'predict+fuse ms':>16} {'fuse ms':>8}"
+        f"{'predict+fuse ms':>16} {'min ms':>7} {'cpu ms':>7} {'fuse ms':>8}"
     )
 
     def show(r: dict[str, Any]) -> None:
         rows.append(r)
         print(
             f"{r['demos']:>5} {r['samples_per_demo']:>7} {r['P']:>2} {r['N']:>5} {r['train_s']:>9.3f} "
-            f"{r['train_min_s']:>7.3f} {r['train_cpu_s']:>7.3f} "
-            f"{r['predict_fuse_ms']:>16.3f} {r['fuse_only_ms']:>8.3f}",
+            f"{r['train_min_s']:>7.3f} {r['train_cpu_s']:>7.3f} {r['predict_fuse_ms']:>16.3f} "
+            f"{r['predict_fuse_min_ms']:>7.3f} {r['predict_fuse_cpu_ms']:>7.3f} {r['fuse_only_ms']:>8.3f}",
             flush=True,
         )
 
@@ -176,6 +178,8 @@ def main() -> int:
         "train_2frame_min_s": base["train_min_s"],
         "train_2frame_cpu_s": base["train_cpu_s"],
         "predict_fuse_N150_P2_ms": base["predict_fuse_ms"],
+        "predict_fuse_N150_P2_min_ms": base["predict_fuse_min_ms"],
+        "predict_fuse_N150_P2_cpu_ms": base["predict_fuse_cpu_ms"],
         "fuse_only_N150_P2_ms": base["fuse_only_ms"],
         **{f"train_2frame_N{n}_s": r["train_s"] for n, r in by_n.items()},
         **{f"predict_fuse_N{n}_P2_ms": r["predict_fuse_ms"] for n, r in by_n.items()},
