@@ -40,8 +40,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
+from services.skills.frames import fuse_in_base_t, stack_last  # noqa: E402
 from services.skills.synthetic import make_skill_demos, random_object_pose  # noqa: E402
-from services.skills.tpkmp import TPKMP, Demonstration, frame_maps, fuse_in_base  # noqa: E402
+from services.skills.tpkmp import TPKMP, Demonstration, frame_maps  # noqa: E402
 from shared.geometry import matrix_to_pose  # noqa: E402
 
 
@@ -99,7 +100,8 @@ def bench(
     cached = [f.reference_precision() for f in model.frames_]
     precs = np.stack([c[0] for c in cached])
     infos = np.stack([c[1] for c in cached])
-    t_fuse, _ = timed(lambda: fuse_in_base(M, b, precs, infos), predict_repeat)
+    precs_t, infos_t = stack_last(precs, infos)  # the layout the model caches
+    t_fuse, _ = timed(lambda: fuse_in_base_t(M, b, precs_t, infos_t), predict_repeat)
     return {
         "demos": n_demos,
         "samples_per_demo": len(demos[0].t),

@@ -36,8 +36,10 @@ from .frames import (
     check_frame_poses,
     frame_maps,
     fuse_in_base,
+    fuse_in_base_t,
     outputs_to_poses,
     precision_from_cov,
+    stack_last,
     to_local,
 )
 from .gmm import GaussianMixture
@@ -273,8 +275,9 @@ class TPKMP:
 
     # -- prediction -----------------------------------------------------------------------
     def _reference_stack(self) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray, FloatArray] | None:
-        """The frames' cached reference predictions stacked once: ``s``, precisions (P, N, O, O),
-        information vectors (P, N, O), means (P, N, O), covariances (P, N, O, O); ``None`` when
+        """The frames' cached reference predictions stacked once: ``s``, precisions (P, O·O, N) and
+        information vectors (P, O, N) (time last, :func:`stack_last`), means (P, N, O),
+        covariances (P, N, O, O); ``None`` when
         the frames are on different grids. Kept until the list of frames (or a frame's KMP)
         changes, so a prediction does not copy the P·N blocks again."""
         key = tuple(f.kmp for f in self.frames_)
@@ -294,8 +297,7 @@ class TPKMP:
             local = [f.reference_precision() for f in self.frames_]
             stack = (
                 ref_s,
-                np.stack([x[0] for x in local]),
-                np.stack([x[1] for x in local]),
+                *stack_last(np.stack([x[0] for x in local]), np.stack([x[1] for x in local])),
                 np.stack([f.kmp.ref_mean_ for f in self.frames_]),
                 np.stack([f.kmp.ref_cov_ for f in self.frames_]),
             )
@@ -335,8 +337,9 @@ class TPKMP:
         M, b = frame_maps(poses, checked=True)
         cached = self._reference_stack() if n_points is None else None
         if cached is not None:
-            s, precs, infos, lmeans, lcovs_ref = cached
+            s, precs_t, infos_t, lmeans, lcovs_ref = cached
             lcovs = lcovs_ref if return_frames else None
+            mean, cov = fuse_in_base_t(M, b, precs_t, infos_t)
         else:
             if n_points is None:
                 # frames on different grids (a via-point replaced or added an input): predict
@@ -351,7 +354,7 @@ class TPKMP:
             precs = precision_from_cov(lcovs_all.reshape(P * N, O, O)).reshape(P, N, O, O)
             infos = np.einsum("pnij,pnj->pni", precs, lmeans)
             lcovs = lcovs_all if return_frames else None
-        mean, cov = fuse_in_base(M, b, precs, infos)
+            mean, cov = fuse_in_base(M, b, precs, infos)
         R, out_poses, grip = outputs_to_poses(mean)
         fm = fc = None
         if return_frames:
