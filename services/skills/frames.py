@@ -221,16 +221,19 @@ def fuse_in_base_t(
 
     ``Λ_p = M_p Λ̃_p M_pᵀ`` and ``Λ_p μ_p = M_p (η̃_p + Λ̃_p M_pᵀ b_p)`` (M orthogonal), so each
     time step needs one inverse of ``Σ_p Λ_p``: ``Σ̄ = (Σ_p Λ_p)⁻¹``, ``μ̄ = Σ̄ Σ_p Λ_p μ_p``.
-    With the time step last, rotating all N precisions of a frame is one (O² × O²)(O² × N)
-    product with ``M ⊗ M`` and the information one (O × O)(O × N) product — no strided
-    copies and no N small products (measured N = 150, P = 2: 0.6 → 0.3 ms; N = 1000:
-    3 → 1.5 ms best case), and the sweep inverse wants this layout anyway.
+    With the time step last, rotating all N precisions of a frame is one (O × O)(O × O·N)
+    product and O (O × O)(O × N) ones, the information one (O × O)(O × N) — no strided copies
+    and no N small products (measured N = 150, P = 2: fuse 0.6 → 0.3 ms best case), and the
+    sweep inverse wants this layout anyway.
     """
     P, O, N = infos_t.shape
     lam = np.zeros((O * O, N))
     eta = np.zeros((O, N))
     for p in range(P):
-        lam += np.kron(M[p], M[p]) @ precs_t[p]
+        # Y[i, l, n] = (M Λ̃_n)[i, l] by one product over the (O, O·N) stack; then M on the
+        # second axis: Z[i] = M Y[i], so Z[i, j, n] = (M Λ̃_n Mᵀ)[i, j]
+        Y = (M[p] @ precs_t[p].reshape(O, O * N)).reshape(O, O, N)
+        lam += np.matmul(M[p], Y).reshape(O * O, N)
         c = M[p].T @ b[p]
         eta += M[p] @ (infos_t[p] + (c @ precs_t[p].reshape(O, O * N)).reshape(O, N))
     return _solve_information_t(lam, eta)

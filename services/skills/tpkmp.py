@@ -339,7 +339,10 @@ class TPKMP:
         if cached is not None:
             s, precs_t, infos_t, lmeans, lcovs_ref = cached
             lcovs = lcovs_ref if return_frames else None
-            mean, cov = fuse_in_base_t(M, b, precs_t, infos_t)
+            # one BLAS thread: on a busy machine a threaded product of this size spins for
+            # milliseconds (measured 20 ms instead of 0.3 ms under load 6)
+            with limited_blas():
+                mean, cov = fuse_in_base_t(M, b, precs_t, infos_t)
         else:
             if n_points is None:
                 # frames on different grids (a via-point replaced or added an input): predict
