@@ -5,15 +5,20 @@ Data: synthetic grasp-and-place demonstrations (services/skills/synthetic.py) at
 extra object the motion ignores), C = 26 components, N = 150 reference points; then
 N = 150, 500, 1000 for P = 2.
 
-- train: ``TPKMP().fit(demos)`` (resampling, one GMM + GMR + KMP per frame).
+- train: ``TPKMP().fit(demos)`` (resampling, one GMM + GMR + KMP per frame). The KMP is
+  solved by Kalman smoothing (services/skills/markov.py), O(N); before issue 16 it was a
+  dense (10N)² Cholesky per frame (N = 1000: 38 s for two frames here).
 - predict+fuse: ``model.predict(frames)`` at the reference inputs: rotate the cached local
   precisions into the base frame, fuse, Gram–Schmidt, quaternions out. ``fuse only`` is the
   product of Gaussians alone (no pose conversion).
+- service path: what ``skills/predict`` costs beyond the prediction: ``SkillLibrary.load`` of
+  a skill already in memory (three stat calls) + predict, against loading it from disk each
+  time (a new library object: read, checksum, parse).
 
 Each figure is the median of repeated runs (train: 3–5, predict: 200), wall clock, on
-whatever else the machine is doing (``min s`` is the fastest training run, ``cpu s`` this
-process's CPU time over all its threads: both less sensitive to other load); the last line
-is one JSON object.
+whatever else the machine is doing (``min`` is the fastest run, ``cpu`` this process's CPU
+time over all its threads: both less sensitive to other load); the last line is one JSON
+object.
 
     .venv/bin/python benchmarks/skills.py [--quick]   # --quick skips N = 1000
 """
@@ -35,8 +40,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
+from services.skills.frames import fuse_in_base_t, stack_last  # noqa: E402
 from services.skills.synthetic import make_skill_demos, random_object_pose  # noqa: E402
-from services.skills.tpkmp import TPKMP, Demonstration, frame_maps, fuse_in_base  # noqa: E402
+from services.skills.tpkmp import TPKMP, Demonstration, frame_maps  # noqa: E402
 from shared.geometry import matrix_to_pose  # noqa: E402
 
 
@@ -89,12 +95,13 @@ def bench(
     t_train, t_min, c_train, model = cpu_timed(lambda: TPKMP(n_points=n_points).fit(demos), train_repeat)
     frames = test_frames(n_frames)
     model.predict(frames)  # first call caches the local precisions
-    t_pred, _ = timed(lambda: model.predict(frames), predict_repeat)
+    t_pred, t_pred_min, c_pred, _ = cpu_timed(lambda: model.predict(frames), predict_repeat)
     M, b = frame_maps(frames)
     cached = [f.reference_precision() for f in model.frames_]
     precs = np.stack([c[0] for c in cached])
     infos = np.stack([c[1] for c in cached])
-    t_fuse, _ = timed(lambda: fuse_in_base(M, b, precs, infos), predict_repeat)
+    precs_t, infos_t = stack_last(precs, infos)  # the layout the model caches
+    t_fuse, _ = timed(lambda: fuse_in_base_t(M, b, precs_t, infos_t), predict_repeat)
     return {
         "demos": n_demos,
         "samples_per_demo": len(demos[0].t),
@@ -105,8 +112,29 @@ def bench(
         "train_min_s": round(t_min, 4),
         "train_cpu_s": round(c_train, 4),
         "predict_fuse_ms": round(1e3 * t_pred, 3),
+        "predict_fuse_min_ms": round(1e3 * t_pred_min, 3),
+        "predict_fuse_cpu_ms": round(1e3 * c_pred, 3),
         "fuse_only_ms": round(1e3 * t_fuse, 3),
     }
+
+
+def service_path(repeat: int = 200) -> tuple[float, float]:
+    """Median ms of load + predict with the skill in memory, and with a fresh load from disk."""
+    import tempfile
+
+    from services.skills.library import SkillLibrary, train_skill
+
+    demos = demos_with_frames(4, 10.0, 2, seed=42)
+    frames = test_frames(2)
+    with tempfile.TemporaryDirectory() as tmp:
+        train_skill(tmp, "SkillBenchmark", demos)
+        lib = SkillLibrary(tmp)
+        lib.load("SkillBenchmark").predict(frames)
+        cached, _ = timed(lambda: lib.load("SkillBenchmark").predict(frames), repeat)
+        disk, _ = timed(
+            lambda: SkillLibrary(tmp).load("SkillBenchmark").predict(frames), max(repeat // 10, 5)
+        )
+    return 1e3 * cached, 1e3 * disk
 
 
 def main() -> int:
@@ -120,15 +148,15 @@ def main() -> int:
     )
     print(
         f"{'demos':>5} {'samples':>7} {'P':>2} {'N':>5} {'train s':>9} {'min s':>7} {'cpu s':>7} "
-        f"{'predict+fuse ms':>16} {'fuse ms':>8}"
+        f"{'predict+fuse ms':>16} {'min ms':>7} {'cpu ms':>7} {'fuse ms':>8}"
     )
 
     def show(r: dict[str, Any]) -> None:
         rows.append(r)
         print(
             f"{r['demos']:>5} {r['samples_per_demo']:>7} {r['P']:>2} {r['N']:>5} {r['train_s']:>9.3f} "
-            f"{r['train_min_s']:>7.3f} {r['train_cpu_s']:>7.3f} "
-            f"{r['predict_fuse_ms']:>16.3f} {r['fuse_only_ms']:>8.3f}",
+            f"{r['train_min_s']:>7.3f} {r['train_cpu_s']:>7.3f} {r['predict_fuse_ms']:>16.3f} "
+            f"{r['predict_fuse_min_ms']:>7.3f} {r['predict_fuse_cpu_ms']:>7.3f} {r['fuse_only_ms']:>8.3f}",
             flush=True,
         )
 
@@ -138,16 +166,30 @@ def main() -> int:
     for N in (500,) + (() if args.quick else (1000,)):
         show(bench(4, 15.0, 2, N, train_repeat=1, predict_repeat=20))
 
+    cached_ms, disk_ms = service_path()
+    print(
+        f"service path (N = 150, P = 2): load from memory + predict {cached_ms:.3f} ms, "
+        f"from disk {disk_ms:.3f} ms"
+    )
+
     base = next(r for r in rows if r["demos"] == 4 and r["P"] == 2 and r["N"] == 150)
+    by_n = {r["N"]: r for r in rows if r["demos"] == 4 and r["P"] == 2 and r["N"] != 150}
     summary = {
         "benchmark": "skills",
         "train_2frame_s": base["train_s"],
         "train_2frame_min_s": base["train_min_s"],
         "train_2frame_cpu_s": base["train_cpu_s"],
         "predict_fuse_N150_P2_ms": base["predict_fuse_ms"],
+        "predict_fuse_N150_P2_min_ms": base["predict_fuse_min_ms"],
+        "predict_fuse_N150_P2_cpu_ms": base["predict_fuse_cpu_ms"],
         "fuse_only_N150_P2_ms": base["fuse_only_ms"],
-        "target_train_s": 0.3,
-        "target_predict_ms": 2.0,
+        **{f"train_2frame_N{n}_s": r["train_s"] for n, r in by_n.items()},
+        **{f"predict_fuse_N{n}_P2_ms": r["predict_fuse_ms"] for n, r in by_n.items()},
+        "service_load_predict_cached_ms": round(cached_ms, 3),
+        "service_load_predict_disk_ms": round(disk_ms, 3),
+        "target_train_s": 0.1,
+        "target_predict_ms": 0.5,
+        "target_train_N1000_s": 2.0,
         "load_avg_1min": round(os.getloadavg()[0], 2),
         "rows": rows,
     }
