@@ -56,7 +56,7 @@ def main() -> int:
         probe.subscribe(
             probe.keys.robot_state, RobotState, lambda _m: received.__setitem__(0, received[0] + 1)
         )
-        svc = RobotService(rbus, objects=("cracker_box", "master_chef_can"), speed=0.0, use_perception=False)
+        svc = RobotService(rbus, objects=("cracker_box", "master_chef_can"), speed=0.0)
         robot, drv = svc.robot, svc.driver
         time.sleep(0.5)
 

@@ -278,7 +278,11 @@ class RobotConfig(BusConfig):
     scene_seed: int = setting(0, help="seed of the simulated scene")
     #: what drives the arm: a backend name (``sim``: services.sim.robot_backend) or module:function
     driver: str = setting("sim")
-    no_perception: bool = setting(False, help="teach without asking perception for the scene")
+    #: no effect: the robot never asks perception (teaching clients hand it the scene); accepted
+    #: so old command lines still run
+    no_perception: bool = setting(
+        False, help="accepted for old command lines; the robot never asks perception"
+    )
 
 
 @dataclass(frozen=True)

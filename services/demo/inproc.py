@@ -149,10 +149,13 @@ class SimBench:
 
 
 def demonstrations_from_runs(task: str, runs: Sequence[Any]) -> list[Any]:
-    """TP-KMP demonstrations (frames = the task's objects as perceived at the start)."""
+    """TP-KMP demonstrations: their frames are the skill engine's task frames of the task's
+    objects as perceived at the start (:func:`services.skills.scene_frames.frames_from_poses`,
+    the rule the skills service applies to a recorded demonstration's scene)."""
+    from services.skills.scene_frames import frames_from_poses, task_frame_objects
     from services.skills.tpkmp import Demonstration
 
-    frames = get_task(task).frames
+    frames = task_frame_objects(task)
     out = []
     for r in runs:
         d = r.demo
@@ -160,7 +163,7 @@ def demonstrations_from_runs(task: str, runs: Sequence[Any]) -> list[Any]:
             Demonstration.create(
                 d.t,
                 d.poses,
-                [catalogue.task_frame(o, r.scene[o]) for o in frames],
+                frames_from_poses(frames, r.scene, what=f"demonstration {d.demo_id}"),
                 d.gripper,
                 frame_names=frames,
                 episode_id=d.demo_id,
@@ -238,12 +241,19 @@ def classify(reason: str, ok: bool, detail: str) -> str:
     return "task not achieved"
 
 
-def _task_frames(perceived: Mapping[str, FloatArray], objects: Sequence[str]) -> list[FloatArray] | str:
-    """The skill's frames (task frames of the perceived objects, in order), or what was not detected."""
+def _task_frames(perceived: Mapping[str, FloatArray], objects: Sequence[str]) -> FloatArray | str:
+    """The skill's frames (the skill engine's task frames of the perceived objects, in order,
+    as prediction takes them), or what was not detected or could not be a frame."""
+    from services.skills.errors import FrameError
+    from services.skills.scene_frames import frames_from_poses
+
     missing = [o for o in objects if o not in perceived]
     if missing:
         return f"not detected: {missing}"
-    return [catalogue.task_frame(o, perceived[o]) for o in objects]
+    try:
+        return frames_from_poses(objects, perceived, what="the perceived scene")
+    except FrameError as exc:
+        return f"not a frame: {exc}"
 
 
 def run_episode(bench: SimBench, task: str, skill: Any, index: int, seed: int) -> EpisodeResult:

@@ -162,8 +162,11 @@ class DemoRun:
         self.timings["start_s"] = time.monotonic() - t0
 
     def teach(self, task: str, n: int) -> list[Any]:
-        """``n`` successful demonstrations of ``task`` through the robot's teach verb."""
-        from shared.messages import DemonstrationRecorded, EpisodeStopped, Reply, TeachRequest
+        """``n`` successful demonstrations of ``task``, one at a time: this job lays out each
+        scene, captures it from perception and hands it to the robot's teach verb
+        (:func:`services.robot.teach_client.request_demonstration`)."""
+        from services.robot.teach_client import request_demonstration
+        from shared.messages import DemonstrationRecorded, EpisodeStopped
 
         good: list[Any] = []
         batch = 0
@@ -171,17 +174,13 @@ class DemoRun:
             if batch >= 3:
                 raise DemoError(f"only {len(good)} of {n} demonstrations of {task} succeeded")
             want = n - len(good)
-            with self._cond:
-                start = len(self._events)
-            self.bus.get(
-                self.bus.keys.robot_teach,
-                TeachRequest(verb="run", task=task, demos=want, seed=self.seed * 100 + batch),
-                Reply,
-                timeout=10.0,
-            )
+            seed = self.seed * 100 + batch
             batch += 1
             seen: set[str] = set()
-            for _ in range(want):
+            for k in range(want):
+                with self._cond:
+                    start = len(self._events)
+                request_demonstration(self.bus, task, seed, k)
 
                 def new_stop(ev: Any, s: int = start, done: frozenset[str] = frozenset(seen)) -> bool:
                     return (
@@ -234,7 +233,16 @@ class DemoRun:
             )
         )
         data = [
-            DemonstrationData(t=d.t, pose=d.pose, gripper=d.gripper, frames=d.frames, episode_id=d.episode_id)
+            # the scene at each start: the skills service turns the task's objects into task frames
+            DemonstrationData(
+                t=d.t,
+                pose=d.pose,
+                gripper=d.gripper,
+                frames=d.frames,
+                episode_id=d.episode_id,
+                task=d.task,
+                scene=d.scene,
+            )
             for d in demos
         ]
         reply = self.bus.get(

@@ -98,7 +98,12 @@ def _service_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--speed", type=float, default=1.0, help="simulated seconds per wall second (0 = max)")
     p.add_argument("--timestep", type=float, default=0.002, help="physics and control period (s)")
     p.add_argument("--scene-seed", type=int, default=0, help="seed of the initial random scene")
-    p.add_argument("--no-perception", action="store_true", help="never ask perception for the scene")
+    p.add_argument(
+        "--no-perception",
+        action="store_true",
+        help="accepted for old command lines: the robot never asks perception (teaching clients "
+        "hand it the scene)",
+    )
     p.add_argument(
         "--driver",
         default="sim",
@@ -123,12 +128,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         except ValueError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
-        service = RobotService(
-            bus,
-            backend,
-            speed=args.speed,
-            use_perception=not args.no_perception,
-        ).start()
+        service = RobotService(bus, backend, speed=args.speed).start()
         bus.register_worker("robot-control", service._thread)
         bus.mark_ready()
         print(
@@ -149,7 +149,7 @@ def cmd_teach(args: argparse.Namespace) -> int:
 
     from services.robot.service import RobotService
     from shared.bus import Bus
-    from shared.messages import DemonstrationRecorded, EpisodeStopped, TeachRequest
+    from shared.messages import DemonstrationRecorded, EpisodeStopped
 
     if not 1 <= args.demos <= 20:
         print("error: --demos must be within 1..20", file=sys.stderr)
@@ -185,7 +185,7 @@ def cmd_teach(args: argparse.Namespace) -> int:
                 bus.wait_alive("robot", timeout=10.0)
             done: list[EpisodeStopped] = []
             recorded: dict[str, DemonstrationRecorded] = {}
-            finished = threading.Event()
+            ended = threading.Condition()
 
             def on_demo(ev: DemonstrationRecorded) -> None:
                 recorded[ev.episode_id] = ev
@@ -200,37 +200,43 @@ def cmd_teach(args: argparse.Namespace) -> int:
                     and time.monotonic() < deadline
                 ):
                     time.sleep(0.01)
-                done.append(ev)
                 demo = recorded.get(ev.episode_id)
                 n = len(demo.t) if demo is not None else 0
                 dur = float(demo.t[-1]) if demo is not None and n else 0.0
+                with ended:
+                    done.append(ev)
+                    ended.notify_all()
                 bar.line(
                     f"  demo {len(done)}/{args.demos}: {ev.episode_id} {ev.outcome} — {n} samples, "
                     f"{dur:.1f} s — {ev.reason}"
                 )
                 bar.advance()
-                if len(done) >= args.demos:
-                    finished.set()
 
             bus.subscribe(bus.keys.event("DemonstrationRecorded"), DemonstrationRecorded, on_demo)
             bus.subscribe(bus.keys.event("EpisodeStopped"), EpisodeStopped, on_stop)
             time.sleep(0.3)  # let the subscriptions reach the robot before it starts
             t0 = time.monotonic()
             bus.wait_alive("robot", timeout=3.0)
-            req = TeachRequest(verb="run", task=args.task, demos=args.demos, seed=args.seed)
-            if _ask(bus, bus.keys.robot_teach, req) is None:
-                return 1
-            print(
-                f"teach: {args.demos} demonstration(s) of {args.task} (seed {args.seed}) running", flush=True
-            )
-            if not finished.wait(args.timeout):
-                bar.close()
-                print(
-                    f"error: only {len(done)} of {args.demos} demonstrations finished "
-                    f"in {args.timeout:.0f} s",
-                    file=sys.stderr,
-                )
-                return 1
+            # one demonstration at a time: this process lays out the scene, captures it
+            # (perception, else the layout's ground truth) and hands it to the robot
+            for k in range(args.demos):
+                if not _demonstrate(bus, args.task, args.seed, k):
+                    return 1
+                if k == 0:
+                    print(
+                        f"teach: {args.demos} demonstration(s) of {args.task} (seed {args.seed}) running",
+                        flush=True,
+                    )
+                left = max(0.0, args.timeout - (time.monotonic() - t0))
+                with ended:
+                    if not ended.wait_for(lambda: len(done) > k, left):
+                        bar.close()
+                        print(
+                            f"error: only {len(done)} of {args.demos} demonstrations finished "
+                            f"in {args.timeout:.0f} s",
+                            file=sys.stderr,
+                        )
+                        return 1
             time.sleep(0.5)  # let the recorder receive the last messages
             ok = sum(ev.outcome == "completed" for ev in done)
             print(
@@ -244,6 +250,31 @@ def cmd_teach(args: argparse.Namespace) -> int:
             if any(type(o).__name__ == "RecorderService" for o in owned):
                 for p in sorted(Path(args.dir).glob("*_demonstration_*.mcap"))[-args.demos :]:
                     print(f"  wrote {p}")
+
+
+def _demonstrate(bus: Any, task: str, seed: int, index: int, patience: float = 3.0) -> bool:
+    """Lay out, capture and have the robot demonstrate once (:mod:`services.robot.teach_client`);
+    prints the error and returns False when the robot refuses or nobody answers."""
+    import time
+
+    from services.robot.teach_client import request_demonstration
+    from shared.bus import BusError, NoResponder
+
+    deadline = time.monotonic() + patience
+    while True:
+        try:
+            request_demonstration(bus, task, seed, index)
+            return True
+        except NoResponder as exc:  # routes to the queryable may still be forming
+            if time.monotonic() > deadline:
+                print(
+                    f"error: {exc} (is `skillweave robot` running, with the simulated arm?)", file=sys.stderr
+                )
+                return False
+            time.sleep(0.1)
+        except BusError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return False
 
 
 def _verb(args: argparse.Namespace, key_attr: str, request: Any, reply_type: Any = None) -> Any:
@@ -289,9 +320,18 @@ def cmd_demo(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return 2
-    req = TeachRequest(verb=args.action, task=args.task)
-    if _verb(args, "robot_teach", req) is None:
-        return 1
+    with _connected(args) as bus:
+        req = TeachRequest(verb=args.action, task=args.task)
+        if args.action == "start":
+            # the scene at the start is this process's to capture (perception, else the robot
+            # records its ground truth); the robot never asks perception
+            from services.robot.teach_client import capture_scene
+
+            scene, source = capture_scene(bus)
+            if scene is not None:
+                req = TeachRequest(verb="start", task=args.task, scene=scene, scene_source=source)  # type: ignore[arg-type]
+        if _ask(bus, bus.keys.robot_teach, req) is None:
+            return 1
     print(f"demonstration {args.action}" + (f" ({args.task})" if args.task else ""))
     return 0
 

@@ -32,8 +32,8 @@ Nothing slow runs on the control thread while the arm is under control:
 - **Queued commands carry deadlines too**: a verb's command not taken by the control thread
   within the verb's wait (its :data:`shared.keys.TIMEOUTS` less :data:`VERB_MARGIN_S`) is
   dropped, and its caller told so; it never runs after the caller gave up.
-- A demonstration's perception capture (up to 10 s) runs in another thread while the control
-  thread keeps stepping (holding the arm).
+- The scene a demonstration starts from comes with its request (the caller captured it): the
+  robot never waits for perception.
 
 **Commanders.** A motion (``robot/execute``, ``robot/target``) must name as ``commander`` a
 service whose liveliness token is on the bus (callers pass their own ``Bus`` service name);
@@ -46,8 +46,8 @@ Bus (keys from :mod:`shared.keys`):
 
 - publishes ``robot/state`` (100 Hz), ``robot/progress`` (:class:`ExecutionProgress`), events
   ``EpisodeStarted``/``EpisodeStopped`` around each demonstration and execution,
-  ``DemonstrationRecorded`` (t, pose (N, 7), gripper (N), q, the task's frames — task frames,
-  :func:`shared.objects.task_frame`, of the object poses at the start — and the scene),
+  ``DemonstrationRecorded`` (t, pose (N, 7), gripper (N), q and the scene at the start: the
+  skill engine derives the task frames from it when it trains, :mod:`services.skills.scene_frames`),
   ``ExecutionStarted``/``Finished``/``Aborted``/``Rejected``, ``EStopTriggered``;
 - queryables ``robot/mode`` (:class:`ModeRequest`; ``hold`` also releases an e-stop),
   ``robot/gripper``, ``robot/execute`` (:class:`ExecuteRequest` → :class:`ExecuteReply` with the
@@ -63,9 +63,10 @@ Bus (keys from :mod:`shared.keys`):
 - watches every liveliness token: when the process that commanded the current execution
   disappears, the robot aborts and holds.
 
-The scene at the start of a demonstration comes from perception (``perception/capture``) when
-it answers within its timeout, else from the backend's true object poses, flagged
-``ground_truth`` (:mod:`services.robot.teaching`).
+The scene at the start of a demonstration is handed in by the caller (``TeachRequest.scene``:
+the teaching client captured it from perception, :mod:`services.robot.teach_client`), else it is
+the backend's true object poses, flagged ``ground_truth`` (:mod:`services.robot.teaching`); the
+robot asks perception for nothing.
 
 An execution request that names a skill (a predicted trajectory) is brought to rest and slowed
 to the limits (:func:`services.robot.timing.prepare_execution`) before the safety checks; a
@@ -102,7 +103,6 @@ from services.robot.execution import (
 from services.robot.preparer import Preparer
 from services.robot.publishing import PublishingMixin
 from services.robot.teaching import TeachAborted, TeachingMixin, scene_from_poses
-from shared import objects as catalogue
 from shared.bus import Bus
 from shared.messages import (
     DemonstrationRecorded,
@@ -111,7 +111,6 @@ from shared.messages import (
     ExecuteRequest,
     GripperRequest,
     ModeRequest,
-    NamedFrame,
     Reply,
     RobotState,
     StateReply,
@@ -119,7 +118,6 @@ from shared.messages import (
     TargetPose,
     TeachRequest,
 )
-from shared.tasks import registry as task_registry
 
 __all__ = [
     "EXECUTE_DEADLINE_S",
@@ -167,7 +165,6 @@ class RobotService(ExecutionMixin, TeachingMixin, PublishingMixin):
         backend: RobotBackend | None = None,
         *,
         speed: float = 1.0,
-        use_perception: bool = True,
         isolate_preparation: bool = True,
         driver: str = DEFAULT_BACKEND,
         **backend_options: Any,
@@ -176,7 +173,6 @@ class RobotService(ExecutionMixin, TeachingMixin, PublishingMixin):
         ``backend_options`` (for the simulation: ``objects``, ``timestep``, ``scene_seed``)."""
         self.bus = bus
         self.speed = speed
-        self.use_perception = use_perception
         self.backend: RobotBackend = (
             backend if backend is not None else load_backend(driver, **backend_options)
         )
@@ -348,14 +344,8 @@ class RobotService(ExecutionMixin, TeachingMixin, PublishingMixin):
         if ep is None:
             return
         if demo is not None:
-            # task frames (shared.objects.task_frame) of the object poses at the start: where the
-            # agent will put the frames when it predicts the skill
-            obj_poses = ep.get("object_poses", ep["poses"])
-            frames = [
-                NamedFrame(name=n, pose=catalogue.task_frame(n, obj_poses[n]))
-                for n in (task_registry().get(ep["task"]).frames if ep["task"] in task_registry() else ())
-                if n in obj_poses
-            ]
+            # the scene at the start, as the robot was told it; the skill engine turns the task's
+            # objects there into its task frames when it trains (services.skills.scene_frames)
             self.bus.emit(
                 DemonstrationRecorded(
                     episode_id=ep["id"],
@@ -364,7 +354,6 @@ class RobotService(ExecutionMixin, TeachingMixin, PublishingMixin):
                     pose=demo.poses,
                     gripper=demo.gripper,
                     q=demo.q,
-                    frames=frames,
                     scene=ep["scene"],
                     scene_source=ep["source"],
                 )

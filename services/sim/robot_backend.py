@@ -7,11 +7,18 @@ and registers what exists only in simulation (see :mod:`services.robot.backend` 
   each published state (never blocking the control thread); fixtures (declared, never detected)
   are reported even when parked, so a renderer's copy of the world follows where they are;
 - ``robot/sim_layout`` (:class:`SimLayoutRequest` → :class:`SimSceneReply`): a new random scene
-  (:func:`services.sim.layouts.lay_out`) laid out in the control thread with the arm at home;
+  (:func:`services.sim.layouts.lay_out`, or with ``task`` a teaching scene of that task, its
+  file's sampler) laid out in the control thread with the arm at home;
 - :class:`GroundTruthScene` events: the true poses after each layout and 0.8 s of simulated
   time after each execution ends (objects at rest), so outcomes can be judged by physics;
 - ``robot/teach run``: the simulated teacher's demonstrations (its hand pushes the arm in zero
-  gravity), each in a freshly laid out scene.
+  gravity). The teaching client (:mod:`services.robot.teach_client`) drives them one at a time:
+  it lays out the task's scene (``robot/sim_layout`` with the task, seed and index), captures it
+  (perception, or the layout's ground truth), and asks for one demonstration in it, handing the
+  scene; the teacher plans from that scene, as a person plans from what they see. The layout's
+  random generator goes on into that demonstration (its variation), so a series draws what it
+  drew when the robot laid out and demonstrated in one job. A run without a scene lays out each
+  scene itself and records the ground truth.
 """
 
 from __future__ import annotations
@@ -63,6 +70,9 @@ class SimBackend:
         self._lock = threading.Lock()
         self._snapshot: dict[str, np.ndarray] = self.world.object_poses()
         self._truth_due: list[tuple[float, str, str]] = []  # (t_sim due, reason, execution id)
+        #: the teaching scene laid out last: (task, seed, index) and the generator that laid it out,
+        #: which the demonstration in it goes on drawing from (``robot/teach run`` with a scene)
+        self._staged: tuple[tuple[str, int, int], np.random.Generator] | None = None
         self._service: RobotService | None = None
 
     @property
@@ -98,6 +108,8 @@ class SimBackend:
         return self.world.object_poses()
 
     def teach_refusal(self, req: TeachRequest) -> str | None:
+        if req.scene is not None and req.demos != 1:
+            return "a teaching run with a scene demonstrates once, in that scene (demos 1)"
         tasks = task_registry()
         if req.task not in tasks:
             return f"unknown teaching task {req.task!r}; known: {', '.join(tasks.names())}"
@@ -113,6 +125,14 @@ class SimBackend:
     def refresh_snapshot(self) -> None:
         with self._lock:
             self._snapshot = self.world.object_poses()
+
+    def teaching_rng(self, task: str, seed: int, index: int) -> np.random.Generator:
+        """The generator a demonstration of ``task`` (``seed``, ``index``) draws from: the one that
+        laid out its scene when that was the last teaching layout, else a fresh one."""
+        staged, self._staged = self._staged, None
+        if staged is not None and staged[0] == (task, seed, index):
+            return staged[1]
+        return np.random.default_rng([seed, index])
 
     def truth_event(self, reason: str, execution_id: str | None = None) -> GroundTruthScene:
         """The simulator's true object poses now (for judging outcomes by physics)."""
@@ -149,13 +169,30 @@ class SimBackend:
         if robot.mode == "estop" or robot.estop_pending:
             return Reply(ok=False, error="e-stop is active; reset it first (skillweave robot mode hold)")
 
+        task = req.task
+        if task is not None:
+            refusal = self.teach_refusal(TeachRequest(verb="run", task=task))
+            if refusal is not None:
+                return Reply(ok=False, error=refusal)
+
         def do() -> dict[str, np.ndarray]:
-            if robot.mode in ("executing", "streaming") or robot.recorder is not None:
+            if robot.mode in ("executing", "streaming") or robot.recorder is not None or svc.teach_running:
                 raise RobotError("the arm is moving or a demonstration runs; lay out the scene after it")
-            with svc.long("sim_layout"):
-                poses = lay_out(self.world, robot, req.layout, np.random.default_rng(req.seed))
-            robot.impedance.posture = self.world.q().copy()
-            self.refresh_snapshot()
+            if task is None:
+                with svc.long("sim_layout"):
+                    poses = lay_out(self.world, robot, req.layout, np.random.default_rng(req.seed))
+                robot.impedance.posture = self.world.q().copy()
+            else:
+                self._staged = None
+                rng = np.random.default_rng([req.seed, req.index])
+                with svc.long("laying out a teaching scene"):
+                    # the index lets a teacher alternate sides (a pour is shown on both in turn)
+                    random_task_scene(self.world, task, rng, demo_index=req.index)
+                robot.set_mode("hold")
+                poses = self.world.object_poses()
+                self._staged = ((task, req.seed, req.index), rng)
+            # what a camera sees now is the new scene: publish the state before anyone asks
+            svc.refresh_state()
             svc.bus.emit(self.truth_event("layout"))
             return poses
 
@@ -167,7 +204,8 @@ class SimBackend:
 
     # -- the simulated teacher -------------------------------------------------------------------
     def run_teach_job(self, req: TeachRequest) -> None:
-        """The demonstrations of ``req``, each in a new scene, in the control thread."""
+        """The demonstrations of ``req`` in the control thread: once in the scene as laid out, with
+        the scene the caller captured (``req.scene``), or each in a new scene of its own."""
         from services.robot.arm import RobotError
         from services.robot.teaching import TeachAborted
 
@@ -175,17 +213,19 @@ class SimBackend:
         task = str(req.task)
         svc.teach_running = True
         try:
-            for k in range(req.demos):
-                rng = np.random.default_rng([req.seed, k])
+            for k in range(req.index, req.index + req.demos):
                 if svc.robot.mode == "estop" or svc.robot.estop_pending:
                     break
-                # a new scene (the arm is reset to home); the index lets a teacher alternate sides
-                with svc.long("laying out a teaching scene"):
-                    random_task_scene(self.world, task, rng, demo_index=k)
+                last = k == req.index + req.demos - 1
+                if req.scene is not None:
+                    rng = self.teaching_rng(task, req.seed, k)
+                else:
+                    rng = np.random.default_rng([req.seed, k])
+                    # a new scene (the arm is reset to home); the index lets a teacher alternate sides
+                    with svc.long("laying out a teaching scene"):
+                        random_task_scene(self.world, task, rng, demo_index=k)
                 svc.robot.set_mode("hold")
-                # what a camera sees now is the new scene: publish it before anyone asks
-                svc.refresh_state()
-                ep, poses, _scene, source = svc.begin_episode(task)
+                ep, poses, _scene, source = svc.begin_episode(task, req.scene, req.scene_source)
                 try:
                     run = run_simulated_demonstration(
                         self.world,
@@ -202,16 +242,17 @@ class SimBackend:
                 except Exception as exc:  # noqa: BLE001
                     log.exception("demonstration failed")
                     svc.robot.recorder = None  # discard the partial recording
+                    svc.teach_running = not last  # a caller may lay out the next scene once told
                     svc.finish_episode(None, "failed", str(exc))
                     continue
                 log.info(
-                    "demonstration %d/%d of %s: %s (%s)",
+                    "demonstration %d of %s: %s (%s)",
                     k + 1,
-                    req.demos,
                     task,
                     "success" if run.success else "FAILED",
                     run.detail,
                 )
+                svc.teach_running = not last
                 svc.finish_episode(run.demo, "completed" if run.success else "failed", run.detail)
         except (TeachAborted, RobotError) as exc:
             log.warning("teaching run stopped: %s", exc)

@@ -1,7 +1,9 @@
 """Demonstrations from MCAP episode recordings (``skillweave skills train --from REC.mcap``, ``retrain``).
 
 Each demonstration episode written by the recorder holds a ``DemonstrationRecorded`` event
-(end-effector poses, gripper, the object frames in object order, task, episode id). This
+(end-effector poses, gripper, task, episode id and the scene at its start, whose objects the skill
+engine turns into the task's frames: :mod:`services.skills.scene_frames`; recordings of older
+robots carry the frames themselves, and are read as they are). This
 module finds them in files or directories and turns them into validated
 :class:`~services.skills.tpkmp.Demonstration` objects, distrusting what it reads:
 
@@ -23,11 +25,13 @@ import os
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from shared.messages import DemonstrationRecorded
 
 from .errors import DemonstrationError
 from .plausibility import demonstration_problem
+from .scene_frames import recorded_frames
 from .tpkmp import Demonstration
 
 log = logging.getLogger("skillweave.skills.recordings")
@@ -52,15 +56,21 @@ class DemoScan:
         ]
 
 
+def event_frames(event: DemonstrationRecorded, label: str = "demonstration") -> tuple[list[str], list[Any]]:
+    """The frames (names, poses) a recorded demonstration is learned in: its recorded frames
+    (older recordings), else the task frames of its task's objects in the scene at its start."""
+    what = label if event.episode_id in label else f"{label} (episode {event.episode_id})"
+    return recorded_frames(event.task, event.frames, event.scene, what=what)
+
+
 def demo_from_event(event: DemonstrationRecorded, label: str = "demonstration") -> Demonstration:
-    if not event.frames:
-        raise DemonstrationError(f"{label} (episode {event.episode_id}) has no object frames")
+    names, poses = event_frames(event, label)
     return Demonstration.create(
         event.t,
         event.pose,
-        [f.pose for f in event.frames],
+        poses,
         event.gripper,
-        frame_names=[f.name for f in event.frames],
+        frame_names=names,
         episode_id=event.episode_id,
         task=event.task,
         label=label,
@@ -77,9 +87,11 @@ def event_problem(event: DemonstrationRecorded, source: str) -> str | None:
     """Why this recorded demonstration is not to be trained on, or ``None``."""
     if source not in TRUSTED_SOURCES:
         return f"its envelope's source is {source!r}, not the robot (only the robot records demonstrations)"
-    if not event.frames:
-        return "it has no object frames"
-    return demonstration_problem(event.t, event.pose, [f.pose for f in event.frames], event.gripper)
+    try:
+        _names, poses = event_frames(event)
+    except DemonstrationError as exc:
+        return str(exc)
+    return demonstration_problem(event.t, event.pose, poses, event.gripper)
 
 
 def scan_recordings(paths: Paths, task: str | None = None) -> DemoScan:

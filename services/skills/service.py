@@ -6,7 +6,8 @@ Thin on purpose: every verb is one call into :mod:`services.skills.library`; eng
 
 Queryables (``shared.keys``): ``skills/list`` (Empty → SkillListReply), ``skills/predict``
 (PredictRequest → PredictReply: the objects by role, turned into the skill's task frames
-here), ``skills/train`` (TrainRequest → DataReply),
+here), ``skills/train`` (TrainRequest → DataReply: demonstrations with their frames, or with the scene
+at their start, whose task objects become the task frames here, as in prediction),
 ``skills/combine`` (CombineRequest → DataReply), ``skills/check_compat`` (CompatRequest →
 DataReply), ``skills/delete`` (NameRequest → Reply). Events: SkillTrained, SkillCombined,
 SkillDeleted. Writes (train, combine, delete) are serialised; predictions run in their own
@@ -53,6 +54,7 @@ from shared.skill_schema import SchemaError, is_skill_name, parse_schema
 from .errors import CompatibilityError, DemonstrationError, SkillError
 from .library import SkillLibrary, check_compatibility, combine_skills, train_skill
 from .roles import frames_by_role
+from .scene_frames import recorded_frames
 from .tpkmp import Demonstration
 
 log = logging.getLogger("skillweave.skills")
@@ -163,18 +165,22 @@ class SkillsService:
             if req.demos and req.episodes:
                 raise DemonstrationError("give demonstrations or episodes, not both")
             if req.demos:
-                demos = [
-                    Demonstration.create(
-                        d.t,
-                        d.pose,
-                        [f.pose for f in d.frames],
-                        d.gripper,
-                        frame_names=[f.name for f in d.frames],
-                        episode_id=d.episode_id,
-                        label=f"demonstration {i}",
+                demos = []
+                for i, d in enumerate(req.demos):
+                    # the frames as given, else the task frames of the task's objects in its scene
+                    names, poses = recorded_frames(d.task, d.frames, d.scene, what=f"demonstration {i}")
+                    demos.append(
+                        Demonstration.create(
+                            d.t,
+                            d.pose,
+                            poses,
+                            d.gripper,
+                            frame_names=names,
+                            episode_id=d.episode_id,
+                            task=d.task,
+                            label=f"demonstration {i}",
+                        )
                     )
-                    for i, d in enumerate(req.demos)
-                ]
             elif req.episodes:
                 demos = self._demos_from_episodes(list(req.episodes))
             else:

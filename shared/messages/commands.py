@@ -116,14 +116,6 @@ class TargetPose(Message):
     commander: str = "cli"
 
 
-class TeachRequest(Message):
-    TYPE: ClassVar[str] = "TeachRequest"
-    verb: Literal["run", "start", "pause", "resume", "stop", "cancel", "gripper_open", "gripper_close"]
-    task: str | None = None  # grasp_and_place | grasp_and_pour | insert_ring
-    demos: int = Field(default=1, ge=1, le=20)
-    seed: int = 0
-
-
 class StateReply(Reply):
     TYPE: ClassVar[str] = "StateReply"
     state: RobotState | None = None
@@ -149,6 +141,11 @@ class SimLayoutRequest(Message):
     TYPE: ClassVar[str] = "SimLayoutRequest"
     layout: Literal["box_cans", "box_can", "pour", "ring", "ring_in_gripper"] = "box_cans"
     seed: int = 0
+    #: a teaching scene of this task instead (its file's scene sampler, as the simulated teacher
+    #: lays it out; ``layout`` is then unused), for the ``index``-th demonstration of a series:
+    #: ``robot/teach run`` with the same task, seed and index then demonstrates in it
+    task: str | None = Field(default=None, max_length=MAX_REASON)
+    index: int = Field(default=0, ge=0, le=10_000)
 
 
 # ---------------------------------------------------------------------------------------
@@ -186,6 +183,28 @@ class SceneReply(Reply):
     MAX_BYTES: ClassVar[int] = 32 * MiB  # may carry the image
     scene: Scene | None = None
     image: CameraImage | None = None
+
+
+class TeachRequest(Message):
+    """A demonstration verb. ``start`` (hand-guided) and ``run`` (the simulated teacher, in
+    simulation) record the scene at the demonstration's start as the caller hands it in
+    ``scene``: whoever orchestrates teaching captures it (perception, or the simulator's ground
+    truth), the robot never asks for one. Without a scene the robot records its backend's true
+    object poses (simulation only), flagged ``ground_truth``.
+
+    ``run`` with a scene demonstrates once, in the scene as it is laid out now (the caller laid it
+    out with ``robot/sim_layout`` naming the task, seed and ``index``); without one it lays out a
+    new scene for each of ``demos`` demonstrations itself. ``index`` is the how-manieth
+    demonstration of a series the first one is (its random draws are ``[seed, index]``)."""
+
+    TYPE: ClassVar[str] = "TeachRequest"
+    verb: Literal["run", "start", "pause", "resume", "stop", "cancel", "gripper_open", "gripper_close"]
+    task: str | None = None  # grasp_and_place | grasp_and_pour | insert_ring
+    demos: int = Field(default=1, ge=1, le=20)
+    seed: int = 0
+    index: int = Field(default=0, ge=0, le=10_000)
+    scene: Scene | None = None
+    scene_source: Literal["perception", "ground_truth"] = "perception"
 
 
 # ---------------------------------------------------------------------------------------
@@ -257,8 +276,12 @@ class DemonstrationData(BaseModel):
     t: Annotated[np.ndarray, ArraySpec("float64", (None,))]
     pose: Annotated[np.ndarray, ArraySpec("float64", (None, 7))]
     gripper: Annotated[np.ndarray, ArraySpec("float64", (None,))] | None = None
-    frames: list[NamedFrame] = Field(max_length=MAX_FRAMES)
+    #: the frames themselves; empty: the skill engine takes them from ``scene`` (the task's
+    #: objects there, :mod:`services.skills.scene_frames`), as for a recorded demonstration
+    frames: list[NamedFrame] = Field(default_factory=list, max_length=MAX_FRAMES)
     episode_id: str | None = None
+    task: str | None = None
+    scene: Scene | None = None  # the scene at the demonstration's start
 
 
 class TrainRequest(Message):

@@ -62,7 +62,11 @@ class DemonstrationRecorded(Event):
     pose: Annotated[np.ndarray, ArraySpec("float64", (None, 7))]
     gripper: Annotated[np.ndarray, ArraySpec("float64", (None,))]
     q: Annotated[np.ndarray, ArraySpec("float64", (None, 7))] | None = None
-    frames: list[NamedFrame] = Field(max_length=MAX_FRAMES)  # in object order for the task
+    #: the task frames in object order, as robots recorded them before the skill engine took over
+    #: that rule; empty now: the skill engine derives them from ``scene`` when it trains
+    #: (:mod:`services.skills.scene_frames`), and still reads them as they are where present
+    frames: list[NamedFrame] = Field(default_factory=list, max_length=MAX_FRAMES)
+    #: the scene at the demonstration's start (every object's pose, by name and class)
     scene: Scene | None = None
     scene_source: Literal["perception", "ground_truth"] = "ground_truth"
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from services.skills.recordings import event_frames
 from shared import objects as catalogue
 from shared.geometry import quat_to_matrix
 
@@ -40,13 +41,14 @@ def test_four_successful_demonstrations_recorded_in_task_frames(quick_demo) -> N
     for d in good:
         assert d.scene_source == "perception"  # the RGB-D pipeline posed the scene
         assert len(d.t) > 500 and np.all(np.diff(d.t) > 0)  # 100 Hz for several seconds
-        names = [f.name for f in d.frames]
-        assert names == ["cracker_box", "master_chef_can"]
+        # the robot records the perceived scene; the skill engine derives the frames it trains in
+        names, frames = event_frames(d)
+        assert d.frames == [] and names == ["cracker_box", "master_chef_can"]
         perceived = {o.object_class: np.asarray(o.pose) for o in d.scene.objects}
-        for f in d.frames:
+        for name, pose in zip(names, frames, strict=True):
             # the frame is the task frame of the perceived object: its top centre
-            np.testing.assert_allclose(f.pose, catalogue.task_frame(f.name, perceived[f.name]), atol=1e-9)
-            assert abs(f.pose[2] - perceived[f.name][2] - catalogue.get(f.name).size[2]) < 0.005
+            np.testing.assert_allclose(pose, catalogue.task_frame(name, perceived[name]), atol=1e-9)
+            assert abs(pose[2] - perceived[name][2] - catalogue.get(name).size[2]) < 0.005
         # the gripper closed and opened again during the demonstration
         assert d.gripper.min() < 0.5 < d.gripper[-1]
 

@@ -43,9 +43,7 @@ def service() -> Iterator[tuple[RobotService, str]]:
     robot_id = f"rr{uuid.uuid4().hex[:6]}"
     try:
         with Bus("robot", robot_id) as bus:
-            svc = RobotService(
-                bus, objects=("cracker_box", "master_chef_can"), speed=1.0, use_perception=False
-            ).start()
+            svc = RobotService(bus, objects=("cracker_box", "master_chef_can"), speed=1.0).start()
             try:
                 deadline = time.monotonic() + 60
                 while svc._preparer is not None and not svc._preparer.ready:  # its process is up

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from services.skills.recordings import event_frames
 from shared.bus import ENV_PORT, Bus, RemoteError, free_port
 from shared.eventlog import read_messages
 from shared.messages import (
@@ -260,13 +261,13 @@ def test_teach_cli_writes_one_mcap_episode_per_demonstration(tmp_path: Path) -> 
         states = [m for m in read_messages(f) if m.type == "RobotState"]
         assert len(demos) == 1
         d = demos[0]
-        assert d.task == "grasp_and_place" and [fr.name for fr in d.frames] == [
-            "cracker_box",
-            "master_chef_can",
-        ]
+        # the robot records the scene at the start, not frames: the skill engine derives them
+        names, frames = event_frames(d)
+        assert d.frames == [] and d.task == "grasp_and_place"
+        assert names == ["cracker_box", "master_chef_can"]
         assert d.scene_source == "ground_truth" and d.pose.shape == (len(d.t), 7) and len(d.t) > 500
-        # frames are task frames: the box's frame sits on its top, where the hand grasped
-        box_frame = d.frames[0].pose
+        # the frames it trains in are task frames: the box's sits on its top, where the hand grasped
+        box_frame = frames[0]
         box_obj = next(o for o in d.scene.objects if o.name == "cracker_box").pose
         assert np.allclose(box_frame, task_frame("cracker_box", box_obj))
         assert abs(box_frame[2] - 0.2134) < 0.003
