@@ -152,10 +152,10 @@ def demonstrations_from_runs(task: str, runs: Sequence[Any]) -> list[Any]:
     """TP-KMP demonstrations: their frames are the skill engine's task frames of the task's
     objects as perceived at the start (:func:`services.skills.scene_frames.frames_from_poses`,
     the rule the skills service applies to a recorded demonstration's scene)."""
-    from services.skills.scene_frames import frames_from_poses, task_frame_objects
+    from services.skills.scene_frames import frame_objects, frames_from_poses
     from services.skills.tpkmp import Demonstration
 
-    frames = task_frame_objects(task)
+    frames = frame_objects(task)
     out = []
     for r in runs:
         d = r.demo
@@ -241,7 +241,7 @@ def classify(reason: str, ok: bool, detail: str) -> str:
     return "task not achieved"
 
 
-def _task_frames(perceived: Mapping[str, FloatArray], objects: Sequence[str]) -> FloatArray | str:
+def _skill_frames(perceived: Mapping[str, FloatArray], objects: Sequence[str]) -> FloatArray | str:
     """The skill's frames (the skill engine's task frames of the perceived objects, in order,
     as prediction takes them), or what was not detected or could not be a frame."""
     from services.skills.errors import FrameError
@@ -268,7 +268,7 @@ def run_episode(bench: SimBench, task: str, skill: Any, index: int, seed: int) -
     bench.robot.set_mode("hold")
     perceived = bench.perceive()
     scene_json = {k: np.round(v, 4).tolist() for k, v in truth.items()}
-    frames = _task_frames(perceived, spec.frames)
+    frames = _skill_frames(perceived, spec.frames)
     if isinstance(frames, str):
         return EpisodeResult(
             index, False, "perception missed an object", frames, scene_json, {}, time.perf_counter() - t0
@@ -340,7 +340,7 @@ def run_combined_episode(bench: SimBench, skill: Any, index: int, seed: int) -> 
     truth = lay_out(bench.world, bench.robot, "ring", rng)
     perceived = bench.perceive()
     scene_json = {k: np.round(v, 4).tolist() for k, v in truth.items()}
-    frames = _task_frames(perceived, COMBINED_OBJECTS)
+    frames = _skill_frames(perceived, COMBINED_OBJECTS)
     if isinstance(frames, str):
         return EpisodeResult(
             index, False, "perception missed an object", frames, scene_json, {}, time.perf_counter() - t0

@@ -228,8 +228,12 @@ def cmd_teach(args: argparse.Namespace) -> int:
                         flush=True,
                     )
                 left = max(0.0, args.timeout - (time.monotonic() - t0))
+
+                def finished(n: int = k) -> bool:
+                    return len(done) > n
+
                 with ended:
-                    if not ended.wait_for(lambda: len(done) > k, left):
+                    if not ended.wait_for(finished, left):
                         bar.close()
                         print(
                             f"error: only {len(done)} of {args.demos} demonstrations finished "

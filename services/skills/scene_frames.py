@@ -46,7 +46,7 @@ class SceneLike(Protocol):
     def objects(self) -> Sequence[SceneObjectLike]: ...
 
 
-def task_frame_objects(task: str | None, what: str = "demonstration") -> tuple[str, ...]:
+def frame_objects(task: str | None, what: str = "demonstration") -> tuple[str, ...]:
     """The objects ``task``'s skill is learned relative to, in order (its registry file's frames).
 
     Raises :class:`DemonstrationError` for a demonstration of no task or of a task the registry
@@ -121,7 +121,7 @@ def recorded_frames(
         return [str(f.name) for f in frames], [np.asarray(f.pose, dtype=np.float64) for f in frames]
     if scene is None or not scene.objects:
         raise DemonstrationError(f"{what} has no object frames and no scene to take them from")
-    names = list(task_frame_objects(task, what))
+    names = list(frame_objects(task, what))
     try:
         poses = frames_from_scene(names, scene.objects, what=f"{what}: the scene at its start")
     except FrameError as exc:

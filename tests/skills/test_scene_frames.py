@@ -95,6 +95,11 @@ def _events(n: int, old_style: bool) -> list[DemonstrationRecorded]:
     return out
 
 
+def _objects(ev: DemonstrationRecorded) -> list[SceneObject]:
+    assert ev.scene is not None
+    return list(ev.scene.objects)
+
+
 def _write(folder: Path, events: list[DemonstrationRecorded]) -> None:
     keys = Keys("arm0")
     for k, ev in enumerate(events):
@@ -110,7 +115,7 @@ def test_scene_recordings_train_in_the_task_frames_prediction_uses() -> None:
         assert d_new.frame_names == d_old.frame_names == ("cracker_box", "master_chef_can")
         np.testing.assert_allclose(d_new.frames, d_old.frames, atol=1e-12)
         # and they are the frames prediction takes for the same objects given by role
-        by_class = {o.object_class: o for o in ev_new.scene.objects}
+        by_class = {o.object_class: o for o in _objects(ev_new)}
         objects = [
             RoleObject(role=r, name=by_class[c].name, object_class=c, pose=by_class[c].pose)
             for r, c in zip(FIELDS, ("cracker_box", "master_chef_can"), strict=True)
@@ -141,7 +146,7 @@ def test_a_scene_without_a_task_object_is_refused_naming_it(tmp_path: Path) -> N
     lacking = ev.model_copy(
         update={
             "scene": Scene(
-                stamp=0.0, objects=[o for o in ev.scene.objects if o.object_class != "master_chef_can"]
+                stamp=0.0, objects=[o for o in _objects(ev) if o.object_class != "master_chef_can"]
             )
         }
     )
@@ -200,6 +205,7 @@ def test_the_train_verb_derives_frames_from_each_demonstrations_scene(tmp_path: 
     got = service.library.load("SkillGraspAndPlace").predict(frames)
     assert np.max(np.abs(got.poses - reference.predict(frames).poses)) < 1e-9
     # a demonstration whose scene lacks a task object: refused, naming the demonstration
-    bad = data[0].model_copy(update={"scene": Scene(stamp=0.0, objects=new[0].scene.objects[:1])})
+    bad = data[0].model_copy(update={"scene": Scene(stamp=0.0, objects=_objects(new[0])[:1])})
     refused = service._train(TrainRequest(name="SkillOther", demos=[bad, *data[1:]]))
-    assert not refused.ok and "demonstration 0" in refused.error and "cracker_box" in refused.error
+    error = str(refused.error)
+    assert not refused.ok and "demonstration 0" in error and "cracker_box" in error
