@@ -9,7 +9,8 @@ and registers what exists only in simulation (see :mod:`services.robot.backend` 
 - ``robot/sim_layout`` (:class:`SimLayoutRequest` → :class:`SimSceneReply`): a new random scene
   (:func:`services.sim.layouts.lay_out`, or with ``task`` a teaching scene of that task, its
   file's sampler) laid out in the control thread with the arm at home;
-- :class:`GroundTruthScene` events: the true poses after each layout and 0.8 s of simulated
+- :class:`GroundTruthScene` events: the true poses after each layout (``reason`` ``layout``, or
+  ``teaching layout`` for a task's teaching scene) and 0.8 s of simulated
   time after each execution ends (objects at rest), so outcomes can be judged by physics;
 - ``robot/teach run``: the simulated teacher's demonstrations (its hand pushes the arm in zero
   gravity). The teaching client (:mod:`services.robot.teach_client`) drives them one at a time:
@@ -193,7 +194,7 @@ class SimBackend:
                 self._staged = ((task, req.seed, req.index), rng)
             # what a camera sees now is the new scene: publish the state before anyone asks
             svc.refresh_state()
-            svc.bus.emit(self.truth_event("layout"))
+            svc.bus.emit(self.truth_event("layout" if task is None else "teaching layout"))
             return poses
 
         try:

@@ -77,7 +77,8 @@ class GroundTruthScene(Event):
     by physics rather than by what any program believed it did."""
 
     TYPE: ClassVar[str] = "GroundTruthScene"
-    reason: str = Field(max_length=MAX_REASON)  # "layout" | "execution finished" | "execution aborted"
+    #: "layout" | "teaching layout" | "execution finished" | "execution aborted"
+    reason: str = Field(max_length=MAX_REASON)
     execution_id: str | None = None
     t_sim: float = 0.0
     objects: list[SceneObject] = Field(default_factory=list, max_length=MAX_OBJECTS)
