@@ -19,6 +19,7 @@ from services.skills.recordings import event_frames
 from shared.bus import ENV_PORT, Bus, RemoteError, free_port
 from shared.eventlog import read_messages
 from shared.messages import (
+    DemonstrationRecorded,
     EStopTriggered,
     ExecuteReply,
     ExecuteRequest,
@@ -261,6 +262,7 @@ def test_teach_cli_writes_one_mcap_episode_per_demonstration(tmp_path: Path) -> 
         states = [m for m in read_messages(f) if m.type == "RobotState"]
         assert len(demos) == 1
         d = demos[0]
+        assert isinstance(d, DemonstrationRecorded) and d.scene is not None
         # the robot records the scene at the start, not frames: the skill engine derives them
         names, frames = event_frames(d)
         assert d.frames == [] and d.task == "grasp_and_place"
@@ -279,7 +281,7 @@ def test_teach_cli_writes_one_mcap_episode_per_demonstration(tmp_path: Path) -> 
 
 def test_hand_guided_demonstration_verbs_record_an_episode(robot_process: tuple[str, int]) -> None:
     robot_id, port = robot_process
-    from shared.messages import DemonstrationRecorded, EpisodeStarted, EpisodeStopped, TeachRequest
+    from shared.messages import EpisodeStarted, EpisodeStopped, TeachRequest
 
     started: list[EpisodeStarted] = []
     recorded: list[DemonstrationRecorded] = []
