@@ -32,12 +32,7 @@ def run_service(conf: RobotConfig) -> int:
         except ValueError as exc:
             print(f"error: {exc}", file=sys.stderr)
             return 2
-        service = RobotService(
-            bus,
-            backend,
-            speed=conf.speed,
-            use_perception=not conf.no_perception,
-        ).start()
+        service = RobotService(bus, backend, speed=conf.speed).start()
         bus.register_worker("robot-control", service._thread)
         bus.mark_ready()
         print(

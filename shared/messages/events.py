@@ -62,7 +62,11 @@ class DemonstrationRecorded(Event):
     pose: Annotated[np.ndarray, ArraySpec("float64", (None, 7))]
     gripper: Annotated[np.ndarray, ArraySpec("float64", (None,))]
     q: Annotated[np.ndarray, ArraySpec("float64", (None, 7))] | None = None
-    frames: list[NamedFrame] = Field(max_length=MAX_FRAMES)  # in object order for the task
+    #: the task frames in object order, as robots recorded them before the skill engine took over
+    #: that rule; empty now: the skill engine derives them from ``scene`` when it trains
+    #: (:mod:`services.skills.scene_frames`), and still reads them as they are where present
+    frames: list[NamedFrame] = Field(default_factory=list, max_length=MAX_FRAMES)
+    #: the scene at the demonstration's start (every object's pose, by name and class)
     scene: Scene | None = None
     scene_source: Literal["perception", "ground_truth"] = "ground_truth"
 
@@ -73,7 +77,8 @@ class GroundTruthScene(Event):
     by physics rather than by what any program believed it did."""
 
     TYPE: ClassVar[str] = "GroundTruthScene"
-    reason: str = Field(max_length=MAX_REASON)  # "layout" | "execution finished" | "execution aborted"
+    #: "layout" | "teaching layout" | "execution finished" | "execution aborted"
+    reason: str = Field(max_length=MAX_REASON)
     execution_id: str | None = None
     t_sim: float = 0.0
     objects: list[SceneObject] = Field(default_factory=list, max_length=MAX_OBJECTS)
