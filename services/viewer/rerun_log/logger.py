@@ -3,7 +3,7 @@
 import logging
 import math
 import threading
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -46,6 +46,25 @@ from .style import (
 )
 
 log = logging.getLogger(__name__)
+
+
+def demonstration_frames(msg: DemonstrationRecorded) -> list[NamedFrame]:
+    """The frames a demonstration is learned in, to draw on it.
+
+    A recording carries the scene at its start; the frames are the skill engine's to derive
+    (:func:`services.skills.scene_frames.recorded_frames`, the rule training applies), so the view
+    shows exactly the frames the skill is trained in. A recording the engine cannot derive frames
+    from (no scene, an object missing, a task not in this registry) is drawn without them.
+    """
+    from services.skills.errors import DemonstrationError
+    from services.skills.scene_frames import recorded_frames
+
+    try:
+        names, poses = recorded_frames(msg.task, msg.frames, msg.scene)
+    except (DemonstrationError, ValueError) as exc:
+        log.debug("no frames drawn for %s: %s", msg.episode_id, exc)
+        return []
+    return [NamedFrame(name=n, pose=p) for n, p in zip(names, poses, strict=True)]
 
 
 @dataclass
@@ -234,7 +253,7 @@ class RerunLogger:
         # no text: demonstrations start and end together, so their labels overlap into clutter; the
         # colour is the task's (task_color) and the entity path, shown on hover, names the episode
         self.rec.log(path, rr.LineStrips3D([msg.pose[:, :3]], colors=[color], radii=[0.0015]))
-        self._frames(f"{path}/frames", msg.frames, set(), scale=0.4)
+        self._frames(f"{path}/frames", demonstration_frames(msg), set(), scale=0.4)
         # where the person closed or opened the gripper: the moments a skill's frames matter most
         closed = np.asarray(msg.gripper) < 0.5
         switches = np.nonzero(np.diff(closed.astype(np.int8)))[0] + 1
@@ -250,7 +269,9 @@ class RerunLogger:
             )
         return True
 
-    def _frames(self, base: str, frames: list[NamedFrame], known: set[str], scale: float = 0.75) -> set[str]:
+    def _frames(
+        self, base: str, frames: Sequence[NamedFrame], known: set[str], scale: float = 0.75
+    ) -> set[str]:
         """Task frames as unlabelled axes: they sit on the objects, whose labels already name them."""
         present: set[str] = set()
         for frame in frames:
