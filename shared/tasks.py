@@ -231,17 +231,23 @@ class TaskSpec(_Strict):
     scene: SceneSpec = SceneSpec()
     #: the layout eval lays out (services.sim.layouts); None: the teacher's scene sampler
     eval_layout: str | None = None
-    path: PathSpec
+    #: how the simulated teacher demonstrates it; None for a task taught by a person
+    #: (``skillweave teach``): it has no scripted demonstration (the teacher refuses it)
+    path: PathSpec | None = None
     #: built-in measurements the simulated caller makes for ``fact`` predicates
     measure: tuple[str, ...] = ()
     #: the skill engine's scripted demonstrations of this task's shape (``skillweave skills synth``)
     synthetic: str | None = None
-    #: judge sets: ``demonstration`` (the teacher), ``eval``, ``live`` (the demo's main job)
-    success: dict[str, tuple[Predicate, ...]]
+    #: judge sets: ``demonstration`` (the teacher), ``eval``, ``live`` (the demo's main job); empty
+    #: for a task nobody said how to judge (``skillweave teach`` without ``--judge``): it trains
+    #: and runs, but eval and the teacher refuse it (:meth:`judge_set` names why)
+    success: dict[str, tuple[Predicate, ...]] = Field(default_factory=dict)
 
     @field_validator("success", mode="before")
     @classmethod
     def _success(cls, v: Any) -> Any:
+        if v is None or v == {}:
+            return {}
         if not isinstance(v, dict) or "demonstration" not in v:
             raise ValueError("needs a 'demonstration' predicate list (and optionally 'eval', 'live')")
         unknown = [k for k in v if k not in JUDGE_SETS]
@@ -284,7 +290,8 @@ class TaskSpec(_Strict):
                 stray = [n for n in p.objects() if n.split("/")[0] not in known]
                 if stray:
                     raise ValueError(f"success.{key}[{i}] ({p.kind}): {stray} not among the task's objects")
-        _check_path(self.path.waypoints, known)
+        if self.path is not None:
+            _check_path(self.path.waypoints, known)
         return self
 
     # -- derived ---------------------------------------------------------------------------
@@ -307,6 +314,11 @@ class TaskSpec(_Strict):
         """The predicates of judge set ``which`` (``eval``/``live`` fall back to ``demonstration``)."""
         if which not in JUDGE_SETS:
             raise TaskError(f"unknown judge set {which!r}; known: {', '.join(JUDGE_SETS)}")
+        if not self.success:
+            raise TaskError(
+                f"task {self.name} has no success predicates (its file says no 'success:'), so it "
+                "cannot be judged; add them to its file (docs/tasks.md, the judge's vocabulary)"
+            )
         return self.success.get(which, self.success["demonstration"])
 
     def schema_fields(self) -> list[tuple[str, str]]:
@@ -375,6 +387,12 @@ def load_task(path: str | Path) -> TaskSpec:
         raise TaskError(f"{p}: cannot read: {exc.strerror or exc}") from None
     except yaml.YAMLError as exc:
         raise TaskError(f"{p}: not valid YAML: {exc}") from None
+    return parse_task(raw, p)
+
+
+def parse_task(raw: Any, path: Path) -> TaskSpec:
+    """Validate a task file's content ``raw`` as the file ``path`` (its name must be the stem)."""
+    p = path
     if not isinstance(raw, dict):
         raise TaskError(f"{p}: a task file is a mapping (name: ..., skill: ...), got {type(raw).__name__}")
     try:
@@ -442,13 +460,64 @@ def tasks_folder(explicit: str | Path | None = None) -> Path:
 
 
 @lru_cache(maxsize=8)
-def _cached(folder: str) -> TaskRegistry:
+def _cached(folder: str, stamp: tuple[tuple[str, int, int], ...]) -> TaskRegistry:
     return TaskRegistry.from_folder(folder)
 
 
+def _stamp(folder: Path) -> tuple[tuple[str, int, int], ...]:
+    """What the folder's task files are now (name, mtime_ns, size): a new or changed file is read."""
+    out = []
+    for p in sorted(folder.glob("*.yaml")):
+        try:
+            st = p.stat()
+        except OSError:
+            continue
+        out.append((p.name, st.st_mtime_ns, st.st_size))
+    return tuple(out)
+
+
 def registry(folder: str | Path | None = None) -> TaskRegistry:
-    """The registry of :func:`tasks_folder` (read once per folder per process)."""
-    return _cached(str(tasks_folder(folder).resolve()))
+    """The registry of :func:`tasks_folder`, read again when a task file appears or changes, so a
+    task ``skillweave teach`` just wrote is known at once to every running service (a few stat
+    calls per lookup; the files are parsed once per state of the folder)."""
+    f = tasks_folder(folder).resolve()
+    return _cached(str(f), _stamp(f))
+
+
+def task_file_text(data: dict[str, Any]) -> str:
+    """A task file's YAML for ``data`` (a mapping in the file format), in the file's key order."""
+    order = [
+        "name",
+        "skill",
+        "description",
+        "fields",
+        "demonstrations",
+        "objects",
+        "scene",
+        "eval_layout",
+        "path",
+        "measure",
+        "synthetic",
+        "success",
+    ]
+    ordered = {k: data[k] for k in order if k in data} | {k: v for k, v in data.items() if k not in order}
+    return yaml.safe_dump(ordered, sort_keys=False, allow_unicode=True, width=100)
+
+
+def write_task(folder: str | Path, data: dict[str, Any], header: str = "") -> TaskSpec:
+    """Write ``data`` as ``folder/<name>.yaml`` and return it as the registry reads it.
+
+    The file is checked by :func:`load_task` before it replaces anything (written next to its
+    place, then renamed), so a task that would not load never lands in the registry."""
+    f = Path(folder)
+    target = f / f"{data.get('name', '')}.yaml"
+    text = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines()) + task_file_text(data)
+    spec = parse_task(yaml.safe_load(text), target)  # what the registry will read, checked first
+    f.mkdir(parents=True, exist_ok=True)
+    tmp = f / f".{target.stem}.tmp"  # not *.yaml: the registry never reads it half-written
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, target)
+    return spec
 
 
 def get_task(name: str, folder: str | Path | None = None) -> TaskSpec:
@@ -477,7 +546,10 @@ __all__ = [
     "WaypointSpec",
     "get_task",
     "load_task",
+    "parse_task",
     "registry",
     "tasks_folder",
+    "task_file_text",
     "use_tasks_folder",
+    "write_task",
 ]

@@ -140,6 +140,23 @@ def lay_out(world: Any, robot: Any | None, layout: str, rng: np.random.Generator
     return dict(poses)
 
 
+def scatter(
+    world: Any, robot: Any | None, names: list[str], rng: np.random.Generator
+) -> dict[str, FloatArray]:
+    """Put the arm home and ``names`` upright at random in the reachable area (every yaw), the rest
+    of the world parked: a table a person rearranged between demonstrations of a new task."""
+    missing = [n for n in names if n not in world.object_names]
+    if missing:
+        raise LayoutError(f"no {missing} in this world")
+    world.reset_arm()
+    if robot is not None:
+        robot.set_mode("hold")
+    poses = reachable_scene(world, rng, names)
+    if robot is not None:
+        robot.set_mode("hold")
+    return dict(poses)
+
+
 def ring_holder_pose(rng: np.random.Generator, unit: FloatArray) -> FloatArray:
     """A ring-holder pose in the holder range and inside the reachable area of the top grasp
     (:data:`PLACE_REACH_R`; nearer the base joint 4 folds to its limit), clear of the unit."""

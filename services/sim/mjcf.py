@@ -248,6 +248,9 @@ def _add_object(spec: mujoco.MjSpec, name: str, pose_in: ArrayLike | None) -> No
             **common,
         )
         return
+    if name == "bowl":
+        _add_hollow_bowl(spec, body, obj, common)
+        return
     verts, faces = catalogue.load_mesh(name)
     spec.add_mesh(
         name=f"{name}_mesh",
@@ -262,6 +265,63 @@ def _add_object(spec: mujoco.MjSpec, name: str, pose_in: ArrayLike | None) -> No
         mass=obj.mass,
         **common,
     )
+
+
+#: the bowl's collision shape (its scan's convex hull would be a solid dome nothing goes into):
+#: a floor and a cone of wall plates from the floor's rim to the scan's rim (m, its frame)
+BOWL_FLOOR_R, BOWL_WALL, BOWL_PLATES = 0.046, 0.004, 20
+
+
+def _add_hollow_bowl(spec: mujoco.MjSpec, body: Any, obj: Any, common: dict[str, Any]) -> None:
+    """The YCB bowl as it is: drawn by its scan, colliding as an open dish (a floor disc and a
+    cone of plates), so an object can be put *into* it (the ``inside`` predicate)."""
+    from scipy.spatial.transform import Rotation
+
+    verts, faces = catalogue.load_mesh("bowl")
+    spec.add_mesh(
+        name="bowl_mesh",
+        uservert=verts.astype(np.float32).ravel().tolist(),
+        userface=faces.ravel().tolist(),
+    )
+    body.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_MESH,
+        meshname="bowl_mesh",
+        name="bowl/visual",
+        contype=0,
+        conaffinity=0,
+        rgba=list(obj.color),
+        mass=0.0,
+    )
+    rim_r, h = 0.5 * min(obj.size[0], obj.size[1]) - BOWL_WALL / 2, obj.size[2]
+    n = BOWL_PLATES
+    floor_m = obj.mass * 0.3
+    body.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        name="bowl/collision",
+        size=[BOWL_FLOOR_R, BOWL_WALL / 2, 0],
+        pos=[0, 0, BOWL_WALL / 2],
+        mass=floor_m,
+        group=3,
+        **common,
+    )
+    dr = rim_r - BOWL_FLOOR_R
+    slant = float(np.hypot(dr, h))
+    tilt = float(np.arctan2(dr, h))
+    r_mid = BOWL_FLOOR_R + dr / 2
+    width = 2 * np.pi * rim_r / n * 1.05  # the plates overlap at the rim: no gap to slip through
+    for k in range(n):
+        phi = 2 * np.pi * k / n
+        q = Rotation.from_euler("ZY", [phi, tilt]).as_quat()  # x, y, z, w
+        body.add_geom(
+            type=mujoco.mjtGeom.mjGEOM_BOX,
+            name=f"bowl/wall{k}",
+            size=[BOWL_WALL / 2, width / 2, slant / 2],
+            pos=[r_mid * np.cos(phi), r_mid * np.sin(phi), h / 2],
+            quat=[q[3], q[0], q[1], q[2]],
+            mass=(obj.mass - floor_m) / n,
+            group=3,
+            **common,
+        )
 
 
 def _add_measurement_unit(spec: mujoco.MjSpec, pos: list[float], quat: list[float]) -> None:

@@ -32,7 +32,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from services.sim.driver import MuJoCoDriver
-from services.sim.layouts import LayoutError, lay_out
+from services.sim.layouts import LayoutError, lay_out, scatter
 from services.sim.teacher import random_task_scene, run_simulated_demonstration
 from services.sim.world import World, park_pose
 from shared import objects as catalogue
@@ -114,9 +114,12 @@ class SimBackend:
         tasks = task_registry()
         if req.task not in tasks:
             return f"unknown teaching task {req.task!r}; known: {', '.join(tasks.names())}"
-        missing = [n for n in tasks.get(str(req.task)).task_objects if n not in self.object_names]
+        spec = tasks.get(str(req.task))
+        missing = [n for n in spec.task_objects if n not in self.object_names]
         if missing:
             return f"task {req.task} needs {missing} in the simulated world"
+        if spec.path is None and req.verb == "run":
+            return f"task {req.task} has no scripted path for the simulated teacher (a person taught it)"
         return None
 
     def close(self) -> None:
@@ -170,16 +173,27 @@ class SimBackend:
         if robot.mode == "estop" or robot.estop_pending:
             return Reply(ok=False, error="e-stop is active; reset it first (skillweave robot mode hold)")
 
-        task = req.task
+        task = req.task if not req.objects else None
         if task is not None:
-            refusal = self.teach_refusal(TeachRequest(verb="run", task=task))
+            # a layout of a task's scene (its sampler), also of a task a person taught
+            refusal = self.teach_refusal(TeachRequest(verb="start", task=task))
             if refusal is not None:
                 return Reply(ok=False, error=refusal)
+        stray = [n for n in req.objects if n not in self.object_names]
+        if stray:
+            return Reply(
+                ok=False, error=f"no {stray} in the simulated world; it holds {', '.join(self.object_names)}"
+            )
 
         def do() -> dict[str, np.ndarray]:
             if robot.mode in ("executing", "streaming") or robot.recorder is not None or svc.teach_running:
                 raise RobotError("the arm is moving or a demonstration runs; lay out the scene after it")
-            if task is None:
+            if req.objects:
+                with svc.long("sim_layout"):
+                    poses = scatter(
+                        self.world, robot, list(dict.fromkeys(req.objects)), np.random.default_rng(req.seed)
+                    )
+            elif task is None:
                 with svc.long("sim_layout"):
                     poses = lay_out(self.world, robot, req.layout, np.random.default_rng(req.seed))
                 robot.impedance.posture = self.world.q().copy()

@@ -46,6 +46,8 @@ def plan_task(
 ) -> list[Waypoint]:
     """The teacher's waypoints for ``task`` in ``scene`` from the hand's ``start`` pose."""
     spec = task_spec(task)
+    if spec.path is None:
+        raise ValueError(f"task {spec.name!r} has no scripted path (a person taught it: skillweave teach)")
     held = spec.objects.held  # already in the gripper, not on the table
     missing = [n for n in spec.task_objects if n not in scene and n != held]
     if missing:

@@ -146,6 +146,10 @@ class SimLayoutRequest(Message):
     #: ``robot/teach run`` with the same task, seed and index then demonstrates in it
     task: str | None = Field(default=None, max_length=MAX_REASON)
     index: int = Field(default=0, ge=0, le=10_000)
+    #: these catalogue objects instead (``layout`` and ``task`` then unused): upright at random in
+    #: the reachable area, every yaw, the rest parked — what a person does between demonstrations
+    #: of a task that has no file yet (``skillweave teach --scatter``)
+    objects: list[Annotated[str, Field(max_length=64)]] = Field(default_factory=list, max_length=8)
 
 
 # ---------------------------------------------------------------------------------------
