@@ -42,6 +42,7 @@ COMMAND_CONFIGS: dict[str, type[cfg.Config]] = {
     "robot": cfg.RobotConfig,
     "robot serve": cfg.RobotConfig,
     "robot teach": cc.TeachConfig,
+    "teach": cc.TeachTaskConfig,
     "robot demo": cfg.BusConfig,
     "robot home": cfg.BusConfig,
     "robot mode": cfg.BusConfig,

@@ -64,6 +64,40 @@ class TeachConfig(BusConfig):
 
 
 @dataclass(frozen=True)
+class TeachTaskConfig(BusConfig):
+    """``skillweave teach NAME --describe "..."``: a new task without code (services/demo/teach.py)."""
+
+    #: the new task's name (lower case and _), the file name in the task folder
+    name: str = setting("")
+    #: what the task is, as a person says it; the schema is made from it
+    describe: str | None = setting(None)
+    #: comma-separated catalogue objects that are the frames (None: every object detected)
+    objects: str | None = setting(None)
+    #: how many demonstrations
+    demos: int = setting(5)
+    #: the task folder it is written to (None: $SKILLWEAVE_TASKS, else tasks/ of the repository)
+    tasks: Path | None = setting(None)
+    #: a scripted path (the task files' waypoint format) followed through robot/guide, not the keyboard
+    path: Path | None = setting(None)
+    #: seed of the scripted path's human-like variation and of --scatter's layouts
+    seed: int = setting(0)
+    #: the scene from the simulator's ground truth, not perception
+    no_perception: bool = setting(False)
+    #: simulation: comma-separated objects laid out anew before each demonstration
+    scatter: str | None = setting(None)
+    #: how success is judged (inside | on): the task file's success predicates; None: none
+    judge: str | None = setting(None)
+    #: replace a task of that name in the folder
+    overwrite: bool = setting(False)
+    #: guide messages per second
+    rate: float = setting(50.0)
+    #: keyboard: the starting fraction of a person's top speeds
+    speed_scale: float = setting(0.25)
+    #: s to wait for the training
+    timeout: float = setting(300.0)
+
+
+@dataclass(frozen=True)
 class ExecuteConfig(BusConfig):
     """``skillweave robot execute``."""
 

@@ -49,6 +49,7 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     _tasks_arg(demo)
     demo.set_defaults(func=cmd_demo)
+    _register_teach(subparsers)
 
     ev = subparsers.add_parser(
         "eval",
@@ -91,6 +92,71 @@ def register(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) ->
     )
     add_rebuild_arguments(rt)
     rt.set_defaults(func=cmd_rebuild)
+
+
+def _register_teach(subparsers: argparse._SubParsersAction[argparse.ArgumentParser]) -> None:
+    teach = subparsers.add_parser(
+        "teach",
+        help="teach a new task without code: demonstrate it, and it is written, trained and commandable",
+        description="Each demonstration starts from the scene as captured then (perception, or the "
+        "simulator's ground truth), the arm is guided through robot/guide (the keyboard, or a scripted "
+        "--path in the task files' waypoint format), then the task file is written to the task folder, "
+        "the skill trained and its schema generated from --describe: `skillweave say` can use it at "
+        "once (services/demo/teach.py; README, Teach your own skill).",
+    )
+    teach.add_argument("name", help="the new task's name (lower case and _), e.g. put_in_bowl")
+    teach.add_argument(
+        "--describe", default=None, help='what the task is, e.g. "put the meat can into the bowl"'
+    )
+    teach.add_argument(
+        "--objects",
+        default=None,
+        metavar="A,B",
+        help="the frame objects (catalogue names), in order; default: every object seen at the first start",
+    )
+    teach.add_argument("--demos", type=int, default=5, help="how many demonstrations (--path)")
+    _tasks_arg(teach)
+    teach.add_argument(
+        "--path", default=None, metavar="PATH.yaml", help="a scripted hand along this path, not the keyboard"
+    )
+    teach.add_argument("--seed", type=int, default=0, help="seed of the path's variation and of --scatter")
+    teach.add_argument(
+        "--no-perception", action="store_true", help="the scene from the simulator's ground truth"
+    )
+    teach.add_argument(
+        "--scatter",
+        default=None,
+        metavar="A,B",
+        help="simulation: lay these objects out anew before each demonstration",
+    )
+    teach.add_argument(
+        "--judge", default=None, choices=["inside", "on"], help="how success is judged (moved object, target)"
+    )
+    teach.add_argument("--overwrite", action="store_true", help="replace a task of that name")
+    teach.add_argument("--rate", type=float, default=50.0, help="guide messages per second")
+    teach.add_argument(
+        "--speed-scale", type=float, default=0.25, help="keyboard: starting fraction of a person's top speeds"
+    )
+    teach.add_argument("--timeout", type=float, default=300.0, help="s to wait for the training")
+    teach.set_defaults(func=cmd_teach)
+
+
+def cmd_teach(args: argparse.Namespace) -> int:
+    from services.demo.teach import TeachTaskError, teach_task
+    from shared.bus import Bus
+    from shared.cli import CommandError
+    from shared.cliconfig import bus_config, config_from_args
+    from shared.command_configs import TeachTaskConfig
+
+    conf = config_from_args(TeachTaskConfig, args)
+    if not 1 <= conf.demos <= 50:
+        raise CommandError("--demos must be within 1..50", code=2)
+    try:
+        with Bus.from_config("cli", bus_config(args)) as bus:
+            teach_task(bus, conf)
+    except TeachTaskError as exc:
+        raise CommandError(str(exc)) from None
+    return 0
 
 
 def _tasks_arg(parser: argparse.ArgumentParser) -> None:
