@@ -74,6 +74,15 @@ class TeachTaskError(RuntimeError):
     """A new task cannot be taught as asked (the message says why and what to do)."""
 
 
+class GuideFailed(TeachTaskError):
+    """The guiding broke off mid-demonstration (the robot did not answer a push in time): the
+    demonstration was cancelled and can be done again."""
+
+
+#: tries of one demonstration whose guiding broke off (a loaded machine can miss a push's reply)
+DEMO_ATTEMPTS = 3
+
+
 # -- the schema's fields from the description -------------------------------------------------
 
 
@@ -152,7 +161,22 @@ def fields_from_description(description: str, objects: Sequence[str]) -> list[tu
                 f"(in the demonstrations {_the(o)})."
             )
         out.append((name, desc, o))
-    return out
+    return _as_the_agent_reads(description, out)
+
+
+def _as_the_agent_reads(description: str, fields: list[tuple[str, str, str]]) -> list[tuple[str, str, str]]:
+    """A moved field the agent's role rules would read as a target (``object_to_place``: "place"
+    is a target word there) is called ``object_to_move``."""
+    from services.agent.grounding import Grounder
+    from services.agent.planner.roles import field_roles
+    from services.agent.schema_gen import schema_from_description
+
+    schema = schema_from_description("SkillCheck", description, [(f, d) for f, d, _ in fields])
+    roles = {r.name: r.role for r in field_roles(schema, Grounder([]))}
+    return [
+        ("object_to_move" if f.startswith("object_to_") and roles.get(f) != "moved" else f, d, o)
+        for f, d, o in fields
+    ]
 
 
 def skill_name(task: str) -> str:
@@ -327,11 +351,14 @@ def guide_along_path(
             raise TeachTaskError(f"the robot did not start the demonstration: {exc}") from None
         try:
             outcome = PathFollower(client, rate).follow(waypoints, variation.speed, variation.timing)
-        except BaseException:
+        except BaseException as exc:
             try:
                 client.teach("cancel")  # a half demonstration is no demonstration
+                client.mode("hold")
             except GuideError:
                 pass
+            if isinstance(exc, GuideError):
+                raise GuideFailed(str(exc)) from None
             raise
         client.teach("stop")
         out(
@@ -443,7 +470,15 @@ def teach_task(bus: Bus, conf: TeachTaskConfig, out: Callable[[str], Any] = prin
                     out(f"frames: {', '.join(frames)} ({'named' if wanted else 'every object detected'})")
                 check_scene(k, scene, frames)
                 out(f"demonstration {k}/{conf.demos} of {name} ({source}, {len(scene.objects)} objects)")
-                guide_along_path(bus, Path(conf.path), name, scene, source, seed, conf.rate, out)
+                for attempt in range(1, DEMO_ATTEMPTS + 1):
+                    try:
+                        guide_along_path(bus, Path(conf.path), name, scene, source, seed, conf.rate, out)
+                        break
+                    except GuideFailed as exc:  # as a person would: that one again, same scene
+                        if attempt == DEMO_ATTEMPTS:
+                            raise TeachTaskError(f"demonstration {k}: {exc} ({attempt} tries)") from None
+                        out(f"  demonstration {k} cancelled ({exc}); again")
+                        time.sleep(1.0)
                 recs.wait(k, timeout=30.0)
             demos = recs.all()
     finally:
