@@ -179,6 +179,13 @@ def _as_the_agent_reads(description: str, fields: list[tuple[str, str, str]]) ->
     ]
 
 
+def moved_and_target(fields: Sequence[tuple[str, str, str]]) -> tuple[str, str]:
+    """The objects of the moved field and of the (first) target field (else the first and last)."""
+    moved = next((o for f, _, o in fields if f.startswith("object_to_")), fields[0][2])
+    target = next((o for f, _, o in fields if f.startswith("target_object")), fields[-1][2])
+    return moved, target
+
+
 def skill_name(task: str) -> str:
     """``put_spam_in_bowl`` -> ``SkillPutSpamInBowl``."""
     return "Skill" + "".join(w.capitalize() for w in re.split(r"[_\W]+", task) if w)
@@ -274,6 +281,10 @@ class Recordings:
 
     def close(self) -> None:
         self._sub.close()
+
+
+def _poses(scene: Scene) -> dict[str, np.ndarray]:
+    return {str(o.name): np.asarray(o.pose, float) for o in scene.objects}
 
 
 def sim_truth(bus: Bus) -> Scene | None:
@@ -408,6 +419,7 @@ def teach_task(bus: Bus, conf: TeachTaskConfig, out: Callable[[str], Any] = prin
     from services.agent.schema_gen import schema_from_description
     from services.robot.teach_client import capture_scene
     from shared.bus import BusError
+    from shared.judge import judge, parse_predicate
     from shared.messages import DataReply, DemonstrationData, SchemaGenerated, TrainRequest
     from shared.tasks import TaskError, registry, tasks_folder, write_task
 
@@ -444,6 +456,18 @@ def teach_task(bus: Bus, conf: TeachTaskConfig, out: Callable[[str], Any] = prin
 
     recs = Recordings(bus, name)
     frames: tuple[str, ...] = wanted
+    # in simulation, with --judge: each demonstration judged as eval will judge the skill
+    judged = (
+        tuple(
+            parse_predicate(p)
+            for p in judge_predicates(
+                conf.judge, *moved_and_target(fields_from_description(description, wanted))
+            )
+        )
+        if conf.judge is not None
+        else None
+    )
+    verdicts: list[bool] = []
     try:
         if conf.path is None:
             out(f"guide {conf.demos} demonstrations of {name} with the keyboard (b, e, q)")
@@ -462,7 +486,8 @@ def teach_task(bus: Bus, conf: TeachTaskConfig, out: Callable[[str], Any] = prin
                 seed = conf.seed * 100 + k
                 if scattered:
                     scatter(bus, scattered, seed)
-                scene, source = capture_scene(bus, sim_truth(bus), not conf.no_perception)
+                truth_before = sim_truth(bus)
+                scene, source = capture_scene(bus, truth_before, not conf.no_perception)
                 if scene is None or not scene.objects:
                     raise TeachTaskError(f"demonstration {k}: no scene (no perception and no simulator)")
                 if k == 1:
@@ -480,6 +505,13 @@ def teach_task(bus: Bus, conf: TeachTaskConfig, out: Callable[[str], Any] = prin
                         out(f"  demonstration {k} cancelled ({exc}); again")
                         time.sleep(1.0)
                 recs.wait(k, timeout=30.0)
+                if judged is not None and truth_before is not None:
+                    time.sleep(0.8)  # at rest
+                    after = sim_truth(bus)
+                    if after is not None:
+                        v = judge(judged, _poses(after), _poses(truth_before))
+                        out(f"  judged by the physics: {'ok' if v.ok else 'NOT done'} ({v.detail})")
+                        verdicts.append(v.ok)
             demos = recs.all()
     finally:
         recs.close()
@@ -498,9 +530,7 @@ def teach_task(bus: Bus, conf: TeachTaskConfig, out: Callable[[str], Any] = prin
         if kept is not None:
             data["path"] = kept
     if conf.judge is not None:
-        moved = next((o for f, _, o in fields if f.startswith("object_to_")), frames[0])
-        target = next((o for f, _, o in fields if f.startswith("target_object")), frames[-1])
-        data["success"] = {"demonstration": judge_predicates(conf.judge, moved, target)}
+        data["success"] = {"demonstration": judge_predicates(conf.judge, *moved_and_target(fields))}
     header = (
         f"{name}: taught by `skillweave teach` from {len(demos)} guided demonstrations "
         f"({time.strftime('%Y-%m-%d %H:%M')}).\nThe file format: docs/tasks.md."

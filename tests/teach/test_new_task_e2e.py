@@ -34,12 +34,14 @@ from shared.tasks import TaskSpec, load_task
 
 ROOT = Path(__file__).resolve().parents[2]
 
-#: the can into the bowl: a top grasp across the can's 60 mm side, over the bowl's rim, let go low
+#: the can into the bowl: a top grasp across the can's 60 mm side, over the bowl's rim, let go low.
+#: ``down``, not ``top_down``: the grasp keeps one yaw in the can's own frame (a folded yaw would
+#: put it at 90° in some demonstrations and 270° in others, two motions the skill would average)
 PATH_INTO_BOWL = """\
 task: put_in_bowl
 path:
   waypoints:
-    - {at: potted_meat_can, reference: top, orientation: top_down, yaw_deg: 90, duration: 2.0,
+    - {at: potted_meat_can, reference: top, orientation: down, yaw_deg: 90, duration: 2.0,
        vary: [approach_height, bulge, yaw]}
     - {name: grasp, at: potted_meat_can, reference: top, offset: [0, 0, -0.02], duration: 1.0,
        vary: [grasp_height], gripper: close, settle: true, dwell: 0.4}
@@ -56,7 +58,7 @@ PATH_STACK = """\
 task: stack_on_can
 path:
   waypoints:
-    - {at: potted_meat_can, reference: top, orientation: top_down, yaw_deg: 90, duration: 2.0,
+    - {at: potted_meat_can, reference: top, orientation: down, yaw_deg: 90, duration: 2.0,
        vary: [approach_height, bulge, yaw]}
     - {name: grasp, at: potted_meat_can, reference: top, offset: [0, 0, -0.02], duration: 1.0,
        vary: [grasp_height], gripper: close, settle: true, dwell: 0.4}
@@ -150,6 +152,7 @@ def episodes(
             SayRequest(text=prompt, session=f"s{seed}", wait=True),
             SayReply,
             timeout=180.0,
+            raise_on_error=False,  # a refused or failed motion is a failed episode, not an error
         )
         time.sleep(1.5)  # the objects come to rest
         verdict = judge(spec.judge_set("eval"), truth(stack.bus), start)
