@@ -570,4 +570,7 @@ def teach_task(bus: Bus, conf: TeachTaskConfig, out: Callable[[str], Any] = prin
         )
         raise TeachTaskError(f"training {skill} failed: {exc}{hint}") from None
     out(f"trained {skill} from {reply.data.get('n_demos')} demonstrations; the agent has it as a tool now")
+    if scattered:  # simulation: a fresh table to try it on
+        scatter(bus, scattered, conf.seed * 100 + 99)
+        out(f'a new scene is laid out; try: skillweave say "{description}"')
     return Taught(name, skill, folder / f"{name}.yaml", frames, fields, demos, dict(reply.data))
