@@ -501,7 +501,40 @@ def task_file_text(data: dict[str, Any]) -> str:
         "success",
     ]
     ordered = {k: data[k] for k in order if k in data} | {k: v for k, v in data.items() if k not in order}
-    return yaml.safe_dump(ordered, sort_keys=False, allow_unicode=True, width=100)
+    return yaml.dump(ordered, Dumper=_TaskDumper, sort_keys=False, allow_unicode=True, width=100)
+
+
+def _leaf(v: Any) -> bool:
+    """A value written on one line: a scalar, or a list or mapping of scalars (one level deep)."""
+    if isinstance(v, list | tuple):
+        return all(not isinstance(x, dict | list | tuple) for x in v)
+    if isinstance(v, dict):
+        return all(
+            not isinstance(x, dict) and (not isinstance(x, list | tuple) or _leaf(x)) for x in v.values()
+        )
+    return True
+
+
+class _TaskDumper(yaml.SafeDumper):
+    """The repository's task-file style: a waypoint or predicate on a line (``{at: bowl, ...}``),
+    lists of names and numbers inline (``[0, 0, 0.03]``)."""
+
+    def represent_list(self, data: Any) -> yaml.SequenceNode:
+        return self.represent_sequence("tag:yaml.org,2002:seq", data, flow_style=_leaf(data))
+
+    def represent_dict(self, data: Any) -> yaml.MappingNode:
+        # short strings only: a description or a field's sentence stays on lines of its own
+        inline = (
+            len(data) > 1
+            and _leaf(data)
+            and all(not isinstance(v, str) or len(v) < 40 for v in data.values())
+        )
+        return self.represent_mapping("tag:yaml.org,2002:map", data, flow_style=inline)
+
+
+_TaskDumper.add_representer(list, _TaskDumper.represent_list)
+_TaskDumper.add_representer(tuple, _TaskDumper.represent_list)
+_TaskDumper.add_representer(dict, _TaskDumper.represent_dict)
 
 
 def write_task(folder: str | Path, data: dict[str, Any], header: str = "") -> TaskSpec:
