@@ -41,6 +41,24 @@ def variant(folder: Path, extra: int) -> Path:
     return out
 
 
+def frame_spread(library: Path) -> dict[str, list[float]]:
+    """Per frame of the trained skill: the local KMP's position standard deviation (√ of the
+    covariance's largest eigenvalue, mm) at its most certain moment and its median over the motion.
+    A frame that matters is sure somewhere (where the hand acts on it); one that plays no role is
+    not, anywhere — so TP-KMP's product of Gaussians gives it little weight."""
+    import numpy as np
+
+    from services.skills.library.store import SkillLibrary
+
+    lib = SkillLibrary(library)
+    skill = lib.load(str(lib.list()[0]["name"]))
+    out = {}
+    for fm in skill.model.frames_:
+        sd = np.sqrt(np.linalg.eigvalsh(fm.kmp.ref_cov_[:, :3, :3])[:, -1]) * 1000
+        out[fm.name] = [round(float(sd.min()), 1), round(float(np.median(sd)), 1)]
+    return out
+
+
 def main() -> int:
     ap = argparse.ArgumentParser()
     ap.add_argument("--episodes", type=int, default=20)
