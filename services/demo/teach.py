@@ -442,6 +442,11 @@ def teach_task(bus: Bus, conf: TeachTaskConfig, out: Callable[[str], Any] = prin
     if conf.path is not None and not Path(conf.path).is_file():
         raise TeachTaskError(f"--path {conf.path}: no such file")
     folder = tasks_folder(conf.tasks)
+    if conf.path is not None and Path(conf.path).resolve().parent == folder.resolve():
+        raise TeachTaskError(
+            f"--path {conf.path}: keep the path file outside the task folder {folder} "
+            "(every *.yaml there is a task)"
+        )
     skill = skill_name(name)
     try:
         reg = registry(folder)
@@ -452,7 +457,8 @@ def teach_task(bus: Bus, conf: TeachTaskConfig, out: Callable[[str], Any] = prin
             raise TeachTaskError(f"skill {skill} is taught by task {clash.name} already; choose another name")
     except TaskError:
         pass  # an empty or new folder
-    bus.wait_alive("robot", timeout=10.0)
+    if not bus.wait_alive("robot", timeout=10.0):
+        raise TeachTaskError("no robot on the bus (is `skillweave up` or `skillweave robot` running?)")
 
     recs = Recordings(bus, name)
     frames: tuple[str, ...] = wanted

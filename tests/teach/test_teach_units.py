@@ -195,6 +195,13 @@ def test_bad_input_is_one_line_without_a_traceback(tmp_path: Path) -> None:
         (["put_in_bowl", "--describe", "x", "--path", str(tmp_path / "none.yaml")], "no such file"),
         (["put_in_bowl", "--describe", "x", "--demos", "0"], "--demos must be within 1..50"),
     ]
+    (tmp_path / "in_the_folder.yaml").write_text("task: x\npath: {waypoints: []}\n")
+    cases.append(
+        (
+            ["put_in_bowl", "--describe", "x", "--path", str(tmp_path / "in_the_folder.yaml")],
+            "outside the task folder",
+        )
+    )
     for args, want in cases:
         proc = _cli(*args, "--tasks", str(tmp_path))
         assert proc.returncode != 0, args
