@@ -72,6 +72,7 @@ def main() -> int:
                 base = Path(tmp) / f"s{seed}"
                 base.mkdir(exist_ok=True)
                 folder = variant(base, extra)
+                library = base / f"skills{extra}"
                 proc = subprocess.run(
                     [
                         sys.executable,
@@ -89,6 +90,8 @@ def main() -> int:
                         str(seed),
                         "--no-perception",
                         "--json",
+                        "--library",
+                        str(library),
                     ],
                     cwd=ROOT,
                     env=env,
@@ -113,6 +116,7 @@ def main() -> int:
                                     "demos",
                                 )
                             },
+                            "frame_sd_mm": frame_spread(library) if library.is_dir() else {},
                         }
                     ),
                     flush=True,
