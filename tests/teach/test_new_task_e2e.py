@@ -34,6 +34,10 @@ from shared.tasks import TaskSpec, load_task
 
 ROOT = Path(__file__).resolve().parents[2]
 
+# the scripted hand of robot/guide (branch wt-guide): until it is merged there is nothing to guide with
+pytest.importorskip("services.sim.guide_path", reason="robot/guide's scripted hand is not in this tree yet")
+pytestmark = pytest.mark.slow
+
 #: the can into the bowl: a top grasp across the can's 60 mm side, over the bowl's rim, let go low.
 #: ``down``, not ``top_down``: the grasp keeps one yaw in the can's own frame (a folded yaw would
 #: put it at 90° in some demonstrations and 270° in others, two motions the skill would average)
@@ -233,7 +237,6 @@ def test_put_the_spam_in_the_bowl(stack: Stack, tmp_path: Path) -> None:
     )
 
 
-@pytest.mark.slow
 def test_stack_the_spam_on_the_coffee_can(stack: Stack, tmp_path: Path) -> None:
     _teach_and_judge(
         stack,
