@@ -18,7 +18,9 @@
 #   mass         kg; or `density` (kg/m^3) for an annulus or cylinder: mass = density x volume.
 #   symmetry     none | cylindrical | box
 #   color        RGBA 0..1
-#   synonyms, attributes   lower-case words a person may use
+#   synonyms, attributes   lower-case words a person may use; three attributes are also kinds a skill's
+#                role may need (services/agent/rolefit.py): graspable (a loose object the gripper
+#                can take), fixed (a fixture), container (something contents go into)
 #   detectable   false: declared, never detected (fixtures placed by declaration)
 #   description  one line for people and the agent's prompt
 #   friction     MuJoCo sliding/torsional/rolling (optional; default below)
@@ -38,7 +40,7 @@ objects:
     symmetry: box
     color: [0.85, 0.20, 0.15, 1.0]
     synonyms: [box, crackers, cracker box, cheez-it, cereal, cereal box, red box]
-    attributes: [red, tall, cardboard, food]
+    attributes: [red, tall, cardboard, food, graspable]
     detectable: true
     description: YCB 003 cracker box, a tall red cardboard box
 
@@ -50,7 +52,7 @@ objects:
     symmetry: cylindrical
     color: [0.20, 0.35, 0.75, 1.0]
     synonyms: [coffee, coffee can, big can, large can, chef can, master chef, can]
-    attributes: [blue, metal, cylinder, large, container]
+    attributes: [blue, metal, cylinder, large, container, graspable]
     detectable: true
     description: YCB 002 master chef coffee can, a large blue cylinder
 
@@ -62,7 +64,7 @@ objects:
     symmetry: none
     color: [0.25, 0.45, 0.85, 1.0]
     synonyms: [spam, meat can, small can, potted meat, meat, tin]
-    attributes: [blue, metal, small, rectangular, food]
+    attributes: [blue, metal, small, rectangular, food, graspable]
     detectable: true
     description: YCB 010 potted meat can, a small rounded rectangular tin
 
@@ -74,7 +76,7 @@ objects:
     symmetry: cylindrical
     color: [0.80, 0.15, 0.15, 1.0]
     synonyms: [bowl, dish, red bowl]
-    attributes: [red, plastic, container, open]
+    attributes: [red, plastic, container, open, graspable]
     detectable: true
     description: YCB 024 bowl, a wide shallow red plastic bowl
 
@@ -86,7 +88,7 @@ objects:
     symmetry: none
     color: [0.75, 0.15, 0.15, 1.0]
     synonyms: [mug, cup, coffee mug, red mug]
-    attributes: [red, plastic, handle, container]
+    attributes: [red, plastic, handle, container, graspable]
     detectable: true
     description: YCB 025 mug, a red plastic mug with a handle
 
@@ -99,7 +101,7 @@ objects:
     symmetry: cylindrical
     color: [0.70, 0.72, 0.75, 1.0]
     synonyms: [ring, bearing ring, bearing, steel ring, workpiece]
-    attributes: [steel, metal, round, small, silver]
+    attributes: [steel, metal, round, small, silver, graspable]
     detectable: true
     description: steel bearing ring, outer diameter 60 mm, inner 44 mm, width 20 mm (lying flat)
 

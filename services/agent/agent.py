@@ -20,11 +20,12 @@ from shared.messages import SceneObject, ToolCall
 from shared.skill_schema import SchemaError, SkillSchema, parse_schema
 
 from .backends import Backend, Proposal, TurnContext, image_data_url
+from .control import is_stop_request
 from .executor import ACCEPTED, EXECUTED, PortError, RobotPort, run_skill
 from .openai_client import BackendError, RawToolCall
 from .schema_gen import SchemaGenerationError, SchemaGenerator
 from .tools import STATIC_TOOLS, ToolRegistry
-from .validation import CompatCheck, ToolValidationError, ValidatedCall, validate_call
+from .validation import CompatCheck, Refusal, ToolValidationError, ValidatedCall, validate_call
 
 log = logging.getLogger(__name__)
 
@@ -97,6 +98,9 @@ class Agent:
         accepted it ("still running") instead of when it has finished."""
         self._emit("CommandReceived", {"text": text, "session": self.session})
         result = TurnResult()
+        if is_stop_request(text):  # before any backend, and before perception: nothing may delay it
+            self._stop_now(text, result)
+            return self._done(text, result)
         if scene is None:
             if self.port is None:
                 scene = []
@@ -116,6 +120,18 @@ class Agent:
         )
         self._turn(ctx, result, dry_run, wait)
         return self._done(text, result)
+
+    def _stop_now(self, text: str, result: TurnResult) -> None:
+        """StopRobot for a request whose intent is to stop (:func:`~.control.is_stop_request`):
+        no model is asked, so no model can answer it with a motion or be too slow to answer."""
+        call = ValidatedCall(ToolCall(name="StopRobot", arguments={}))
+        self._emit("ToolCallMade", {"call": call.call.model_dump(), "attempt": 0, "valid": True})
+        result.tool_calls.append(call.call)
+        result.outcome = "control"
+        outcome = self._act(call, TurnContext(text=text, scene=[], registry=self.registry), result, False)
+        handled = getattr(self.backend, "handled", None)
+        if handled is not None:  # the backend's history stays true: the person asked, the robot stopped
+            handled(text, [(RawToolCall(name="StopRobot", arguments={}, id="stop_0"), outcome)])
 
     def _done(self, text: str, result: TurnResult) -> TurnResult:
         self.history.append((text, result))
@@ -169,6 +185,7 @@ class Agent:
                 result.outcome = "failed"
                 return None
             errors: list[tuple[RawToolCall, str]] = []
+            refusals: list[Refusal] = []
             valid: list[tuple[RawToolCall, ValidatedCall]] = []
             if not proposal.calls:
                 errors.append(
@@ -186,6 +203,7 @@ class Agent:
                     )
                 except ToolValidationError as exc:
                     errors.append((raw, str(exc)))
+                    refusals.append(Refusal(raw.name, exc.field, exc.value, str(exc)))
                     self._emit(
                         "ToolCallMade",
                         {
@@ -201,6 +219,7 @@ class Agent:
             result.rejected.append(last_error)
             log.info("attempt %d rejected: %s", attempt + 1, last_error)
             ctx.feedback = errors
+            ctx.refusals.extend(refusals)  # every refusal of this turn: a retry leaves them all out
         result.messages.append(
             f"Sorry, I could not work out a valid action after {self.max_attempts} attempts. "
             f"The last problem was: {last_error}"
@@ -328,7 +347,12 @@ class Agent:
             note = " (only as a tool here: no skill engine is connected to train it)"
         if call.compat is not None:
             result.executed[-1]["compatibility"] = {k: call.compat.get(k) for k in ("verdict", "reasons")}
-        self.registry.add(schema)
+        # the new skill's roles were taught where its sources' were: frame i is source i's field
+        taught = {
+            f: self.registry.taught.get(src, {}).get(fld[5:] if fld.startswith("self.") else fld, ())
+            for f, (src, fld) in zip(schema.field_names, call.sources, strict=False)
+        }
+        self.registry.add(schema, taught=taught)
         parts = " and ".join(f"{f} of {s}" for s, f in call.sources)
         result.messages.append(
             f"None of my skills did this on its own, so I combined {parts} into {schema.action_name}{note}."

@@ -2,7 +2,8 @@
 
 Both implement :class:`Backend`: ``propose`` gives the tool calls for one attempt of a turn
 (with the previous attempt's validation errors as feedback), ``record`` tells the backend what
-the accepted calls did so the conversation history stays true.
+the accepted calls did so the conversation history stays true, and ``handled`` tells it about a
+request the agent answered without asking it (a stop, :mod:`.control`).
 """
 
 from __future__ import annotations
@@ -17,7 +18,9 @@ from shared.messages import SceneObject
 from . import prompts
 from .openai_client import ChatClient, ClientConfig, RawToolCall
 from .planner import OfflinePlanner, Pending
+from .planner.plans import say
 from .tools import ToolRegistry
+from .validation import Refusal
 
 
 @dataclass
@@ -29,6 +32,8 @@ class TurnContext:
     attempt: int = 0
     max_attempts: int = 3
     feedback: list[tuple[RawToolCall, str]] = field(default_factory=list)  # (call, why it was rejected)
+    #: what validation refused in this turn's earlier attempts, as data (tool, field, object)
+    refusals: list[Refusal] = field(default_factory=list)
     continuation: bool = False  # planning again within the same turn (after CombineSkills)
 
 
@@ -47,6 +52,8 @@ class Backend(Protocol):
 
     def record(self, results: list[tuple[RawToolCall, str]]) -> None: ...
 
+    def handled(self, text: str, results: list[tuple[RawToolCall, str]]) -> None: ...
+
     def reset(self) -> None: ...
 
 
@@ -56,7 +63,13 @@ def image_data_url(image: bytes, mime: str = "image/png") -> str:
 
 
 class OfflineBackend:
-    """The embedded planner as a backend; it remembers the question it asked last."""
+    """The embedded planner as a backend; it remembers the question it asked last.
+
+    A second or third attempt uses what validation refused: an object refused for a field is
+    excluded from that field (the planner takes the next fitting object, or asks which one
+    when none is left), and a call refused as a whole is never proposed again; the person is
+    told why instead.
+    """
 
     name = "offline"
 
@@ -66,16 +79,34 @@ class OfflineBackend:
 
     def propose(self, ctx: TurnContext) -> Proposal:
         pending = None if ctx.continuation else self.pending
+        exclude: dict[tuple[str, str], set[str]] = {}
+        for r in ctx.refusals:
+            if r.field and r.value:
+                exclude.setdefault((r.tool, r.field), set()).add(r.value)
+        if ctx.attempt and pending is not None and any(r.tool == pending.skill for r in ctx.refusals):
+            pending = None  # the answer to the question did not fit: plan the request afresh
         plan = self.planner.plan(
-            ctx.text, ctx.registry.skills, ctx.scene, pending=pending, allow_combine=not ctx.continuation
+            ctx.text,
+            ctx.registry.skills,
+            ctx.scene,
+            pending=pending,
+            allow_combine=not ctx.continuation,
+            exclude={k: frozenset(v) for k, v in exclude.items()},
         )
+        refused = {(raw.name, _key(raw.arguments)): why for raw, why in ctx.feedback}
+        repeated = [refused[k] for k in ((c.name, _key(c.arguments)) for c in plan.calls) if k in refused]
+        if repeated:  # the same call again would be refused again: say why instead
+            plan = say(f"I cannot do that: {repeated[0]}.", "failed")
+        calls = [RawToolCall(name=c.name, arguments=dict(c.arguments), source="offline") for c in plan.calls]
         if not ctx.continuation:
             self.pending = plan.pending
-        calls = [RawToolCall(name=c.name, arguments=dict(c.arguments), source="offline") for c in plan.calls]
         return Proposal(calls=calls, outcome=plan.outcome, replan_after_combine=plan.replan_after_combine)
 
     def record(self, results: list[tuple[RawToolCall, str]]) -> None:
         return None
+
+    def handled(self, text: str, results: list[tuple[RawToolCall, str]]) -> None:
+        self.pending = None  # a stop cancels the question asked before it
 
     def reset(self) -> None:
         self.pending = None
@@ -164,6 +195,29 @@ class OpenAIBackend:
                 {"role": "user", "content": prompts.retry_text(err, ctx.attempt - 1, ctx.max_attempts)}
             )
 
+    def handled(self, text: str, results: list[tuple[RawToolCall, str]]) -> None:
+        """A request answered without the model (a stop): the history shows it as if the model
+        had made these calls, so a later turn sees that the robot was stopped."""
+        self._last_assistant = None
+        ids = [c.id or f"call_{len(self.history)}_{i}" for i, (c, _) in enumerate(results)]
+        self.history.append({"role": "user", "content": text})
+        self.history.append(
+            {
+                "role": "assistant",
+                "content": None,
+                "tool_calls": [
+                    {
+                        "id": tc_id,
+                        "type": "function",
+                        "function": {"name": c.name, "arguments": _json(c.arguments or {})},
+                    }
+                    for tc_id, (c, _) in zip(ids, results, strict=True)
+                ],
+            }
+        )
+        for tc_id, (_, outcome) in zip(ids, results, strict=True):
+            self.history.append({"role": "tool", "tool_call_id": tc_id, "content": outcome})
+
     def record(self, results: list[tuple[RawToolCall, str]]) -> None:
         if self._last_assistant is not None:
             self.history.append(self._last_assistant)
@@ -174,6 +228,13 @@ class OpenAIBackend:
     def reset(self) -> None:
         self.history.clear()
         self._last_assistant = None
+
+
+def _key(arguments: Any) -> str:
+    """A call's arguments as one comparable string (dicts by sorted keys, anything else as is)."""
+    if isinstance(arguments, dict):
+        return _json(dict(sorted(arguments.items())))
+    return str(arguments)
 
 
 def _json(value: Any) -> str:

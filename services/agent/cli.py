@@ -192,11 +192,12 @@ def build_agent(conf: AgentConfig, port: Any = None, confirm: Any = None, events
     from .backends import OfflineBackend, OpenAIBackend
     from .library import load_library
     from .openai_client import ChatClient, ClientConfig
+    from .rolefit import load_taught
     from .schema_gen import SchemaGenerator
     from .tools import ToolRegistry
 
     skills = load_library(conf.library)
-    registry = ToolRegistry(skills.values())
+    registry = ToolRegistry(skills.values(), taught=load_taught(conf.library, skills))
     generator: SchemaGenerator
     if conf.backend == "openai":
         config = ClientConfig.from_env(

@@ -4,13 +4,15 @@ Plain ``httpx``: ``POST {base_url}/chat/completions`` with ``model``, ``messages
 Servers differ in how they return tool calls, so both shapes are read: the ``tool_calls``
 field of the message, and tool-call text in the content (hermes style
 ``<tool_call>{"name": ..., "arguments": {...}}</tool_call>``, or a bare JSON object).
-Connection errors, timeouts and 5xx answers are retried with a short back-off; a 4xx or an
-answer that is not chat-completions JSON raises :class:`BackendError` with the server's
-own message.
+Connection errors, timeouts and the transient 5xx answers (500, 502, 503, 504) are retried with
+a short back-off; a 4xx, a 501 or another 5xx, or an answer that is not chat-completions JSON
+raises :class:`BackendError` at once with the server's own message (its JSON ``error.message``,
+or its text with the HTML stripped), never a page of raw HTML.
 """
 
 from __future__ import annotations
 
+import html
 import json
 import logging
 import re
@@ -29,6 +31,41 @@ ENV_MODEL = "SKILLWEAVE_LLM_MODEL"
 ENV_API_KEY = "SKILLWEAVE_LLM_API_KEY"
 
 _HERMES = re.compile(r"<tool_call>\s*(.*?)\s*(?:</tool_call>|$)", re.DOTALL)
+
+
+#: Answers worth another try: the server is overloaded, restarting or behind a proxy that timed
+#: out. Every other error (a 4xx: bad request, no such model, wrong key; a 501: the server does
+#: not implement chat completions or tools) would only fail again.
+TRANSIENT_STATUS = frozenset({500, 502, 503, 504})
+_SCRIPT_STYLE = re.compile(r"<(script|style)\b.*?</\1\s*>", re.DOTALL | re.IGNORECASE)
+_TAG = re.compile(r"<[^>]+>")
+
+
+def server_message(resp: httpx.Response, limit: int = 300) -> str:
+    """What the server said, for a person: the ``error.message`` (or ``message`` / ``detail`` /
+    a string ``error``) of a JSON body, else the text with HTML tags and entities stripped."""
+    text = resp.text or ""
+    try:
+        data = json.loads(text)
+    except ValueError:
+        data = None
+    if isinstance(data, dict):
+        err = data.get("error")
+        for candidate in (
+            err.get("message") if isinstance(err, dict) else err,
+            data.get("message"),
+            data.get("detail"),
+        ):
+            if isinstance(candidate, str) and candidate.strip():
+                return _shorten(candidate, limit)
+    if "<" in text and ">" in text:
+        text = html.unescape(_TAG.sub(" ", _SCRIPT_STYLE.sub(" ", text)))
+    return _shorten(text, limit) or f"HTTP {resp.status_code} with an empty body"
+
+
+def _shorten(text: str, limit: int) -> str:
+    flat = " ".join(text.split())
+    return flat if len(flat) <= limit else flat[: limit - 1] + "…"
 
 
 class BackendError(RuntimeError):
@@ -163,15 +200,16 @@ class ChatClient:
                 last = f"cannot reach {self.config.base_url}: {exc}"
                 log.warning("%s (try %d)", last, attempt + 1)
                 continue
-            if resp.status_code >= 500:
-                last = f"server error {resp.status_code} from {self.config.base_url}: {resp.text[:200]}"
+            if resp.status_code in TRANSIENT_STATUS:
+                last = f"server error {resp.status_code} from {self.config.base_url}: {server_message(resp)}"
                 log.warning("%s (try %d)", last, attempt + 1)
                 continue
             if resp.status_code >= 400:
-                raise BackendError(f"the server refused the request ({resp.status_code}): {resp.text[:300]}")
+                what = "cannot do this" if resp.status_code >= 500 else "refused the request"
+                raise BackendError(f"the server {what} ({resp.status_code}): {server_message(resp)}")
             try:
                 data = resp.json()
             except ValueError:
-                raise BackendError(f"the server's answer is not JSON: {resp.text[:200]!r}") from None
+                raise BackendError(f"the server's answer is not JSON: {server_message(resp)!r}") from None
             return parse_chat_response(data)
         raise BackendError(f"{last} (gave up after {self.config.retries + 1} tries)")

@@ -19,6 +19,7 @@ import logging
 import signal
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 from shared.cli import wait_until_stopped
@@ -374,8 +375,12 @@ def _event_sink(bus: Any) -> Any:
     return emit
 
 
-def _refresh(agent: Any, port: BusPort) -> None:
-    """Take the skill list from the skill engine (new and combined skills become tools)."""
+def _refresh(agent: Any, port: BusPort, library: Any = None) -> None:
+    """Take the skill list from the skill engine (new and combined skills become tools), and
+    what each skill's roles were taught with from the library folder when this host has it
+    (:mod:`.rolefit`; without it, roles fit by what their schemas name)."""
+    from .rolefit import load_taught
+
     try:
         schemas = port.list_schemas()
     except PortError as exc:
@@ -386,6 +391,9 @@ def _refresh(agent: Any, port: BusPort) -> None:
             agent.registry.remove(name)
     for schema in schemas.values():
         agent.registry.add(schema)
+    if library is not None and Path(library).is_dir():
+        for name, fields in load_taught(library, schemas).items():
+            agent.registry.set_taught(name, fields)
 
 
 def _margin(args: argparse.Namespace) -> float:
@@ -439,8 +447,10 @@ def run_service(args: argparse.Namespace) -> int:
             agent.session = session
             return agent
 
+        library = agent_config(args).library
+
         def converse(agent: Any, req: SayRequest) -> Any:
-            _refresh(agent, port)
+            _refresh(agent, port, library)
             bus.publish(
                 bus.keys.agent_messages, AgentMessage(role="user", text=req.text, session=req.session)
             )

@@ -10,7 +10,7 @@ order the model wrote them in.
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any, ClassVar
 
 from pydantic import BaseModel, ConfigDict, Field, create_model
@@ -119,24 +119,43 @@ def openai_tool(model: type[BaseModel], description: str | None = None) -> dict[
 class ToolRegistry:
     """The tools of one conversation: the static ones plus one per skill schema.
 
-    ``add`` makes a new (taught or combined) skill a tool immediately.
+    ``add`` makes a new (taught or combined) skill a tool immediately. ``taught`` holds, per
+    skill and field, the object classes its demonstrations used (:mod:`.rolefit`): what
+    validation reads to refuse an object that cannot play a role.
     """
 
-    def __init__(self, schemas: Iterable[SkillSchema] = ()) -> None:
+    def __init__(
+        self,
+        schemas: Iterable[SkillSchema] = (),
+        taught: Mapping[str, Mapping[str, Sequence[str]]] | None = None,
+    ) -> None:
         self._skills: dict[str, SkillSchema] = {}
         self._models: dict[str, type[SkillToolBase]] = {}
+        self.taught: dict[str, dict[str, tuple[str, ...]]] = {}
         for s in schemas:
             self.add(s)
+        for skill, fields in (taught or {}).items():
+            self.set_taught(skill, fields)
 
-    def add(self, schema: SkillSchema) -> None:
+    def add(self, schema: SkillSchema, taught: Mapping[str, Sequence[str]] | None = None) -> None:
         if schema.action_name in STATIC_TOOLS:
             raise ValueError(f"a skill may not be called {schema.action_name}: that is a static tool")
         self._skills[schema.action_name] = schema
         self._models[schema.action_name] = skill_tool_model(schema)
+        if taught is not None:
+            self.set_taught(schema.action_name, taught)
+
+    def set_taught(self, skill: str, fields: Mapping[str, Sequence[str]]) -> None:
+        """The classes each field of ``skill`` was demonstrated with (unknown fields are dropped)."""
+        schema = self._skills.get(skill)
+        if schema is None:
+            return
+        self.taught[skill] = {f: tuple(v) for f, v in fields.items() if f in schema.field_names and v}
 
     def remove(self, name: str) -> None:
         self._skills.pop(name, None)
         self._models.pop(name, None)
+        self.taught.pop(name, None)
 
     @property
     def skills(self) -> dict[str, SkillSchema]:

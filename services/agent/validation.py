@@ -2,10 +2,11 @@
 
 A call is checked for its shape (known tool, arguments of the right type, no unknown
 arguments), then for meaning: each object it names must be in the current scene and must
-name exactly one detected object, a skill may not use one object for two roles, and
-CombineSkills must name existing skills, existing fields, two different skills, and pass the
-skill engine's compatibility check. The error text goes back to the model verbatim, so it
-says what was wrong and what would be right.
+name exactly one detected object, a skill may not use one object for two roles, each object
+must be able to play its role (:mod:`.rolefit`: the kind of object the role was taught with,
+and the kind its schema names), and CombineSkills must name existing skills, existing
+fields, two different skills, and pass the skill engine's compatibility check. The error text
+goes back to the model verbatim, so it says what was wrong and what would be right.
 """
 
 from __future__ import annotations
@@ -20,6 +21,7 @@ from pydantic import ValidationError
 from shared.messages import SceneObject, ToolCall
 
 from .grounding import Grounder
+from .rolefit import role_kind
 from .tools import STATIC_TOOLS, ToolRegistry
 
 #: ``compat(sources) -> report``: the skill engine's analysis (``verdict``: "compatible" |
@@ -28,7 +30,25 @@ CompatCheck = Callable[[list[tuple[str, str]]], dict[str, Any]]
 
 
 class ToolValidationError(ValueError):
-    """A tool call that must not run; the message is what the model is told."""
+    """A tool call that must not run; the message is what the model is told.
+
+    ``field`` and ``value`` name the argument that was refused, where one was (an object that is
+    not detected or cannot play its role): a planner's next attempt can leave that object out."""
+
+    def __init__(self, message: str, field: str | None = None, value: str | None = None) -> None:
+        super().__init__(message)
+        self.field = field
+        self.value = value
+
+
+@dataclass(frozen=True)
+class Refusal:
+    """One refused call of an attempt, as data: the tool, the refused argument (if one), why."""
+
+    tool: str
+    field: str | None
+    value: str | None
+    reason: str
 
 
 @dataclass
@@ -117,7 +137,9 @@ def validate_call(
         hits = grounder.resolve_name(value)
         if not hits:
             raise ToolValidationError(
-                f"{f.name}={value!r} is not a detected object; detected objects: {detected}"
+                f"{f.name}={value!r} is not a detected object; detected objects: {detected}",
+                field=f.name,
+                value=str(value),
             )
         if len(hits) > 1:
             raise ToolValidationError(
@@ -133,6 +155,20 @@ def validate_call(
         seen[obj] = fname
     by_name = {o.name: o for o in scene}
     objects = {f.name: by_name[resolved[f.name]] for f in schema.fields}  # role -> object
+    taught = registry.taught.get(name, {})
+    for f in schema.fields:
+        kind = role_kind(schema, f.name, taught.get(f.name, ()))
+        player = objects[f.name]
+        why = kind.misfit(player.object_class or player.name)
+        if why is not None:
+            fitting = [o.name for o in scene if kind.misfit(o.object_class or o.name) is None]
+            options = ", ".join(n for n in fitting if n not in resolved.values()) or "none is detected"
+            raise ToolValidationError(
+                f"{f.name}={player.name!r} cannot play that role: {why}; detected objects that fit "
+                f"{f.name}: {options}",
+                field=f.name,
+                value=player.name,
+            )
     return ValidatedCall(ToolCall(name=name, arguments=resolved), objects=objects)
 
 

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -68,7 +68,11 @@ class OfflinePlanner:
         scene: Sequence[SceneObject],
         pending: Pending | None = None,
         allow_combine: bool = True,
+        exclude: Mapping[tuple[str, str], frozenset[str]] | None = None,
     ) -> Plan:
+        """Tool calls for ``text``. ``exclude``: (skill, field) -> objects validation refused for
+        that field in this turn's earlier attempts; they are left out of it (a retry then
+        takes the next fitting object, or asks which one when none is left)."""
         grounder = Grounder(scene)
         vocab = vocabulary(scene) | lexicon.all_words()
         for s in skills.values():
@@ -133,6 +137,7 @@ class OfflinePlanner:
             grounder,
             tokens,
             mentions,
+            exclude,
         )
         ranked = sorted(scored.items(), key=lambda kv: -kv[1][0])
         scores = {k: round(v[0], 3) for k, v in scored.items()}
@@ -170,7 +175,8 @@ class OfflinePlanner:
                     pending=Pending("skill", candidates=(best_name, second_name), text=text),
                     scores=scores,
                 )
-        plan = finish(best_name, best_assign, skills, grounder, text)
+        refused = {f: objs for (skill, f), objs in (exclude or {}).items() if skill == best_name}
+        plan = finish(best_name, best_assign, skills, grounder, text, refused)
         plan.scores = scores
         return plan
 

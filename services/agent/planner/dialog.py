@@ -3,7 +3,7 @@ named (each a question with a :class:`Pending`), and the answer to an earlier qu
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 from shared.messages import SceneObject
 from shared.skill_schema import SkillSchema
@@ -17,8 +17,15 @@ from .roles import Assignment
 
 
 def finish(
-    name: str, assign: Assignment, skills: dict[str, SkillSchema], grounder: Grounder, text: str
+    name: str,
+    assign: Assignment,
+    skills: dict[str, SkillSchema],
+    grounder: Grounder,
+    text: str,
+    refused: Mapping[str, frozenset[str]] | None = None,
 ) -> Plan:
+    """The skill call, or the question or message that stands in for it. ``refused``: field ->
+    objects validation refused for it this turn (never offered again for that field)."""
     schema = skills[name]
     if assign.undetected:
         m = assign.undetected[0]
@@ -42,12 +49,23 @@ def finish(
     if assign.missing:
         fname = assign.missing[0]
         desc = schema.field(fname).description
+        left_out = (refused or {}).get(fname, frozenset())
+        choices = tuple(n for n in grounder.names if n not in left_out and n not in assign.values.values())
+        if left_out and not choices:
+            return say(
+                f"None of the objects I can see can be the {fname.replace('_', ' ')} for "
+                f"{describe(schema)} ({', '.join(sorted(left_out))} cannot), so I will not move. "
+                f"I can see: {', '.join(grounder.names) or 'nothing'}.",
+                "message",
+            )
+        seen = ", ".join(choices if left_out else grounder.names) or "nothing"
         question = (
             f"For {describe(schema)} I need to know the {fname.replace('_', ' ')} "
             f"({desc.rstrip('.')}). "
-            f"Which object is it? I can see: {', '.join(grounder.names) or 'nothing'}."
+            f"Which object is it? I can see: {seen}."
         )
-        return _ask_object(question, name, assign, fname, tuple(grounder.names), text)
+        asked = choices if left_out else tuple(grounder.names)
+        return _ask_object(question, name, assign, fname, asked, text)
     args = {f.name: assign.values[f.name] for f in schema.fields}
     return Plan([call(name, **args)], "motion")
 

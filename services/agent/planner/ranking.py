@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import math
 import re
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -90,6 +90,7 @@ def score(
     grounder: Grounder,
     tokens: Sequence[Token],
     mentions: list[Mention],
+    exclude: Mapping[tuple[str, str], frozenset[str]] | None = None,
 ) -> dict[str, tuple[float, float, float, Assignment]]:
     profiles = {n: profile(s) for n, s in skills.items()}
     n_skills = len(skills)
@@ -104,7 +105,8 @@ def score(
     for name, (prof, vecs) in profiles.items():
         cov = sum(weight[c] for c in concepts if c in prof.concepts) / total_w if total_w > 0 else 0.0
         sim = float(np.max(vecs @ query)) if len(vecs) else 0.0
-        assign = assign_fields(skills[name], grounder, tokens, mentions)
+        refused = {f: objs for (skill, f), objs in (exclude or {}).items() if skill == name}
+        assign = assign_fields(skills[name], grounder, tokens, mentions, refused)
         fit = -0.25 * len(assign.missing) - 0.2 * len(assign.unused)
         fit -= 0.5 * sum(
             1

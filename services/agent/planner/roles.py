@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -110,9 +110,17 @@ class Assignment:
 
 
 def assign_fields(
-    schema: SkillSchema, grounder: Grounder, tokens: Sequence[Token], mentions: list[Mention]
+    schema: SkillSchema,
+    grounder: Grounder,
+    tokens: Sequence[Token],
+    mentions: list[Mention],
+    exclude: Mapping[str, frozenset[str]] | None = None,
 ) -> Assignment:
-    """Fill the skill's fields from the mentions (moved part, target part) and the scene."""
+    """Fill the skill's fields from the mentions (moved part, target part) and the scene.
+
+    ``exclude``: field -> objects it may not take (validation refused them in an earlier
+    attempt); a mention of only such objects leaves the field to the next one that fits."""
+    excluded = exclude or {}
     roles = field_roles(schema, grounder)
     moved, target, loose = split_roles(tokens, mentions)
     values: dict[str, str] = {}
@@ -125,7 +133,11 @@ def assign_fields(
         for m in pool:
             if m in used or m.undetected:
                 continue
-            cands = tuple(c for c in m.candidates if c not in values.values())
+            cands = tuple(
+                c for c in m.candidates if c not in values.values() and c not in excluded.get(role.name, ())
+            )
+            if not cands and m.candidates and excluded.get(role.name):
+                continue  # every object it names was refused for this role
             if role.fits and not set(cands) & set(role.fits):
                 continue
             if len(cands) > 1 and role.fits:
@@ -151,7 +163,13 @@ def assign_fields(
     for role in roles:
         if role.name in values:
             continue
-        free = [c for c in role.fits if c not in values.values() and not any(c in m.candidates for m in used)]
+        free = [
+            c
+            for c in role.fits
+            if c not in values.values()
+            and not any(c in m.candidates for m in used)
+            and c not in excluded.get(role.name, ())
+        ]
         if len(free) == 1 and typed(schema, role.name):
             values[role.name] = free[0]
         else:
