@@ -23,6 +23,7 @@ class Scripted:
     status: int = 200
     body: Any = None  # dict -> JSON; str -> raw text
     delay_s: float = 0.0
+    content_type: str = "application/json"  # e.g. "text/html" for a proxy's or server's error page
 
 
 def tool_calls_answer(*calls: tuple[str, Any], content: str | None = None) -> Scripted:
@@ -109,13 +110,13 @@ class StandInServer:
                 )
                 if item.delay_s:
                     time.sleep(item.delay_s)
-                self._send(item.status, item.body)
+                self._send(item.status, item.body, item.content_type)
 
-            def _send(self, status: int, body: Any) -> None:
+            def _send(self, status: int, body: Any, content_type: str = "application/json") -> None:
                 data = body.encode() if isinstance(body, str) else json.dumps(body).encode()
                 try:
                     self.send_response(status)
-                    self.send_header("Content-Type", "application/json")
+                    self.send_header("Content-Type", content_type)
                     self.send_header("Content-Length", str(len(data)))
                     self.end_headers()
                     self.wfile.write(data)

@@ -141,7 +141,9 @@ def test_implicit_combination_creates_the_skill_and_runs_it(planner, skills):
 def test_stop_goes_to_the_robot(planner, skills):
     port = MemoryPort(BOX_TWO_CANS)
     res = offline_agent(planner, skills, port).say("stop")
-    assert port.verbs() == ["capture", "stop"] and res.outcome == "control"
+    # the stop goes out first and alone: it waits for no scene (issue 15: stop is not a model's
+    # decision, and it must not depend on perception either)
+    assert port.verbs() == ["stop"] and res.outcome == "control"
 
 
 def test_a_failing_service_is_reported_not_raised(planner, skills):

@@ -136,7 +136,8 @@ def test_a_slow_server_times_out_and_is_retried(standin, skills):
         tool_calls_answer(("StopRobot", {})),
     ]
     t0 = time.monotonic()
-    res = make_agent(standin, skills, timeout=0.4, retries=1).say("stop", scene=SCENE)
+    # not "stop": that never reaches the server (tests/agent/test_control.py)
+    res = make_agent(standin, skills, timeout=0.4, retries=1).say("do it now", scene=SCENE)
     assert [c.name for c in res.tool_calls] == ["StopRobot"]
     assert time.monotonic() - t0 < 1.4  # it did not wait for the slow answer
 
@@ -196,3 +197,51 @@ def test_history_window_starts_at_a_user_turn(standin, skills):
     last = standin.requests[-1]["messages"]
     assert "question 3" in last[-1]["content"] and len(last) <= 6  # system + at most the window
     assert not any("question 0" in str(m.get("content")) for m in last)
+
+
+NOT_IMPLEMENTED_HTML = (
+    "<!DOCTYPE html><html><head><title>501 Not Implemented</title>"
+    "<style>body { color: red; }</style></head>"
+    "<body><h1>Not Implemented</h1><p>tools are not supported by this server &amp; model</p></body></html>"
+)
+
+
+def test_501_is_not_retried_and_its_html_page_is_quoted_as_text(standin, skills):
+    standin.script = [
+        Scripted(501, NOT_IMPLEMENTED_HTML, content_type="text/html"),
+        tool_calls_answer(("StopRobot", {})),
+    ]
+    res = make_agent(standin, skills).say("pour the crackers into the coffee can", scene=SCENE)
+    assert len(standin.requests) == 1 and res.outcome == "failed" and res.attempts == 1
+    msg = res.messages[0]
+    assert "501" in msg and "tools are not supported by this server & model" in msg
+    assert "<" not in msg and "color: red" not in msg  # no markup, no style sheet
+
+
+@pytest.mark.parametrize(
+    ("status", "body", "said"),
+    [
+        (400, {"error": {"code": 400, "message": "tools param requires --jinja flag", "type": "x"}}, None),
+        (404, {"error": {"message": "model 'standin-vlm' not found"}}, None),
+        (422, {"detail": "messages.1.content: field required"}, None),
+        (429, {"error": "rate limit: 3 requests per minute"}, None),
+        (404, "<html><body><h1>404</h1> <b>no route</b> /v1/chat/completions</body></html>", "no route"),
+    ],
+)
+def test_a_4xx_is_answered_once_with_the_servers_own_message(standin, skills, status, body, said):
+    standin.script = [Scripted(status, body), tool_calls_answer(("StopRobot", {}))]
+    res = make_agent(standin, skills).say("pour", scene=SCENE)
+    assert len(standin.requests) == 1, "a 4xx is not transient: it must not be retried"
+    expected = said or (
+        body.get("detail") or (body["error"] if isinstance(body["error"], str) else body["error"]["message"])
+    )
+    assert str(status) in res.messages[0] and expected in res.messages[0]
+    assert "{" not in res.messages[0] and "<" not in res.messages[0]
+
+
+def test_a_502_page_is_retried_and_quoted_without_html(standin, skills):
+    page = "<html><head><title>502 Bad Gateway</title></head><body><center>nginx</center></body></html>"
+    standin.script = [Scripted(502, page, content_type="text/html")] * 2
+    res = make_agent(standin, skills, retries=1).say("pour", scene=SCENE)
+    assert len(standin.requests) == 2  # transient: tried again
+    assert "502 Bad Gateway nginx" in res.messages[0] and "<" not in res.messages[0]
