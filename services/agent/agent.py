@@ -20,7 +20,7 @@ from shared.messages import SceneObject, ToolCall
 from shared.skill_schema import SchemaError, SkillSchema, parse_schema
 
 from .backends import Backend, Proposal, TurnContext, image_data_url
-from .control import is_stop_request
+from .control import is_small_talk, is_stop_request
 from .executor import ACCEPTED, EXECUTED, PortError, RobotPort, run_skill
 from .openai_client import BackendError, RawToolCall
 from .schema_gen import SchemaGenerationError, SchemaGenerator
@@ -194,9 +194,15 @@ class Agent:
                         "the answer contained no tool call; answer only with tool calls",
                     )
                 )
+            small_talk = is_small_talk(ctx.text)
             for raw in proposal.calls:
                 try:
                     vc = validate_call(raw.name, raw.arguments, self.registry, ctx.scene, self.compat)
+                    if small_talk and (vc.moves_robot or vc.name == "CombineSkills"):
+                        raise ToolValidationError(
+                            f"the person only greeted or thanked; {vc.name} would act, so answer with "
+                            "TellUserAMessage instead"
+                        )
                     valid.append((raw, vc))
                     self._emit(
                         "ToolCallMade", {"call": vc.call.model_dump(), "attempt": attempt + 1, "valid": True}

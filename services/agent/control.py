@@ -70,3 +70,20 @@ def is_stop_request(text: str) -> bool:
             continue  # "stop pouring": end the motion that is going on
         return False
     return True
+
+
+#: Greetings, thanks and politeness: a request made only of these asks for no motion.
+SMALL_TALK = frozenset(
+    """
+    hello hi hey hiya howdy greetings morning afternoon evening good day yo hallo
+    thanks thank you cheers bye goodbye see later ok okay nice great cool
+    there robot sara arm how are doing is it going whats up sup
+    """.split()
+)
+
+
+def is_small_talk(text: str) -> bool:
+    """Whether the request is only a greeting, thanks or goodbye ("hello!", "good morning,
+    robot", "thanks"): then no call may move the robot, whatever a model answers."""
+    toks = _words(text)
+    return bool(toks) and len(toks) <= 8 and all(t in SMALL_TALK for t in toks)

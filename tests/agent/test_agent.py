@@ -9,7 +9,7 @@ from services.agent.backends import OfflineBackend, Proposal, TurnContext
 from services.agent.executor import PortError
 from services.agent.openai_client import RawToolCall
 from services.agent.tools import ToolRegistry
-from shared.messages import NamedFrame, SceneObject
+from shared.messages import RoleObject, SceneObject
 
 from .conftest import make_scene
 
@@ -29,8 +29,8 @@ class MemoryPort:
         self.log.append(("capture", include_image))
         return self.scene, None
 
-    def predict(self, skill: str, frames: list[NamedFrame]) -> dict[str, Any]:
-        self.log.append(("predict", (skill, [f.name for f in frames])))
+    def predict(self, skill: str, objects: list[RoleObject]) -> dict[str, Any]:
+        self.log.append(("predict", (skill, [o.name for o in objects])))
         if self.fail_predict:
             raise PortError("skills service: no model for this skill")
         return {"n_points": 200, "trajectory": "..."}

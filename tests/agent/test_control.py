@@ -11,7 +11,7 @@ import pytest
 
 from services.agent.agent import Agent
 from services.agent.backends import OfflineBackend, OpenAIBackend, Proposal, TurnContext
-from services.agent.control import is_stop_request
+from services.agent.control import is_small_talk, is_stop_request
 from services.agent.openai_client import ClientConfig
 from services.agent.tools import ToolRegistry
 
@@ -129,3 +129,17 @@ def test_the_models_history_shows_the_stop_on_the_next_turn(standin, skills) -> 
     assert msgs[1]["content"] == "stop!"
     assert msgs[2]["tool_calls"][0]["function"]["name"] == "StopRobot"
     assert msgs[3]["tool_call_id"] == msgs[2]["tool_calls"][0]["id"]
+
+
+def test_a_greeting_never_moves_the_robot_whatever_the_model_answers(standin, skills) -> None:  # type: ignore[no-untyped-def]
+    motion = ("SkillGraspAndPlace", {"object_to_grasp": "cracker_box", "object_to_place": "master_chef_can"})
+    standin.script = [
+        tool_calls_answer(motion),
+        tool_calls_answer(motion),
+        tool_calls_answer(("TellUserAMessage", {"message": "Hello!"})),
+    ]
+    port = MemoryPort(SCENE)
+    res = _openai_agent(standin, skills, port).say("Hello there, robot!")
+    assert len(standin.requests) == 3 and res.attempts == 3 and res.messages == ["Hello!"]
+    assert "only greeted" in res.rejected[0] and port.verbs() == ["capture"]
+    assert is_small_talk("good morning!") and not is_small_talk("hello, put the box on the can")
