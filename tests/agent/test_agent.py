@@ -9,7 +9,7 @@ from services.agent.backends import OfflineBackend, Proposal, TurnContext
 from services.agent.executor import PortError
 from services.agent.openai_client import RawToolCall
 from services.agent.tools import ToolRegistry
-from shared.messages import NamedFrame, SceneObject
+from shared.messages import RoleObject, SceneObject
 
 from .conftest import make_scene
 
@@ -29,8 +29,8 @@ class MemoryPort:
         self.log.append(("capture", include_image))
         return self.scene, None
 
-    def predict(self, skill: str, frames: list[NamedFrame]) -> dict[str, Any]:
-        self.log.append(("predict", (skill, [f.name for f in frames])))
+    def predict(self, skill: str, objects: list[RoleObject]) -> dict[str, Any]:
+        self.log.append(("predict", (skill, [o.name for o in objects])))
         if self.fail_predict:
             raise PortError("skills service: no model for this skill")
         return {"n_points": 200, "trajectory": "..."}
@@ -141,7 +141,9 @@ def test_implicit_combination_creates_the_skill_and_runs_it(planner, skills):
 def test_stop_goes_to_the_robot(planner, skills):
     port = MemoryPort(BOX_TWO_CANS)
     res = offline_agent(planner, skills, port).say("stop")
-    assert port.verbs() == ["capture", "stop"] and res.outcome == "control"
+    # the stop goes out first and alone: it waits for no scene (issue 15: stop is not a model's
+    # decision, and it must not depend on perception either)
+    assert port.verbs() == ["stop"] and res.outcome == "control"
 
 
 def test_a_failing_service_is_reported_not_raised(planner, skills):
