@@ -91,6 +91,11 @@ class Keys:
         return self.key("robot", "teach")
 
     @property
+    def robot_guide(self) -> str:
+        """Queryable: a person's push on the end-effector in teaching mode (GuideRequest), streamed."""
+        return self.key("robot", "guide")
+
+    @property
     def robot_home(self) -> str:
         return self.key("robot", "home")
 
@@ -177,6 +182,8 @@ TIMEOUTS: dict[str, float] = {
     "robot.stop": 1.0,
     "robot.estop": 1.0,
     "robot.teach": 10.0,
+    # one push of a stream at ≥ 20 Hz: an answer later than the 0.1 s lease is no use
+    "robot.guide": 0.5,
     "robot.home": 30.0,
     "robot.sim_layout": 30.0,
     "perception.capture": 10.0,
@@ -218,6 +225,7 @@ VERBS: dict[str, tuple[str, str]] = {
     "robot.stop": ("StopRequest", "Reply"),
     "robot.estop": ("StopRequest", "Reply"),
     "robot.teach": ("TeachRequest", "Reply"),
+    "robot.guide": ("GuideRequest", "GuideReply"),
     "robot.home": ("Empty", "ExecuteReply"),
     "robot.sim_scene": ("Empty", "SimSceneReply"),
     "robot.sim_layout": ("SimLayoutRequest", "SimSceneReply"),

@@ -4,7 +4,7 @@
 not know whether the arm is MuJoCo or an iiwa. A backend hands it the
 :class:`~services.robot.driver.RobotDriver` and anything that exists only where the backend
 does (the simulator's verbs ``robot/sim_scene`` and ``robot/sim_layout``, its ground truth, the
-simulated teacher). A backend named ``NAME`` is the module ``services.NAME.robot_backend`` with a
+simulated teacher, the hand that ``robot/guide`` pushes the arm with). A backend named ``NAME`` is the module ``services.NAME.robot_backend`` with a
 ``make_backend(**options)`` function (``--driver sim``, the default, is the simulation), or any
 ``"module:function"``; the robot's own package never imports one, so it stays simulator-free.
 """
@@ -54,6 +54,14 @@ class RobotBackend(Protocol):
 
     def run_teach_job(self, req: TeachRequest) -> None:
         """Run the demonstrations of ``req`` in the control thread."""
+
+    def guide_refusal(self) -> str | None:
+        """Why ``robot/guide`` cannot push the arm here (None: it can); a real arm is pushed by
+        the person's own hand, so its backend refuses."""
+
+    def apply_guide_wrench(self, force: np.ndarray, torque: np.ndarray) -> None:
+        """The guiding hand's push on the end-effector for the next control cycle: ``force`` (N)
+        at the end-effector, ``torque`` (Nm), base frame; zeros let go (control thread)."""
 
     def close(self) -> None:
         """Release what the backend holds."""

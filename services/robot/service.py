@@ -53,7 +53,8 @@ Bus (keys from :mod:`shared.keys`):
   ``robot/gripper``, ``robot/execute`` (:class:`ExecuteRequest` → :class:`ExecuteReply` with the
   rejection reasons), ``robot/stop``, ``robot/estop``, ``robot/teach`` (:class:`TeachRequest`:
   ``run`` a simulated teacher for N demonstrations, or ``start``/``pause``/``resume``/``stop``/
-  ``cancel``/``gripper_open``/``gripper_close`` for a hand-guided one), ``robot/home`` and
+  ``cancel``/``gripper_open``/``gripper_close`` for a hand-guided one), ``robot/guide``
+  (:class:`GuideRequest`: a person's push in teaching mode, :mod:`services.robot.guiding`), ``robot/home`` and
   ``robot/state`` (the latest state, for a one-shot get);
 - simulation only (registered by the simulation backend): ``robot/sim_scene`` (ground truth,
   answered from a snapshot), ``robot/sim_layout`` and :class:`GroundTruthScene` events (see
@@ -99,6 +100,7 @@ from services.robot.execution import (
     verb_wait,
     verb_wait_long,
 )
+from services.robot.guiding import Guiding
 from services.robot.preparer import Preparer
 from services.robot.publishing import PublishingMixin
 from services.robot.teaching import TeachAborted, TeachingMixin, scene_from_poses
@@ -110,6 +112,7 @@ from shared.messages import (
     EpisodeStopped,
     ExecuteRequest,
     GripperRequest,
+    GuideRequest,
     ModeRequest,
     NamedFrame,
     Reply,
@@ -209,6 +212,8 @@ class RobotService(ExecutionMixin, TeachingMixin, PublishingMixin):
         self.teach_jobs: queue.Queue[TeachRequest] = queue.Queue()
         self.teach_running = False
         self.robot.on_cycle = self.on_cycle
+        #: the hand of ``robot/guide`` (services.robot.guiding)
+        self.guiding = Guiding(self)
         self._wall0 = time.monotonic()
         self._sim0 = self.driver.time
         k = bus.keys
@@ -218,6 +223,7 @@ class RobotService(ExecutionMixin, TeachingMixin, PublishingMixin):
         bus.queryable(k.robot_stop, StopRequest, self._h_stop)
         bus.queryable(k.robot_estop, StopRequest, self._h_estop)
         bus.queryable(k.robot_teach, TeachRequest, self._h_teach)
+        bus.queryable(k.robot_guide, GuideRequest, self.guiding.handle)
         bus.queryable(k.robot_home, Empty, self._h_home)
         bus.queryable(k.robot_state, Empty, self._h_state)  # the latest state, for a one-shot get
         self.backend.attach(self)
@@ -322,6 +328,7 @@ class RobotService(ExecutionMixin, TeachingMixin, PublishingMixin):
         if self.teach_running and robot.mode == "estop" and threading.current_thread() is self._thread:
             raise TeachAborted("e-stop")
         self._run_commands()
+        self.guiding.on_cycle()  # after the commands and the e-stop, before the physics step
         if self.driver.time - self._last_state_t >= STATE_PERIOD - 1e-9:
             self._last_state_t = self.driver.time
             self._publish_state()

@@ -11,7 +11,9 @@ and registers what exists only in simulation (see :mod:`services.robot.backend` 
 - :class:`GroundTruthScene` events: the true poses after each layout and 0.8 s of simulated
   time after each execution ends (objects at rest), so outcomes can be judged by physics;
 - ``robot/teach run``: the simulated teacher's demonstrations (its hand pushes the arm in zero
-  gravity), each in a freshly laid out scene.
+  gravity), each in a freshly laid out scene;
+- the hand of ``robot/guide`` (:mod:`services.robot.guiding`): the person's push applied as
+  ``xfrc_applied`` on the end-effector body, as the simulated teacher's hand is.
 """
 
 from __future__ import annotations
@@ -105,6 +107,16 @@ class SimBackend:
         if missing:
             return f"task {req.task} needs {missing} in the simulated world"
         return None
+
+    def guide_refusal(self) -> str | None:
+        return None
+
+    def apply_guide_wrench(self, force: np.ndarray, torque: np.ndarray) -> None:
+        """``robot/guide``'s push: the same ``xfrc_applied`` hand as the simulated teacher's."""
+        if np.any(force) or np.any(torque):
+            self.driver.apply_hand_wrench(force, torque)
+        else:
+            self.driver.clear_hand_wrench()
 
     def close(self) -> None:
         self._service = None

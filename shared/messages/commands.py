@@ -7,7 +7,7 @@ import uuid
 from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, model_validator
 
 from .base import (
     MAX_FRAMES,
@@ -122,6 +122,44 @@ class TeachRequest(Message):
     task: str | None = None  # grasp_and_place | grasp_and_pour | insert_ring
     demos: int = Field(default=1, ge=1, le=20)
     seed: int = 0
+
+
+#: s after the last :class:`GuideRequest` that the robot's hand lets go (a dead-man lease)
+GUIDE_LEASE_S = 0.1
+
+Wrench6 = Annotated[np.ndarray, ArraySpec("float64", (6,))]
+
+
+class GuideRequest(Message):
+    """A person's hand on the end-effector in teaching mode (``robot/guide``), streamed ≥ 20 Hz.
+
+    Exactly one of ``wrench`` (``[Fx, Fy, Fz]`` N at the end-effector, ``[τx, τy, τz]`` Nm) or
+    ``twist`` (``[vx, vy, vz]`` m/s, ``[ωx, ωy, ωz]`` rad/s: the hand moves so, and the robot's
+    force-limited PD hand pushes the arm to follow), in ``frame``: ``base`` (the robot base
+    frame, the default) or ``ee`` (the end-effector's own axes, as it is now). The arm's motion
+    is its physics' response to the push, never a written pose. The robot caps the push at a
+    person's (40 N, 6 Nm, 0.4 m/s, 1.2 rad/s) and lets go when no request arrives for
+    :data:`GUIDE_LEASE_S` of wall time."""
+
+    TYPE: ClassVar[str] = "GuideRequest"
+    wrench: Wrench6 | None = None
+    twist: Wrench6 | None = None
+    frame: Literal["base", "ee"] = "base"
+
+    @model_validator(mode="after")
+    def _one(self) -> GuideRequest:
+        if (self.wrench is None) == (self.twist is None):
+            raise ValueError("give either 'wrench' or 'twist', not both or neither")
+        return self
+
+
+class GuideReply(Reply):
+    """The robot took the push: it holds for ``lease_s``; ``limited`` when it was cut to a
+    person's limits (force, torque, speed)."""
+
+    TYPE: ClassVar[str] = "GuideReply"
+    lease_s: float = GUIDE_LEASE_S
+    limited: bool = False
 
 
 class StateReply(Reply):
