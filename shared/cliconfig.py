@@ -43,6 +43,7 @@ COMMAND_CONFIGS: dict[str, type[cfg.Config]] = {
     "robot serve": cfg.RobotConfig,
     "robot teach": cc.TeachConfig,
     "robot demo": cfg.BusConfig,
+    "robot guide": cc.GuideConfig,
     "robot home": cfg.BusConfig,
     "robot mode": cfg.BusConfig,
     "robot gripper": cfg.BusConfig,

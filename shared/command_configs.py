@@ -64,6 +64,24 @@ class TeachConfig(BusConfig):
 
 
 @dataclass(frozen=True)
+class GuideConfig(BusConfig):
+    """``skillweave robot guide``: the keyboard, or a scripted path (``--path``)."""
+
+    #: the demonstration's task (a --path task file names its own)
+    task: str | None = setting(None)
+    #: a path file in the task files' format (path: waypoints: ...) instead of the keyboard
+    path: Path | None = setting(None)
+    #: seed of the path's human-like variation
+    seed: int = setting(0)
+    #: keyboard: the starting fraction of a person's top speeds (0.4 m/s, 1.2 rad/s)
+    speed_scale: float = setting(0.25)
+    #: --path: plan from the simulator's ground truth instead of perception's scene
+    no_perception: bool = setting(False)
+    #: guide messages per second (the robot lets go 0.1 s after the last)
+    rate: float = setting(50.0)
+
+
+@dataclass(frozen=True)
 class ExecuteConfig(BusConfig):
     """``skillweave robot execute``."""
 

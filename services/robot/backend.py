@@ -4,7 +4,8 @@
 not know whether the arm is MuJoCo or an iiwa. A backend hands it the
 :class:`~services.robot.driver.RobotDriver` and anything that exists only where the backend
 does (the simulator's verbs ``robot/sim_scene`` and ``robot/sim_layout``, its ground truth, the
-simulated teacher, the hand that ``robot/guide`` pushes the arm with). A backend named ``NAME`` is the module ``services.NAME.robot_backend`` with a
+simulated teacher, the hand that ``robot/guide`` pushes the arm with). A backend named ``NAME``
+is the module ``services.NAME.robot_backend`` with a
 ``make_backend(**options)`` function (``--driver sim``, the default, is the simulation), or any
 ``"module:function"``; the robot's own package never imports one, so it stays simulator-free.
 """

@@ -14,7 +14,7 @@ from typing import Any
 
 def register(sub: Any) -> None:
     robot = sub.add_parser(
-        "robot", help="the simulated arm: run its service, teach, home, mode, gripper, stop"
+        "robot", help="the simulated arm: run its service, teach, guide, home, mode, gripper, stop"
     )
     _service_args(robot)
     robot.set_defaults(func=cmd_serve)
@@ -54,6 +54,35 @@ def register(sub: Any) -> None:
     demo.add_argument("action", choices=("start", "pause", "resume", "stop", "cancel"))
     demo.add_argument("task", nargs="?", help="task name (for start)")
     demo.set_defaults(func=cmd_demo)
+
+    guide = rs.add_parser(
+        "guide",
+        help="guide the floating arm with the keyboard (a terminal), or along a scripted path "
+        "(--path), recording demonstrations",
+        description="Keyboard: hold a key to push the arm in zero gravity (the legend is on screen). "
+        "--path PATH.yaml: follow a path in the task files' format (path: waypoints: ...), planned "
+        "from the objects' poses, and record it as one demonstration.",
+    )
+    guide.add_argument(
+        "--task", default=None, help="the demonstration's task (a --path task file names its own)"
+    )
+    guide.add_argument(
+        "--path", default=None, metavar="PATH.yaml", help="a scripted path instead of the keyboard"
+    )
+    guide.add_argument("--seed", type=int, default=0, help="seed of a --path's human-like variation")
+    guide.add_argument(
+        "--speed-scale",
+        type=float,
+        default=0.25,
+        help="keyboard: the starting fraction of a person's top speeds 0.4 m/s, 1.2 rad/s (+/- change it)",
+    )
+    guide.add_argument(
+        "--no-perception",
+        action="store_true",
+        help="--path: plan from the simulator's ground truth (robot/sim_scene), not perception's scene",
+    )
+    guide.add_argument("--rate", type=float, default=50.0, help="guide messages per second (20..200)")
+    guide.set_defaults(func=cmd_guide)
 
     home = rs.add_parser(
         "home",
@@ -265,6 +294,47 @@ def cmd_demo(args: argparse.Namespace) -> int:
         return 1
     print(f"demonstration {args.action}" + (f" ({args.task})" if args.task else ""))
     return 0
+
+
+def cmd_guide(args: argparse.Namespace) -> int:
+    """The keyboard (:mod:`services.robot.guide_keys`) or a scripted path
+    (:mod:`services.sim.guide_path`: it plans with the simulator's task paths) on ``robot/guide``."""
+    from services.robot.guide_client import GuideClient, GuideError
+    from shared.cli import CommandError
+    from shared.cliconfig import config_from_args
+    from shared.command_configs import GuideConfig
+
+    conf = config_from_args(GuideConfig, args)
+    if not 20.0 <= conf.rate <= 200.0:
+        raise CommandError(
+            "--rate must be within 20..200 guide messages per second (the lease is 0.1 s)", code=2
+        )
+    if not 0.0 < conf.speed_scale <= 1.0:
+        raise CommandError("--speed-scale must be within (0, 1]", code=2)
+    if conf.path is not None:
+        from services.sim.guide_path import PathFileError, load_path, run_path
+
+        try:
+            path = load_path(conf.path, conf.task)  # a bad file is refused before connecting
+        except PathFileError as exc:
+            raise CommandError(str(exc), code=2) from None
+        with _connected(args) as bus:
+            try:
+                return run_path(bus, path, conf.seed, use_perception=not conf.no_perception, rate=conf.rate)
+            except GuideError as exc:
+                raise CommandError(str(exc)) from None
+    import os
+
+    from services.robot.guide_keys import run_keyboard
+
+    if not os.isatty(sys.stdin.fileno()):
+        raise CommandError("keyboard guiding needs a terminal; for scripts use --path PATH.yaml", code=2)
+    with _connected(args) as bus:
+        client = GuideClient(bus)
+        try:
+            return run_keyboard(client, conf.task, conf.rate, conf.speed_scale)
+        finally:
+            client.close()
 
 
 def cmd_home(args: argparse.Namespace) -> int:

@@ -45,6 +45,7 @@ from .base import (
     bus_model_config,
 )
 from .commands import (
+    GUIDE_LEASE_S,
     AgentMessage,
     BrokenSkill,
     CameraImage,
@@ -58,7 +59,6 @@ from .commands import (
     ExecuteReply,
     ExecuteRequest,
     ExecutionProgress,
-    GUIDE_LEASE_S,
     GripperRequest,
     GuideReply,
     GuideRequest,
