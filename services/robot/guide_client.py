@@ -40,6 +40,11 @@ class GuideClient:
             self._state = s
             self._cond.notify_all()
 
+    @property
+    def latest(self) -> RobotState | None:
+        """The last state received (None before the first), without waiting."""
+        return self._state
+
     def state(self, timeout: float = 3.0, newer_than: float | None = None) -> RobotState:
         """The latest robot state (one newer than ``newer_than`` s of robot time, if given)."""
         deadline = time.monotonic() + timeout

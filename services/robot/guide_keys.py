@@ -263,7 +263,7 @@ class KeyboardGuide:
                             self.line(self.note)
                 if now >= next_status:
                     next_status = now + 0.1
-                    st = c._state
+                    st = c.latest
                     self.status(None if st is None else np.asarray(st.ee_pose))
         finally:
             self._finish()
@@ -281,8 +281,12 @@ class KeyboardGuide:
             if self.recording:
                 c.teach("stop")
                 self.line("demonstration saved")
-            c.mode("hold")
-            self.line("the arm holds where it is; bye")
+            last = c.latest
+            if last is not None and last.mode == "estop":  # "hold" would release the e-stop
+                self.line("the e-stop is on (release it with: skillweave robot mode hold); bye")
+            else:
+                c.mode("hold")
+                self.line("the arm holds where it is; bye")
         except GuideError as exc:
             self.line(f"on quitting: {exc}")
 

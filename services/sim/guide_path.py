@@ -292,7 +292,10 @@ def run_path(
             outcome = PathFollower(client, rate).follow(waypoints, variation.speed, variation.timing)
         except BaseException:
             if record:
-                client.teach("cancel")
+                try:
+                    client.teach("cancel")  # a half demonstration is no demonstration
+                except GuideError:
+                    pass
             raise
         if record:
             client.teach("stop")

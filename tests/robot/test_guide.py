@@ -342,7 +342,9 @@ def _demos_since(rig: Rig, before: set[Path]) -> list[DemonstrationRecorded]:
     deadline = time.monotonic() + 10
     while time.monotonic() < deadline:
         new = sorted(set(rig.recordings.glob("*_demonstration_*.mcap")) - before)
-        demos = [m.message for f in new for m in read_messages(f) if m.type == "DemonstrationRecorded"]
+        demos = [
+            m.message for f in new for m in read_messages(f) if isinstance(m.message, DemonstrationRecorded)
+        ]
         if demos:
             return demos
         time.sleep(0.2)
