@@ -4,12 +4,14 @@ guiding is refused outside teaching mode; ``skillweave robot guide`` with the ke
 pseudo-terminal records a demonstration to MCAP; ``--path`` records one the task's judge accepts.
 
 One robot service (in this process, so each control cycle's applied wrench can be read) and one
-recorder serve the whole module; the clients are real ``skillweave`` processes.
+recorder serve the whole module; the clients are real ``skillweave`` processes (the keyboard's
+on a pseudo-terminal, standard library ``pty``).
 """
 
 from __future__ import annotations
 
 import os
+import pty
 import re
 import subprocess
 import sys
@@ -351,20 +353,77 @@ def _demos_since(rig: Rig, before: set[Path]) -> list[DemonstrationRecorded]:
     return []
 
 
-def test_keyboard_guiding_in_a_pseudo_terminal_records_a_demonstration(rig: Rig) -> None:
-    import pexpect
+class Terminal:
+    """A process on a pseudo-terminal (standard library ``pty``): type keys, wait for text."""
 
+    def __init__(self, argv: list[str], env: dict[str, str]) -> None:
+        master, slave = pty.openpty()
+        self.proc = subprocess.Popen(
+            argv, cwd=ROOT, env=env, stdin=slave, stdout=slave, stderr=slave, start_new_session=True
+        )
+        os.close(slave)
+        self.master = master
+        self.text = ""
+        self.seen = 0  # where the next expect() starts looking
+        self._lock = threading.Lock()
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        while True:
+            try:
+                data = os.read(self.master, 4096)
+            except OSError:  # the process closed the terminal
+                return
+            if not data:
+                return
+            with self._lock:
+                self.text += data.decode(errors="replace")
+
+    def send(self, keys: str) -> None:
+        os.write(self.master, keys.encode())
+
+    def expect(self, what: str, timeout: float = 60.0) -> None:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self._lock:
+                at = self.text.find(what, self.seen)
+            if at >= 0:
+                self.seen = at + len(what)
+                return
+            if self.proc.poll() is not None and not self._reader.is_alive():
+                break
+            time.sleep(0.02)
+        raise AssertionError(f"{what!r} not on the terminal; it shows:\n{self.text[-3000:]}")
+
+    def close(self) -> int:
+        try:
+            return self.proc.wait(timeout=20)
+        finally:
+            if self.proc.poll() is None:
+                self.proc.kill()
+                self.proc.wait()
+            self._reader.join(2)
+            os.close(self.master)
+
+
+def test_keyboard_guiding_in_a_pseudo_terminal_records_a_demonstration(rig: Rig) -> None:
     rig.bus.get(rig.bus.keys.robot_mode, ModeRequest(mode="hold"))
     before = set(rig.recordings.glob("*.mcap"))
     p0 = rig.ee()
-    child = pexpect.spawn(
-        sys.executable,
-        ["-m", "shared.cli", "--robot-id", rig.robot_id, "robot", "guide", "--task", "lift_the_can"],
-        cwd=str(ROOT),
-        env=rig.env(),
-        encoding="utf-8",
-        timeout=60,
-        dimensions=(40, 160),
+    child = Terminal(
+        [
+            sys.executable,
+            "-m",
+            "shared.cli",
+            "--robot-id",
+            rig.robot_id,
+            "robot",
+            "guide",
+            "--task",
+            "lift_the_can",
+        ],
+        rig.env(),
     )
 
     def hold(key: str, seconds: float) -> None:
@@ -392,10 +451,9 @@ def test_keyboard_guiding_in_a_pseudo_terminal_records_a_demonstration(rig: Rig)
         child.expect("demonstration saved")
         child.send("q")
         child.expect("the arm holds where it is")
-        child.expect(pexpect.EOF)
     finally:
-        child.close(force=True)
-    assert child.exitstatus == 0, child.before
+        code = child.close()
+    assert code == 0, child.text[-3000:]
     demos = _demos_since(rig, before)
     assert len(demos) == 1
     d = demos[0]
