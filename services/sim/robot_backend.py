@@ -20,6 +20,8 @@ and registers what exists only in simulation (see :mod:`services.robot.backend` 
   random generator goes on into that demonstration (its variation), so a series draws what it
   drew when the robot laid out and demonstrated in one job. A run without a scene lays out each
   scene itself and records the ground truth.
+- the hand of ``robot/guide`` (:mod:`services.robot.guiding`): the person's push applied as
+  ``xfrc_applied`` on the end-effector body, as the simulated teacher's hand is.
 """
 
 from __future__ import annotations
@@ -118,6 +120,16 @@ class SimBackend:
         if missing:
             return f"task {req.task} needs {missing} in the simulated world"
         return None
+
+    def guide_refusal(self) -> str | None:
+        return None
+
+    def apply_guide_wrench(self, force: np.ndarray, torque: np.ndarray) -> None:
+        """``robot/guide``'s push: the same ``xfrc_applied`` hand as the simulated teacher's."""
+        if np.any(force) or np.any(torque):
+            self.driver.apply_hand_wrench(force, torque)
+        else:
+            self.driver.clear_hand_wrench()
 
     def close(self) -> None:
         self._service = None

@@ -45,6 +45,7 @@ from .base import (
     bus_model_config,
 )
 from .commands import (
+    GUIDE_LEASE_S,
     AgentMessage,
     BrokenSkill,
     CameraImage,
@@ -59,6 +60,8 @@ from .commands import (
     ExecuteRequest,
     ExecutionProgress,
     GripperRequest,
+    GuideReply,
+    GuideRequest,
     ModeRequest,
     NameRequest,
     PredictReply,
@@ -136,7 +139,10 @@ __all__ = [
     "ExecutionProgress",
     "ExecutionRejected",
     "ExecutionStarted",
+    "GUIDE_LEASE_S",
     "GripperRequest",
+    "GuideReply",
+    "GuideRequest",
     "GroundTruthScene",
     "HealthReply",
     "MAX_ARRAY_ELEMENTS",
