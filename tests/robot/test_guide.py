@@ -32,6 +32,7 @@ from services.robot.guiding import GuideLimits
 from services.robot.service import RobotService
 from services.sim.hand import HandGains
 from services.sim.teacher import judge_run, random_task_scene, run_tracker
+from services.skills.scene_frames import recorded_frames
 from shared.bus import ENV_PORT, Bus, RemoteError, free_port
 from shared.config import ENV_TASKS
 from shared.eventlog import read_messages
@@ -126,7 +127,6 @@ def rig(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
     svc = RobotService(
         rbus,
         speed=1.0,
-        use_perception=False,
         isolate_preparation=False,
         objects=("potted_meat_can",),
         scene_seed=None,
@@ -466,7 +466,8 @@ def test_keyboard_guiding_in_a_pseudo_terminal_records_a_demonstration(rig: Rig)
         f"keyboard: {len(t)} samples at {rate:.1f} Hz over {t[-1]:.1f} s, +x {dx * 1000:.0f} mm, "
         f"gripper closed {closed.mean() * 100:.0f} % of it, lifted {(pose[-1, 2] - z_gripped) * 1000:.0f} mm"
     )
-    assert d.task == "lift_the_can" and [f.name for f in d.frames] == ["potted_meat_can"]
+    # the recording carries its start scene; its frames are what the skill engine derives from it
+    assert d.task == "lift_the_can" and recorded_frames(d.task, d.frames, d.scene)[0] == ["potted_meat_can"]
     assert np.allclose(np.diff(t), 0.01, atol=1e-6) and abs(rate - 100.0) < 0.01
     assert grip[0] == 1.0 and closed.any() and closed[-1] and not closed[: len(t) // 4].any()
     # held 1 s at 0.1 m/s, then stopped by the hand: 0.1 m and a little more along +x
@@ -518,7 +519,7 @@ def test_a_scripted_path_records_a_demonstration_the_tasks_judge_accepts(rig: Ri
     assert len(demos) == 1 and demos[0].task == "lift_the_can"
     d = demos[0]
     assert np.allclose(np.diff(d.t), 0.01, atol=1e-6) and (np.asarray(d.gripper) < 0.5).any()
-    assert [f.name for f in d.frames] == ["potted_meat_can"]
+    assert recorded_frames(d.task, d.frames, d.scene)[0] == ["potted_meat_can"]
 
 
 def test_bad_path_files_and_flags_are_clear_errors(rig: Rig, tmp_path: Path) -> None:
@@ -546,7 +547,7 @@ def test_bad_path_files_and_flags_are_clear_errors(rig: Rig, tmp_path: Path) -> 
         load_path(tmp_path / "none.yaml")
     assert load_path(rig.tasks / "lift_the_can.yaml").objects == ("potted_meat_can",)
     for flags, message in [
-        (["--path", str(bad)], "unknown planner 'teleport'"),
+        (["--path", str(bad)], "path.planner: Extra inputs are not permitted"),
         (["--rate", "5"], "--rate must be within 20..200"),
         ([], "keyboard guiding needs a terminal"),
     ]:
