@@ -46,6 +46,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "services.agent.cli",  # agent, chat, say
     "services.recorder.cli",  # recorder, recordings, replay
     "services.viewer.cli",  # view
+    "services.web.cli",  # web
 )
 
 #: Loggers of libraries that talk at INFO about things a user did not ask about (httpx logs

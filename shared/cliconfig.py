@@ -75,6 +75,7 @@ COMMAND_CONFIGS: dict[str, type[cfg.Config]] = {
     "recordings repair": cc.RecordingsConfig,
     "replay": cc.ReplayConfig,
     "view": cfg.ViewerConfig,
+    "web": cfg.WebConfig,
     "health": cc.HealthConfig,
 }
 

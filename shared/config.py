@@ -11,7 +11,7 @@ the only record of a service's settings. Here:
   :func:`calibration_file`, :func:`service_calibration_file`, :func:`tasks_dir`) say where things
   are: the explicit value, else the variable, else the default;
 - a config per service (:class:`RobotConfig`, :class:`PerceptionConfig`, :class:`SkillsConfig`,
-  :class:`AgentConfig`, :class:`RecorderConfig`, :class:`ViewerConfig`, :class:`UpConfig`,
+  :class:`AgentConfig`, :class:`RecorderConfig`, :class:`ViewerConfig`, :class:`WebConfig`, :class:`UpConfig`,
   :class:`DemoConfig`, :class:`EvalConfig`) whose defaults work as they are; ``from_env()`` fills the
   fields that have a variable. :mod:`shared.cliconfig` builds them from parsed flags, and its test
   checks that every flag of every command is a field of that command's config with the same default.
@@ -67,6 +67,7 @@ _VARS = (
     Variable("SKILLWEAVE_WEB_PORT", "9090", "the web viewer's HTTP port"),
     Variable("SKILLWEAVE_GRPC_PORT", "9876", "the viewer's rerun gRPC port"),
     Variable("SKILLWEAVE_PUBLIC_HOST", "127.0.0.1", "the host name the viewer's links use"),
+    Variable("SKILLWEAVE_WEB_TOKEN", None, "the token `skillweave web` requires on every request"),
     Variable("XDG_DATA_HOME", None, "the base of the default data folder"),
 )
 
@@ -360,6 +361,18 @@ class ViewerConfig(BusConfig):
     sigma: float = setting(2.0)
     max_ellipsoids: int = setting(30)
     no_depth: bool = setting(False)
+
+
+@dataclass(frozen=True)
+class WebConfig(BusConfig):
+    """``skillweave web``: the browser frontend (services/web). Bound to loopback by default;
+    bound elsewhere every request must carry the token (``$SKILLWEAVE_WEB_TOKEN``, else one made
+    and printed at start). The token is never a flag: a flag shows in every process listing."""
+
+    service: ClassVar[str] = "web"
+    host: str = setting("127.0.0.1", help="address to listen on (not loopback: a token is required)")
+    port: int = setting(8080, help="HTTP port")
+    token: str | None = setting(None, env="SKILLWEAVE_WEB_TOKEN")
 
 
 #: Values of ``up --restart`` (compose's names).

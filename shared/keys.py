@@ -10,7 +10,7 @@ from dataclasses import dataclass
 
 ROOT = "sw"
 
-SERVICES = ("robot", "perception", "skills", "agent", "recorder", "viewer", "cli")
+SERVICES = ("robot", "perception", "skills", "agent", "recorder", "viewer", "web", "cli")
 
 
 @dataclass(frozen=True)

@@ -64,6 +64,26 @@ EXECUTED = "executed"
 ACCEPTED = "accepted, still running"
 
 
+#: The most points of a dry run's ``preview`` (the mean path a person confirms; not the motion).
+PREVIEW_POINTS = 64
+
+
+def preview_path(trajectory: Any, points: int = PREVIEW_POINTS) -> dict[str, Any] | None:
+    """The predicted mean path, thinned to at most ``points`` samples, as plain numbers
+    (``{"t", "position": [[x, y, z], ...], "gripper"}``): what a dry run shows before a person
+    says "run" (``skillweave web``'s preview). None when the prediction has no trajectory."""
+    if trajectory is None or getattr(trajectory, "t", None) is None or len(trajectory.t) == 0:
+        return None
+    import numpy as np
+
+    idx = np.unique(np.linspace(0, len(trajectory.t) - 1, min(points, len(trajectory.t))).round().astype(int))
+    return {
+        "t": [float(v) for v in np.asarray(trajectory.t)[idx]],
+        "position": [[float(c) for c in row[:3]] for row in np.asarray(trajectory.pose)[idx]],
+        "gripper": [float(v) for v in np.asarray(trajectory.gripper)[idx]],
+    }
+
+
 def run_skill(
     port: RobotPort, skill: str, objects: Mapping[str, SceneObject], dry_run: bool, wait: bool = True
 ) -> dict[str, Any]:
@@ -80,6 +100,7 @@ def run_skill(
     }
     if dry_run:
         record["status"] = "predicted (dry run, not executed)"
+        record["preview"] = preview_path(prediction.get("trajectory"))
         return record
     result = port.execute(skill, prediction, wait=wait)
     record.update(result)
