@@ -1,7 +1,8 @@
 # The skillweave stack as containers: the same processes `skillweave up` starts locally.
 #
-#   docker compose up --build -d        # router + robot, perception, skills, agent, recorder, viewer
+#   docker compose up --build -d        # router + robot, perception, skills, agent, recorder, viewer, web
 #   open http://localhost:9090          # the rerun web viewer (the viewer bridge's live view)
+#   docker compose logs web             # the page's address with its token (docs/web.md)
 #   docker compose ps                   # health comes from each process's Zenoh liveliness token
 #   skillweave --zenoh-config config/zenoh/clients/cli.json5 say "put the cracker box on the can"
 #
@@ -169,6 +170,26 @@ services:
     healthcheck:
       <<: *health
       test: ["CMD", "skillweave", "health", "viewer", "--timeout", "3"]
+
+  # the page (docs/web.md): inside the container it listens on every interface, so it wants a
+  # token on every request: SKILLWEAVE_WEB_TOKEN (here or in .env; 16+ characters), else one
+  # made at start (`docker compose logs web` shows the address with it). It writes nothing:
+  # the data folders are mounted read-only.
+  web:
+    <<: *skillweave
+    command: ["web", "--host", "0.0.0.0", "--port", "8080"]
+    environment:
+      <<: *env
+      SKILLWEAVE_WEB_TOKEN: ${SKILLWEAVE_WEB_TOKEN:-}
+    volumes:
+      - ./config/zenoh/clients/web.json5:/etc/skillweave/zenoh.json5:ro
+      - ./skills:/app/skills:ro
+      - ./recordings:/app/recordings:ro
+    ports:
+      - "127.0.0.1:8080:8080"   # the page, this machine only (publish it wider only with a token you chose)
+    healthcheck:
+      <<: *health
+      test: ["CMD", "skillweave", "health", "web", "--timeout", "3"]
 
 networks:
   bus: {}

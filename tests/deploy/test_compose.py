@@ -32,7 +32,9 @@ import zenoh
 from shared.cli import build_parser
 
 REPO = Path(__file__).resolve().parents[2]
-APP_SERVICES = ("robot", "perception", "skills", "agent", "recorder", "viewer")
+APP_SERVICES = ("robot", "perception", "skills", "agent", "recorder", "viewer", "web")
+#: processes that write no file (the page): their data mounts are read-only
+READ_ONLY_SERVICES = ("web",)
 INIT_SERVICES = ("volume-init",)  # one shot, before the others: no healthcheck, never restarted
 
 
@@ -264,7 +266,7 @@ def test_published_ports_listen_on_loopback_only(resolved: dict[str, Any]) -> No
     for name, svc in resolved["services"].items():
         for port in svc.get("ports", []):
             published[f"{name}:{port['published']}"] = port.get("host_ip")
-    assert {"router:7447", "viewer:9090", "viewer:9876"} <= set(published), published
+    assert {"router:7447", "viewer:9090", "viewer:9876", "web:8080"} <= set(published), published
     assert all(ip == "127.0.0.1" for ip in published.values()), published
 
 
@@ -292,6 +294,9 @@ def test_the_data_folders_belong_to_the_user_the_processes_run_as(uid: str | Non
         assert svc["user"] == want, f"{name} runs as {svc.get('user')}, the data belongs to {want}"
         assert svc["depends_on"]["volume-init"]["condition"] == "service_completed_successfully", name
         data = writable_data(svc)
+        if name in READ_ONLY_SERVICES:
+            assert data == set(), f"{name} writes nothing, yet mounts {data} writable"
+            continue
         assert {"/app/skills", "/app/recordings"} <= data, name
         assert data <= chowned, f"{name} writes {data - chowned}, which volume-init leaves as it is"
         for v in svc["volumes"]:

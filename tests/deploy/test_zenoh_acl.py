@@ -173,7 +173,7 @@ def test_the_table_covers_every_key_event_and_service() -> None:
         wanted |= {rel(health(s), "x") for s in (*SERVICES, "replay")}
     assert wanted - set(TABLE) == set(), "keys without a row in docs/deploy.md"
     assert set(TABLE) - wanted <= {"robot/*", "skills/*", "events/*", "**"}
-    assert set(USERS) == set(SERVICES) and len(USERS) == 7
+    assert set(USERS) == set(SERVICES) and len(USERS) == 8
     # one writer per key: only ErrorEvent (everyone's) and SchemaGenerated (the agent service's
     # and the demo's, run as cli) have more than one; `say` is a thin client, so the conversation
     # events and streamed targets are the agent's alone
@@ -359,9 +359,11 @@ def test_only_commanders_move_only_cli_asks_the_agent_everyone_may_stop(stack: S
                 }
     for user, row in results.items():
         assert row["execute"] == (user == "agent"), (user, row)  # trajectories: the agent's only
-        motion = {k: row[k] for k in ("mode", "gripper", "teach", "home")}
+        motion = {k: row[k] for k in ("gripper", "teach", "home")}
         assert motion == dict.fromkeys(motion, user in {"agent", "cli"}), (user, row)
-        assert row["say"] == (user == "cli"), (user, row)
+        # the page (`web`) is a person's interface: it asks the agent and may release an e-stop
+        assert row["mode"] == (user in {"agent", "cli", "web"}), (user, row)
+        assert row["say"] == (user in {"cli", "web"}), (user, row)
         assert row["stop"] and row["estop"], (user, row)
     assert set(results) == set(USERS)
 

@@ -57,10 +57,18 @@ def test_acl_names_every_user_and_only_agent_and_cli_command() -> None:
     assert granted_to["execute-trajectories"] == granted_to["stream-targets"] == {"agent"}
     for user in USERS:
         assert granted_to[f"own-{user}"] == {user}
+    # the page's commands: asking the agent, the robot's mode (releasing an e-stop), combining
+    assert set(rules["web-commands"]["key_exprs"]) == {
+        "sw/*/agent/say",
+        "sw/*/robot/mode",
+        "sw/*/skills/combine",
+    }
+    assert set(rules["web-commands"]["messages"]) == {"query"} and granted_to["web-commands"] == {"web"}
     # nobody else's rule may reach a motion key
     for rid, rule in rules.items():
         if rid in (
             "command-motion",
+            "web-commands",
             "execute-trajectories",
             "stream-targets",
             "own-robot",
