@@ -58,7 +58,10 @@ class Guard:
         if not self.access.host_allowed(host):
             problem = (421, f"this server does not answer for host {host!r}")
         elif not self.access.token_ok(headers, query):
-            problem = (401, "a valid token is required (the one `skillweave web` printed, or $SKILLWEAVE_WEB_TOKEN)")
+            problem = (
+                401,
+                "a valid token is required (the one `skillweave web` printed, or $SKILLWEAVE_WEB_TOKEN)",
+            )
         elif scope["type"] == "websocket" and not self.access.origin_allowed(headers.get("origin"), host):
             problem = (403, "a page of another origin may not open this socket")
         if problem is None:
@@ -99,7 +102,9 @@ def _failure(exc: GatewayError) -> JSONResponse:
     return JSONResponse(body, status_code=exc.status)
 
 
-def build_app(gateway: Any, stream: Any, access: Access, *, on_ready: Callable[[], None] | None = None) -> ASGIApp:
+def build_app(
+    gateway: Any, stream: Any, access: Access, *, on_ready: Callable[[], None] | None = None
+) -> ASGIApp:
     """The application over ``gateway`` (the verbs) and ``stream`` (the events; None: no socket)."""
 
     def get(fn: Callable[[], dict[str, Any]]) -> Callable[[Request], Awaitable[Response]]:
@@ -126,7 +131,11 @@ def build_app(gateway: Any, stream: Any, access: Access, *, on_ready: Callable[[
 
     async def config(_request: Request) -> Response:
         return JSONResponse(
-            {"robot_id": gateway.keys.robot_id, "mode": getattr(stream, "mode", None), "token": access.token is not None}
+            {
+                "robot_id": gateway.keys.robot_id,
+                "mode": getattr(stream, "mode", None),
+                "token": access.token is not None,
+            }
         )
 
     async def events(ws: WebSocket) -> None:

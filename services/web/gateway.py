@@ -155,7 +155,9 @@ class Gateway:
         return {"skills": to_jsonable(reply.skills), "broken": to_jsonable(reply.broken)}
 
     def check_compat(self, body: Mapping[str, Any]) -> dict[str, Any]:
-        reply = self._get(self.keys.skills_check_compat, CompatRequest(sources=_sources(body.get("sources"))), DataReply)
+        reply = self._get(
+            self.keys.skills_check_compat, CompatRequest(sources=_sources(body.get("sources"))), DataReply
+        )
         return {"report": to_jsonable(reply.data)}
 
     def combine(self, body: Mapping[str, Any]) -> dict[str, Any]:

@@ -42,7 +42,9 @@ def run_service(conf: WebConfig) -> int:
         stream = EventStream(bus)
         app = build_app(Gateway(bus), stream, access)
         server = uvicorn.Server(
-            uvicorn.Config(app, host=conf.host, port=conf.port, log_level="warning", access_log=False, ws="websockets")
+            uvicorn.Config(
+                app, host=conf.host, port=conf.port, log_level="warning", access_log=False, ws="websockets"
+            )
         )
 
         def announce() -> None:

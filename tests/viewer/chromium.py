@@ -77,9 +77,12 @@ class Chromium:
         self._next_id = 0
         self._buffer = b""
         self.console: list[str] = []
+        #: what the page reported as an error: uncaught exceptions, console.error, failed loads
+        self.errors: list[str] = []
         target = self.call("Target.createTarget", url="about:blank")["targetId"]
         self._session = self.call("Target.attachToTarget", targetId=target, flatten=True)["sessionId"]
         self.call("Runtime.enable", session=True)
+        self.call("Log.enable", session=True)
         self.call(
             "Emulation.setDeviceMetricsOverride",
             session=True,
@@ -129,10 +132,69 @@ class Chromium:
                 "Target.detachedFromTarget",
             ):
                 self.console.append(f"{reply['method']}: {json.dumps(reply.get('params'))[:500]}")
+                if reply["method"] == "Runtime.exceptionThrown":
+                    self.errors.append(f"exception: {json.dumps(reply.get('params'))[:500]}")
+            elif reply.get("method") == "Runtime.consoleAPICalled" and reply["params"].get("type") == "error":
+                args = [a.get("value", a.get("description")) for a in reply["params"].get("args", [])]
+                self.errors.append(f"console.error: {json.dumps(args)[:500]}")
+            elif reply.get("method") == "Log.entryAdded" and reply["params"]["entry"].get("level") == "error":
+                entry = reply["params"]["entry"]
+                self.errors.append(f"log: {entry.get('text')} {entry.get('url', '')}"[:500])
 
     # -- pages ------------------------------------------------------------------------------
     def open(self, url: str) -> None:
         self.call("Page.navigate", session=True, url=url)
+
+    def evaluate(self, expression: str, timeout: float = 30.0) -> Any:
+        """The value of a JavaScript expression in the page (a promise is awaited)."""
+        result = self.call(
+            "Runtime.evaluate",
+            session=True,
+            timeout=timeout,
+            expression=expression,
+            returnByValue=True,
+            awaitPromise=True,
+        )
+        if "exceptionDetails" in result:
+            raise ChromiumError(f"{expression[:80]}: {json.dumps(result['exceptionDetails'])[:500]}")
+        return result.get("result", {}).get("value")
+
+    def wait_js(self, expression: str, timeout: float, interval: float = 0.05) -> Any:
+        """Poll ``expression`` until it is truthy; its value (ChromiumError after ``timeout``)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            value = self.evaluate(expression)
+            if value:
+                return value
+            if time.monotonic() > deadline:
+                raise ChromiumError(
+                    f"not true within {timeout:.0f} s: {expression[:120]}; errors: {self.errors[-3:]}"
+                )
+            time.sleep(interval)
+
+    def click(self, selector: str) -> float:
+        """A real mouse click (pressed and released) at the middle of ``selector``'s element;
+        returns ``time.time()`` just before the press was sent."""
+        box = self.evaluate(
+            f"(() => {{ const e = document.querySelector({json.dumps(selector)});"
+            " e.scrollIntoView({block: 'center', behavior: 'instant'}); const r = e.getBoundingClientRect();"
+            " return [r.x + r.width / 2, r.y + r.height / 2]; })()"
+        )
+        x, y = float(box[0]), float(box[1])
+        t0 = time.time()
+        for kind in ("mousePressed", "mouseReleased"):
+            self.call(
+                "Input.dispatchMouseEvent", session=True, type=kind, x=x, y=y, button="left", clickCount=1
+            )
+        return t0
+
+    def save_screenshot(self, path: str | os.PathLike[str]) -> Path:
+        """The page as a PNG file at ``path``."""
+        data = self.call("Page.captureScreenshot", session=True, format="png")["data"]
+        out = Path(path)
+        out.parent.mkdir(parents=True, exist_ok=True)
+        out.write_bytes(base64.b64decode(data))
+        return out
 
     def screenshot(self, timeout: float = 60.0) -> np.ndarray:
         """The page as an ``(H, W, 3)`` uint8 array (Pillow decodes the PNG; rerun-sdk depends on it)."""

@@ -123,8 +123,15 @@ def test_loopback_needs_no_token_but_refuses_a_foreign_host_and_origin() -> None
 
 def test_writes_need_a_json_body_and_failures_come_back_with_their_reason() -> None:
     c, gw = client("127.0.0.1", None, base_host="localhost:8080")
-    r = c.post("/api/estop", content="reason=x", headers={"Content-Type": "application/x-www-form-urlencoded"})
+    r = c.post(
+        "/api/estop", content="reason=x", headers={"Content-Type": "application/x-www-form-urlencoded"}
+    )
     assert r.status_code == 415 and gw.calls == []  # a cross-site form cannot move or stop anything
-    assert c.post("/api/estop", content="[1]", headers={"Content-Type": "application/json"}).status_code == 400
+    assert (
+        c.post("/api/estop", content="[1]", headers={"Content-Type": "application/json"}).status_code == 400
+    )
     r = c.post("/api/mode", json={"mode": "hold"})
-    assert r.status_code == 502 and r.json() == {"ok": False, "error": "the robot refuses: e-stop still engaged"}
+    assert r.status_code == 502 and r.json() == {
+        "ok": False,
+        "error": "the robot refuses: e-stop still engaged",
+    }

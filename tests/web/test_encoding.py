@@ -35,8 +35,11 @@ def test_a_robot_state_becomes_plain_numbers() -> None:
 
 def test_nested_models_arrays_and_numpy_scalars() -> None:
     obj = SceneObject(
-        name="cracker_box", object_class="cracker_box", pose=np.array([0.5, 0.1, 0, 0, 0, 0, 1.0]),
-        size=np.array([0.16, 0.21, 0.07]), confidence=0.9,
+        name="cracker_box",
+        object_class="cracker_box",
+        pose=np.array([0.5, 0.1, 0, 0, 0, 0, 1.0]),
+        size=np.array([0.16, 0.21, 0.07]),
+        confidence=0.9,
     )
     ev = GroundTruthScene(reason="execution finished", execution_id="e1", objects=[obj])
     out = json.loads(dumps({"payload": ev, "n": np.int64(3), "f": np.float32(0.5), "m": np.eye(2)}))

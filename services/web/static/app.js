@@ -8,7 +8,13 @@ const $ = (id) => document.getElementById(id);
 const session = "web-" + Math.random().toString(36).slice(2, 10);
 const state = { mode: null, objects: [], skills: [], pending: null, busy: false };
 // timings the page measured itself (the browser tests read them)
-window.skillweave = { estopClickedAt: null, estopShownAt: null, session };
+window.skillweave = {
+  estopClickedAt: null,
+  estopShownAt: null,
+  session,
+  objects: () => state.objects,
+  pending: () => state.pending,
+};
 
 // -- the conversation -----------------------------------------------------------------------
 function line(text, kind) {

@@ -1,0 +1,187 @@
+"""The page in a real browser against a running simulated stack (one per module, conftest.py).
+
+What is measured: the page loads with no error in its console; it lists the objects perception
+sees; "place the cracker box on the coffee can" first shows the predicted path (and nothing
+moves), Run executes it, and the outcome judged by physics (the task's ``success.live`` over
+the simulator's ground truth) appears and agrees with the judge run here; a combination shows
+the skill engine's compatibility report before it is created; the e-stop button puts the robot
+in ``estop`` within 100 ms of the click (from the robot's own state stream), Escape does too,
+and Release returns it to ``hold``.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+
+import numpy as np
+import pytest
+
+from shared.judge import judge
+from shared.messages import CaptureRequest, CompatRequest, DataReply, SceneReply, SkillListReply
+from shared.tasks import get_task
+
+from .conftest import WebStack
+
+pytestmark = pytest.mark.slow
+
+PLACE = "place the cracker box on the coffee can"
+#: the e-stop budget: click to the robot publishing a state in estop
+ESTOP_BUDGET_S = 0.100
+
+
+def chat(web: WebStack) -> str:
+    """The conversation as the page shows it (for failure messages)."""
+    return str(web.browser.evaluate("document.getElementById('log').innerText"))
+
+
+def test_the_page_loads_without_console_errors(web: WebStack) -> None:
+    b = web.browser
+    b.open(web.url)
+    b.wait_js("document.body && document.body.dataset.ready === '1'", timeout=60)
+    mode = b.wait_js(
+        "document.getElementById('mode').dataset.mode !== 'unknown' && document.getElementById('mode').dataset.mode",
+        20,
+    )
+    assert mode in ("hold", "idle")
+    health = b.wait_js("[...document.querySelectorAll('#health span.ok')].map(s => s.textContent)", 20)
+    assert set(health) == {"robot", "perception", "skills", "agent", "recorder"}
+    assert b.evaluate("document.getElementById('estop').getBoundingClientRect().height") > 20
+    web.shot("page")
+    assert b.errors == [], b.errors
+
+
+def test_the_scene_objects_are_listed(web: WebStack) -> None:
+    assert web.stack.bus is not None
+    reply = web.stack.bus.get(web.stack.bus.keys.perception_capture, CaptureRequest(), SceneReply, timeout=15)
+    assert reply.scene is not None
+    seen = {o.name for o in reply.scene.objects}
+    listed = set(
+        web.browser.wait_js(
+            "[...document.querySelectorAll('#objects li[data-name]')].map(li => li.dataset.name)", 20
+        )
+    )
+    assert {"cracker_box", "master_chef_can"} <= listed
+    assert listed == seen
+
+
+def test_a_place_request_is_previewed_then_run_and_judged_by_physics(web: WebStack) -> None:
+    b, obs = web.browser, web.stack.observer
+    assert obs is not None
+    objects = {o["name"]: np.array(o["pose"][:3]) for o in b.evaluate("window.skillweave.objects()")}
+    t_say = time.time()
+    b.evaluate(
+        f"document.getElementById('say-text').value = {json.dumps(PLACE)};"
+        "document.getElementById('say-form').requestSubmit(); true"
+    )
+    b.wait_js("!document.getElementById('preview').hidden", timeout=90)
+    pending = b.evaluate("window.skillweave.pending()")
+    (record,) = pending["records"]
+    assert record["skill"] == "SkillGraspAndPlace"
+    assert record["frames"] == ["cracker_box", "master_chef_can"]
+    path = np.array(record["preview"]["position"])
+    assert 16 <= len(path) <= 64 and path.shape[1] == 3
+    # the mean path reaches the box (from above: x, y) and later goes over the can
+    d_box = np.linalg.norm(path[:, :2] - objects["cracker_box"][:2], axis=1)
+    d_can = np.linalg.norm(path[:, :2] - objects["master_chef_can"][:2], axis=1)
+    assert d_box.min() < 0.03 and d_can.min() < 0.03, (d_box.min(), d_can.min())
+    assert np.argmin(d_box) < np.argmin(d_can)
+    # a preview moves nothing
+    assert obs.event("ExecutionStarted", timeout=0.5, since=t_say) is None
+    web.shot("chat-preview")
+
+    t_run = time.time()
+    b.click("#run")
+    started = obs.event("ExecutionStarted", timeout=60, since=t_run)
+    assert started is not None, (chat(web), web.stack.log_text(tail=30))
+    ex_id = started.message.execution_id  # type: ignore[attr-defined]
+    verdict = b.wait_js(
+        "(() => { const d = document.querySelector('[data-verdict]'); return d && [d.dataset.verdict, d.textContent]; })()",
+        120,
+    )
+    truth = obs.event("GroundTruthScene", timeout=10, since=t_run, execution_id=ex_id)
+    assert truth is not None and truth.message.reason == "execution finished"  # type: ignore[attr-defined]
+    final = {o.name: o.pose for o in truth.message.objects}  # type: ignore[attr-defined]
+    ours = judge(get_task("grasp_and_place").judge_set("live"), final, final)
+    assert verdict[0] == ("success" if ours.ok else "failure"), (verdict, ours.detail)
+    assert ours.detail in verdict[1]
+    web.shot("chat-run")
+    assert b.errors == [], b.errors
+
+
+def test_a_combination_shows_its_compatibility_report_before_it_is_created(web: WebStack) -> None:
+    b, bus = web.browser, web.stack.bus
+    assert bus is not None
+    sources = [["SkillGraspAndPlace", "self.object_to_grasp"], ["SkillInsertRing", "self.measurement_unit"]]
+    b.evaluate(
+        "(() => { const s = document.querySelectorAll('#sources select');"
+        f" s[0].value = {json.dumps(json.dumps(sources[0]))}; s[1].value = {json.dumps(json.dumps(sources[1]))};"
+        " s[0].dispatchEvent(new Event('change')); return true; })()"
+    )
+    assert b.evaluate("document.getElementById('combine').disabled") is True  # not before a report
+    b.click("#check-compat")
+    shown = b.wait_js(
+        "(() => { const v = document.querySelector('#compat-report .verdict'); return v && v.dataset.verdict; })()",
+        60,
+    )
+    expected = bus.get(
+        bus.keys.skills_check_compat, CompatRequest(sources=[tuple(s) for s in sources]), DataReply
+    )
+    assert shown == expected.data["verdict"]
+    assert b.evaluate("document.querySelectorAll('#compat-report li').length") >= len(
+        expected.data["reasons"]
+    )
+    b.evaluate("document.querySelector('#skills details').open = true")
+    web.shot("skills")
+    if shown != "incompatible":
+        assert b.evaluate("document.getElementById('combine').disabled") is False
+        b.evaluate("document.getElementById('combine-name').value = 'SkillWebMeasure'; true")
+        b.click("#combine")
+        b.wait_js("!!document.querySelector('#skills details[data-name=\"SkillWebMeasure\"]')", 90)
+        listed = bus.get(bus.keys.skills_list, None, SkillListReply)
+        made = next(s for s in listed.skills if s.name == "SkillWebMeasure")
+        assert made.combined_from == ["SkillGraspAndPlace", "SkillInsertRing"]
+    assert b.errors == [], b.errors
+
+
+def _estop_latency(web: WebStack, press: str) -> tuple[float, float]:
+    """(click → the robot's first estop state, click → the page showing it), seconds."""
+    b, obs = web.browser, web.stack.observer
+    assert obs is not None
+    if press == "click":
+        t0 = b.click("#estop")
+    else:
+        t0 = time.time()
+        for kind in ("keyDown", "keyUp"):
+            b.call(
+                "Input.dispatchKeyEvent",
+                session=True,
+                type=kind,
+                key="Escape",
+                code="Escape",
+                windowsVirtualKeyCode=27,
+            )
+    seen = obs.wait_for(lambda s: s.type == "RobotState" and s.message.mode == "estop", timeout=5, since=t0)  # type: ignore[attr-defined]
+    assert seen is not None, "the robot never reported estop"
+    b.wait_js("document.getElementById('mode').dataset.mode === 'estop'", 5)
+    page = b.evaluate("window.skillweave.estopShownAt - window.skillweave.estopClickedAt") / 1000.0
+    return seen.created - t0, page
+
+
+def test_the_estop_button_stops_the_robot_within_100_ms_and_release_is_the_robots_call(web: WebStack) -> None:
+    b = web.browser
+    robot_s, page_s = _estop_latency(web, "click")
+    print(
+        f"e-stop click: robot in estop after {robot_s * 1000:.1f} ms, shown on the page after {page_s * 1000:.1f} ms"
+    )
+    assert 0 <= robot_s < ESTOP_BUDGET_S, robot_s
+    assert b.evaluate("!document.getElementById('release').hidden") is True
+    web.shot("estop")
+    b.click("#release")
+    b.wait_js("document.getElementById('mode').dataset.mode === 'hold'", 10)
+    robot_s, page_s = _estop_latency(web, "escape")
+    print(f"e-stop Escape: robot in estop after {robot_s * 1000:.1f} ms, shown after {page_s * 1000:.1f} ms")
+    assert 0 <= robot_s < ESTOP_BUDGET_S, robot_s
+    b.click("#release")
+    b.wait_js("document.getElementById('mode').dataset.mode === 'hold'", 10)
+    assert b.errors == [], b.errors
