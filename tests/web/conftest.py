@@ -2,8 +2,10 @@
 
 The stack is the fault matrix's (``tests.faults.harness.FaultStack``: ``skillweave up`` in a work
 folder of its own, robot id and bus port of its own, perception's calibration cached between
-runs), with a skill library of synthetic skills (``services.skills.synthetic``: seconds to
-train, no teaching). ``skillweave web`` runs as its own process on a free port, as a user starts
+runs) and the robot beside it at full speed, as the demo runs it. Grasp-and-place is taught
+in the simulator (three demonstrations through the robot's teach verb, trained by the skill
+engine: what the page runs must be a motion the arm can do); insert-ring is synthetic
+(``services.skills.synthetic``: seconds to train), a second skill to combine with. ``skillweave web`` runs as its own process on a free port, as a user starts
 it; the browser is the repository's DevTools driver (tests/viewer/chromium.py).
 
 Screenshots go to ``$SKILLWEAVE_WEB_SHOTS`` when set (docs/img is refreshed from there by
@@ -32,16 +34,72 @@ REPO = Path(__file__).resolve().parents[2]
 AGENT_SKILLS = REPO / "tests" / "agent" / "skills"  # the thesis skills' schemas
 
 
-def train_library(library: Path) -> None:
-    """Grasp-and-place and insert-ring, trained on synthetic demonstrations (~10 s)."""
+def train_synthetic(library: Path) -> None:
+    """Insert-ring, trained on synthetic demonstrations (~2 s): a second skill to combine with."""
     from services.agent.library import load_library
     from services.skills.library import train_skill
     from services.skills.synthetic import make_skill_demos
 
     schemas = load_library(AGENT_SKILLS)
-    for task, name in (("grasp_and_place", "SkillGraspAndPlace"), ("insert", "SkillInsertRing")):
-        demos, _ = make_skill_demos(task, 4, seed=1)
-        train_skill(library, name, demos, schema=schemas[name], overwrite=True)
+    demos, _ = make_skill_demos("insert", 4, seed=1)
+    train_skill(library, "SkillInsertRing", demos, schema=schemas["SkillInsertRing"], overwrite=True)
+
+
+def teach_and_train(stack: FaultStack, task: str = "grasp_and_place", n: int = 3) -> float:
+    """``n`` simulated kinesthetic demonstrations of ``task`` through the robot's teach verb, then
+    the skill trained on them through the skill engine's train verb (the demo's way, at the
+    robot's full speed; a synthetic grasp-and-place plans paths the arm cannot follow), then a
+    fresh box-and-cans scene. Returns the seconds it took."""
+    from services.agent.library import load_library
+    from shared.messages import (
+        DataReply,
+        DemonstrationData,
+        DemonstrationRecorded,
+        EpisodeStopped,
+        Reply,
+        SimLayoutRequest,
+        SimSceneReply,
+        TeachRequest,
+        TrainRequest,
+    )
+    from shared.tasks import get_task
+
+    assert stack.bus is not None and stack.observer is not None
+    bus, obs, t0 = stack.bus, stack.observer, time.time()
+    bus.get(bus.keys.robot_teach, TeachRequest(verb="run", task=task, demos=n, seed=0), Reply, timeout=10.0)
+    good: list[DemonstrationRecorded] = []
+    stopped_ids: set[str] = set()
+    while len(stopped_ids) < n:
+        stop = obs.wait_for(
+            lambda s: s.type == "EpisodeStopped" and s.message.episode_id not in stopped_ids,  # type: ignore[attr-defined]
+            timeout=180,
+            since=t0,
+        )
+        if stop is None:
+            raise RuntimeError(f"teaching {task} did not finish: {stack.log_text(tail=30)}")
+        msg = stop.message
+        assert isinstance(msg, EpisodeStopped)
+        stopped_ids.add(msg.episode_id)
+        rec = obs.event("DemonstrationRecorded", timeout=10, since=t0, episode_id=msg.episode_id)
+        if msg.outcome == "completed" and rec is not None:
+            assert isinstance(rec.message, DemonstrationRecorded)
+            good.append(rec.message)
+    if len(good) < 2:
+        raise RuntimeError(f"only {len(good)} of {n} demonstrations of {task} succeeded")
+    schema = load_library(AGENT_SKILLS)[get_task(task).skill]
+    data = [
+        DemonstrationData(t=d.t, pose=d.pose, gripper=d.gripper, frames=d.frames, episode_id=d.episode_id)
+        for d in good
+    ]
+    bus.get(
+        bus.keys.skills_train,
+        TrainRequest(name=schema.action_name, demos=data, schema_yaml=schema.to_yaml(), hyper={"overwrite": 1}),
+        DataReply,
+        timeout=120.0,
+    )
+    bus.get(bus.keys.robot_sim_layout, SimLayoutRequest(layout="box_cans", seed=5), SimSceneReply, timeout=30.0)
+    time.sleep(1.5)  # perception's next scene is of the new layout
+    return time.time() - t0
 
 
 @dataclass
@@ -77,15 +135,26 @@ def web(tmp_path_factory: pytest.TempPathFactory) -> Iterator[WebStack]:
     if chromium is None:
         pytest.skip("no chromium on PATH")
     workdir = tmp_path_factory.mktemp("web")
-    train_library(workdir / "skills")
+    train_synthetic(workdir / "skills")
     saved_port = os.environ.get(ENV_PORT)
-    stack = FaultStack(
-        workdir=workdir, robot_id="w" + uuid.uuid4().hex[:8], port=free_port(), observer_name="webtest"
-    )
+    # the robot runs beside `up` at full speed (as the demo runs it), so teaching takes seconds
+    services = ("recorder", "perception", "skills", "agent")
+    rid = "w" + uuid.uuid4().hex[:8]
+    stack = FaultStack(workdir=workdir, robot_id=rid, port=free_port(), services=services, observer_name="webtest")
+    robot: subprocess.Popen[bytes] | None = None
     web_proc: subprocess.Popen[bytes] | None = None
     browser: Chromium | None = None
     log = workdir / "web.log"
     try:
+        with (workdir / "robot.log").open("wb") as out:
+            robot = subprocess.Popen(
+                [sys.executable, "-u", "-m", "shared.cli", "--robot-id", rid, "robot", "serve", "--speed", "0"],
+                cwd=workdir,
+                env=stack.env(),
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )
         stack.start()
         port = free_port()
         with log.open("wb") as out:
@@ -109,10 +178,13 @@ def web(tmp_path_factory: pytest.TempPathFactory) -> Iterator[WebStack]:
             )
         url = f"http://127.0.0.1:{port}/"
         startup = stack.wait_all_ready(timeout=180)
+        startup["robot"] = stack.wait_ready("robot", timeout=60)
         missing = [name for name, t in startup.items() if t is None]
         if missing:
             pytest.fail(f"not ready in 180 s: {missing}\n{stack.log_text(tail=60)}")
         stack.keep_calibration()
+        taught = teach_and_train(stack)
+        print(f"stack ready in {max(t or 0 for t in startup.values()):.0f} s; taught and trained in {taught:.0f} s")
         _wait_http(url, web_proc, 30)
         browser = Chromium(chromium, width=1400, height=900)
         shots = Path(os.environ.get("SKILLWEAVE_WEB_SHOTS") or workdir / "shots")
@@ -128,6 +200,13 @@ def web(tmp_path_factory: pytest.TempPathFactory) -> Iterator[WebStack]:
                 web_proc.kill()
                 web_proc.wait()
         stack.close()
+        if robot is not None and robot.poll() is None:
+            robot.terminate()
+            try:
+                robot.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                robot.kill()
+                robot.wait()
         if saved_port is None:
             os.environ.pop(ENV_PORT, None)
         else:

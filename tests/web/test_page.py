@@ -30,6 +30,12 @@ PLACE = "place the cracker box on the coffee can"
 ESTOP_BUDGET_S = 0.100
 
 
+def option(source: list[str]) -> str:
+    """A JavaScript string literal of the combine selector's option value for ``source``
+    (the page's ``JSON.stringify([skill, field])``: no spaces)."""
+    return json.dumps(json.dumps(source, separators=(",", ":")))
+
+
 def chat(web: WebStack) -> str:
     """The conversation as the page shows it (for failure messages)."""
     return str(web.browser.evaluate("document.getElementById('log').innerText"))
@@ -93,7 +99,8 @@ def test_a_place_request_is_previewed_then_run_and_judged_by_physics(web: WebSta
     t_run = time.time()
     b.click("#run")
     started = obs.event("ExecutionStarted", timeout=60, since=t_run)
-    assert started is not None, (chat(web), web.stack.log_text(tail=30))
+    if started is None:
+        pytest.fail(f"no execution started; the page says:\n{chat(web)}\n{web.stack.log_text(tail=30)}")
     ex_id = started.message.execution_id  # type: ignore[attr-defined]
     verdict = b.wait_js(
         "(() => { const d = document.querySelector('[data-verdict]'); return d && [d.dataset.verdict, d.textContent]; })()",
@@ -105,6 +112,8 @@ def test_a_place_request_is_previewed_then_run_and_judged_by_physics(web: WebSta
     ours = judge(get_task("grasp_and_place").judge_set("live"), final, final)
     assert verdict[0] == ("success" if ours.ok else "failure"), (verdict, ours.detail)
     assert ours.detail in verdict[1]
+    # taught in the simulator, the skill does it: the box ends on the can, upright
+    assert ours.ok, (ours.detail, chat(web))
     web.shot("chat-run")
     assert b.errors == [], b.errors
 
@@ -115,7 +124,7 @@ def test_a_combination_shows_its_compatibility_report_before_it_is_created(web: 
     sources = [["SkillGraspAndPlace", "self.object_to_grasp"], ["SkillInsertRing", "self.measurement_unit"]]
     b.evaluate(
         "(() => { const s = document.querySelectorAll('#sources select');"
-        f" s[0].value = {json.dumps(json.dumps(sources[0]))}; s[1].value = {json.dumps(json.dumps(sources[1]))};"
+        f" s[0].value = {option(sources[0])}; s[1].value = {option(sources[1])};"
         " s[0].dispatchEvent(new Event('change')); return true; })()"
     )
     assert b.evaluate("document.getElementById('combine').disabled") is True  # not before a report
@@ -125,9 +134,9 @@ def test_a_combination_shows_its_compatibility_report_before_it_is_created(web: 
         60,
     )
     expected = bus.get(
-        bus.keys.skills_check_compat, CompatRequest(sources=[tuple(s) for s in sources]), DataReply
+        bus.keys.skills_check_compat, CompatRequest(sources=[(s[0], s[1]) for s in sources]), DataReply
     )
-    assert shown == expected.data["verdict"]
+    assert shown == expected.data["verdict"], chat(web)
     assert b.evaluate("document.querySelectorAll('#compat-report li').length") >= len(
         expected.data["reasons"]
     )
