@@ -56,7 +56,8 @@ def run_service(conf: WebConfig) -> int:
                 print(f"skillweave web: open {page_url(conf, access)} ({where})", flush=True)
                 if access.generated:
                     print(
-                        "skillweave web: the token was made for this run; set SKILLWEAVE_WEB_TOKEN to keep one",
+                        "skillweave web: the token was made for this run; "
+                        "set SKILLWEAVE_WEB_TOKEN to keep one",
                         flush=True,
                     )
 

@@ -5,8 +5,9 @@ folder of its own, robot id and bus port of its own, perception's calibration ca
 runs) and the robot beside it at full speed, as the demo runs it. Grasp-and-place is taught
 in the simulator (three demonstrations through the robot's teach verb, trained by the skill
 engine: what the page runs must be a motion the arm can do); insert-ring is synthetic
-(``services.skills.synthetic``: seconds to train), a second skill to combine with. ``skillweave web`` runs as its own process on a free port, as a user starts
-it; the browser is the repository's DevTools driver (tests/viewer/chromium.py).
+(``services.skills.synthetic``: seconds to train), a second skill to combine with.
+``skillweave web`` runs as its own process on a free port, as a user starts it; the browser is
+the repository's DevTools driver (tests/viewer/chromium.py).
 
 Screenshots go to ``$SKILLWEAVE_WEB_SHOTS`` when set (docs/img is refreshed from there by
 hand), else to the test's temporary folder.
@@ -93,11 +94,15 @@ def teach_and_train(stack: FaultStack, task: str = "grasp_and_place", n: int = 3
     ]
     bus.get(
         bus.keys.skills_train,
-        TrainRequest(name=schema.action_name, demos=data, schema_yaml=schema.to_yaml(), hyper={"overwrite": 1}),
+        TrainRequest(
+            name=schema.action_name, demos=data, schema_yaml=schema.to_yaml(), hyper={"overwrite": 1}
+        ),
         DataReply,
         timeout=120.0,
     )
-    bus.get(bus.keys.robot_sim_layout, SimLayoutRequest(layout="box_cans", seed=5), SimSceneReply, timeout=30.0)
+    bus.get(
+        bus.keys.robot_sim_layout, SimLayoutRequest(layout="box_cans", seed=5), SimSceneReply, timeout=30.0
+    )
     time.sleep(1.5)  # perception's next scene is of the new layout
     return time.time() - t0
 
@@ -140,7 +145,9 @@ def web(tmp_path_factory: pytest.TempPathFactory) -> Iterator[WebStack]:
     # the robot runs beside `up` at full speed (as the demo runs it), so teaching takes seconds
     services = ("recorder", "perception", "skills", "agent")
     rid = "w" + uuid.uuid4().hex[:8]
-    stack = FaultStack(workdir=workdir, robot_id=rid, port=free_port(), services=services, observer_name="webtest")
+    stack = FaultStack(
+        workdir=workdir, robot_id=rid, port=free_port(), services=services, observer_name="webtest"
+    )
     robot: subprocess.Popen[bytes] | None = None
     web_proc: subprocess.Popen[bytes] | None = None
     browser: Chromium | None = None
@@ -148,7 +155,18 @@ def web(tmp_path_factory: pytest.TempPathFactory) -> Iterator[WebStack]:
     try:
         with (workdir / "robot.log").open("wb") as out:
             robot = subprocess.Popen(
-                [sys.executable, "-u", "-m", "shared.cli", "--robot-id", rid, "robot", "serve", "--speed", "0"],
+                [
+                    sys.executable,
+                    "-u",
+                    "-m",
+                    "shared.cli",
+                    "--robot-id",
+                    rid,
+                    "robot",
+                    "serve",
+                    "--speed",
+                    "0",
+                ],
                 cwd=workdir,
                 env=stack.env(),
                 stdout=out,
@@ -184,7 +202,10 @@ def web(tmp_path_factory: pytest.TempPathFactory) -> Iterator[WebStack]:
             pytest.fail(f"not ready in 180 s: {missing}\n{stack.log_text(tail=60)}")
         stack.keep_calibration()
         taught = teach_and_train(stack)
-        print(f"stack ready in {max(t or 0 for t in startup.values()):.0f} s; taught and trained in {taught:.0f} s")
+        print(
+            f"stack ready in {max(t or 0 for t in startup.values()):.0f} s; "
+            f"taught and trained in {taught:.0f} s"
+        )
         _wait_http(url, web_proc, 30)
         browser = Chromium(chromium, width=1400, height=900)
         shots = Path(os.environ.get("SKILLWEAVE_WEB_SHOTS") or workdir / "shots")

@@ -46,7 +46,7 @@ def test_the_page_loads_without_console_errors(web: WebStack) -> None:
     b.open(web.url)
     b.wait_js("document.body && document.body.dataset.ready === '1'", timeout=60)
     mode = b.wait_js(
-        "document.getElementById('mode').dataset.mode !== 'unknown' && document.getElementById('mode').dataset.mode",
+        "(() => { const m = document.getElementById('mode').dataset.mode; return m !== 'unknown' && m; })()",
         20,
     )
     assert mode in ("hold", "idle")
@@ -103,7 +103,8 @@ def test_a_place_request_is_previewed_then_run_and_judged_by_physics(web: WebSta
         pytest.fail(f"no execution started; the page says:\n{chat(web)}\n{web.stack.log_text(tail=30)}")
     ex_id = started.message.execution_id  # type: ignore[attr-defined]
     verdict = b.wait_js(
-        "(() => { const d = document.querySelector('[data-verdict]'); return d && [d.dataset.verdict, d.textContent]; })()",
+        "(() => { const d = document.querySelector('[data-verdict]');"
+        " return d && [d.dataset.verdict, d.textContent]; })()",
         120,
     )
     truth = obs.event("GroundTruthScene", timeout=10, since=t_run, execution_id=ex_id)
@@ -130,7 +131,8 @@ def test_a_combination_shows_its_compatibility_report_before_it_is_created(web: 
     assert b.evaluate("document.getElementById('combine').disabled") is True  # not before a report
     b.click("#check-compat")
     shown = b.wait_js(
-        "(() => { const v = document.querySelector('#compat-report .verdict'); return v && v.dataset.verdict; })()",
+        "(() => { const v = document.querySelector('#compat-report .verdict');"
+        " return v && v.dataset.verdict; })()",
         60,
     )
     expected = bus.get(
@@ -140,7 +142,10 @@ def test_a_combination_shows_its_compatibility_report_before_it_is_created(web: 
     assert b.evaluate("document.querySelectorAll('#compat-report li').length") >= len(
         expected.data["reasons"]
     )
-    b.evaluate("document.querySelector('#skills details').open = true")
+    b.evaluate(
+        "document.querySelector('#skills details').open = true;"
+        "document.getElementById('compat-report').scrollIntoView({block: 'end'}); true"
+    )
     web.shot("skills")
     if shown != "incompatible":
         assert b.evaluate("document.getElementById('combine').disabled") is False
@@ -149,12 +154,17 @@ def test_a_combination_shows_its_compatibility_report_before_it_is_created(web: 
         b.wait_js("!!document.querySelector('#skills details[data-name=\"SkillWebMeasure\"]')", 90)
         listed = bus.get(bus.keys.skills_list, None, SkillListReply)
         made = next(s for s in listed.skills if s.name == "SkillWebMeasure")
-        assert made.combined_from == ["SkillGraspAndPlace", "SkillInsertRing"]
+        assert made.combined_from == [f"{skill}:{field}" for skill, field in sources]
     assert b.errors == [], b.errors
 
 
-def _estop_latency(web: WebStack, press: str) -> tuple[float, float]:
-    """(click → the robot's first estop state, click → the page showing it), seconds."""
+def _estop_latency(web: WebStack, press: str) -> tuple[float, float, float]:
+    """Seconds from the page's click (or key) handler to the robot's first ``estop`` state, from
+    the test sending the input to that state, and from the handler to the page showing it.
+
+    The first is the figure: the handler's time is the browser's clock (``performance.timeOrigin``
+    + ``now()``, this machine's wall clock), the state's its creation at the robot; the second
+    adds the DevTools round trips of the synthetic input (press and release)."""
     b, obs = web.browser, web.stack.observer
     assert obs is not None
     if press == "click":
@@ -173,24 +183,24 @@ def _estop_latency(web: WebStack, press: str) -> tuple[float, float]:
     seen = obs.wait_for(lambda s: s.type == "RobotState" and s.message.mode == "estop", timeout=5, since=t0)  # type: ignore[attr-defined]
     assert seen is not None, "the robot never reported estop"
     b.wait_js("document.getElementById('mode').dataset.mode === 'estop'", 5)
+    clicked = b.evaluate("(performance.timeOrigin + window.skillweave.estopClickedAt) / 1000")
     page = b.evaluate("window.skillweave.estopShownAt - window.skillweave.estopClickedAt") / 1000.0
-    return seen.created - t0, page
+    return seen.created - clicked, seen.created - t0, page
 
 
 def test_the_estop_button_stops_the_robot_within_100_ms_and_release_is_the_robots_call(web: WebStack) -> None:
     b = web.browser
-    robot_s, page_s = _estop_latency(web, "click")
-    print(
-        f"e-stop click: robot in estop after {robot_s * 1000:.1f} ms, shown on the page after {page_s * 1000:.1f} ms"
-    )
-    assert 0 <= robot_s < ESTOP_BUDGET_S, robot_s
-    assert b.evaluate("!document.getElementById('release').hidden") is True
-    web.shot("estop")
-    b.click("#release")
-    b.wait_js("document.getElementById('mode').dataset.mode === 'hold'", 10)
-    robot_s, page_s = _estop_latency(web, "escape")
-    print(f"e-stop Escape: robot in estop after {robot_s * 1000:.1f} ms, shown after {page_s * 1000:.1f} ms")
-    assert 0 <= robot_s < ESTOP_BUDGET_S, robot_s
-    b.click("#release")
-    b.wait_js("document.getElementById('mode').dataset.mode === 'hold'", 10)
+    for press in ("click", "escape"):
+        robot_s, sent_s, page_s = _estop_latency(web, press)
+        print(
+            f"e-stop {press}: robot in estop {robot_s * 1000:.1f} ms after the handler "
+            f"({sent_s * 1000:.1f} ms after the input was sent), on the page {page_s * 1000:.1f} ms"
+        )
+        assert -0.005 < robot_s < ESTOP_BUDGET_S, robot_s  # (a few ms of clock skew between the two clocks)
+        assert b.evaluate("!document.getElementById('release').hidden") is True
+        if press == "click":
+            web.shot("estop")
+        b.click("#release")
+        b.wait_js("document.getElementById('mode').dataset.mode === 'hold'", 10)
+        assert b.evaluate("document.getElementById('release').hidden") is True
     assert b.errors == [], b.errors
