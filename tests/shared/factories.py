@@ -14,7 +14,7 @@ from typing import Any
 
 import annotated_types
 import numpy as np
-from pydantic import BaseModel
+from pydantic import BaseModel, ValidationError
 
 from shared.messages import MESSAGE_TYPES, ArraySpec, Message
 
@@ -86,12 +86,26 @@ def sample(tp: Any, metadata: list[Any] | None = None) -> Any:
 
 
 def build(model: type[BaseModel]) -> Any:
-    """A valid instance of ``model`` with every field set."""
+    """A valid instance of ``model`` with every field set.
+
+    A model whose optional fields exclude each other (``GuideRequest``: a wrench *or* a twist)
+    cannot have all of them set: then each optional field is left out in turn, and the first
+    valid instance is taken (still every other field set)."""
     values = {
         (info.alias or name): sample(info.annotation, info.metadata)
         for name, info in model.model_fields.items()
     }
-    return model.model_validate(values)
+    try:
+        return model.model_validate(values)
+    except ValidationError as first:
+        for name, info in model.model_fields.items():
+            if info.default is None and not info.is_required():
+                fewer = {k: v for k, v in values.items() if k != (info.alias or name)}
+                try:
+                    return model.model_validate(fewer)
+                except ValidationError:
+                    continue
+        raise first
 
 
 def every_message() -> dict[str, Message]:
