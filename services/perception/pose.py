@@ -28,9 +28,49 @@ from scipy.spatial import cKDTree
 
 from services.perception.camera import CameraIntrinsics
 from services.perception.library import ObjectModel
-from shared.geometry import invert_transform, yaw_matrix
+from shared.geometry import invert_transform
 
 FloatArray = NDArray[np.float64]
+
+_DAMP3 = 1e-6 * np.eye(3)
+_DAMP2 = 1e-6 * np.eye(2)
+
+
+class NearestGrid:
+    """Approximate nearest model point by lookup: a voxel grid over the model's box (plus
+    ``reach``) holding the index of the model point nearest each voxel centre.
+
+    Why: the KD-tree query was most of the pose step's time (a few hundred points, about ten
+    times per ICP run, a dozen runs per object). A lookup is a handful of array operations.
+    The neighbour it gives is within half a voxel diagonal of the true one, so it serves the
+    hypothesis search; the final refinement and every score use the exact KD-tree. Points
+    outside the grid are farther than ``reach`` from the model: no neighbour.
+    """
+
+    def __init__(
+        self, points: FloatArray, tree: cKDTree, voxel: float = 0.0025, reach: float = 0.021
+    ) -> None:
+        self.voxel = voxel
+        self.lo = points.min(axis=0) - reach
+        shape = np.ceil((points.max(axis=0) + reach - self.lo) / voxel).astype(np.int64) + 1
+        self.shape = shape
+        axes = [self.lo[k] + (np.arange(shape[k]) + 0.5) * voxel for k in range(3)]
+        centres = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        _, idx = tree.query(centres, distance_upper_bound=reach + voxel)
+        idx = np.where(idx < len(points), idx, -1)  # beyond reach: no model point
+        self.index = idx.astype(np.int32)
+        self.strides = np.array([shape[1] * shape[2], shape[2], 1], dtype=np.int64)
+
+    def query(self, q: FloatArray) -> NDArray[np.int64]:
+        """Index of (about) the nearest model point per row of ``q``; -1 where none is near."""
+        cell = np.floor((q - self.lo) * (1.0 / self.voxel)).astype(np.int64)
+        inside = np.all((cell >= 0) & (cell < self.shape), axis=1)
+        flat = np.where(inside, cell @ self.strides, 0)
+        return np.where(inside, self.index[flat], -1).astype(np.int64)
+
+
+#: Grids by model identity (name and sample count): built once per process, on first use.
+_GRIDS: dict[tuple[str, int], NearestGrid] = {}
 
 
 @dataclass(frozen=True)
@@ -108,10 +148,9 @@ class PoseFit:
 
 
 def upright_transform(x: float, y: float, yaw: float, z: float = 0.0) -> FloatArray:
-    T = np.eye(4)
-    T[:3, :3] = yaw_matrix(yaw)
-    T[:3, 3] = [x, y, z]
-    return T
+    """Object -> table transform of an upright pose (built directly: this runs per ICP call)."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.array([[c, -s, 0.0, x], [s, c, 0.0, y], [0.0, 0.0, 1.0, z], [0.0, 0.0, 0.0, 1.0]])
 
 
 def footprint_rectangle(points: FloatArray) -> tuple[float, float, float, float, float]:
@@ -135,6 +174,8 @@ class UprightPoseEstimator:
         final_points: int = 5000,
         converged_m: float = 2e-5,
         converged_rad: float = 2e-4,
+        coarse_converged_m: float = 2e-4,
+        coarse_converged_rad: float = 2e-3,
         inlier_distance: float = 0.005,
         explain_distance: float = 0.008,
         violation_margin: float = 0.012,
@@ -146,6 +187,7 @@ class UprightPoseEstimator:
         rival_margin: float = 0.03,
         min_feature_points: int = 25,
         seed: int = 0,
+        exact_search: bool = False,
     ) -> None:
         if not distances or any(d <= 0 for d in distances):
             raise ValueError("ICP distances must be positive")
@@ -155,6 +197,9 @@ class UprightPoseEstimator:
         self.final_points = final_points
         self.converged_m = converged_m
         self.converged_rad = converged_rad
+        # the coarse stage only ranks the yaw hypotheses: a tenth of a millimetre is converged
+        self.coarse_converged_m = coarse_converged_m
+        self.coarse_converged_rad = coarse_converged_rad
         self.inlier_distance = inlier_distance
         self.explain_distance = explain_distance
         self.violation_margin = violation_margin
@@ -166,6 +211,8 @@ class UprightPoseEstimator:
         self.rival_margin = rival_margin
         self.min_feature_points = min_feature_points
         self.seed = seed
+        #: exact KD-tree neighbours in the hypothesis search too (slower; the final step always is)
+        self.exact_search = exact_search
         self._trees: dict[str, cKDTree] = {}
 
     # -- the 3-DoF (x, y, yaw) point-to-plane ICP ---------------------------------------------
@@ -176,47 +223,92 @@ class UprightPoseEstimator:
             self._trees[model.name] = tree
         return tree
 
+    def _grid(self, model: ObjectModel) -> NearestGrid:
+        key = (model.name, len(model.points))
+        grid = _GRIDS.get(key)
+        if grid is None:
+            grid = NearestGrid(model.points, self._tree(model), reach=max(self.distances) + 0.001)
+            _GRIDS[key] = grid
+        return grid
+
     def _icp(
-        self, model: ObjectModel, obs: FloatArray, T: FloatArray, max_dist: float, iterations: int
+        self,
+        model: ObjectModel,
+        obs: FloatArray,
+        T: FloatArray,
+        max_dist: float,
+        iterations: int,
+        converged_m: float | None = None,
+        converged_rad: float | None = None,
+        exact: bool = True,
     ) -> FloatArray:
+        """Point-to-plane ICP in (x, y, yaw) from ``T``; stops once a step is below the limits.
+
+        Written for few numpy calls per iteration (the clouds are a few hundred points, so the
+        per-call overhead, not the arithmetic, is what costs): the residual ``n·(q - m)`` is
+        evaluated in the object frame, where it equals the table-frame one, and only the
+        Jacobian's columns are rotated into the table frame.
+        """
         tree = self._tree(model)
-        x, y = T[0, 3], T[1, 3]
+        grid = None if exact else self._grid(model)
+        conv_m = self.converged_m if converged_m is None else converged_m
+        conv_rad = self.converged_rad if converged_rad is None else converged_rad
+        x, y = float(T[0, 3]), float(T[1, 3])
         yaw = math.atan2(T[1, 0], T[0, 0])
         # A round body's yaw is not observable (its yaw column is a mix of the x and y ones): a
         # free yaw then takes big arbitrary steps about the table origin that drag x, y away
         # (the bearing ring seen by ~80 points walked 0.6 m off). Round bodies are fitted in x, y.
         free_yaw = model.yaw_symmetry != "cylindrical" or len(model.yaw_feature) > 0
+        ox, oy = np.ascontiguousarray(obs[:, 0]), np.ascontiguousarray(obs[:, 1])
+        q = np.empty((len(obs), 3))
+        q[:, 2] = obs[:, 2]
+        points, normals = model.points, model.normals
+        huber = 0.3 * max_dist
         for _ in range(iterations):
             c, s = math.cos(yaw), math.sin(yaw)
             # observed points in the object frame
-            q = obs - [x, y, 0.0]
-            qo = np.stack([c * q[:, 0] + s * q[:, 1], -s * q[:, 0] + c * q[:, 1], q[:, 2]], axis=1)
-            dist, idx = tree.query(qo, distance_upper_bound=max_dist)
-            ok = np.isfinite(dist)
-            if ok.sum() < 6:
-                break
-            m = model.points[idx[ok]]
-            n = model.normals[idx[ok]]
-            p = obs[ok]
-            # model points and normals in the table frame under the current pose
-            mt = np.stack([c * m[:, 0] - s * m[:, 1] + x, s * m[:, 0] + c * m[:, 1] + y, m[:, 2]], axis=1)
-            nt = np.stack([c * n[:, 0] - s * n[:, 1], s * n[:, 0] + c * n[:, 1], n[:, 2]], axis=1)
-            r = np.sum(nt * (p - mt), axis=1)
-            # increment applied on the left: m -> Rz(dθ) m + dt
-            J = np.stack([nt[:, 0], nt[:, 1], nt[:, 1] * mt[:, 0] - nt[:, 0] * mt[:, 1]], axis=1)
-            w = 1.0 / np.maximum(1.0, np.abs(r) / (0.3 * max_dist))  # Huber-like weights
-            if free_yaw:
-                A = J.T @ (J * w[:, None]) + 1e-6 * np.eye(3)
-                b = J.T @ (w * r)
-                d = np.linalg.solve(A, b)
+            dx, dy = ox - x, oy - y
+            q[:, 0] = c * dx + s * dy
+            q[:, 1] = c * dy - s * dx
+            if grid is None:
+                dist, idx = tree.query(q, distance_upper_bound=max_dist)
+                ok = np.isfinite(dist)
+                if np.count_nonzero(ok) < 6:
+                    break
+                idx = idx[ok]
+                qk = q[ok]
+                m = points[idx]
             else:
-                A2 = J[:, :2].T @ (J[:, :2] * w[:, None]) + 1e-6 * np.eye(2)
-                d = np.append(np.linalg.solve(A2, J[:, :2].T @ (w * r)), 0.0)
-            dth = float(np.clip(d[2], -0.3, 0.3))
+                idx = grid.query(q)
+                diff = q - points[idx]
+                ok = (idx >= 0) & (np.einsum("ij,ij->i", diff, diff) < max_dist * max_dist)
+                if np.count_nonzero(ok) < 6:
+                    break
+                idx = idx[ok]
+                qk = q[ok]
+                m = points[idx]
+            n = normals[idx]
+            r = np.einsum("ij,ij->i", n, qk - m)  # == n_t·(p - m_t) in the table frame
+            # table-frame normal and model point under the current pose (x, y only needed)
+            ntx, nty = c * n[:, 0] - s * n[:, 1], s * n[:, 0] + c * n[:, 1]
+            mtx, mty = c * m[:, 0] - s * m[:, 1] + x, s * m[:, 0] + c * m[:, 1] + y
+            # increment applied on the left: m -> Rz(dθ) m + dt
+            w = 1.0 / np.maximum(1.0, np.abs(r) * (1.0 / huber))  # Huber-like weights
+            if free_yaw:
+                J = np.stack([ntx, nty, nty * mtx - ntx * mty])
+                Jw = J * w
+                d = np.linalg.solve(Jw @ J.T + _DAMP3, Jw @ r)
+                dth = min(0.3, max(-0.3, float(d[2])))
+            else:
+                J = np.stack([ntx, nty])
+                Jw = J * w
+                d = np.linalg.solve(Jw @ J.T + _DAMP2, Jw @ r)
+                dth = 0.0
+            d0, d1 = float(d[0]), float(d[1])
             cd, sd = math.cos(dth), math.sin(dth)
-            x, y = cd * x - sd * y + d[0], sd * x + cd * y + d[1]
+            x, y = cd * x - sd * y + d0, sd * x + cd * y + d1
             yaw += dth
-            if abs(d[0]) + abs(d[1]) < self.converged_m and abs(dth) < self.converged_rad:
+            if abs(d0) + abs(d1) < conv_m and abs(dth) < conv_rad:
                 break
         return upright_transform(x, y, yaw)
 
@@ -250,9 +342,16 @@ class UprightPoseEstimator:
         return Visibility(int(len(z)), supported, violated, occluded)
 
     def _score(
-        self, model: ObjectModel, obs: FloatArray, T: FloatArray, view: DepthView | None
+        self,
+        model: ObjectModel,
+        obs: FloatArray,
+        T: FloatArray,
+        view: DepthView | None,
+        res: FloatArray | None = None,
     ) -> tuple[float, float, float, Visibility | None]:
-        res = self._residuals(model, obs, T)
+        """Rank of a pose; ``res`` are the residuals of ``obs`` at ``T`` when already known."""
+        if res is None:
+            res = self._residuals(model, obs, T)
         inl = res < self.inlier_distance
         fitness = float(inl.mean()) if len(res) else 0.0
         rmse = float(np.sqrt(np.mean(res[inl] ** 2))) if inl.any() else math.inf
@@ -290,10 +389,22 @@ class UprightPoseEstimator:
             rng = np.random.default_rng([self.seed, len(obs)])
             sub = obs[rng.choice(len(obs), self.max_points, replace=False)]
         # hypotheses: coarse ICP from each, keep the best few, refine those
+        # the lookup grid in the search; exact neighbours for a body whose yaw hangs on a small
+        # feature (the mug: with the handle hidden, approximate neighbours moved its axis by mm)
+        exact = self.exact_search or len(model.yaw_feature) > 0
         cands: list[tuple[float, FloatArray]] = []
         for dyaw in model.yaw_hypotheses:
             T = upright_transform(cx, cy, ang + dyaw)
-            T = self._icp(model, sub, T, self.distances[0], self.coarse_iterations)
+            T = self._icp(
+                model,
+                sub,
+                T,
+                self.distances[0],
+                self.coarse_iterations,
+                self.coarse_converged_m,
+                self.coarse_converged_rad,
+                exact=exact,
+            )
             s, _, _, vis = self._score(model, sub, T, view)
             cands.append((s, T))
         cands.sort(key=lambda c: -c[0])
@@ -301,7 +412,7 @@ class UprightPoseEstimator:
         refined: list[tuple[float, FloatArray]] = []
         for _, T in cands[: self.keep_best]:
             for dist in self.distances[1:]:
-                T = self._icp(model, sub, T, dist, self.iterations)
+                T = self._icp(model, sub, T, dist, self.iterations, exact=exact)
             s, _, _, _ = self._score(model, sub, T, view)
             refined.append((s, T))
             if best is None or s > best[0]:
@@ -329,11 +440,14 @@ class UprightPoseEstimator:
             # a handle glimpsed by a few points does not fix the yaw to degrees
             yaw_rival = yaw_rival or feature_seen < self.min_feature_points
         upright = True
-        if self.tilt_check and float(np.mean(self._residuals(model, obs, T) < self.explain_distance)) < 0.9:
+        res = self._residuals(model, obs, T)  # once: the tilt check, the score and `explained`
+        if self.tilt_check and float(np.mean(res < self.explain_distance)) < 0.9:
             # the upright fit leaves much unexplained: is the object tipped over?
             T, upright = self._tilt_check(model, obs, T)
-        score, fitness, rmse, vis = self._score(model, obs, T, view)
-        explained = self._residuals(model, obs, T) < self.explain_distance
+            if not upright:
+                res = self._residuals(model, obs, T)
+        score, fitness, rmse, vis = self._score(model, obs, T, view, res)
+        explained = res < self.explain_distance
         yaw_known = self._yaw_known(model, T, view) and not yaw_rival
         return PoseFit(model, T, fitness, rmse, vis, score, upright, yaw_known, explained)
 

@@ -145,6 +145,28 @@ def resting_support(
     return best
 
 
+_OPEN3D_THREADS_SET = False
+
+
+def single_thread_open3d() -> None:
+    """Run open3d's parallel loops on one thread (once per process).
+
+    Measured on the 2 shared cores this runs on (load 10-15): with open3d's default threads a
+    scene took 1.2-1.7 s of wall time for 0.23-0.26 s of CPU, because its worker threads wait
+    for each other (and spin) while other processes hold the cores; on one thread the same
+    scenes took 0.2-0.6 s. The clouds are small: a second thread saves little even when idle.
+    """
+    global _OPEN3D_THREADS_SET
+    if _OPEN3D_THREADS_SET:
+        return
+    import open3d as o3d
+
+    set_threads = getattr(o3d.utility, "set_max_threads", None)
+    if set_threads is not None:
+        set_threads(1)
+    _OPEN3D_THREADS_SET = True
+
+
 def table_frame(normal: FloatArray, d: float) -> FloatArray:
     """Table frame for plane ``n·p + d = 0``: z = n (up), origin = base origin projected, x ≈ base x."""
     n = normal / np.linalg.norm(normal)
@@ -220,6 +242,8 @@ class TableSegmenter:
     def segment(self, points: FloatArray, colors: FloatArray) -> TableScene:
         """Table plane and clusters of coloured base-frame points."""
         import open3d as o3d
+
+        single_thread_open3d()
 
         if len(points) < 100:
             raise ValueError(
