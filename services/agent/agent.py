@@ -16,11 +16,12 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from shared.messages import SceneObject, ToolCall
+from shared.messages import HiddenTable, SceneObject, ToolCall
 from shared.skill_schema import SchemaError, SkillSchema, parse_schema
 
 from .backends import Backend, Proposal, TurnContext, image_data_url
 from .executor import ACCEPTED, EXECUTED, PortError, RobotPort, run_skill
+from .hidden import hidden_note
 from .openai_client import BackendError, RawToolCall
 from .schema_gen import SchemaGenerationError, SchemaGenerator
 from .tools import STATIC_TOOLS, ToolRegistry
@@ -83,6 +84,7 @@ class Agent:
         self.events = events
         self.session = session
         self.history: list[tuple[str, TurnResult]] = []
+        self._hidden: HiddenTable | None = None  # of the request being planned
 
     # -- one request ------------------------------------------------------------------------
     def say(
@@ -92,9 +94,11 @@ class Agent:
         image: bytes | None = None,
         dry_run: bool = False,
         wait: bool = True,
+        hidden: HiddenTable | None = None,
     ) -> TurnResult:
         """Plan and act on one request. ``wait=False``: a motion is reported once the robot has
-        accepted it ("still running") instead of when it has finished."""
+        accepted it ("still running") instead of when it has finished. ``hidden``: the table
+        the camera could not see (with a captured scene, the port's ``hidden`` of it)."""
         self._emit("CommandReceived", {"text": text, "session": self.session})
         result = TurnResult()
         if scene is None:
@@ -103,6 +107,8 @@ class Agent:
             else:
                 try:
                     scene, image = self.port.capture_scene(include_image=self.backend.name != "offline")
+                    if hidden is None:
+                        hidden = getattr(self.port, "hidden", None)
                 except PortError as exc:
                     result.messages.append(f"I cannot see the table right now: {exc}")
                     result.outcome = "failed"
@@ -114,6 +120,7 @@ class Agent:
             image_data_url=image_data_url(image) if image else None,
             max_attempts=self.max_attempts,
         )
+        self._hidden = hidden
         self._turn(ctx, result, dry_run, wait)
         return self._done(text, result)
 
@@ -126,6 +133,17 @@ class Agent:
         if accepted is None:
             return
         proposal, valid = accepted
+        note = None if ctx.continuation else hidden_note(ctx.text, ctx.scene, self._hidden)
+        if note is not None:
+            if any(c.name in self.registry.skills for _, c in valid):
+                # the object meant may be one the camera cannot see: ask instead of moving
+                seen = ", ".join(o.name for o in ctx.scene) or "nothing"
+                result.messages.append(
+                    f"{note} Which one do you mean? I can see: {seen}. If it is hidden, "
+                    "move it (or the arm) into view and ask again."
+                )
+                result.outcome = "clarification"
+                return
         if proposal.outcome and not ctx.continuation:
             result.outcome = proposal.outcome
         elif not ctx.continuation:
@@ -139,6 +157,8 @@ class Agent:
             if call.name == "CombineSkills" and outcome.startswith("created "):
                 combined = outcome.split()[1]
         self.backend.record(records)
+        if note is not None:  # after what was said: "I cannot see the mug ... It may be hidden ..."
+            result.messages.append(note)
         if (
             combined
             and not ctx.continuation

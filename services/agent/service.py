@@ -37,6 +37,7 @@ from shared.messages import (
     ExecutionProgress,
     ExecutionRejected,
     ExecutionStarted,
+    HiddenTable,
     ModeRequest,
     PredictReply,
     PredictRequest,
@@ -169,6 +170,12 @@ class BusPort:
         self.time_scale = time_scale  # simulated seconds -> wall seconds (robot speed below real time)
         self.keys = bus.keys
         self._errors = (BusError,)
+        self._local = threading.local()  # the last capture's hidden table, per ``say`` thread
+
+    @property
+    def hidden(self) -> HiddenTable | None:
+        """What of the table the camera could not see in this thread's last capture."""
+        return getattr(self._local, "hidden", None)
 
     def _get(self, key: str, request: Any, reply_type: Any) -> Any:
         try:
@@ -183,6 +190,7 @@ class BusPort:
         if reply.scene is None:
             raise PortError("perception answered without a scene")
         image = _png(reply.image.rgb) if include_image and reply.image is not None else None
+        self._local.hidden = reply.scene.hidden
         return list(reply.scene.objects), image
 
     def predict(self, skill: str, objects: list[RoleObject]) -> dict[str, Any]:

@@ -30,6 +30,7 @@ from scipy.spatial import cKDTree
 
 from services.perception.camera import CameraIntrinsics
 from services.perception.library import ModelLibrary, ObjectModel
+from services.perception.occlusion import HiddenTable, hidden_table
 from services.perception.pose import (
     DepthView,
     PoseFit,
@@ -110,6 +111,8 @@ class ScenePerceiver:
         self.support_margin = support_margin
         self.timings: dict[str, float] = {}
         self.table: TableScene | None = None
+        #: the table the camera could not see in the last image (:mod:`.occlusion`)
+        self.hidden: HiddenTable | None = None
 
     # -- identification -------------------------------------------------------------------
     def candidates(self, cluster: Cluster) -> list[ObjectModel]:
@@ -194,13 +197,32 @@ class ScenePerceiver:
             unknown.extend((cl, frame) for cl in u)
         t3 = time.perf_counter()
         dets = self._detections(fits, unknown)
+        t4 = time.perf_counter()
+        self.hidden = hidden_table(
+            depth,
+            intrinsics,
+            camera_in_base,
+            table.table_in_base,
+            self.segmenter.workspace,
+            occupied=self._occupied_xy(table),
+        )
         self.timings = {
             "backproject_ms": (t1 - t0) * 1e3,
             "segment_ms": (t2 - t1) * 1e3,
             "identify_pose_ms": (t3 - t2) * 1e3,
+            "hidden_ms": (time.perf_counter() - t4) * 1e3,
             "total_ms": (time.perf_counter() - t0) * 1e3,
         }
         return dets
+
+    @staticmethod
+    def _occupied_xy(table: TableScene) -> FloatArray:
+        """Base-frame x, y of every clustered point: where something is seen standing."""
+        if not table.clusters:
+            return np.zeros((0, 2))
+        pts = np.vstack([cl.points for cl in table.clusters])
+        T = table.table_in_base
+        return pts @ T[:2, :3].T + T[:2, 3]
 
     def _by_support(self, table: TableScene) -> list[tuple[float, list[Cluster]]]:
         """Clusters grouped by what they rest on, each moved down to it: ``(height, clusters)``.

@@ -24,6 +24,7 @@ from services.perception.calibration import (
 )
 from services.perception.camera import CameraIntrinsics
 from services.perception.declared import DeclaredObject
+from services.perception.occlusion import HiddenTable as HiddenArea
 from services.perception.pipeline import Detection, ScenePerceiver
 from services.perception.segmentation import TableSegmenter, Workspace
 from services.perception.source import (
@@ -35,7 +36,7 @@ from services.perception.source import (
 )
 from shared import objects as catalogue
 from shared.geometry import matrix_to_pose, quat_to_matrix, rotation_angle, yaw_matrix
-from shared.messages import CameraImage, Scene, SceneObject
+from shared.messages import CameraImage, HiddenRegion, HiddenTable, Scene, SceneObject
 
 log = logging.getLogger(__name__)
 
@@ -95,6 +96,19 @@ def detection_to_message(d: Detection) -> SceneObject:
         symmetry=d.symmetry,
         source="detected",
         yaw_known=bool(d.yaw_known),
+    )
+
+
+def hidden_to_message(h: HiddenArea | None) -> HiddenTable | None:
+    """The pipeline's hidden table area as the Scene carries it."""
+    if h is None:
+        return None
+    return HiddenTable(
+        fraction=float(np.clip(h.fraction, 0.0, 1.0)),
+        regions=[
+            HiddenRegion(lo=r.lo, hi=r.hi, centre=r.centre, area=r.area, by=list(r.by))  # type: ignore[arg-type]
+            for r in h.regions
+        ],
     )
 
 
@@ -208,7 +222,13 @@ class PerceptionSystem:
             camera_pose=cam_pose,
         )
         objects = [detection_to_message(d) for d in dets] + [declared_to_message(d) for d in self.declared]
-        scene = Scene(stamp=frame.stamp, objects=objects, camera_pose=cam_pose, image_id=image.image_id)
+        scene = Scene(
+            stamp=frame.stamp,
+            objects=objects,
+            camera_pose=cam_pose,
+            image_id=image.image_id,
+            hidden=hidden_to_message(self.perceiver.hidden),
+        )
         timings = {
             "render_ms": frame.render_ms,
             **self.perceiver.timings,

@@ -168,12 +168,35 @@ class CameraImage(Message):
     camera_pose: PoseArray  # camera (OpenCV convention) in the base frame
 
 
+class HiddenRegion(BaseModel):
+    """A part of the table the camera cannot see (base frame x, y on the table plane, metres)."""
+
+    model_config = bus_model_config()
+    lo: tuple[float, float]  # min corner of its bounding box
+    hi: tuple[float, float]  # max corner
+    centre: tuple[float, float]  # centroid of its area
+    area: float = Field(ge=0.0)  # m²
+    #: what hides it: "robot" (no depth return, or higher than any object), "object" (behind one)
+    by: list[Literal["robot", "object"]] = Field(default_factory=list, max_length=2)
+
+
+class HiddenTable(BaseModel):
+    """What of the table the camera could not see in this capture (``services/perception/occlusion.py``)."""
+
+    model_config = bus_model_config()
+    #: hidden share of the workspace's table area in the image
+    fraction: float = Field(ge=0.0, le=1.0)
+    regions: list[HiddenRegion] = Field(default_factory=list, max_length=16)
+
+
 class Scene(Message):
     TYPE: ClassVar[str] = "Scene"
     stamp: float
     objects: list[SceneObject] = Field(default_factory=list, max_length=MAX_OBJECTS)
     camera_pose: PoseArray | None = None
     image_id: str | None = None
+    #: the table the camera could not see (None: not measured, e.g. a scene from the simulator)
+    hidden: HiddenTable | None = None
 
 
 class CaptureRequest(Message):
