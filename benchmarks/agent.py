@@ -1,13 +1,18 @@
-"""Offline planner benchmark: accuracy on the prompt set and latency per request.
+"""Offline planner benchmark: accuracy per category and latency per request.
 
-    python benchmarks/agent.py [--prompts benchmarks/data/agent_prompts.yaml] [--repeat 3] [--verbose]
+    python benchmarks/agent.py [--eval | --prompts FILE] [--repeat 3] [--verbose] [--show-held-out]
 
-Each prompt has a scene, the skills of the set's own ``skills`` section and an expected
-outcome (skill + objects, clarification, no skill, message, combination, control). A prompt
-counts as correct only when the outcome kind and, where given, the exact tool and arguments
-match. Latency is wall time of ``OfflinePlanner.plan`` per request after the model is loaded
-(the load is reported separately), with the sentence cache cleared before each run. The last
-line of output is one JSON object.
+Two prompt sets: ``benchmarks/data/agent_prompts.yaml`` (default; one library, its schemas in
+the file's ``skills`` section) and ``benchmarks/data/agent_eval.yaml`` (``--eval``; 156 requests
+over four libraries whose schemas different people wrote, each prompt naming its ``library``
+and ``category``). Each prompt has a scene and an expected outcome (skill + objects,
+clarification [asking about an object or a skill], no skill, message [containing a word],
+combination, control). A prompt counts as correct only when the outcome kind and, where
+given, the exact tool and arguments match. Prompts marked ``held_out`` were not looked at while
+the planner was changed; their failures are printed only with ``--show-held-out`` (so tuning
+on them needs a deliberate step). Latency is wall time of ``OfflinePlanner.plan`` per request
+after the model is loaded (the load is reported separately), with the sentence cache cleared
+before each run. The last line of output is one JSON object.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import platform
 import statistics
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -29,9 +35,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from services.agent.planner import OfflinePlanner, Plan  # noqa: E402
 from shared.messages import SceneObject  # noqa: E402
-from shared.skill_schema import validate_schema  # noqa: E402
+from shared.skill_schema import SkillSchema, validate_schema  # noqa: E402
 
 DEFAULT_PROMPTS = Path(__file__).parent / "data" / "agent_prompts.yaml"
+EVAL_PROMPTS = Path(__file__).parent / "data" / "agent_eval.yaml"
 
 
 def _scene(names: list[str]) -> list[SceneObject]:
@@ -70,19 +77,141 @@ def judge(item: dict[str, Any], plan: Plan) -> tuple[bool, str]:
     if motion:
         return False, got
     if kind == "clarification":
+        asks = item.get("asks")
+        if asks is not None:
+            got += f" asks={plan.pending.kind if plan.pending else None}"
+            return (
+                plan.outcome == "clarification" and plan.pending is not None and plan.pending.kind == asks,
+                got,
+            )
         return plan.outcome == "clarification", got
     if kind == "no_skill":
         return plan.outcome == "no_skill", got
     if kind == "message":
-        return plan.outcome == "message", got
+        says = item.get("says")
+        text = " ".join(str(c.arguments.get("message", "")) for c in plan.calls).lower()
+        return plan.outcome == "message" and (says is None or says.lower() in text), got
     raise ValueError(f"unknown kind {kind!r}")
+
+
+@dataclass
+class Result:
+    """One prompt's outcome: whether it was right, what the planner did, how long it took."""
+
+    item: dict[str, Any]
+    ok: bool
+    got: str
+    latency_s: float
+
+
+@dataclass
+class PromptSet:
+    """A prompt set read from its file: scenes, the libraries (name -> skills) and prompts."""
+
+    path: Path
+    libraries: dict[str, dict[str, SkillSchema]]
+    scenes: dict[str, list[SceneObject]]
+    prompts: list[dict[str, Any]] = field(default_factory=list)
+
+    def skills_of(self, item: dict[str, Any]) -> dict[str, SkillSchema]:
+        return self.libraries[item.get("library", "default")]
+
+
+def load_set(path: Path, skills_override: Path | None = None) -> PromptSet:
+    """Read a prompt set. A set has either one ``skills`` section (library "default") or a
+    ``libraries`` section of folders (relative to the file); unknown libraries, scenes or
+    categories in a prompt raise ``ValueError`` naming the prompt."""
+    from services.agent.library import load_library
+
+    data = yaml.safe_load(path.read_text(encoding="utf-8"))
+    libraries: dict[str, dict[str, SkillSchema]] = {}
+    if "skills" in data:
+        libraries["default"] = {s.action_name: s for s in (validate_schema(d) for d in data["skills"])}
+    for name, folder in (data.get("libraries") or {}).items():
+        libraries[name] = load_library((path.parent / folder).resolve(), strict=True)
+    if skills_override is not None:
+        override = load_library(skills_override, strict=True)
+        libraries = {k: {n: s for n, s in override.items() if n in v} for k, v in libraries.items()}
+    scenes = {k: _scene(v) for k, v in data["scenes"].items()}
+    prompts = list(data["prompts"])
+    for p in prompts:
+        if p.get("library", "default") not in libraries:
+            raise ValueError(f"prompt {p['text']!r}: unknown library {p.get('library')!r}")
+        if p["scene"] not in scenes:
+            raise ValueError(f"prompt {p['text']!r}: unknown scene {p['scene']!r}")
+    return PromptSet(path=path, libraries=libraries, scenes=scenes, prompts=prompts)
+
+
+def evaluate(
+    prompt_set: PromptSet, planner: OfflinePlanner, repeat: int = 1, only: str | None = None
+) -> list[Result]:
+    """Run every prompt (``only``: "held_out" or "tuned" for that part) through the planner."""
+    out = []
+    for item in prompt_set.prompts:
+        held = bool(item.get("held_out"))
+        if (only == "held_out" and not held) or (only == "tuned" and held):
+            continue
+        skills = prompt_set.skills_of(item)
+        scene = prompt_set.scenes[item["scene"]]
+        times = []
+        plan = None
+        for _ in range(max(1, repeat)):
+            planner.embedder.clear()  # time the model on the request, not the sentence cache
+            t = time.perf_counter()
+            plan = planner.plan(item["text"], skills, scene)
+            times.append(time.perf_counter() - t)
+        assert plan is not None
+        ok, got = judge(item, plan)
+        out.append(Result(item, ok, got, statistics.median(times)))
+    return out
+
+
+def summarise(results: list[Result]) -> dict[str, Any]:
+    """Accuracy overall, per part (tuned / held out), per category and per library; latency."""
+
+    def acc(rs: list[Result]) -> dict[str, Any]:
+        n = len(rs)
+        c = sum(r.ok for r in rs)
+        lat = np.array([r.latency_s for r in rs]) * 1000.0 if rs else np.zeros(1)
+        return {
+            "correct": c,
+            "total": n,
+            "accuracy": round(c / n, 4) if n else None,
+            "latency_ms_median": round(float(np.median(lat)), 2),
+        }
+
+    def group(key: str) -> dict[str, Any]:
+        groups: dict[str, list[Result]] = {}
+        for r in results:
+            groups.setdefault(str(r.item.get(key, r.item["kind"])), []).append(r)
+        return {k: acc(v) for k, v in groups.items()}
+
+    lat_ms = np.array([r.latency_s for r in results]) * 1000.0
+    return {
+        "overall": acc(results),
+        "tuned": acc([r for r in results if not r.item.get("held_out")]),
+        "held_out": acc([r for r in results if r.item.get("held_out")]),
+        "per_category": group("category"),
+        "per_library": group("library"),
+        "latency_ms": {
+            "median": round(float(np.median(lat_ms)), 2),
+            "p95": round(float(np.percentile(lat_ms, 95)), 2),
+            "max": round(float(lat_ms.max()), 2),
+        },
+    }
 
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--prompts", type=Path, default=DEFAULT_PROMPTS)
+    ap.add_argument("--prompts", type=Path, default=None, help=f"prompt set (default {DEFAULT_PROMPTS.name})")
+    ap.add_argument("--eval", action="store_true", help=f"use the multi-library set {EVAL_PROMPTS.name}")
     ap.add_argument("--repeat", type=int, default=3, help="timed runs per prompt (default 3)")
     ap.add_argument("--verbose", action="store_true", help="print every prompt's result")
+    ap.add_argument(
+        "--show-held-out",
+        action="store_true",
+        help="also print the held-out prompts' results (not while tuning)",
+    )
     ap.add_argument(
         "--skills",
         type=Path,
@@ -91,60 +220,57 @@ def main() -> int:
         "names expected), to see how the planner copes with other wording",
     )
     args = ap.parse_args()
-
-    data = yaml.safe_load(args.prompts.read_text(encoding="utf-8"))
-    skills = {s.action_name: s for s in (validate_schema(d) for d in data["skills"])}
-    if args.skills is not None:
-        from services.agent.library import load_library
-
-        skills = {n: s for n, s in load_library(args.skills, strict=True).items() if n in skills}
-    scenes = {k: _scene(v) for k, v in data["scenes"].items()}
-    prompts = data["prompts"]
+    path = args.prompts or (EVAL_PROMPTS if args.eval else DEFAULT_PROMPTS)
+    try:
+        prompt_set = load_set(path, args.skills)
+    except (OSError, ValueError, KeyError, yaml.YAMLError) as e:
+        print(f"error: cannot read the prompt set {path}: {e}", file=sys.stderr)
+        return 2
 
     planner = OfflinePlanner()
+    first = prompt_set.prompts[0]
     t0 = time.perf_counter()
-    planner.plan("put the box on the can", skills, scenes[next(iter(scenes))])  # loads MiniLM, embeds schemas
+    planner.plan("put the box on the can", prompt_set.skills_of(first), prompt_set.scenes[first["scene"]])
+    for skills in prompt_set.libraries.values():  # embed every library's schemas before timing
+        planner.plan("hello", skills, [])
     load_s = time.perf_counter() - t0
 
-    latencies: list[float] = []
-    per_kind: dict[str, list[bool]] = {}
-    wrong: list[dict[str, str]] = []
-    held_out: list[bool] = []
-    tuned: list[bool] = []
-    for item in prompts:
-        scene = scenes[item["scene"]]
-        times = []
-        plan = None
-        for _ in range(max(1, args.repeat)):
-            planner.embedder.clear()  # time the model on the request, not the sentence cache
-            t = time.perf_counter()
-            plan = planner.plan(item["text"], skills, scene)
-            times.append(time.perf_counter() - t)
-        assert plan is not None
-        latencies.append(statistics.median(times))
-        ok, got = judge(item, plan)
-        per_kind.setdefault(item["kind"], []).append(ok)
-        (held_out if item.get("held_out") else tuned).append(ok)
-        if args.verbose or not ok:
-            print(f"{'ok  ' if ok else 'FAIL'} [{item['kind']}] {item['text']!r} -> {got}")
-        if not ok:
-            wrong.append({"text": item["text"], "kind": item["kind"], "got": got[:300]})
-
-    n = len(prompts)
-    correct = sum(sum(v) for v in per_kind.values())
-    lat_ms = np.array(latencies) * 1000.0
-    print(f"\nprompts: {n}  correct: {correct}  accuracy: {correct / n:.1%}")
+    results = evaluate(prompt_set, planner, args.repeat)
+    hidden = 0
+    for r in results:
+        held = bool(r.item.get("held_out"))
+        if held and not args.show_held_out:
+            hidden += not r.ok
+            continue
+        if args.verbose or not r.ok:
+            tag = r.item.get("category", r.item["kind"])
+            lib = r.item.get("library", "default")
+            print(f"{'ok  ' if r.ok else 'FAIL'} [{tag}/{lib}] {r.item['text']!r} -> {r.got}")
+    s = summarise(results)
+    o, t, h = s["overall"], s["tuned"], s["held_out"]
     print(
-        f"  main set {sum(tuned)}/{len(tuned)} {sum(tuned) / max(1, len(tuned)):.1%}; "
-        f"held out (never used to tune the planner) {sum(held_out)}/{len(held_out)} "
-        f"{sum(held_out) / max(1, len(held_out)):.1%}"
+        f"\nprompt set: {path.name}  prompts: {o['total']}  correct: {o['correct']}  "
+        f"accuracy: {o['accuracy']:.1%}"
     )
-    for kind, oks in per_kind.items():
-        print(f"  {kind:14s} {sum(oks):3d}/{len(oks):<3d} {sum(oks) / len(oks):.0%}")
     print(
-        f"latency per request (median of {args.repeat} runs each): median {np.median(lat_ms):.1f} ms, "
-        f"p95 {np.percentile(lat_ms, 95):.1f} ms, max {lat_ms.max():.1f} ms; first call incl. model load "
-        f"{load_s:.2f} s"
+        f"  tuned part {t['correct']}/{t['total']} {t['accuracy'] or 0:.1%}; held out (never used to tune "
+        f"the planner) {h['correct']}/{h['total']} {h['accuracy'] or 0:.1%}"
+        + (f" ({hidden} held-out failures not shown)" if hidden else "")
+    )
+    print("  per category:")
+    for cat, a in s["per_category"].items():
+        print(
+            f"    {cat:22s} {a['correct']:3d}/{a['total']:<3d} {a['accuracy']:.0%}  "
+            f"median {a['latency_ms_median']:.1f} ms"
+        )
+    if len(s["per_library"]) > 1:
+        print("  per library:")
+        for lib, a in s["per_library"].items():
+            print(f"    {lib:22s} {a['correct']:3d}/{a['total']:<3d} {a['accuracy']:.0%}")
+    lat = s["latency_ms"]
+    print(
+        f"latency per request (median of {args.repeat} runs each): median {lat['median']:.1f} ms, "
+        f"p95 {lat['p95']:.1f} ms, max {lat['max']:.1f} ms; first calls incl. model load {load_s:.2f} s"
     )
     print(
         f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores "
@@ -152,20 +278,24 @@ def main() -> int:
     )
     summary = {
         "benchmark": "agent_offline_planner",
-        "prompts": n,
-        "correct": correct,
-        "accuracy": round(correct / n, 4),
-        "main_accuracy": round(sum(tuned) / max(1, len(tuned)), 4),
-        "held_out_accuracy": round(sum(held_out) / max(1, len(held_out)), 4),
-        "held_out": len(held_out),
-        "per_kind": {k: {"correct": sum(v), "total": len(v)} for k, v in per_kind.items()},
-        "latency_ms": {
-            "median": round(float(np.median(lat_ms)), 2),
-            "p95": round(float(np.percentile(lat_ms, 95)), 2),
-            "max": round(float(lat_ms.max()), 2),
+        "prompt_set": path.name,
+        "prompts": o["total"],
+        "correct": o["correct"],
+        "accuracy": o["accuracy"],
+        "main_accuracy": t["accuracy"],
+        "held_out_accuracy": h["accuracy"],
+        "held_out": h["total"],
+        "per_category": {
+            k: {"correct": v["correct"], "total": v["total"]} for k, v in s["per_category"].items()
         },
+        "per_library": {
+            k: {"correct": v["correct"], "total": v["total"]} for k, v in s["per_library"].items()
+        },
+        "latency_ms": lat,
         "model_load_s": round(load_s, 2),
-        "wrong": [w["text"] for w in wrong],
+        "wrong": [
+            r.item["text"] for r in results if not r.ok and (args.show_held_out or not r.item.get("held_out"))
+        ],
     }
     print(json.dumps(summary))
     return 0
