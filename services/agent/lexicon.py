@@ -8,11 +8,13 @@ the sentence embeddings.
 
 from __future__ import annotations
 
+import functools
+
 #: Verb-like concepts: what is done.
 ACTIONS: dict[str, frozenset[str]] = {
     "grasp": frozenset(
         "grasp grasps grasped grasping grab grabs grabbed pick picks picked picking take takes "
-        "taking lift lifts lifted lifting fetch collect seize".split()
+        "taking lift lifts lifted lifting fetch collect seize grip clasp clutch".split()
     ),
     "place": frozenset(
         "place places placed placing put puts putting set sets stack stacks stacked stacking "
@@ -91,8 +93,36 @@ def all_words() -> set[str]:
     return out | GREETINGS | STOP_WORDS_CMD | START_WORDS_CMD | COMBINE_WORDS | INFO_VERBS
 
 
+def stem(word: str) -> str:
+    """A crude English stem ("deposits", "resting", "stacked", "gripped" -> "deposit", "rest",
+    "stack", "grip"): a schema or a person uses whichever form of a verb comes to mind, and the
+    lexicon cannot list every form."""
+    base = word
+    for suffix in ("ing", "ed", "es", "s"):
+        if word.endswith(suffix) and len(word) - len(suffix) >= 3:
+            if suffix == "s" and word.endswith(("ss", "us", "is")):
+                break
+            base = word[: -len(suffix)]
+            if len(base) > 3 and base[-1] == base[-2] and base[-1] not in "aeiouls":
+                base = base[:-1]  # "gripped" -> "grip", but "fill" stays "fill"
+            break
+    if len(base) > 3 and base.endswith("e"):
+        base = base[:-1]  # "place", "placed", "placing" -> "plac"
+    return base
+
+
+@functools.cache
+def _stems(group: frozenset[str]) -> frozenset[str]:
+    return frozenset(stem(w) for w in group)
+
+
+def in_group(token: str, group: frozenset[str]) -> bool:
+    """Whether a token is one of a word group's words or another form of one of them."""
+    return token in group or stem(token) in _stems(group)
+
+
 def concepts_of(tokens: list[str], relations: bool = True) -> set[str]:
-    out = {c for c, ws in ACTIONS.items() if any(t in ws for t in tokens)}
+    out = {c for c, ws in ACTIONS.items() if any(in_group(t, ws) for t in tokens)}
     if relations:
         out |= {c for c, ws in RELATIONS.items() if any(t in ws for t in tokens)}
     return out

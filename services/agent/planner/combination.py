@@ -17,7 +17,7 @@ from .roles import Assignment, field_roles
 
 
 def explicit_combination(text: str, toks: list[str], skills: dict[str, SkillSchema]) -> Plan | None:
-    if not any(t in lexicon.COMBINE_WORDS for t in toks):
+    if not any(lexicon.in_group(t, lexicon.COMBINE_WORDS) for t in toks):
         return None
     lowered = text.lower()
     named: list[tuple[int, str]] = []

@@ -36,6 +36,32 @@ def _sentences(text: str) -> list[str]:
     return [s.strip() for s in re.split(r"(?<=[.!?])\s+", text) if s.strip()]
 
 
+def _motion_part(sentence: str) -> str:
+    """A sentence without its precondition clauses (those that say what is assumed or already so)."""
+    clauses = re.split(r"(?<=[,;:])\s+", sentence)
+    kept = [c for c in clauses if not re.search(r"assum|already|precondition", c, flags=re.IGNORECASE)]
+    return " ".join(kept).strip()
+
+
+#: Words after which an action is what the skill does NOT do ("without lifting it").
+_NEGATORS = frozenset({"without", "not", "never", "no", "nor"})
+
+
+def _affirmed(tokens: list[str]) -> list[str]:
+    """Tokens less the action words a negation governs ("without lifting it" does not grasp)."""
+    out: list[str] = []
+    skip = 0
+    for t in tokens:
+        if t in _NEGATORS:
+            skip = 2
+            continue
+        if skip:
+            skip -= 1
+            continue
+        out.append(t)
+    return out
+
+
 def skill_profile(schema: SkillSchema) -> SkillProfile:
     """What the planner reads out of a schema: concepts, texts to embed, preconditions."""
     name_words = [w for w in split_camel(schema.action_name) if w != "skill"]
@@ -43,19 +69,21 @@ def skill_profile(schema: SkillSchema) -> SkillProfile:
     requires_held = _requires_held(expl)
     # gripper handling is part of every motion, not what the skill is about
     explanation = re.sub(
-        r"\b(open|opens|opening|close|closes|closing)\s+(the\s+|its\s+)?gripper\b",
+        r"\b(open|opens|opening|close|closes|closing|closed)\s+(the\s+|its\s+)?(gripper|fingers|jaws|hand)\b"
+        r"|\b(with\s+)?(open|opened|closed)\s+(gripper|fingers|jaws|hand)\b"
+        r"|\b(gripper|fingers|jaws|hand)\s+(open|opens|close|closes|release|releases)\b",
         "releases",
         schema.explanation,
         flags=re.IGNORECASE,
     )
-    body = [
-        s
-        for s in _sentences(explanation)
-        if not ("assum" in s.lower() or "already" in s.lower())  # a precondition, not the motion
-    ]
-    verb_tokens = [singular(w) for w in name_words] + name_words + words(" ".join(body))
-    for f in schema.fields:
-        verb_tokens += words(f.name)
+    # "the station's opening" is a place, not the action of opening something
+    explanation = re.sub(r"\b(the|its|an|\w+'s)\s+opening\b", r"\1 slot", explanation, flags=re.IGNORECASE)
+    # a precondition ("assumes the ring is held", "with the ring already in hand, ...") is not
+    # the motion: drop the clause that states it, keep the rest of its sentence
+    body = [c for c in (_motion_part(s) for s in _sentences(explanation)) if c]
+    verb_tokens = [singular(w) for w in name_words] + name_words + _affirmed(words(" ".join(body)))
+    for f in schema.fields:  # what a field is for says what the skill does with it, too
+        verb_tokens += words(f.name) + _affirmed(words(f.description))
     concepts = set(lexicon.concepts_of(verb_tokens, relations=False))
     rel_tokens = name_words + [w for f in schema.fields for w in words(f.name + " " + f.description)]
     concepts |= {c for c in lexicon.concepts_of(rel_tokens) if c in lexicon.RELATIONS}
@@ -65,13 +93,19 @@ def skill_profile(schema: SkillSchema) -> SkillProfile:
         concepts.add("move")  # what is grasped is carried somewhere
     for syn in schema.synonyms:
         concepts |= lexicon.concepts_of(words(syn))
-    texts = tuple([" ".join(name_words)] + body + list(schema.synonyms))
+    texts = tuple(
+        [" ".join(name_words)]
+        + body
+        + [f.description for f in schema.fields if f.description]
+        + list(schema.synonyms)
+    )
     return SkillProfile(schema=schema, concepts=frozenset(concepts), texts=texts, requires_held=requires_held)
 
 
 _HELD = re.compile(
     r"\b(already|assumes?|assuming)\b[^.]*\b(hold|holds|holding|held|grasped|in (its|the) gripper)\b"
-    r"|\b(held|holding)\b[^.]*\b(in|by) (its|the) gripper\b"
+    r"|\b(held|holding)\b[^.]*\b(in|by|between) (its|the) (gripper|fingers|hand)\b"
+    r"|\balready\b[^.]*\bin (its |the )?(hand|gripper|fingers)\b"
 )
 
 
