@@ -15,7 +15,7 @@ from ..grounding import Grounder, vocabulary
 from ..text import SpellingRepair, split_camel, tokenize, words
 from .combination import explicit_combination, implicit_combination
 from .dialog import finish, resolve_pending
-from .intent import capabilities, control, conversation, no_skill_text
+from .intent import ENGLISH_ONLY, capabilities, control, conversation, no_skill_text, other_language
 from .plans import Pending, Plan, call, describe, say
 from .ranking import SkillProfile, score, skill_profile
 from .roles import dedupe
@@ -100,6 +100,10 @@ class OfflinePlanner:
         command = control(toks)
         if command is not None:
             return command
+
+        known = set(vocab)
+        if other_language(text, lambda w: w in known or repair.repair(w) != w):
+            return say(ENGLISH_ONLY, "message")
 
         combo = explicit_combination(text, toks, skills) if allow_combine else None
         if combo is not None:

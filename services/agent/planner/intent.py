@@ -5,9 +5,12 @@ from __future__ import annotations
 
 from shared.skill_schema import SkillSchema
 
+import re
+from collections.abc import Callable
+
 from .. import lexicon
 from ..grounding import Grounder
-from ..text import STOPWORDS, split_camel
+from ..text import STOPWORDS, english_words, split_camel
 from .plans import Plan, call, describe, say
 
 
@@ -80,3 +83,41 @@ def no_skill_text(skills: dict[str, SkillSchema]) -> str:
         + capabilities(skills)
         + " Which of these do you mean, and with which objects?"
     )
+
+
+#: The most frequent English function words. An English request, however short or misspelt,
+#: nearly always has one or more; a request in another language has at most one by chance
+#: ("a" in Portuguese, "in" in German).
+ENGLISH_FUNCTION_WORDS = frozenset(
+    """the a an this that these those it its to of on onto into in inside at with and or from for
+    my your me us you i we please can could would is are be what which then up down off over
+    under some all there here now""".split()
+)
+
+_LETTERS = re.compile(r"[^\W\d_]+(?:'[^\W\d_]+)?")
+
+ENGLISH_ONLY = (
+    "Sorry, I understand English only. Please tell me in English what to do, "
+    "for example: put the cracker box on the coffee can."
+)
+
+
+def other_language(text: str, known: Callable[[str], bool]) -> bool:
+    """Whether a request is written in a language other than English.
+
+    The sentence model and the role rules read English only, so a request in German or Spanish
+    would otherwise end as "no skill fits" (wrong: the person asked for something the robot may
+    well do). A word is foreign-looking when it has letters outside ASCII or is neither an
+    English word nor a word the planner knows (objects, actions, skills) nor a misspelling of
+    one (``known``). Foreign: at least two such words, and no English function word ("the",
+    "on", "into", ...), or at most one and such words make up 40 % of the request.
+    """
+    toks = [w.lower() for w in _LETTERS.findall(text)]
+    if len(toks) < 2:
+        return False
+    english = english_words()
+    foreign = [t for t in toks if not t.isascii() or (t not in english and not known(t))]
+    function = sum(t in ENGLISH_FUNCTION_WORDS for t in toks)
+    if len(foreign) < 2:
+        return False
+    return function == 0 or (function <= 1 and len(foreign) / len(toks) >= 0.4)
