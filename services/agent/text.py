@@ -95,10 +95,30 @@ class SpellingRepair:
         self._known = frozenset(self.vocabulary) | english_words()
 
     def repair(self, word: str) -> str:
-        if word in self._known or singular(word) in self._known or len(word) < 4 or word.isdigit():
+        if word in self._known or singular(word) in self._known or word.isdigit() or len(word) < 3:
             return word
+        vocab = self._vocab_set
+        if len(word) == 3:
+            # a dropped letter in a short word ("fil" -> "fill", "pur" -> "pour"), when only one
+            # word of the vocabulary fits
+            fits = {w for w in self._inserted(word) if w in vocab}
+            return fits.pop() if len(fits) == 1 else word
+        # two letters swapped ("stpo", "spma", "emtpy") score low on difflib's ratio
+        swapped = [word[:i] + word[i + 1] + word[i] + word[i + 2 :] for i in range(len(word) - 1)]
+        hit = next((w for w in swapped if w in vocab), None)
+        if hit is not None:
+            return hit
         match = difflib.get_close_matches(word, self.vocabulary, n=1, cutoff=self.cutoff)
         return match[0] if match else word
+
+    @functools.cached_property
+    def _vocab_set(self) -> frozenset[str]:
+        return frozenset(self.vocabulary) - FILLERS
+
+    @staticmethod
+    def _inserted(word: str) -> set[str]:
+        letters = "abcdefghijklmnopqrstuvwxyz"
+        return {word[:i] + c + word[i:] for i in range(len(word) + 1) for c in letters}
 
 
 def tokenize(text: str, repair: SpellingRepair | None = None, drop_fillers: bool = True) -> list[Token]:

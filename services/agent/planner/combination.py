@@ -24,6 +24,9 @@ def explicit_combination(text: str, toks: list[str], skills: dict[str, SkillSche
     unknown: list[str] = []
     for m in re.finditer(r"\bskill[a-z0-9]+\b", text, flags=re.IGNORECASE):
         word = m.group(0)
+        if word.lower() == "skills" and not any(s.lower() == "skills" for s in skills):
+            continue  # "combine skills" names no skill: the common noun
+
         hit = next((s for s in skills if s.lower() == word.lower()), None)
         if hit:
             named.append((m.start(), hit))
@@ -34,6 +37,11 @@ def explicit_combination(text: str, toks: list[str], skills: dict[str, SkillSche
         for m in re.finditer(re.escape(phrase), lowered):
             if not any(abs(p - m.start()) < len(s) + 8 and n == s for p, n in named):
                 named.append((m.start(), s))
+    # "the pour skill", "the place skill": a word of one skill's name (any form) before "skill"
+    for m in re.finditer(r"\b([a-z]+)\s+skill\b", lowered):
+        owners = [s for s in skills if _names_word(s, m.group(1))]
+        if len(owners) == 1 and not any(n == owners[0] for _, n in named):
+            named.append((m.start(), owners[0]))
     named.sort()
     order = list(dict.fromkeys(n for _, n in named))
     if unknown and len(order) < 2:
@@ -47,7 +55,9 @@ def explicit_combination(text: str, toks: list[str], skills: dict[str, SkillSche
     order = order[:2]
     # field phrases in the order they appear
     found: list[tuple[int, str, str]] = []
-    norm = " ".join(words(text))
+    # a skill's own name is not a mention of its fields ("gauge" in SkillGaugeRing)
+    unnamed = re.sub(r"\bSkill[A-Za-z0-9]*('s)?\b", " skillname ", text)
+    norm = " ".join(words(unnamed))
     for s in order:
         for f in skills[s].fields:
             phrase = " ".join(words(f.name))
@@ -64,6 +74,17 @@ def explicit_combination(text: str, toks: list[str], skills: dict[str, SkillSche
                 chosen[owner] = fname
                 chosen_pos[owner] = p
                 break
+    # "the grasping part of A", "A's grasp", "the insertion of B": what each skill lends
+    for s_name, part in _parts(text, order):
+        if s_name in chosen:
+            continue
+        roles = field_roles(skills[s_name], Grounder([]))
+        moved = [r.name for r in roles if r.role == "moved"]
+        target = [r.name for r in roles if r.role == "target"]
+        if lexicon.concepts_of([part]) & {"grasp", "side"} and moved:
+            chosen[s_name], chosen_pos[s_name] = moved[0], -1
+        elif lexicon.concepts_of([part]) and target:
+            chosen[s_name], chosen_pos[s_name] = target[-1], 10**5
     # the same field phrase may belong to both skills: give each skill one field
     if len(chosen) < 2:
         for s in order:
@@ -171,3 +192,24 @@ def _clauses(tokens: Sequence[Token]) -> list[list[Token]]:
             continue
         out[-1].append(t)
     return [c for c in out if c]
+
+
+def _names_word(skill: str, word: str) -> bool:
+    """Whether ``word`` is (a form of) one of the words of a skill's name ("pour" in
+    SkillGraspAndPour, "placing" in SkillGraspAndPlace); "and" and "skill" never are."""
+    name_words = [w for w in split_camel(skill) if w not in ("skill", "and")]
+    return lexicon.stem(word) in {lexicon.stem(w) for w in name_words}
+
+
+def _parts(text: str, order: list[str]) -> list[tuple[str, str]]:
+    """(skill, part word) for "the <part> (part) of <skill>" and "<skill>'s <part>"."""
+    out = []
+    for s in order:
+        name = re.escape(s)
+        for m in re.finditer(
+            r"\b([a-z]+)\s+(?:part|portion|phase|motion)?\s*of\s+(?:the\s+)?" + name, text, re.I
+        ):
+            out.append((s, m.group(1).lower()))
+        for m in re.finditer(name + r"'s\s+(?:side\s+)?([a-z]+)", text, re.I):
+            out.append((s, m.group(1).lower()))
+    return out

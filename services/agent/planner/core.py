@@ -102,7 +102,7 @@ class OfflinePlanner:
             return command
 
         known = set(vocab)
-        if other_language(text, lambda w: w in known or repair.repair(w) != w):
+        if other_language(text, lambda w: w in known or (len(w) >= 4 and repair.repair(w) != w)):
             return say(ENGLISH_ONLY, "message")
 
         combo = explicit_combination(text, toks, skills) if allow_combine else None

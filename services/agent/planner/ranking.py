@@ -91,6 +91,8 @@ def skill_profile(schema: SkillSchema) -> SkillProfile:
         concepts.discard("grasp")
     if "grasp" in concepts:
         concepts.add("move")  # what is grasped is carried somewhere
+    elif "move" in concepts and ("on" in concepts or "place" in concepts):
+        concepts.add("grasp")  # what is carried and set down somewhere is picked up first
     for syn in schema.synonyms:
         concepts |= lexicon.concepts_of(words(syn))
     texts = tuple(

@@ -60,6 +60,10 @@ _TARGET_WORDS = {
 }
 
 
+#: Catalogue attributes that say what an object can be used as (not what it looks like).
+KIND_ATTRIBUTES = frozenset({"container", "graspable", "fixed", "fixture"})
+
+
 def field_roles(schema: SkillSchema, grounder: Grounder) -> list[FieldRole]:
     """Which fields take the moved object and which the target, and what each may be."""
     out = []
@@ -88,10 +92,13 @@ def best_fitting(grounder: Grounder, text: str) -> list[str]:
         - {"object", "name", "detected", "list", "choose", "robot", "grasped", "used", "should", "thing"}
     )
     best: list[str] = []
-    top = 0
+    top = 0.0
     for ow in grounder.scene_words:
-        vocab = {t for p in ow.phrases for t in p} | ow.attributes
-        hits = len(want & vocab)
+        # names and kinds decide what may play a field; an adjective ("an open receptacle",
+        # "the red one") only narrows among those and never decides alone
+        nouns = {t for p in ow.phrases for t in p} | (ow.attributes & KIND_ATTRIBUTES)
+        strong = len(want & nouns)
+        hits = strong + (0.5 * len(want & ow.attributes - KIND_ATTRIBUTES) if strong else 0.0)
         if hits > top:
             best, top = [ow.name], hits
         elif hits == top and hits > 0:
