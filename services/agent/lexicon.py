@@ -22,7 +22,7 @@ ACTIONS: dict[str, frozenset[str]] = {
     ),
     "pour": frozenset(
         "pour pours poured pouring fill fills filled filling empty empties emptied emptying tip "
-        "tips tilt tilts tilting decant dump dumps spill".split()
+        "tips tilt tilts tilting decant dump dumps spill contents flow".split()
     ),
     "insert": frozenset("insert inserts inserted inserting insertion slot plug mount".split()),
     "check": frozenset(
@@ -42,7 +42,7 @@ ACTIONS: dict[str, frozenset[str]] = {
 
 #: Relation concepts: where the moved object ends up.
 RELATIONS: dict[str, frozenset[str]] = {
-    "on": frozenset("on onto atop upon top".split()),
+    "on": frozenset("on onto atop upon top under beneath below underneath".split()),  # X under Y: Y on X
     "into": frozenset("into in inside".split()),
 }
 
@@ -62,6 +62,9 @@ RELATION_TOKENS = frozenset(
         "next",
         "beside",
         "under",
+        "beneath",
+        "below",
+        "underneath",
         "near",
         "with",
     }

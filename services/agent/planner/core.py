@@ -147,6 +147,36 @@ class OfflinePlanner:
         scores = {k: round(v[0], 3) for k, v in scored.items()}
         best_name, (best_score, best_cov, best_sim, best_assign) = ranked[0]
 
+        # a named object the camera does not see: say so (whatever skill it was meant for)
+        missing_obj = next((m for m in mentions if m.undetected and m.catalogue_names), None)
+        covered = any(action_concepts & self._profile(s)[0].concepts for s in skills.values())
+        if missing_obj is not None and covered:
+            seen = ", ".join(grounder.names) or "no objects at all"
+            return say(
+                f"I cannot see any {missing_obj.text} on the table, so I will not move. I can see: {seen}.",
+                "message",
+            )
+
+        # objects named but no action word that decides ("do something with the can and the mug",
+        # "bring the coffee to the bowl"): ask which skill when two can take them all
+        generic = action_concepts <= {"move", "grasp"} and not concepts & set(lexicon.RELATIONS)
+        named = {c for m in mentions for c in m.candidates[:1]}
+        if generic and len(named) >= 2:
+            complete = [n for n, v in ranked if v[3].values and not v[3].missing and not v[3].unused]
+            if len(complete) >= 2:
+                a, b = complete[:2]
+                return Plan(
+                    [
+                        call(
+                            "TellUserAMessage",
+                            message=f"Do you want me to {describe(skills[a])} or to {describe(skills[b])}?",
+                        )
+                    ],
+                    "clarification",
+                    pending=Pending("skill", candidates=(a, b), text=text),
+                    scores=scores,
+                )
+
         # nothing covers the request
         best_concepts = self._profile(skills[best_name])[0].concepts
         if (

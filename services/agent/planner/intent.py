@@ -9,6 +9,7 @@ import re
 from collections.abc import Callable
 
 from .. import lexicon
+from ..control import is_stop_request
 from ..grounding import Grounder
 from ..text import STOPWORDS, english_words, split_camel
 from .plans import Plan, call, describe, say
@@ -16,7 +17,12 @@ from .plans import Plan, call, describe, say
 
 def control(toks: list[str]) -> Plan | None:
     content = [t for t in toks if t not in STOPWORDS]
-    if content and content[0] in lexicon.STOP_WORDS_CMD or toks[:2] == ["emergency", "stop"]:
+    if (
+        content
+        and content[0] in lexicon.STOP_WORDS_CMD
+        or toks[:2] == ["emergency", "stop"]
+        or is_stop_request(" ".join(toks))  # the same rule the agent applies before any backend
+    ):
         return Plan([call("StopRobot")], "control")
     if content and content[0] in lexicon.START_WORDS_CMD and len(content) <= 3:
         return Plan([call("StartRobot")], "control")

@@ -60,6 +60,11 @@ _TARGET_WORDS = {
 }
 
 
+#: Relation words that, before any object, introduce the target ("onto the can with the box").
+_LEADING_RELATIONS = frozenset({"on", "onto", "into", "atop", "upon", "inside"})
+#: Relation words that name the target first ("X goes under Y": Y is moved onto X).
+_BELOW = frozenset({"under", "beneath", "below", "underneath"})
+
 #: Catalogue attributes that say what an object can be used as (not what it looks like).
 KIND_ATTRIBUTES = frozenset({"container", "graspable", "fixed", "fixture"})
 
@@ -94,11 +99,10 @@ def best_fitting(grounder: Grounder, text: str) -> list[str]:
     best: list[str] = []
     top = 0.0
     for ow in grounder.scene_words:
-        # names and kinds decide what may play a field; an adjective ("an open receptacle",
-        # "the red one") only narrows among those and never decides alone
+        # names and kinds decide what may play a field; an adjective in a description ("an open
+        # receptacle") says what the writer had in mind, not what the person may choose
         nouns = {t for p in ow.phrases for t in p} | (ow.attributes & KIND_ATTRIBUTES)
-        strong = len(want & nouns)
-        hits = strong + (0.5 * len(want & ow.attributes - KIND_ATTRIBUTES) if strong else 0.0)
+        hits = float(len(want & nouns))
         if hits > top:
             best, top = [ow.name], hits
         elif hits == top and hits > 0:
@@ -230,6 +234,20 @@ def split_roles(
     if not mentions:
         return [], [], []
     first = mentions[0].start
+    # the target first: "onto the coffee can with the box", "into the mug, pour the coffee"
+    between = toks[mentions[0].end : mentions[-1].start]
+    if (
+        len(mentions) > 1
+        and any(t in _LEADING_RELATIONS for t in toks[:first])
+        and not any(t in lexicon.RELATION_TOKENS - {"with"} for t in between)
+    ):
+        return list(mentions[1:]), [mentions[0]], []
+    # "the contents of the can" is what is poured, wherever it stands in the sentence
+    if "contents" in toks:
+        at = toks.index("contents")
+        source = next((m for m in mentions if at + 2 <= m.start <= at + 3), None)
+        if source is not None and toks[at + 1 : at + 2] == ["of"]:
+            return [source], [m for m in mentions if m is not source], []
     rel = next(
         (
             i
@@ -242,6 +260,8 @@ def split_roles(
         return [], [], list(mentions)
     before = [m for m in mentions if m.start < rel]
     after = [m for m in mentions if m.start > rel]
+    if toks[rel] in _BELOW:  # "the bowl goes under the mug": the mug is what moves
+        return after, before, []
     if toks[rel] == "with":
         if any(t in ("fill", "fills", "filled", "filling") for t in toks[:first]):
             return after, before, []
