@@ -180,10 +180,10 @@ def summarise(results: list[Result]) -> dict[str, Any]:
             "latency_ms_median": round(float(np.median(lat)), 2),
         }
 
-    def group(key: str) -> dict[str, Any]:
+    def group(key: str, default: str | None) -> dict[str, Any]:
         groups: dict[str, list[Result]] = {}
         for r in results:
-            groups.setdefault(str(r.item.get(key, r.item["kind"])), []).append(r)
+            groups.setdefault(str(r.item.get(key, default or r.item["kind"])), []).append(r)
         return {k: acc(v) for k, v in groups.items()}
 
     lat_ms = np.array([r.latency_s for r in results]) * 1000.0
@@ -191,8 +191,8 @@ def summarise(results: list[Result]) -> dict[str, Any]:
         "overall": acc(results),
         "tuned": acc([r for r in results if not r.item.get("held_out")]),
         "held_out": acc([r for r in results if r.item.get("held_out")]),
-        "per_category": group("category"),
-        "per_library": group("library"),
+        "per_category": group("category", None),
+        "per_library": group("library", "default"),
         "latency_ms": {
             "median": round(float(np.median(lat_ms)), 2),
             "p95": round(float(np.percentile(lat_ms, 95)), 2),

@@ -221,6 +221,40 @@ class Grounder:
                 )
             )
             i += n
+        return self._compounds(out)
+
+    def _category(self, name: str) -> str | None:
+        cls = next((o.object_class for o in self.scene if o.name == name), name)
+        try:
+            return catalogue.get(cls).category
+        except catalogue.UnknownObjectError:
+            return None
+
+    def _compounds(self, mentions: list[Mention]) -> list[Mention]:
+        """Two names side by side that call one kind of thing are one object, the first (the
+        modifier) deciding which: "coffee tin" is the coffee can, though "tin" alone is the
+        spam; "spam tin" stays the spam. Names of different kinds stay two mentions."""
+        out: list[Mention] = []
+        for m in mentions:
+            prev = out[-1] if out else None
+            if prev is None or prev.end != m.start:
+                out.append(m)
+                continue
+            kinds_prev = {self._category(c) for c in prev.candidates or prev.catalogue_names} - {None}
+            kinds_m = {self._category(c) for c in m.candidates or m.catalogue_names} - {None}
+            if not kinds_prev or not kinds_prev & kinds_m:
+                out.append(m)
+                continue
+            both = tuple(c for c in prev.candidates if c in m.candidates)
+            both_cat = tuple(c for c in prev.catalogue_names if c in m.catalogue_names)
+            out[-1] = Mention(
+                text=f"{prev.text} {m.text}",
+                start=prev.start,
+                end=m.end,
+                candidates=both or prev.candidates,
+                catalogue_names=both_cat or prev.catalogue_names,
+                exact=prev.exact,
+            )
         return out
 
     def _same_object(self, names: Sequence[str]) -> bool:

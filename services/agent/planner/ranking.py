@@ -95,12 +95,7 @@ def skill_profile(schema: SkillSchema) -> SkillProfile:
         concepts.add("grasp")  # what is carried and set down somewhere is picked up first
     for syn in schema.synonyms:
         concepts |= lexicon.concepts_of(words(syn))
-    texts = tuple(
-        [" ".join(name_words)]
-        + body
-        + [f.description for f in schema.fields if f.description]
-        + list(schema.synonyms)
-    )
+    texts = tuple([" ".join(name_words)] + body + list(schema.synonyms))
     return SkillProfile(schema=schema, concepts=frozenset(concepts), texts=texts, requires_held=requires_held)
 
 
