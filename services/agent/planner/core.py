@@ -12,7 +12,7 @@ from shared.skill_schema import SkillSchema
 from .. import lexicon
 from ..embedding import Embedder, shared_embedder
 from ..grounding import Grounder, vocabulary
-from ..text import SpellingRepair, split_camel, tokenize, words
+from ..text import FILLERS, STOPWORDS, SpellingRepair, split_camel, tokenize, words
 from .combination import explicit_combination, implicit_combination
 from .dialog import finish, resolve_pending
 from .intent import ENGLISH_ONLY, capabilities, control, conversation, no_skill_text, other_language
@@ -101,8 +101,7 @@ class OfflinePlanner:
         if command is not None:
             return command
 
-        known = set(vocab)
-        if other_language(text, lambda w: w in known or (len(w) >= 4 and repair.repair(w) != w)):
+        if other_language(text, lambda w: english_like(w, vocab, repair)):
             return say(ENGLISH_ONLY, "message")
 
         combo = explicit_combination(text, toks, skills) if allow_combine else None
@@ -217,3 +216,14 @@ class OfflinePlanner:
     def _replan_one(self, text: str, skills: dict[str, SkillSchema], scene: Sequence[SceneObject]) -> Plan:
         """Plan again with the skill a person chose (no combination: they picked one)."""
         return self.plan(text, skills, scene, allow_combine=False)
+
+
+def english_like(word: str, vocab: set[str], repair: SpellingRepair) -> bool:
+    """A word the planner knows, or a misspelling of a content word it knows ("stakc"). A short
+    foreign word that merely resembles a function word ("stell" ~ "tell") does not count."""
+    if word in vocab:
+        return True
+    if len(word) < 4:
+        return False
+    fixed = repair.repair(word)
+    return fixed != word and fixed not in STOPWORDS and fixed not in FILLERS

@@ -3,10 +3,10 @@ what it sees, and the stop/start commands."""
 
 from __future__ import annotations
 
-from shared.skill_schema import SkillSchema
-
 import re
 from collections.abc import Callable
+
+from shared.skill_schema import SkillSchema
 
 from .. import lexicon
 from ..control import is_stop_request
