@@ -444,7 +444,7 @@ def run_service(conf: AgentConfig) -> int:
             agent.session = session
             return agent
 
-        library = agent_config(args).library
+        library = conf.library
 
         def converse(agent: Any, req: SayRequest) -> Any:
             _refresh(agent, port, library)
