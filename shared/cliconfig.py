@@ -44,6 +44,7 @@ COMMAND_CONFIGS: dict[str, type[cfg.Config]] = {
     "robot teach": cc.TeachConfig,
     "teach": cc.TeachTaskConfig,
     "robot demo": cfg.BusConfig,
+    "robot guide": cc.GuideConfig,
     "robot home": cfg.BusConfig,
     "robot mode": cfg.BusConfig,
     "robot gripper": cfg.BusConfig,
@@ -76,6 +77,7 @@ COMMAND_CONFIGS: dict[str, type[cfg.Config]] = {
     "recordings repair": cc.RecordingsConfig,
     "replay": cc.ReplayConfig,
     "view": cfg.ViewerConfig,
+    "web": cfg.WebConfig,
     "health": cc.HealthConfig,
 }
 

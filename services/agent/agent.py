@@ -16,15 +16,17 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
-from shared.messages import SceneObject, ToolCall
+from shared.messages import HiddenTable, SceneObject, ToolCall
 from shared.skill_schema import SchemaError, SkillSchema, parse_schema
 
 from .backends import Backend, Proposal, TurnContext, image_data_url
+from .control import is_small_talk, is_stop_request
 from .executor import ACCEPTED, EXECUTED, PortError, RobotPort, run_skill
+from .hidden import hidden_note
 from .openai_client import BackendError, RawToolCall
 from .schema_gen import SchemaGenerationError, SchemaGenerator
 from .tools import STATIC_TOOLS, ToolRegistry
-from .validation import CompatCheck, ToolValidationError, ValidatedCall, validate_call
+from .validation import CompatCheck, Refusal, ToolValidationError, ValidatedCall, validate_call
 
 log = logging.getLogger(__name__)
 
@@ -83,6 +85,7 @@ class Agent:
         self.events = events
         self.session = session
         self.history: list[tuple[str, TurnResult]] = []
+        self._hidden: HiddenTable | None = None  # of the request being planned
 
     # -- one request ------------------------------------------------------------------------
     def say(
@@ -92,17 +95,24 @@ class Agent:
         image: bytes | None = None,
         dry_run: bool = False,
         wait: bool = True,
+        hidden: HiddenTable | None = None,
     ) -> TurnResult:
         """Plan and act on one request. ``wait=False``: a motion is reported once the robot has
-        accepted it ("still running") instead of when it has finished."""
+        accepted it ("still running") instead of when it has finished. ``hidden``: the table
+        the camera could not see (with a captured scene, the port's ``hidden`` of it)."""
         self._emit("CommandReceived", {"text": text, "session": self.session})
         result = TurnResult()
+        if is_stop_request(text):  # before any backend, and before perception: nothing may delay it
+            self._stop_now(text, result)
+            return self._done(text, result)
         if scene is None:
             if self.port is None:
                 scene = []
             else:
                 try:
                     scene, image = self.port.capture_scene(include_image=self.backend.name != "offline")
+                    if hidden is None:
+                        hidden = getattr(self.port, "hidden", None)
                 except PortError as exc:
                     result.messages.append(f"I cannot see the table right now: {exc}")
                     result.outcome = "failed"
@@ -114,8 +124,21 @@ class Agent:
             image_data_url=image_data_url(image) if image else None,
             max_attempts=self.max_attempts,
         )
+        self._hidden = hidden
         self._turn(ctx, result, dry_run, wait)
         return self._done(text, result)
+
+    def _stop_now(self, text: str, result: TurnResult) -> None:
+        """StopRobot for a request whose intent is to stop (:func:`~.control.is_stop_request`):
+        no model is asked, so no model can answer it with a motion or be too slow to answer."""
+        call = ValidatedCall(ToolCall(name="StopRobot", arguments={}))
+        self._emit("ToolCallMade", {"call": call.call.model_dump(), "attempt": 0, "valid": True})
+        result.tool_calls.append(call.call)
+        result.outcome = "control"
+        outcome = self._act(call, TurnContext(text=text, scene=[], registry=self.registry), result, False)
+        handled = getattr(self.backend, "handled", None)
+        if handled is not None:  # the backend's history stays true: the person asked, the robot stopped
+            handled(text, [(RawToolCall(name="StopRobot", arguments={}, id="stop_0"), outcome)])
 
     def _done(self, text: str, result: TurnResult) -> TurnResult:
         self.history.append((text, result))
@@ -126,6 +149,17 @@ class Agent:
         if accepted is None:
             return
         proposal, valid = accepted
+        note = None if ctx.continuation else hidden_note(ctx.text, ctx.scene, self._hidden)
+        if note is not None:
+            if any(c.name in self.registry.skills for _, c in valid):
+                # the object meant may be one the camera cannot see: ask instead of moving
+                seen = ", ".join(o.name for o in ctx.scene) or "nothing"
+                result.messages.append(
+                    f"{note} Which one do you mean? I can see: {seen}. If it is hidden, "
+                    "move it (or the arm) into view and ask again."
+                )
+                result.outcome = "clarification"
+                return
         if proposal.outcome and not ctx.continuation:
             result.outcome = proposal.outcome
         elif not ctx.continuation:
@@ -139,6 +173,8 @@ class Agent:
             if call.name == "CombineSkills" and outcome.startswith("created "):
                 combined = outcome.split()[1]
         self.backend.record(records)
+        if note is not None:  # after what was said: "I cannot see the mug ... It may be hidden ..."
+            result.messages.append(note)
         if (
             combined
             and not ctx.continuation
@@ -169,6 +205,7 @@ class Agent:
                 result.outcome = "failed"
                 return None
             errors: list[tuple[RawToolCall, str]] = []
+            refusals: list[Refusal] = []
             valid: list[tuple[RawToolCall, ValidatedCall]] = []
             if not proposal.calls:
                 errors.append(
@@ -177,15 +214,22 @@ class Agent:
                         "the answer contained no tool call; answer only with tool calls",
                     )
                 )
+            small_talk = is_small_talk(ctx.text)
             for raw in proposal.calls:
                 try:
                     vc = validate_call(raw.name, raw.arguments, self.registry, ctx.scene, self.compat)
+                    if small_talk and (vc.moves_robot or vc.name == "CombineSkills"):
+                        raise ToolValidationError(
+                            f"the person only greeted or thanked; {vc.name} would act, so answer with "
+                            "TellUserAMessage instead"
+                        )
                     valid.append((raw, vc))
                     self._emit(
                         "ToolCallMade", {"call": vc.call.model_dump(), "attempt": attempt + 1, "valid": True}
                     )
                 except ToolValidationError as exc:
                     errors.append((raw, str(exc)))
+                    refusals.append(Refusal(raw.name, exc.field, exc.value, str(exc)))
                     self._emit(
                         "ToolCallMade",
                         {
@@ -201,6 +245,7 @@ class Agent:
             result.rejected.append(last_error)
             log.info("attempt %d rejected: %s", attempt + 1, last_error)
             ctx.feedback = errors
+            ctx.refusals.extend(refusals)  # every refusal of this turn: a retry leaves them all out
         result.messages.append(
             f"Sorry, I could not work out a valid action after {self.max_attempts} attempts. "
             f"The last problem was: {last_error}"
@@ -328,7 +373,12 @@ class Agent:
             note = " (only as a tool here: no skill engine is connected to train it)"
         if call.compat is not None:
             result.executed[-1]["compatibility"] = {k: call.compat.get(k) for k in ("verdict", "reasons")}
-        self.registry.add(schema)
+        # the new skill's roles were taught where its sources' were: frame i is source i's field
+        taught = {
+            f: self.registry.taught.get(src, {}).get(fld[5:] if fld.startswith("self.") else fld, ())
+            for f, (src, fld) in zip(schema.field_names, call.sources, strict=False)
+        }
+        self.registry.add(schema, taught=taught)
         parts = " and ".join(f"{f} of {s}" for s, f in call.sources)
         result.messages.append(
             f"None of my skills did this on its own, so I combined {parts} into {schema.action_name}{note}."

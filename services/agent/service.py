@@ -18,6 +18,7 @@ import logging
 import signal
 import threading
 import time
+from pathlib import Path
 from typing import Any
 
 from shared.cli import wait_until_stopped
@@ -37,6 +38,7 @@ from shared.messages import (
     ExecutionProgress,
     ExecutionRejected,
     ExecutionStarted,
+    HiddenTable,
     ModeRequest,
     PredictReply,
     PredictRequest,
@@ -169,6 +171,12 @@ class BusPort:
         self.time_scale = time_scale  # simulated seconds -> wall seconds (robot speed below real time)
         self.keys = bus.keys
         self._errors = (BusError,)
+        self._local = threading.local()  # the last capture's hidden table, per ``say`` thread
+
+    @property
+    def hidden(self) -> HiddenTable | None:
+        """What of the table the camera could not see in this thread's last capture."""
+        return getattr(self._local, "hidden", None)
 
     def _get(self, key: str, request: Any, reply_type: Any) -> Any:
         try:
@@ -183,6 +191,7 @@ class BusPort:
         if reply.scene is None:
             raise PortError("perception answered without a scene")
         image = _png(reply.image.rgb) if include_image and reply.image is not None else None
+        self._local.hidden = reply.scene.hidden
         return list(reply.scene.objects), image
 
     def predict(self, skill: str, objects: list[RoleObject]) -> dict[str, Any]:
@@ -374,8 +383,12 @@ def _event_sink(bus: Any) -> Any:
     return emit
 
 
-def _refresh(agent: Any, port: BusPort) -> None:
-    """Take the skill list from the skill engine (new and combined skills become tools)."""
+def _refresh(agent: Any, port: BusPort, library: Any = None) -> None:
+    """Take the skill list from the skill engine (new and combined skills become tools), and
+    what each skill's roles were taught with from the library folder when this host has it
+    (:mod:`.rolefit`; without it, roles fit by what their schemas name)."""
+    from .rolefit import load_taught
+
     try:
         schemas = port.list_schemas()
     except PortError as exc:
@@ -386,6 +399,9 @@ def _refresh(agent: Any, port: BusPort) -> None:
             agent.registry.remove(name)
     for schema in schemas.values():
         agent.registry.add(schema)
+    if library is not None and Path(library).is_dir():
+        for name, fields in load_taught(library, schemas).items():
+            agent.registry.set_taught(name, fields)
 
 
 def say_reply(result: Any) -> SayReply:
@@ -436,8 +452,10 @@ def run_service(conf: AgentConfig) -> int:
             agent.session = session
             return agent
 
+        library = conf.library
+
         def converse(agent: Any, req: SayRequest) -> Any:
-            _refresh(agent, port)
+            _refresh(agent, port, library)
             bus.publish(
                 bus.keys.agent_messages, AgentMessage(role="user", text=req.text, session=req.session)
             )

@@ -7,7 +7,7 @@ import uuid
 from typing import Annotated, Any, ClassVar, Literal
 
 import numpy as np
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, Field, model_validator
 
 from .base import (
     MAX_FRAMES,
@@ -116,6 +116,44 @@ class TargetPose(Message):
     commander: str = "cli"
 
 
+#: s after the last :class:`GuideRequest` that the robot's hand lets go (a dead-man lease)
+GUIDE_LEASE_S = 0.1
+
+Wrench6 = Annotated[np.ndarray, ArraySpec("float64", (6,))]
+
+
+class GuideRequest(Message):
+    """A person's hand on the end-effector in teaching mode (``robot/guide``), streamed ≥ 20 Hz.
+
+    Exactly one of ``wrench`` (``[Fx, Fy, Fz]`` N at the end-effector, ``[τx, τy, τz]`` Nm) or
+    ``twist`` (``[vx, vy, vz]`` m/s, ``[ωx, ωy, ωz]`` rad/s: the hand moves so, and the robot's
+    force-limited PD hand pushes the arm to follow), in ``frame``: ``base`` (the robot base
+    frame, the default) or ``ee`` (the end-effector's own axes, as it is now). The arm's motion
+    is its physics' response to the push, never a written pose. The robot caps the push at a
+    person's (40 N, 6 Nm, 0.4 m/s, 1.2 rad/s) and lets go when no request arrives for
+    :data:`GUIDE_LEASE_S` of wall time."""
+
+    TYPE: ClassVar[str] = "GuideRequest"
+    wrench: Wrench6 | None = None
+    twist: Wrench6 | None = None
+    frame: Literal["base", "ee"] = "base"
+
+    @model_validator(mode="after")
+    def _one(self) -> GuideRequest:
+        if (self.wrench is None) == (self.twist is None):
+            raise ValueError("give either 'wrench' or 'twist', not both or neither")
+        return self
+
+
+class GuideReply(Reply):
+    """The robot took the push: it holds for ``lease_s``; ``limited`` when it was cut to a
+    person's limits (force, torque, speed)."""
+
+    TYPE: ClassVar[str] = "GuideReply"
+    lease_s: float = GUIDE_LEASE_S
+    limited: bool = False
+
+
 class StateReply(Reply):
     TYPE: ClassVar[str] = "StateReply"
     state: RobotState | None = None
@@ -169,12 +207,35 @@ class CameraImage(Message):
     camera_pose: PoseArray  # camera (OpenCV convention) in the base frame
 
 
+class HiddenRegion(BaseModel):
+    """A part of the table the camera cannot see (base frame x, y on the table plane, metres)."""
+
+    model_config = bus_model_config()
+    lo: tuple[float, float]  # min corner of its bounding box
+    hi: tuple[float, float]  # max corner
+    centre: tuple[float, float]  # centroid of its area
+    area: float = Field(ge=0.0)  # m²
+    #: what hides it: "robot" (no depth return, or higher than any object), "object" (behind one)
+    by: list[Literal["robot", "object"]] = Field(default_factory=list, max_length=2)
+
+
+class HiddenTable(BaseModel):
+    """What of the table the camera could not see in this capture (``services/perception/occlusion.py``)."""
+
+    model_config = bus_model_config()
+    #: hidden share of the workspace's table area in the image
+    fraction: float = Field(ge=0.0, le=1.0)
+    regions: list[HiddenRegion] = Field(default_factory=list, max_length=16)
+
+
 class Scene(Message):
     TYPE: ClassVar[str] = "Scene"
     stamp: float
     objects: list[SceneObject] = Field(default_factory=list, max_length=MAX_OBJECTS)
     camera_pose: PoseArray | None = None
     image_id: str | None = None
+    #: the table the camera could not see (None: not measured, e.g. a scene from the simulator)
+    hidden: HiddenTable | None = None
 
 
 class CaptureRequest(Message):

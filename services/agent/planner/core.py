@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
@@ -12,10 +12,10 @@ from shared.skill_schema import SkillSchema
 from .. import lexicon
 from ..embedding import Embedder, shared_embedder
 from ..grounding import Grounder, vocabulary
-from ..text import SpellingRepair, split_camel, tokenize, words
+from ..text import FILLERS, STOPWORDS, SpellingRepair, split_camel, tokenize, words
 from .combination import explicit_combination, implicit_combination
 from .dialog import finish, resolve_pending
-from .intent import capabilities, control, conversation, no_skill_text
+from .intent import ENGLISH_ONLY, capabilities, control, conversation, no_skill_text, other_language
 from .plans import Pending, Plan, call, describe, say
 from .ranking import SkillProfile, score, skill_profile
 from .roles import dedupe
@@ -68,7 +68,11 @@ class OfflinePlanner:
         scene: Sequence[SceneObject],
         pending: Pending | None = None,
         allow_combine: bool = True,
+        exclude: Mapping[tuple[str, str], frozenset[str]] | None = None,
     ) -> Plan:
+        """Tool calls for ``text``. ``exclude``: (skill, field) -> objects validation refused for
+        that field in this turn's earlier attempts; they are left out of it (a retry then
+        takes the next fitting object, or asks which one when none is left)."""
         grounder = Grounder(scene)
         vocab = vocabulary(scene) | lexicon.all_words()
         for s in skills.values():
@@ -96,6 +100,9 @@ class OfflinePlanner:
         command = control(toks)
         if command is not None:
             return command
+
+        if other_language(text, lambda w: english_like(w, vocab, repair)):
+            return say(ENGLISH_ONLY, "message")
 
         combo = explicit_combination(text, toks, skills) if allow_combine else None
         if combo is not None:
@@ -133,10 +140,41 @@ class OfflinePlanner:
             grounder,
             tokens,
             mentions,
+            exclude,
         )
         ranked = sorted(scored.items(), key=lambda kv: -kv[1][0])
         scores = {k: round(v[0], 3) for k, v in scored.items()}
         best_name, (best_score, best_cov, best_sim, best_assign) = ranked[0]
+
+        # a named object the camera does not see: say so (whatever skill it was meant for)
+        missing_obj = next((m for m in mentions if m.undetected and m.catalogue_names), None)
+        covered = any(action_concepts & self._profile(s)[0].concepts for s in skills.values())
+        if missing_obj is not None and covered:
+            seen = ", ".join(grounder.names) or "no objects at all"
+            return say(
+                f"I cannot see any {missing_obj.text} on the table, so I will not move. I can see: {seen}.",
+                "message",
+            )
+
+        # objects named but no action word that decides ("do something with the can and the mug",
+        # "bring the coffee to the bowl"): ask which skill when two can take them all
+        generic = action_concepts <= {"move", "grasp"} and not concepts & set(lexicon.RELATIONS)
+        named = {c for m in mentions for c in m.candidates[:1]}
+        if generic and len(named) >= 2:
+            complete = [n for n, v in ranked if v[3].values and not v[3].missing and not v[3].unused]
+            if len(complete) >= 2:
+                a, b = complete[:2]
+                return Plan(
+                    [
+                        call(
+                            "TellUserAMessage",
+                            message=f"Do you want me to {describe(skills[a])} or to {describe(skills[b])}?",
+                        )
+                    ],
+                    "clarification",
+                    pending=Pending("skill", candidates=(a, b), text=text),
+                    scores=scores,
+                )
 
         # nothing covers the request
         best_concepts = self._profile(skills[best_name])[0].concepts
@@ -170,10 +208,22 @@ class OfflinePlanner:
                     pending=Pending("skill", candidates=(best_name, second_name), text=text),
                     scores=scores,
                 )
-        plan = finish(best_name, best_assign, skills, grounder, text)
+        refused = {f: objs for (skill, f), objs in (exclude or {}).items() if skill == best_name}
+        plan = finish(best_name, best_assign, skills, grounder, text, refused)
         plan.scores = scores
         return plan
 
     def _replan_one(self, text: str, skills: dict[str, SkillSchema], scene: Sequence[SceneObject]) -> Plan:
         """Plan again with the skill a person chose (no combination: they picked one)."""
         return self.plan(text, skills, scene, allow_combine=False)
+
+
+def english_like(word: str, vocab: set[str], repair: SpellingRepair) -> bool:
+    """A word the planner knows, or a misspelling of a content word it knows ("stakc"). A short
+    foreign word that merely resembles a function word ("stell" ~ "tell") does not count."""
+    if word in vocab:
+        return True
+    if len(word) < 4:
+        return False
+    fixed = repair.repair(word)
+    return fixed != word and fixed not in STOPWORDS and fixed not in FILLERS

@@ -3,7 +3,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -60,6 +60,15 @@ _TARGET_WORDS = {
 }
 
 
+#: Relation words that, before any object, introduce the target ("onto the can with the box").
+_LEADING_RELATIONS = frozenset({"on", "onto", "into", "atop", "upon", "inside"})
+#: Relation words that name the target first ("X goes under Y": Y is moved onto X).
+_BELOW = frozenset({"under", "beneath", "below", "underneath"})
+
+#: Catalogue attributes that say what an object can be used as (not what it looks like).
+KIND_ATTRIBUTES = frozenset({"container", "graspable", "fixed", "fixture"})
+
+
 def field_roles(schema: SkillSchema, grounder: Grounder) -> list[FieldRole]:
     """Which fields take the moved object and which the target, and what each may be."""
     out = []
@@ -88,10 +97,12 @@ def best_fitting(grounder: Grounder, text: str) -> list[str]:
         - {"object", "name", "detected", "list", "choose", "robot", "grasped", "used", "should", "thing"}
     )
     best: list[str] = []
-    top = 0
+    top = 0.0
     for ow in grounder.scene_words:
-        vocab = {t for p in ow.phrases for t in p} | ow.attributes
-        hits = len(want & vocab)
+        # names and kinds decide what may play a field; an adjective in a description ("an open
+        # receptacle") says what the writer had in mind, not what the person may choose
+        nouns = {t for p in ow.phrases for t in p} | (ow.attributes & KIND_ATTRIBUTES)
+        hits = float(len(want & nouns))
         if hits > top:
             best, top = [ow.name], hits
         elif hits == top and hits > 0:
@@ -110,9 +121,17 @@ class Assignment:
 
 
 def assign_fields(
-    schema: SkillSchema, grounder: Grounder, tokens: Sequence[Token], mentions: list[Mention]
+    schema: SkillSchema,
+    grounder: Grounder,
+    tokens: Sequence[Token],
+    mentions: list[Mention],
+    exclude: Mapping[str, frozenset[str]] | None = None,
 ) -> Assignment:
-    """Fill the skill's fields from the mentions (moved part, target part) and the scene."""
+    """Fill the skill's fields from the mentions (moved part, target part) and the scene.
+
+    ``exclude``: field -> objects it may not take (validation refused them in an earlier
+    attempt); a mention of only such objects leaves the field to the next one that fits."""
+    excluded = exclude or {}
     roles = field_roles(schema, grounder)
     moved, target, loose = split_roles(tokens, mentions)
     values: dict[str, str] = {}
@@ -125,7 +144,11 @@ def assign_fields(
         for m in pool:
             if m in used or m.undetected:
                 continue
-            cands = tuple(c for c in m.candidates if c not in values.values())
+            cands = tuple(
+                c for c in m.candidates if c not in values.values() and c not in excluded.get(role.name, ())
+            )
+            if not cands and m.candidates and excluded.get(role.name):
+                continue  # every object it names was refused for this role
             if role.fits and not set(cands) & set(role.fits):
                 continue
             if len(cands) > 1 and role.fits:
@@ -151,7 +174,13 @@ def assign_fields(
     for role in roles:
         if role.name in values:
             continue
-        free = [c for c in role.fits if c not in values.values() and not any(c in m.candidates for m in used)]
+        free = [
+            c
+            for c in role.fits
+            if c not in values.values()
+            and not any(c in m.candidates for m in used)
+            and c not in excluded.get(role.name, ())
+        ]
         if len(free) == 1 and typed(schema, role.name):
             values[role.name] = free[0]
         else:
@@ -205,6 +234,20 @@ def split_roles(
     if not mentions:
         return [], [], []
     first = mentions[0].start
+    # the target first: "onto the coffee can with the box", "into the mug, pour the coffee"
+    between = toks[mentions[0].end : mentions[-1].start]
+    if (
+        len(mentions) > 1
+        and any(t in _LEADING_RELATIONS for t in toks[:first])
+        and not any(t in lexicon.RELATION_TOKENS - {"with"} for t in between)
+    ):
+        return list(mentions[1:]), [mentions[0]], []
+    # "the contents of the can" is what is poured, wherever it stands in the sentence
+    if "contents" in toks:
+        at = toks.index("contents")
+        source = next((m for m in mentions if at + 2 <= m.start <= at + 3), None)
+        if source is not None and toks[at + 1 : at + 2] == ["of"]:
+            return [source], [m for m in mentions if m is not source], []
     rel = next(
         (
             i
@@ -217,6 +260,8 @@ def split_roles(
         return [], [], list(mentions)
     before = [m for m in mentions if m.start < rel]
     after = [m for m in mentions if m.start > rel]
+    if toks[rel] in _BELOW:  # "the bowl goes under the mug": the mug is what moves
+        return after, before, []
     if toks[rel] == "with":
         if any(t in ("fill", "fills", "filled", "filling") for t in toks[:first]):
             return after, before, []
