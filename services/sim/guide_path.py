@@ -92,6 +92,8 @@ def load_path(path: str | Path, task: str | None = None) -> GuidePath:
             spec: TaskSpec = load_task(p)
         except TaskError as exc:
             raise PathFileError(str(exc)) from None
+        if spec.path is None:  # a task a person taught by hand (skillweave teach without --path)
+            raise PathFileError(f"{p}: the task file has no path: (its demonstrations were guided by hand)")
         objs = tuple(w.at for w in spec.path.waypoints if w.at != "start") or spec.task_objects
 
         def plan_spec(s: Mapping[str, FloatArray], st: FloatArray, v: Variation) -> list[Waypoint]:
