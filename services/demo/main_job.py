@@ -253,19 +253,8 @@ class DemoRun:
                 skill=schema.action_name, schema_yaml=schema.to_yaml(), attempts=1, backend="offline"
             )
         )
-        data = [
-            # the scene at each start: the skills service turns the task's objects into task frames
-            DemonstrationData(
-                t=d.t,
-                pose=d.pose,
-                gripper=d.gripper,
-                frames=d.frames,
-                episode_id=d.episode_id,
-                task=d.task,
-                scene=d.scene,
-            )
-            for d in demos
-        ]
+        # the scene at each start: the skills service turns the task's objects into task frames
+        data = [DemonstrationData.of_recording(d) for d in demos]
         reply = self.bus.get(
             self.bus.keys.skills_train,
             TrainRequest(name=spec.skill, demos=data, schema_yaml=schema.to_yaml(), hyper={"overwrite": 1}),

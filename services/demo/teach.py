@@ -549,18 +549,7 @@ def teach_task(bus: Bus, conf: TeachTaskConfig, out: Callable[[str], Any] = prin
 
     schema = schema_from_description(skill, spec.description, spec.schema_fields())
     bus.emit(SchemaGenerated(skill=skill, schema_yaml=schema.to_yaml(), attempts=1, backend="offline"))
-    payload = [
-        DemonstrationData(
-            t=d.t,
-            pose=d.pose,
-            gripper=d.gripper,
-            frames=d.frames,
-            episode_id=d.episode_id,
-            task=d.task,
-            scene=d.scene,
-        )
-        for d in demos
-    ]
+    payload = [DemonstrationData.of_recording(d) for d in demos]
     try:
         reply = bus.get(
             bus.keys.skills_train,

@@ -348,6 +348,20 @@ class DemonstrationData(BaseModel):
     task: str | None = None
     scene: Scene | None = None  # the scene at the demonstration's start
 
+    @classmethod
+    def of_recording(cls, d: Any) -> DemonstrationData:
+        """What training needs of a recorded demonstration (a ``DemonstrationRecorded``): its
+        samples, its frames if it carries any, its task and the scene at its start."""
+        return cls(
+            t=d.t,
+            pose=d.pose,
+            gripper=d.gripper,
+            frames=d.frames,
+            episode_id=d.episode_id,
+            task=d.task,
+            scene=d.scene,
+        )
+
 
 class TrainRequest(Message):
     TYPE: ClassVar[str] = "TrainRequest"
