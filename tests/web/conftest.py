@@ -195,11 +195,12 @@ def web(tmp_path_factory: pytest.TempPathFactory) -> Iterator[WebStack]:
                 start_new_session=True,
             )
         url = f"http://127.0.0.1:{port}/"
-        startup = stack.wait_all_ready(timeout=180)
+        # 420 s: with no cached calibration perception calibrates first (measured 143 s at load 10)
+        startup = stack.wait_all_ready(timeout=420)
         startup["robot"] = stack.wait_ready("robot", timeout=60)
         missing = [name for name, t in startup.items() if t is None]
         if missing:
-            pytest.fail(f"not ready in 180 s: {missing}\n{stack.log_text(tail=60)}")
+            pytest.fail(f"not ready in 420 s: {missing}\n{stack.log_text(tail=60)}")
         stack.keep_calibration()
         taught = teach_and_train(stack)
         print(
