@@ -88,10 +88,8 @@ def teach_and_train(stack: FaultStack, task: str = "grasp_and_place", n: int = 3
     if len(good) < 2:
         raise RuntimeError(f"only {len(good)} of {n} demonstrations of {task} succeeded")
     schema = load_library(AGENT_SKILLS)[get_task(task).skill]
-    data = [
-        DemonstrationData(t=d.t, pose=d.pose, gripper=d.gripper, frames=d.frames, episode_id=d.episode_id)
-        for d in good
-    ]
+    # the scene at each start travels with it: the skills service derives the task frames
+    data = [DemonstrationData.of_recording(d) for d in good]
     bus.get(
         bus.keys.skills_train,
         TrainRequest(
