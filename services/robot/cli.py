@@ -345,6 +345,10 @@ def cmd_demo(args: argparse.Namespace) -> int:
     return 0
 
 
+#: the module of ``robot guide --path``'s scripted hand (``load_path``, ``run_path``, ``PathFileError``)
+SCRIPTED_HAND = "services.sim.guide_path"
+
+
 def cmd_guide(args: argparse.Namespace) -> int:
     """The keyboard (:mod:`services.robot.guide_keys`) or a scripted path
     (:mod:`services.sim.guide_path`: it plans with the simulator's task paths) on ``robot/guide``."""
@@ -361,8 +365,13 @@ def cmd_guide(args: argparse.Namespace) -> int:
     if not 0.0 < conf.speed_scale <= 1.0:
         raise CommandError("--speed-scale must be within (0, 1]", code=2)
     if conf.path is not None:
-        from services.sim.guide_path import PathFileError, load_path, run_path
+        import importlib
 
+        # the scripted hand plans with the simulator's task paths, so it plugs in by name as the
+        # simulator's backend does (services/robot/backend.py load_backend): the robot package
+        # itself stays simulator-free
+        scripted = importlib.import_module(SCRIPTED_HAND)
+        PathFileError, load_path, run_path = scripted.PathFileError, scripted.load_path, scripted.run_path
         try:
             path = load_path(conf.path, conf.task)  # a bad file is refused before connecting
         except PathFileError as exc:
