@@ -44,8 +44,14 @@ def test_every_object_has_the_numbers_it_had_as_code() -> None:
     assert list(catalogue.CATALOGUE) == list(BEFORE["objects"])  # same objects, same order
     for name, expected in BEFORE["objects"].items():
         obj = catalogue.get(name)
-        fields = {k: getattr(obj, k) for k in expected if k not in ("words", "mesh_file")}
-        _assert_same(fields, {k: v for k, v in expected.items() if k not in ("words", "mesh_file")}, name)
+        own = ("words", "mesh_file", "attributes")
+        fields = {k: getattr(obj, k) for k in expected if k not in own}
+        _assert_same(fields, {k: v for k, v in expected.items() if k not in own}, name)
+        # the attributes it had, in order; since then only the role kinds the agent's role fit
+        # reads (issue 15: graspable, fixed, container) may have been added, as data
+        had = list(expected["attributes"])
+        assert list(obj.attributes[: len(had)]) == had, f"{name}.attributes"
+        assert set(obj.attributes[len(had) :]) <= {"graspable", "fixed", "container"}, name
         _assert_same(obj.words, expected["words"], f"{name}.words")
         _assert_same(None if obj.mesh_path is None else obj.mesh_path.name, expected["mesh_file"], name)
     for const, value in BEFORE["constants"].items():
