@@ -213,6 +213,13 @@ class PathSpec(_Strict):
 
     waypoints: tuple[WaypointSpec, ...] = Field(min_length=1)
 
+    @property
+    def anchor_objects(self) -> tuple[str, ...]:
+        """The objects the waypoints are relative to, in order of first use: what ``at`` names
+        that is neither ``start`` nor an earlier waypoint's ``name``."""
+        named = {w.name for w in self.waypoints if w.name}
+        return tuple(dict.fromkeys(w.at for w in self.waypoints if w.at != "start" and w.at not in named))
+
 
 class TaskSpec(_Strict):
     """One teaching task, as its file declares it (docs/tasks.md)."""
@@ -378,16 +385,21 @@ def _predicate(raw: dict[str, Any], where: str) -> Predicate:
         raise ValueError(f"{where}: {exc}") from None
 
 
-def load_task(path: str | Path) -> TaskSpec:
-    """Read and validate one task file; :class:`TaskError` names the file and the field."""
+def read_yaml(path: str | Path) -> Any:
+    """A task or path file's YAML content; :class:`TaskError` names the file when it cannot be
+    read or is not YAML."""
     p = Path(path)
     try:
-        raw = yaml.safe_load(p.read_text(encoding="utf-8"))
+        return yaml.safe_load(p.read_text(encoding="utf-8"))
     except OSError as exc:
         raise TaskError(f"{p}: cannot read: {exc.strerror or exc}") from None
     except yaml.YAMLError as exc:
         raise TaskError(f"{p}: not valid YAML: {exc}") from None
-    return parse_task(raw, p)
+
+
+def load_task(path: str | Path) -> TaskSpec:
+    """Read and validate one task file; :class:`TaskError` names the file and the field."""
+    return parse_task(read_yaml(path), Path(path))
 
 
 def parse_task(raw: Any, path: Path) -> TaskSpec:

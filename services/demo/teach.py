@@ -41,7 +41,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import yaml
 
 from shared import objects as catalogue
 
@@ -403,13 +402,19 @@ def guide_by_keyboard(bus: Bus, task: str, rate: float, speed_scale: float) -> N
 
 def path_waypoints(path_file: Path, frames: Sequence[str]) -> dict[str, Any] | None:
     """The scripted path's ``path:`` for the task file, when its waypoints use only the frames."""
-    raw = yaml.safe_load(path_file.read_text(encoding="utf-8"))
+    from pydantic import ValidationError
+
+    from shared.tasks import PathSpec, read_yaml
+
+    raw = read_yaml(path_file)
     path = raw.get("path") if isinstance(raw, dict) else None
     if not isinstance(path, dict) or "waypoints" not in path:
         return None
-    used = {w.get("at") for w in path["waypoints"] if isinstance(w, dict)}
-    names = {w.get("name") for w in path["waypoints"] if isinstance(w, dict)}
-    if not used <= set(frames) | {"start"} | names:
+    try:
+        anchors = PathSpec.model_validate(path).anchor_objects
+    except ValidationError:
+        return None
+    if not set(anchors) <= set(frames):
         return None
     return {"waypoints": path["waypoints"]}
 

@@ -32,7 +32,6 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import yaml
 from numpy.typing import NDArray
 from pydantic import ValidationError
 from scipy.spatial.transform import Rotation
@@ -44,7 +43,7 @@ from services.robot.trajectory import min_jerk
 from shared.bus import Bus, BusError
 from shared.geometry import quat_to_matrix
 from shared.messages import CaptureRequest, Empty, SceneReply, SimSceneReply
-from shared.tasks import PathSpec, TaskError, TaskSpec, load_task
+from shared.tasks import PathSpec, TaskError, TaskSpec, parse_task, read_yaml
 
 if TYPE_CHECKING:
     from services.sim.hand import Waypoint
@@ -76,32 +75,28 @@ def load_path(path: str | Path, task: str | None = None) -> GuidePath:
     """The path of a task file, or of a file with ``task:`` (or ``--task``) and ``path:``."""
     p = Path(path)
     try:
-        raw = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise PathFileError(f"{p}: cannot read: {exc.strerror or exc}") from None
-    except yaml.YAMLError as exc:
-        raise PathFileError(f"{p}: not valid YAML: {exc}") from None
+        raw = read_yaml(p)
+    except TaskError as exc:
+        raise PathFileError(str(exc)) from None
     if not isinstance(raw, dict) or "path" not in raw:
-        raise PathFileError(
-            f"{p}: a path file is a mapping with 'path:' (waypoints:), as a task file's"
-        )
+        raise PathFileError(f"{p}: a path file is a mapping with 'path:' (waypoints:), as a task file's")
     # the planners load the simulator (mujoco): only when a path is planned, so a bad file or
     # flag is refused at once
     if "skill" in raw:  # a whole task file: the registry's own parser and planner
         try:
-            spec: TaskSpec = load_task(p)
+            spec: TaskSpec = parse_task(raw, p)  # the file is read once
         except TaskError as exc:
             raise PathFileError(str(exc)) from None
         if spec.path is None:  # a task a person taught by hand (skillweave teach without --path)
             raise PathFileError(f"{p}: the task file has no path: (its demonstrations were guided by hand)")
-        objs = tuple(w.at for w in spec.path.waypoints if w.at != "start") or spec.task_objects
+        objs = spec.path.anchor_objects or spec.task_objects
 
         def plan_spec(s: Mapping[str, FloatArray], st: FloatArray, v: Variation) -> list[Waypoint]:
             from services.sim.teacher import plan_task
 
             return plan_task(spec, s, st, v)
 
-        return GuidePath(task or spec.name, plan_spec, tuple(dict.fromkeys(objs)))
+        return GuidePath(task or spec.name, plan_spec, objs)
     extra = sorted(set(raw) - {"path", "task"})
     if extra:
         raise PathFileError(
@@ -125,10 +120,7 @@ def load_path(path: str | Path, task: str | None = None) -> GuidePath:
 
         return plan_generic(steps, s, st, v)
 
-    # the objects it is relative to: what ``at`` names that is not the start or an earlier waypoint
-    named = {w.name for w in steps if w.name}
-    objs = tuple(dict.fromkeys(w.at for w in steps if w.at != "start" and w.at not in named))
-    return GuidePath(name, plan_path, objs)
+    return GuidePath(name, plan_path, ps.anchor_objects)
 
 
 def scene_poses(bus: Bus, use_perception: bool) -> dict[str, FloatArray]:
