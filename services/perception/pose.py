@@ -391,7 +391,10 @@ class UprightPoseEstimator:
         # hypotheses: coarse ICP from each, keep the best few, refine those
         # the lookup grid in the search; exact neighbours for a body whose yaw hangs on a small
         # feature (the mug: with the handle hidden, approximate neighbours moved its axis by mm)
-        exact = self.exact_search or len(model.yaw_feature) > 0
+        # and for a round body (one hypothesis, so the grid saves little there; on the bearing
+        # ring's 8 mm wall a voxel's neighbour can lie on the opposite face, normal reversed, and
+        # the fit settled 8.5 mm off: the ring layout of seed 1005, the demo's combined turn)
+        exact = self.exact_search or len(model.yaw_feature) > 0 or model.yaw_symmetry == "cylindrical"
         cands: list[tuple[float, FloatArray]] = []
         for dyaw in model.yaw_hypotheses:
             T = upright_transform(cx, cy, ang + dyaw)

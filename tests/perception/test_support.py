@@ -144,6 +144,27 @@ def test_ring_on_the_holder_is_found_and_posed_on_its_top(system: PerceptionSyst
             assert r.true_pose[2] + r.error[2] == pytest.approx(TOP, abs=0.002)  # on the post
 
 
+def test_ring_on_the_holder_is_never_posed_on_its_wall(calibration_file: Path) -> None:
+    """The ring in the world the demo perceives (every object; the others parked off the table).
+
+    With lookup-grid neighbours in the pose search, a voxel's nearest model point on the ring's
+    8 mm wall could lie on the opposite face (its normal reversed) and the fit settled a wall's
+    width off: 1 layout in 30 to 120 (8.5 mm in the demo's combined turn, seed 1005 with the
+    service's calibration, where the combined skill then seated the ring 7.9 mm short; 7.9 mm at
+    seed 47 with this calibration). Round bodies are fitted with exact neighbours since.
+    Measured: 0.6-0.9 mm over seeds 40-51 (this calibration's own offset), 7.87 mm at 47 before.
+    """
+    cam = SimulatedCamera()  # the demo's world: every object, the others parked off the table
+    try:
+        system = PerceptionSystem(cam, load_calibration(calibration_file))
+        rows = evaluate_on_support(system, list(range(40, 52)), measure_visibility=False)
+    finally:
+        cam.disconnect()
+    errs = {r.seed: float(np.linalg.norm(r.error[:3])) * 1000 for r in rows if r.detected}
+    assert len(errs) >= 11, errs  # the unit may hide one ring from the camera
+    assert max(errs.values()) <= 1.5, errs
+
+
 def test_ring_on_the_holder_with_depth_noise_as_well_as_on_the_table(calibration_file: Path) -> None:
     """With a real sensor's depth noise, against the same ring lying on the table at the same spots."""
     cam = SimulatedCamera(objects=RING_WORLD, noise=DepthNoise(), seed=3)
