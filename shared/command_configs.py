@@ -79,6 +79,8 @@ class TeachTaskConfig(BusConfig):
     tasks: Path | None = setting(None)
     #: a scripted path (the task files' waypoint format) followed through robot/guide, not the keyboard
     path: Path | None = setting(None)
+    #: drag the arm with the mouse in MuJoCo's viewer instead of the keyboard (needs a display)
+    viewer: bool = setting(False)
     #: seed of the scripted path's human-like variation and of --scatter's layouts
     seed: int = setting(0)
     #: the scene from the simulator's ground truth, not perception
@@ -99,12 +101,15 @@ class TeachTaskConfig(BusConfig):
 
 @dataclass(frozen=True)
 class GuideConfig(BusConfig):
-    """``skillweave robot guide``: the keyboard, or a scripted path (``--path``)."""
+    """``skillweave robot guide``: the keyboard, the viewer's mouse (``--viewer``), or a scripted
+    path (``--path``)."""
 
     #: the demonstration's task (a --path task file names its own)
     task: str | None = setting(None)
     #: a path file in the task files' format (path: waypoints: ...) instead of the keyboard
     path: Path | None = setting(None)
+    #: drag the arm with the mouse in MuJoCo's viewer instead of the keyboard (needs a display)
+    viewer: bool = setting(False)
     #: seed of the path's human-like variation
     seed: int = setting(0)
     #: keyboard: the starting fraction of a person's top speeds (0.4 m/s, 1.2 rad/s)

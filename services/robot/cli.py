@@ -57,9 +57,11 @@ def register(sub: Any) -> None:
 
     guide = rs.add_parser(
         "guide",
-        help="guide the floating arm with the keyboard (a terminal), or along a scripted path "
-        "(--path), recording demonstrations",
+        help="guide the floating arm with the keyboard (a terminal), the mouse in MuJoCo's viewer "
+        "(--viewer), or along a scripted path (--path), recording demonstrations",
         description="Keyboard: hold a key to push the arm in zero gravity (the legend is on screen). "
+        "--viewer: drag the arm with the mouse in MuJoCo's viewer (Ctrl+double-click grabs, "
+        "Ctrl+right-drag pulls; needs a display). "
         "--path PATH.yaml: follow a path in the task files' format (path: waypoints: ...), planned "
         "from the objects' poses, and record it as one demonstration.",
     )
@@ -68,6 +70,11 @@ def register(sub: Any) -> None:
     )
     guide.add_argument(
         "--path", default=None, metavar="PATH.yaml", help="a scripted path instead of the keyboard"
+    )
+    guide.add_argument(
+        "--viewer",
+        action="store_true",
+        help="drag the arm with the mouse in MuJoCo's viewer instead of the keyboard (needs a display)",
     )
     guide.add_argument("--seed", type=int, default=0, help="seed of a --path's human-like variation")
     guide.add_argument(
@@ -347,10 +354,14 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
 #: the module of ``robot guide --path``'s scripted hand (``load_path``, ``run_path``, ``PathFileError``)
 SCRIPTED_HAND = "services.sim.guide_path"
+#: the module of ``robot guide --viewer``'s mouse (``display_refusal``, ``run_viewer``): it draws the
+#: simulator's arm, so it plugs in by name as the scripted hand does
+VIEWER_HAND = "services.sim.guide_viewer"
 
 
 def cmd_guide(args: argparse.Namespace) -> int:
-    """The keyboard (:mod:`services.robot.guide_keys`) or a scripted path
+    """The keyboard (:mod:`services.robot.guide_keys`), the viewer's mouse
+    (:mod:`services.sim.guide_viewer`: it draws the simulator's arm) or a scripted path
     (:mod:`services.sim.guide_path`: it plans with the simulator's task paths) on ``robot/guide``."""
     from services.robot.guide_client import GuideClient, GuideError
     from shared.cli import CommandError
@@ -364,6 +375,22 @@ def cmd_guide(args: argparse.Namespace) -> int:
         )
     if not 0.0 < conf.speed_scale <= 1.0:
         raise CommandError("--speed-scale must be within (0, 1]", code=2)
+    if conf.viewer and conf.path is not None:
+        raise CommandError("--viewer and --path are two devices: give one", code=2)
+    if conf.viewer:
+        import importlib
+
+        viewer = importlib.import_module(VIEWER_HAND)
+        why = viewer.display_refusal()  # before connecting: a headless box is told at once
+        if why is not None:
+            raise CommandError(why, code=2)
+        with _connected(args) as bus:
+            client = GuideClient(bus)
+            try:
+                code: int = viewer.ViewerGuide(client, conf.task, conf.rate).run()
+                return code
+            finally:
+                client.close()
     if conf.path is not None:
         import importlib
 
