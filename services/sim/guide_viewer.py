@@ -51,8 +51,10 @@ FloatArray = NDArray[np.float64]
 
 #: guide messages per second by default (the robot lets go 0.1 s after the last)
 RATE_HZ = 50.0
-#: the body the camera looks at when the viewer opens (the hand: Ctrl+double-click the centre)
-LOOK_AT_BODY = f"{PREFIX}gripper/right_gripper"
+#: what the camera looks at when the viewer opens: the hand's visual mesh, so that a
+#: Ctrl+double-click at the window's centre grabs the hand (its body origin and centre of mass
+#: lie where a ray through them misses the mesh)
+LOOK_AT_GEOM = f"{PREFIX}gripper/hand_visual"
 #: the opening view: from in front of the robot (camera on +x looking back along -x), level, 1 m
 #: away, so screen right is the base's +y and screen up its +z
 VIEW = {"azimuth": 180.0, "elevation": 0.0, "distance": 1.0}
@@ -156,6 +158,7 @@ def perturb_wrench(
     mirror: ArmMirror,
     select: int,
     active: int,
+    localpos: Any,
     refselpos: Any,
     refquat: Any,
     grab: Grab | None,
@@ -179,7 +182,15 @@ def perturb_wrench(
     ref = np.asarray(refselpos, float)
     qref = np.asarray(refquat, float)
     if grab is None or grab.body != select:
-        grab = Grab(select, ref.copy(), qref.copy(), p.copy(), R.copy())
+        # the viewer began the drag with its references on the grabbed point and the body's
+        # inertial frame as the arm was then (mjv_initPerturb); the arm has not been pushed
+        # since, so they are those of now, even when this cycle first sees the drag after the
+        # mouse already moved
+        body_rot = np.asarray(d.xmat[select], float).reshape(3, 3)
+        ref0 = body_rot @ np.asarray(localpos, float) + np.asarray(d.xpos[select], float)
+        quat0 = np.zeros(4)
+        mujoco.mju_mulQuat(quat0, d.xquat[select], mirror.model.body_iquat[select])
+        grab = Grab(select, ref0, quat0, p.copy(), R.copy())
     vel = np.zeros(6)  # [angular, linear] of the grip point, world axes
     mujoco.mj_objectVelocity(mirror.model, d, mujoco.mjtObj.mjOBJ_SITE, site, vel, 0)
     F = np.zeros(3)
@@ -216,6 +227,7 @@ class ViewerGuide:
         self.gripper_open = True
         self.pushes = 0
         self._grab: Grab | None = None
+        self._selected = 0
         self._verbs = ThreadPoolExecutor(max_workers=1, thread_name_prefix="viewer-verb")
         self._busy: Future[Any] | None = None
         self._lock = threading.Lock()
@@ -314,7 +326,7 @@ class ViewerGuide:
             with handle.lock():
                 cam = handle.cam
                 cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-                cam.lookat[:] = mirror.data.xipos[mirror.model.body(LOOK_AT_BODY).id]
+                cam.lookat[:] = mirror.data.geom_xpos[mirror.model.geom(LOOK_AT_GEOM).id]
                 cam.azimuth, cam.elevation, cam.distance = VIEW["azimuth"], VIEW["elevation"], VIEW["distance"]
             self.line(LEGEND)
             self.line(
@@ -343,9 +355,14 @@ class ViewerGuide:
                 p = handle.perturb
                 was = self._grab
                 wrench, self._grab = perturb_wrench(
-                    mirror, int(p.select), int(p.active), p.refselpos, p.refquat, was, self.limits
+                    mirror, int(p.select), int(p.active), p.localpos, p.refselpos, p.refquat, was, self.limits
                 )
             handle.sync()
+            if int(p.select) != self._selected:
+                self._selected = int(p.select)
+                if self._selected in mirror.arm_bodies:
+                    name = mirror.model.body(self._selected).name
+                    self.line(f"selected {name}: Ctrl+right-drag pulls the hand, Ctrl+left-drag turns it")
             if self._grab is not None and (was is None or was.body != self._grab.body):
                 self.line(f"pulling {mirror.model.body(self._grab.body).name}")
             elif self._grab is None and was is not None:

@@ -34,6 +34,7 @@ from shared.bus import ENV_PORT, Bus, free_port
 from shared.config import ENV_TASKS
 from shared.eventlog import read_messages
 from shared.messages import GUIDE_LEASE_S, DemonstrationRecorded, ModeRequest
+from services.sim.guide_viewer import VIEW
 from tests.robot.test_guide import TASK
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -164,23 +165,36 @@ def test_a_mouse_drag_in_the_viewer_moves_the_arm_records_and_lets_go(
             kv.split("=") for kv in _xdo(xdisplay, "getwindowgeometry", "--shell", win).split()
         )
         cx, cy = int(geo["X"]) + int(geo["WIDTH"]) // 2, int(geo["Y"]) + int(geo["HEIGHT"]) // 2
+        height = int(geo["HEIGHT"])  # the 3D view is the whole window (the viewer hides its panels)
+        # m a pixel of drag moves the grabbed point, whose depth is the view's distance
+        per_px = 2.0 * np.tan(np.radians(world.model.vis.global_.fovy) / 2) * VIEW["distance"] / height
         _xdo(xdisplay, "key", "--window", win, "F8")
         out.expect("recording a demonstration of lift_the_can")
         _xdo(xdisplay, "mousemove", str(cx), str(cy))
         time.sleep(0.3)
-        # grab the hand: Ctrl+double-click where the viewer looks
-        _xdo(xdisplay, "keydown", "Control_L", "click", "--repeat", "2", "--delay", "80", "1", "keyup", "Control_L")
-        time.sleep(0.8)
+        # grab the hand: Ctrl+double-click where the viewer looks (again if a loaded box's window
+        # handled the two clicks too far apart to make a double-click)
+        for attempt in range(3):
+            _xdo(xdisplay, "keydown", "Control_L", "click", "--repeat", "2", "--delay", "80", "1")
+            _xdo(xdisplay, "keyup", "Control_L")
+            try:
+                out.expect("selected iiwa/gripper/right_gripper", timeout=4)
+                break
+            except AssertionError:
+                if attempt == 2:
+                    raise
 
         def drag(dx: int, dy: int, hold: float) -> tuple[np.ndarray, float]:
             """Ctrl+right-drag by (dx, dy) pixels, held at least ``hold`` s of robot time and until
             the hand is at rest; the move and when the mouse let go."""
             p0 = ee()
             _xdo(xdisplay, "keydown", "Control_L", "mousedown", "3")
+            # the viewer reads the cursor where it is when it handles the press: move once it
+            # has (a person's hand, too, waits for the window to answer)
+            out.expect("pulling iiwa/", timeout=10)
             for k in range(1, 11):
                 _xdo(xdisplay, "mousemove", str(cx + dx * k // 10), str(cy + dy * k // 10))
                 time.sleep(0.03)
-            out.expect("pulling ", timeout=10)
             # held until the hand has arrived: it moved (the viewer's window has seen the whole
             # drag: a loaded box draws late) and is at rest (< 5 mm/s) for 0.4 s of robot time
             t0 = svc.driver.time
@@ -217,15 +231,19 @@ def test_a_mouse_drag_in_the_viewer_moves_the_arm_records_and_lets_go(
         out.expect("the arm holds where it is")
         code = viewer.wait(20)
         print(
-            f"viewer drag right: moved {np.round(right * 1000, 1)} mm, {len(pushed)} cycles pushed at "
-            f"{np.median(pushed):.1f} N median ({max(pushed):.1f} max); drag up: moved "
+            f"viewer drag right 60 px ({60 * per_px * 1000:.0f} mm at the hand): moved {np.round(right * 1000, 1)} mm, {len(pushed)} cycles pushed at "
+            f"{np.median(pushed):.1f} N median ({max(pushed):.1f} max); drag up 50 px ({50 * per_px * 1000:.0f} mm): moved "
             f"{np.round(upward * 1000, 1)} mm; released: the hand let go {release * 1000:.0f} ms after "
             f"the mouse, {lease * 1000:.0f} ms after the last push"
         )
         assert code == 130, out.text[-2000:]
+        assert out.text.count("pulling iiwa/gripper/right_gripper") == 2  # the hand, at the centre
         # dragged right, the hand went +y by centimetres, hardly anywhere else
-        assert right[1] > 0.06 and np.linalg.norm(right[[0, 2]]) < 0.25 * right[1], right
-        assert upward[2] > 0.05 and np.linalg.norm(upward[:2]) < 0.25 * upward[2], upward
+        # the viewer keeps the dragged point under the cursor (mjv_initPerturb's scale: the view's
+        # height at the grabbed point's depth, ~1 m), and the hand follows it there
+        assert abs(right[1] - 60 * per_px) < 0.15 * 60 * per_px, (right, 60 * per_px)
+        assert abs(upward[2] - 50 * per_px) < 0.15 * 50 * per_px, (upward, 50 * per_px)
+        assert np.linalg.norm(right[[0, 2]]) < 0.1 * right[1] and np.linalg.norm(upward[:2]) < 0.1 * upward[2]
         assert len(pushed) > 200 and max(pushed) <= 40.0 + 1e-6  # a person's hand, capped at 40 N
         # released: the viewer stopped pushing when its window saw the mouse let go (a software
         # renderer on a loaded box sees it late: measured 0.25 s idle, 1.5 s at load 15), and the
