@@ -7,14 +7,18 @@ PY=${PYTHON:-python3}
 
 # System libraries: open3d needs libusb; MuJoCo renders offscreen through EGL (Mesa).
 # chromium: the tests' real browser (the rerun web viewer's screenshot).
+# xvfb, xdotool, Mesa's GLX (libgl1-mesa-dri, libglx-mesa0): `robot guide --viewer`'s test drags
+# the arm with a real mouse in MuJoCo's viewer (GLFW) on a virtual display.
 need_libs() {
     ! ldconfig -p 2>/dev/null | grep -q libusb-1.0.so.0 || ! ldconfig -p 2>/dev/null | grep -q libEGL.so.1 \
-        || ! command -v chromium >/dev/null 2>&1
+        || ! ldconfig -p 2>/dev/null | grep -q libGLX_mesa.so.0 || ! command -v chromium >/dev/null 2>&1 \
+        || ! command -v Xvfb >/dev/null 2>&1 || ! command -v xdotool >/dev/null 2>&1
 }
 if need_libs && command -v apt-get >/dev/null 2>&1 && [ "$(id -u)" = 0 ]; then
     export DEBIAN_FRONTEND=noninteractive
     apt-get update -qq
-    apt-get install -y -qq --no-install-recommends libusb-1.0-0 libegl1 libgl1 libegl-mesa0 libgomp1 chromium >/dev/null
+    apt-get install -y -qq --no-install-recommends libusb-1.0-0 libegl1 libgl1 libegl-mesa0 libgomp1 chromium \
+        xvfb xdotool libgl1-mesa-dri libglx-mesa0 >/dev/null
 fi
 
 stamp=.venv/.skillweave-deps

@@ -28,6 +28,7 @@ box); without one the command says to use the keyboard instead.
 from __future__ import annotations
 
 import os
+import re
 import sys
 import threading
 import time
@@ -77,10 +78,18 @@ def display_refusal() -> str | None:
     hint = "guide with the keyboard (skillweave robot guide) or run under xvfb-run"
     if not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY"):
         return f"the viewer needs a display and $DISPLAY is unset: {hint}"
+    import warnings
+
     import glfw
 
-    if not glfw.init():
-        return f"the viewer cannot open a window on display {os.environ.get('DISPLAY', '')!r}: {hint}"
+    with warnings.catch_warnings(record=True) as said:  # GLFW's reason, said once, in our words
+        warnings.simplefilter("always")
+        ok = glfw.init()
+    if not ok:
+        # the glfw package words them "(65550) b'X11: Failed to open display :97'"
+        why = "; ".join(re.sub(r"^\(\d+\) b['\"](.*)['\"]$", r"\1", str(w.message)) for w in said)
+        why = why or "GLFW failed to start"
+        return f"the viewer cannot open a window ({why}): {hint}"
     return None
 
 
@@ -216,7 +225,9 @@ def _cap(v: FloatArray, limit: float) -> FloatArray:
 class ViewerGuide:
     """The viewer loop (see the module docstring)."""
 
-    def __init__(self, client: GuideClient, task: str | None, rate: float = RATE_HZ, out: TextIO | None = None):
+    def __init__(
+        self, client: GuideClient, task: str | None, rate: float = RATE_HZ, out: TextIO | None = None
+    ):
         self.client = client
         self.task = task
         self.period = 1.0 / max(20.0, rate)  # the lease needs ≥ 20 Hz
@@ -327,7 +338,11 @@ class ViewerGuide:
                 cam = handle.cam
                 cam.type = mujoco.mjtCamera.mjCAMERA_FREE
                 cam.lookat[:] = mirror.data.geom_xpos[mirror.model.geom(LOOK_AT_GEOM).id]
-                cam.azimuth, cam.elevation, cam.distance = VIEW["azimuth"], VIEW["elevation"], VIEW["distance"]
+                cam.azimuth, cam.elevation, cam.distance = (
+                    VIEW["azimuth"],
+                    VIEW["elevation"],
+                    VIEW["distance"],
+                )
             self.line(LEGEND)
             self.line(
                 "teaching mode: the arm floats"
@@ -399,4 +414,3 @@ class ViewerGuide:
                 self.line("the arm holds where it is; bye")
         except GuideError as exc:
             self.line(f"on closing: {exc}")
-

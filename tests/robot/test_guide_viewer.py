@@ -30,11 +30,11 @@ import pytest
 
 from services.recorder.service import RecorderService
 from services.robot.service import RobotService
+from services.sim.guide_viewer import VIEW
 from shared.bus import ENV_PORT, Bus, free_port
 from shared.config import ENV_TASKS
 from shared.eventlog import read_messages
 from shared.messages import GUIDE_LEASE_S, DemonstrationRecorded, ModeRequest
-from services.sim.guide_viewer import VIEW
 from tests.robot.test_guide import TASK
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -131,7 +131,9 @@ def test_a_mouse_drag_in_the_viewer_moves_the_arm_records_and_lets_go(
 
     def hook(robot: Any) -> None:  # the control thread, right before the physics step
         inner(robot)
-        cycles.append(Cycle(time.monotonic(), float(np.linalg.norm(world.data.xfrc_applied[world.ee_body, :3]))))
+        cycles.append(
+            Cycle(time.monotonic(), float(np.linalg.norm(world.data.xfrc_applied[world.ee_body, :3])))
+        )
 
     svc.robot.on_cycle = hook
     svc.start()
@@ -161,9 +163,7 @@ def test_a_mouse_drag_in_the_viewer_moves_the_arm_records_and_lets_go(
         out = Output(viewer)
         out.expect("the viewer is open", timeout=60)
         win = _xdo(xdisplay, "search", "--sync", "--onlyvisible", "--name", "MuJoCo").split()[0]
-        geo = dict(
-            kv.split("=") for kv in _xdo(xdisplay, "getwindowgeometry", "--shell", win).split()
-        )
+        geo = dict(kv.split("=") for kv in _xdo(xdisplay, "getwindowgeometry", "--shell", win).split())
         cx, cy = int(geo["X"]) + int(geo["WIDTH"]) // 2, int(geo["Y"]) + int(geo["HEIGHT"]) // 2
         height = int(geo["HEIGHT"])  # the 3D view is the whole window (the viewer hides its panels)
         # m a pixel of drag moves the grabbed point, whose depth is the view's distance
@@ -231,8 +231,9 @@ def test_a_mouse_drag_in_the_viewer_moves_the_arm_records_and_lets_go(
         out.expect("the arm holds where it is")
         code = viewer.wait(20)
         print(
-            f"viewer drag right 60 px ({60 * per_px * 1000:.0f} mm at the hand): moved {np.round(right * 1000, 1)} mm, {len(pushed)} cycles pushed at "
-            f"{np.median(pushed):.1f} N median ({max(pushed):.1f} max); drag up 50 px ({50 * per_px * 1000:.0f} mm): moved "
+            f"viewer drag right 60 px ({60 * per_px * 1000:.0f} mm at the hand): moved "
+            f"{np.round(right * 1000, 1)} mm, {len(pushed)} cycles pushed at {np.median(pushed):.1f} N "
+            f"median ({max(pushed):.1f} max); drag up 50 px ({50 * per_px * 1000:.0f} mm): moved "
             f"{np.round(upward * 1000, 1)} mm; released: the hand let go {release * 1000:.0f} ms after "
             f"the mouse, {lease * 1000:.0f} ms after the last push"
         )
@@ -288,15 +289,19 @@ def test_a_mouse_drag_in_the_viewer_moves_the_arm_records_and_lets_go(
 def test_without_a_display_the_viewer_says_to_use_the_keyboard_or_xvfb() -> None:
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     env["PYTHONPATH"] = str(ROOT)
-    out = subprocess.run(
-        [sys.executable, "-m", "shared.cli", "robot", "guide", "--viewer"],
-        cwd=ROOT,
-        env=env,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
-    assert out.returncode == 2, out.stderr
-    assert "the viewer needs a display and $DISPLAY is unset" in out.stderr
-    assert "skillweave robot guide" in out.stderr and "xvfb-run" in out.stderr
-    assert "Traceback" not in out.stderr
+    for display, message in [
+        (None, "the viewer needs a display and $DISPLAY is unset"),
+        (":97", "the viewer cannot open a window (X11: Failed to open display :97)"),
+    ]:
+        out = subprocess.run(
+            [sys.executable, "-m", "shared.cli", "robot", "guide", "--viewer"],
+            cwd=ROOT,
+            env=env if display is None else {**env, "DISPLAY": display},
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+        assert out.returncode == 2, out.stderr
+        assert message in out.stderr, out.stderr
+        assert "guide with the keyboard (skillweave robot guide) or run under xvfb-run" in out.stderr
+        assert "Traceback" not in out.stderr and "GLFWError" not in out.stderr, out.stderr
