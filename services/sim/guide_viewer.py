@@ -140,9 +140,6 @@ class ArmMirror:
         d.qpos[self.finger_qpos] = float(s.gripper) * FINGER_OPEN
         mujoco.mj_forward(self.model, d)
 
-    def grip_point(self) -> FloatArray:
-        return np.asarray(self.data.site_xpos[self.grip_site], float).copy()
-
 
 def _descends(m: mujoco.MjModel, body: int, root: int) -> bool:
     while body > 0:
@@ -307,7 +304,7 @@ class ViewerGuide:
             self.verb("pause", lambda: c.teach("pause" if pause else "resume"), toggled)
 
     # -- the loop ----------------------------------------------------------------------------------
-    def run(self, launch: Callable[..., Any] | None = None) -> int:
+    def run(self) -> int:
         c = self.client
         try:
             s = c.state()
@@ -324,12 +321,10 @@ class ViewerGuide:
             except GuideError as exc:
                 self.line(f"error: cannot enter teaching mode: {exc}")
                 return 1
-        if launch is None:
-            import mujoco.viewer
+        import mujoco.viewer
 
-            launch = mujoco.viewer.launch_passive
         before = set(threading.enumerate())
-        handle = launch(
+        handle = mujoco.viewer.launch_passive(
             mirror.model, mirror.data, key_callback=self.on_key, show_left_ui=False, show_right_ui=False
         )
         ui_threads = [t for t in threading.enumerate() if t not in before]
