@@ -73,8 +73,26 @@ class GuideClient:
         return reply
 
     def teach(self, verb: str, task: str | None = None) -> None:
-        """A demonstration verb of ``robot/teach`` (start needs ``task``)."""
+        """A demonstration verb of ``robot/teach`` (start needs ``task``; :meth:`start` hands the
+        scene over as well)."""
         self._ask(self.bus.keys.robot_teach, TeachRequest(verb=verb, task=task))  # type: ignore[arg-type]
+
+    def start(self, task: str) -> tuple[int, str]:
+        """Start a demonstration of ``task`` in the scene as it is now: perception's capture when a
+        perception service answers, handed to the robot with the request (the robot never asks
+        perception itself); else none is handed and a simulated robot records its true poses.
+
+        Why here: every guiding device (keyboard, viewer, scripted path) starts demonstrations, and
+        the skill engine derives the task frames from the scene recorded at the start, so a
+        demonstration started without one would only train in simulation.
+        Returns the number of objects handed over and the scene's source
+        (``perception`` or ``ground_truth``)."""
+        from services.robot.teach_client import capture_scene
+
+        scene, source = capture_scene(self.bus, None)
+        req = TeachRequest(verb="start", task=task, scene=scene, scene_source=source)  # type: ignore[arg-type]
+        self._ask(self.bus.keys.robot_teach, req)
+        return (len(scene.objects) if scene is not None else 0), source
 
     def mode(self, mode: str) -> None:
         self._ask(self.bus.keys.robot_mode, ModeRequest(mode=mode))  # type: ignore[arg-type]

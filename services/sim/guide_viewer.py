@@ -279,12 +279,20 @@ class ViewerGuide:
                 return
             task = self.task
 
+            handed: list[tuple[int, str]] = []
+
             def started() -> None:
                 self.recording, self.paused = True, False
-                self.line(f"recording a demonstration of {task}")
+                n, source = handed[0] if handed else (0, "ground_truth")
+                where = (
+                    f"{n} object(s) from perception"
+                    if source == "perception"
+                    else "the simulator's true poses"
+                )
+                self.line(f"recording a demonstration of {task} (scene: {where})")
 
             self.line(f"starting a demonstration of {task} (the scene is captured first)")
-            self.verb("begin", lambda: c.teach("start", task), started)
+            self.verb("begin", lambda: handed.append(c.start(task)), started)
         elif key in (KEY_F8, KEY_F10) and self.recording:
             verb = "stop" if key == KEY_F8 else "cancel"
 

@@ -561,3 +561,58 @@ def test_bad_path_files_and_flags_are_clear_errors(rig: Rig, tmp_path: Path) -> 
             timeout=60,
         )
         assert out.returncode == 2 and message in out.stderr and "Traceback" not in out.stderr, out.stderr
+
+
+def test_a_guided_start_hands_the_robot_perceptions_scene_else_none(rig: Rig) -> None:
+    """Every guiding device starts through :meth:`GuideClient.start`: the scene perception captures
+    now goes with the request and is what the demonstration records (the skill engine's frames
+    come from it); with no perception the robot records the simulator's true poses. The
+    perception peer here is a stand-in queryable that reports the can 30 mm off its true pose, so
+    which scene was recorded can be told apart."""
+    from services.robot.guide_client import GuideClient
+    from services.robot.teaching import scene_from_poses
+    from shared.messages import EpisodeStarted, SceneReply
+
+    truth = rig.svc.call(lambda: rig.svc.backend.world.object_poses(), timeout=10)  # type: ignore[attr-defined]
+    seen = {"potted_meat_can": np.asarray(truth["potted_meat_can"], float) + np.r_[0.03, 0, 0, 0, 0, 0, 0]}
+
+    def started_scenes(before: set[Path]) -> list[EpisodeStarted]:
+        deadline = time.monotonic() + 10
+        while time.monotonic() < deadline:
+            new = sorted(set(rig.recordings.glob("*.mcap")) - before)
+            got = [m.message for f in new for m in read_messages(f) if isinstance(m.message, EpisodeStarted)]
+            if got:
+                return got
+            time.sleep(0.2)
+        return []
+
+    client = GuideClient(rig.bus)
+    perception = Bus("perception", rig.robot_id)
+    try:
+        # no perception on the bus: nothing handed, the robot's ground truth recorded
+        before = set(rig.recordings.glob("*.mcap"))
+        assert client.start("lift_the_can") == (0, "ground_truth")
+        client.teach("cancel")
+        (ep,) = started_scenes(before)
+        assert ep.scene_source == "ground_truth" and ep.scene is not None
+        (can,) = [o for o in ep.scene.objects if o.object_class == "potted_meat_can"]
+        assert np.linalg.norm(np.asarray(can.pose)[:3] - truth["potted_meat_can"][:3]) < 1e-6
+
+        perception.queryable(
+            perception.keys.perception_capture,
+            None,
+            lambda _req: SceneReply(scene=scene_from_poses(seen, source="detected")),
+        )
+        time.sleep(0.5)  # the queryable's declaration reaches the router
+        before = set(rig.recordings.glob("*.mcap"))
+        assert client.start("lift_the_can") == (1, "perception")
+        client.teach("cancel")
+        (ep,) = started_scenes(before)
+        assert ep.scene_source == "perception" and ep.scene is not None
+        (can,) = [o for o in ep.scene.objects if o.object_class == "potted_meat_can"]
+        off = np.asarray(can.pose)[:3] - truth["potted_meat_can"][:3]
+        assert abs(off[0] - 0.03) < 1e-6 and abs(off[1]) < 1e-6  # perception's scene, not the truth
+    finally:
+        perception.close()
+        client.close()
+        rig.bus.get(rig.bus.keys.robot_mode, ModeRequest(mode="hold"))
