@@ -233,9 +233,14 @@ def test_put_the_spam_in_the_bowl(stack: Stack, tmp_path: Path) -> None:
         "inside",
         "put the spam in the bowl",
         scenes=10,
-        # the issue's target is 8/10; measured 9/10 and 8/10 (seeds 5000-5009, load ~14): the
-        # misses are grasps the wrist cannot turn to (joint 7's limit for some can yaws), so the
-        # floor here is one scene below the measured worst until that is fixed (issue 13 open)
+        # the issue's target is 8/10. Measured with the robot taking the other of a parallel
+        # gripper's two equal grasps when joint 7 cannot turn to the taught one
+        # (services.robot.preparation.half_turned; before it, seed 5001 was refused at joint 7
+        # 172.4°): 9/10 on seeds 5000-5009 and 8/10 on 6000-6009 (load 10-13). Every miss left is
+        # joint 4 (the elbow, -117.0 to -117.5° against -117° allowed: seeds 5004, 6000, 6004):
+        # the predicted carry passes 0.38-0.405 m from the base axis at 0.18 m height, where a
+        # downward hand needs the elbow bent beyond its limit. 8/10 on the second range leaves no
+        # margin, so the floor stays one scene below it until that is fixed (issue 13 open)
         need=7,
     )
 
@@ -251,5 +256,8 @@ def test_stack_the_spam_on_the_coffee_can(stack: Stack, tmp_path: Path) -> None:
         "on",
         "stack the spam on the coffee can",
         scenes=5,
-        need=3,  # measured 4/5 (seeds 5000-5004); one below, as above
+        # the issue's rate, 8 in 10: measured 5/5 on seeds 5000-5004 (seed 5001 was refused at
+        # joint 7 before the half-turned grasp) and 9/10 on 6000-6009 (the miss: joint 4 at
+        # -117.0°, seed 6004, as in the bowl task)
+        need=4,
     )
