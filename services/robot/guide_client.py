@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from shared.bus import Bus, BusError, NoResponder
-from shared.messages import GuideReply, GuideRequest, ModeRequest, Reply, RobotState, TeachRequest
+from shared.messages import GuideReply, GuideRequest, ModeRequest, Reply, RobotState, Scene, TeachRequest
 
 
 class GuideError(Exception):
@@ -77,7 +77,7 @@ class GuideClient:
         scene over as well)."""
         self._ask(self.bus.keys.robot_teach, TeachRequest(verb=verb, task=task))  # type: ignore[arg-type]
 
-    def start(self, task: str) -> tuple[int, str]:
+    def start(self, task: str, scene: Scene | None = None, source: str = "perception") -> tuple[int, str]:
         """Start a demonstration of ``task`` in the scene as it is now: perception's capture when a
         perception service answers, handed to the robot with the request (the robot never asks
         perception itself); else none is handed and a simulated robot records its true poses.
@@ -85,11 +85,13 @@ class GuideClient:
         Why here: every guiding device (keyboard, viewer, scripted path) starts demonstrations, and
         the skill engine derives the task frames from the scene recorded at the start, so a
         demonstration started without one would only train in simulation.
-        Returns the number of objects handed over and the scene's source
+        A device that captured the scene itself (to plan from it) hands that ``scene`` and its
+        ``source``. Returns the number of objects handed over and the scene's source
         (``perception`` or ``ground_truth``)."""
         from services.robot.teach_client import capture_scene
 
-        scene, source = capture_scene(self.bus, None)
+        if scene is None:
+            scene, source = capture_scene(self.bus, None)
         req = TeachRequest(verb="start", task=task, scene=scene, scene_source=source)  # type: ignore[arg-type]
         self._ask(self.bus.keys.robot_teach, req)
         return (len(scene.objects) if scene is not None else 0), source

@@ -42,7 +42,7 @@ from services.robot.guiding import GuideLimits
 from services.robot.trajectory import min_jerk
 from shared.bus import Bus, BusError
 from shared.geometry import quat_to_matrix
-from shared.messages import CaptureRequest, Empty, SceneReply, SimSceneReply
+from shared.messages import CaptureRequest, Empty, Scene, SceneReply, SimSceneReply
 from shared.tasks import PathSpec, TaskError, TaskSpec, parse_task, read_yaml
 
 if TYPE_CHECKING:
@@ -123,8 +123,9 @@ def load_path(path: str | Path, task: str | None = None) -> GuidePath:
     return GuidePath(name, plan_path, ps.anchor_objects)
 
 
-def scene_poses(bus: Bus, use_perception: bool) -> dict[str, FloatArray]:
-    """Object poses now: perception's scene (by class), or the simulator's ground truth."""
+def captured_scene(bus: Bus, use_perception: bool) -> tuple[dict[str, FloatArray], Scene | None]:
+    """Object poses now and perception's scene to hand the robot at the start (by class), or the
+    simulator's ground truth and no scene (the robot then records its own true poses)."""
     if use_perception:
         try:
             reply = bus.get(bus.keys.perception_capture, CaptureRequest(), SceneReply)
@@ -133,12 +134,12 @@ def scene_poses(bus: Bus, use_perception: bool) -> dict[str, FloatArray]:
                 f"no scene from perception ({exc}); --no-perception plans from the simulator's ground truth"
             ) from None
         objs = reply.scene.objects if reply.scene is not None else []
-        return {o.object_class: np.asarray(o.pose, float) for o in objs}
+        return {o.object_class: np.asarray(o.pose, float) for o in objs}, reply.scene
     try:
         sim = bus.get(bus.keys.robot_scene, Empty(), SimSceneReply)
     except BusError as exc:
         raise GuideError(f"no ground truth from the simulator ({exc})") from None
-    return {o.name: np.asarray(o.pose, float) for o in sim.objects}
+    return {o.name: np.asarray(o.pose, float) for o in sim.objects}, None
 
 
 @dataclass
@@ -265,7 +266,7 @@ def run_path(
     client = GuideClient(bus)
     try:
         bus.wait_alive("robot", timeout=5.0)
-        scene = scene_poses(bus, use_perception)
+        scene, captured = captured_scene(bus, use_perception)
         missing = [n for n in gp.objects if n not in scene]
         if missing:
             raise GuideError(
@@ -281,7 +282,10 @@ def run_path(
             raise GuideError(f"cannot plan the path in this scene: {exc}") from None
         out(f"guide: {len(waypoints)} waypoints of {gp.task} (seed {seed}, speed ×{variation.speed:.2f})")
         if record:
-            client.teach("start", gp.task)
+            if captured is not None:  # the scene planned from goes with the start
+                client.start(gp.task, captured, "perception")
+            else:  # --no-perception: none handed, the robot records its true poses
+                client.teach("start", gp.task)
         else:
             client.mode("zero_gravity")
         try:
