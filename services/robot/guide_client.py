@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
@@ -110,3 +112,124 @@ class GuideClient:
 
     def close(self) -> None:
         self._sub.close()
+
+
+class DemonstrationControls:
+    """The demonstration buttons every guiding device has, over one :class:`GuideClient`: gripper,
+    begin, pause/resume, end (save) or cancel, and what to do on quitting.
+
+    The robot's verbs run off the device's loop, one at a time (a begin captures the scene: a
+    second or more), so pushes keep streaming meanwhile; a button pressed while one runs is
+    ignored and said. ``line`` prints one line for the person (the device's own output).
+    """
+
+    def __init__(self, client: GuideClient, task: str | None, line: Callable[[str], None]) -> None:
+        self.client = client
+        self.task = task
+        self.line = line
+        self.recording = False
+        self.paused = False
+        self.gripper_open = True
+        self._verbs = ThreadPoolExecutor(max_workers=1, thread_name_prefix="guide-verb")
+        self._busy: Future[Any] | None = None
+
+    def sync(self, state: RobotState) -> None:
+        """Take the gripper and whether a demonstration records from the robot's state."""
+        self.gripper_open = state.gripper > 0.5
+        self.recording = state.mode == "teach"
+
+    def verb(self, what: str, fn: Callable[[], Any], then: Callable[[], None] | None = None) -> None:
+        """Run ``fn`` (a robot verb) off the caller's thread, then ``then``; a refusal is said."""
+        if self._busy is not None and not self._busy.done():
+            self.line(f"busy: a command is running; {what} ignored")
+            return
+
+        def run() -> None:
+            try:
+                fn()
+            except GuideError as exc:
+                self.line(f"{what}: refused: {exc}")
+                return
+            if then is not None:
+                then()
+
+        self._busy = self._verbs.submit(run)
+
+    def gripper(self) -> None:
+        closing = self.gripper_open
+
+        def done() -> None:
+            self.gripper_open = not closing
+            self.line("gripper " + ("closed" if closing else "opened"))
+
+        self.verb("gripper", lambda: self.client.teach("gripper_close" if closing else "gripper_open"), done)
+
+    def begin(self, how_to_name_a_task: str) -> None:
+        """Start a demonstration of the task in the scene as it is now (:meth:`GuideClient.start`)."""
+        if self.recording:
+            return
+        if self.task is None:
+            self.line(f"begin: give the demonstration's task: {how_to_name_a_task}")
+            return
+        task = self.task
+        handed: list[tuple[int, str]] = []
+
+        def started() -> None:
+            self.recording, self.paused = True, False
+            n, source = handed[0] if handed else (0, "ground_truth")
+            where = (
+                f"{n} object(s) from perception"
+                if source == "perception"
+                else "no perception answered: the simulator's true poses"
+            )
+            self.line(f"recording a demonstration of {task} (scene: {where})")
+
+        self.line(f"starting a demonstration of {task} (the scene is captured first)")
+        self.verb("begin", lambda: handed.append(self.client.start(task)), started)
+
+    def pause(self) -> None:
+        if not self.recording:
+            return
+        pause = not self.paused
+
+        def done() -> None:
+            self.paused = pause
+            self.line("paused" if pause else "resumed")
+
+        self.verb("pause", lambda: self.client.teach("pause" if pause else "resume"), done)
+
+    def end(self, save: bool) -> None:
+        """Stop and save (``save``) or cancel the demonstration; the arm floats again after it."""
+        if not self.recording:
+            return
+        verb = "stop" if save else "cancel"
+
+        def done() -> None:
+            self.recording = self.paused = False
+            self.line("demonstration saved" if save else "demonstration discarded")
+            self.client.mode("zero_gravity")  # the robot holds after a demonstration: float again
+
+        self.verb(verb, lambda: self.client.teach(verb), done)
+
+    def finish(self, when: str = "on quitting") -> None:
+        """On quitting: let a running verb end, save a recording demonstration, leave the arm
+        holding (an e-stop stays on: "hold" would release it)."""
+        if self._busy is not None:
+            try:
+                self._busy.result(timeout=15.0)
+            except Exception:  # noqa: BLE001 - reported by the verb itself
+                pass
+        self._verbs.shutdown(wait=False)
+        c = self.client
+        try:
+            if self.recording:
+                c.teach("stop")
+                self.line("demonstration saved")
+            last = c.latest
+            if last is not None and last.mode == "estop":
+                self.line("the e-stop is on (release it with: skillweave robot mode hold); bye")
+            else:
+                c.mode("hold")
+                self.line("the arm holds where it is; bye")
+        except GuideError as exc:
+            self.line(f"{when}: {exc}")

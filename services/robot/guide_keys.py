@@ -23,13 +23,11 @@ import termios
 import threading
 import time
 import tty
-from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
-from typing import Any, TextIO
+from typing import TextIO
 
 import numpy as np
 
-from services.robot.guide_client import GuideClient, GuideError
+from services.robot.guide_client import DemonstrationControls, GuideClient, GuideError
 from services.robot.guiding import GuideLimits
 
 #: s a freshly pressed key counts as held (bridges the terminal's repeat delay)
@@ -112,13 +110,9 @@ class KeyboardGuide:
         self.scale_i = int(np.argmin([abs(s - scale) for s in SCALES]))
         self.limits = GuideLimits()
         self.keys = HeldKeys()
-        self.recording = False
-        self.paused = False
-        self.gripper_open = True
+        self.demo = DemonstrationControls(client, task, self.line)
         self.note = ""
         self.running = True
-        self._verbs = ThreadPoolExecutor(max_workers=1, thread_name_prefix="guide-verb")
-        self._busy: Future[Any] | None = None
         self._last_refusal = 0.0
         self._lock = threading.Lock()
 
@@ -131,10 +125,9 @@ class KeyboardGuide:
 
     def status(self, pose: np.ndarray | None) -> None:
         where = "" if pose is None else f" | ee {pose[0]:+.3f} {pose[1]:+.3f} {pose[2]:+.3f} m"
-        demo = (
-            "paused" if self.recording and self.paused else "recording" if self.recording else "not recording"
-        )
-        grip = "open" if self.gripper_open else "closed"
+        d = self.demo
+        demo = "paused" if d.recording and d.paused else "recording" if d.recording else "not recording"
+        grip = "open" if d.gripper_open else "closed"
         text = f"speed {SCALES[self.scale_i] * 100:.0f}% | gripper {grip} | {demo}{where}" + (
             f" | {self.note}" if self.note else ""
         )
@@ -142,25 +135,7 @@ class KeyboardGuide:
             self.out.write("\r\x1b[K" + text)
             self.out.flush()
 
-    # -- the robot's verbs, one at a time off the loop (a start captures the scene: seconds) --------
-    def verb(self, what: str, fn: Callable[[], None], then: Callable[[], None] | None = None) -> None:
-        if self._busy is not None and not self._busy.done():
-            self.line(f"busy: {self.note or 'a command is running'}; {what} ignored")
-            return
-
-        def run() -> None:
-            try:
-                fn()
-            except GuideError as exc:
-                self.line(f"{what}: refused: {exc}")
-                return
-            if then is not None:
-                then()
-
-        self._busy = self._verbs.submit(run)
-
     def on_key(self, ch: str, now: float) -> None:
-        c = self.client
         if ch in MOTION_KEYS:
             self.keys.press(ch, now)
         elif ch in "+=":
@@ -168,50 +143,13 @@ class KeyboardGuide:
         elif ch in "-_":
             self.scale_i = max(self.scale_i - 1, 0)
         elif ch == " ":
-            closing = self.gripper_open
-
-            def grip() -> None:
-                self.gripper_open = not closing
-                self.line("gripper " + ("closed" if closing else "opened"))
-
-            self.verb("gripper", lambda: c.teach("gripper_close" if closing else "gripper_open"), grip)
+            self.demo.gripper()
         elif ch == "b":
-            if self.task is None:
-                self.line("begin: give the demonstration's task: skillweave robot guide --task NAME")
-                return
-            task = self.task
-
-            handed: list[tuple[int, str]] = []
-
-            def started() -> None:
-                self.recording, self.paused = True, False
-                n, source = handed[0] if handed else (0, "ground_truth")
-                where = (
-                    f"{n} object(s) from perception"
-                    if source == "perception"
-                    else "no perception answered: the simulator's true poses"
-                )
-                self.line(f"recording a demonstration of {task} (scene: {where})")
-
-            self.line(f"starting a demonstration of {task} (the scene is captured first)")
-            self.verb("begin", lambda: handed.append(c.start(task)), started)
-        elif ch == "p" and self.recording:
-            pause = not self.paused
-
-            def toggled() -> None:
-                self.paused = pause
-                self.line("paused" if pause else "resumed")
-
-            self.verb("pause", lambda: c.teach("pause" if pause else "resume"), toggled)
-        elif ch in "ex" and self.recording:
-            verb = "stop" if ch == "e" else "cancel"
-
-            def ended() -> None:
-                self.recording = self.paused = False
-                self.line("demonstration saved" if verb == "stop" else "demonstration discarded")
-                c.mode("zero_gravity")  # the robot holds after a demonstration: float again
-
-            self.verb(verb, lambda: c.teach(verb), ended)
+            self.demo.begin("skillweave robot guide --task NAME")
+        elif ch == "p":
+            self.demo.pause()
+        elif ch in "ex":
+            self.demo.end(save=ch == "e")
         elif ch in "q\x04\x03":
             self.running = False
 
@@ -223,9 +161,8 @@ class KeyboardGuide:
         except GuideError as exc:
             self.line(f"error: {exc}")
             return 1
-        self.gripper_open = s.gripper > 0.5
-        self.recording = s.mode == "teach"
-        if not self.recording:
+        self.demo.sync(s)
+        if not self.demo.recording:
             try:
                 c.mode("zero_gravity")
             except GuideError as exc:
@@ -233,7 +170,8 @@ class KeyboardGuide:
                 return 1
         self.out.write(LEGEND + "\n")
         self.line(
-            "teaching mode: the arm floats" + (" (a demonstration is recording)" if self.recording else "")
+            "teaching mode: the arm floats"
+            + (" (a demonstration is recording)" if self.demo.recording else "")
         )
         brake_until = 0.0
         next_t = time.monotonic()
@@ -274,29 +212,8 @@ class KeyboardGuide:
                     st = c.latest
                     self.status(None if st is None else np.asarray(st.ee_pose))
         finally:
-            self._finish()
+            self.demo.finish()
         return 0
-
-    def _finish(self) -> None:
-        if self._busy is not None:
-            try:
-                self._busy.result(timeout=15.0)
-            except Exception:  # noqa: BLE001 - reported by the verb itself
-                pass
-        self._verbs.shutdown(wait=False)
-        c = self.client
-        try:
-            if self.recording:
-                c.teach("stop")
-                self.line("demonstration saved")
-            last = c.latest
-            if last is not None and last.mode == "estop":  # "hold" would release the e-stop
-                self.line("the e-stop is on (release it with: skillweave robot mode hold); bye")
-            else:
-                c.mode("hold")
-                self.line("the arm holds where it is; bye")
-        except GuideError as exc:
-            self.line(f"on quitting: {exc}")
 
 
 def run_keyboard(

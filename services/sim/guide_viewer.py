@@ -32,8 +32,6 @@ import re
 import sys
 import threading
 import time
-from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Any, TextIO
 
@@ -42,7 +40,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from services.robot.control import orientation_error
-from services.robot.guide_client import GuideClient, GuideError
+from services.robot.guide_client import DemonstrationControls, GuideClient, GuideError
 from services.robot.guiding import GuideLimits
 from services.sim.mjcf import ARM_JOINTS, EE_SITE, FINGER_JOINTS, FINGER_OPEN, PREFIX, build_spec
 from shared.geometry import quat_from_wxyz, quat_to_matrix
@@ -230,14 +228,10 @@ class ViewerGuide:
         self.period = 1.0 / max(20.0, rate)  # the lease needs ≥ 20 Hz
         self.out = out or sys.stdout
         self.limits = GuideLimits()
-        self.recording = False
-        self.paused = False
-        self.gripper_open = True
+        self.demo = DemonstrationControls(client, task, self.line)
         self.pushes = 0
         self._grab: Grab | None = None
         self._selected = 0
-        self._verbs = ThreadPoolExecutor(max_workers=1, thread_name_prefix="viewer-verb")
-        self._busy: Future[Any] | None = None
         self._lock = threading.Lock()
         self._last_refusal = 0.0
 
@@ -246,70 +240,20 @@ class ViewerGuide:
             self.out.write(text + "\n")
             self.out.flush()
 
-    # -- keys (the viewer's render thread: verbs run off it, one at a time) ------------------------
-    def verb(self, what: str, fn: Callable[[], None], then: Callable[[], None] | None = None) -> None:
-        if self._busy is not None and not self._busy.done():
-            self.line(f"busy: a command is running; {what} ignored")
-            return
-
-        def run() -> None:
-            try:
-                fn()
-            except GuideError as exc:
-                self.line(f"{what}: refused: {exc}")
-                return
-            if then is not None:
-                then()
-
-        self._busy = self._verbs.submit(run)
-
+    # -- keys (the viewer's render thread: the verbs run off it, one at a time) ---------------------
     def on_key(self, key: int) -> None:
-        c = self.client
+        d = self.demo
         if key == KEY_F7:
-            closing = self.gripper_open
-
-            def grip() -> None:
-                self.gripper_open = not closing
-                self.line("gripper " + ("closed" if closing else "opened"))
-
-            self.verb("gripper", lambda: c.teach("gripper_close" if closing else "gripper_open"), grip)
-        elif key == KEY_F8 and not self.recording:
-            if self.task is None:
-                self.line("begin: give the demonstration's task: skillweave robot guide --viewer --task NAME")
-                return
-            task = self.task
-
-            handed: list[tuple[int, str]] = []
-
-            def started() -> None:
-                self.recording, self.paused = True, False
-                n, source = handed[0] if handed else (0, "ground_truth")
-                where = (
-                    f"{n} object(s) from perception"
-                    if source == "perception"
-                    else "the simulator's true poses"
-                )
-                self.line(f"recording a demonstration of {task} (scene: {where})")
-
-            self.line(f"starting a demonstration of {task} (the scene is captured first)")
-            self.verb("begin", lambda: handed.append(c.start(task)), started)
-        elif key in (KEY_F8, KEY_F10) and self.recording:
-            verb = "stop" if key == KEY_F8 else "cancel"
-
-            def ended() -> None:
-                self.recording = self.paused = False
-                self.line("demonstration saved" if verb == "stop" else "demonstration discarded")
-                c.mode("zero_gravity")  # the robot holds after a demonstration: float again
-
-            self.verb(verb, lambda: c.teach(verb), ended)
-        elif key == KEY_F9 and self.recording:
-            pause = not self.paused
-
-            def toggled() -> None:
-                self.paused = pause
-                self.line("paused" if pause else "resumed")
-
-            self.verb("pause", lambda: c.teach("pause" if pause else "resume"), toggled)
+            d.gripper()
+        elif key == KEY_F8:
+            if d.recording:
+                d.end(save=True)
+            else:
+                d.begin("skillweave robot guide --viewer --task NAME")
+        elif key == KEY_F10:
+            d.end(save=False)
+        elif key == KEY_F9:
+            d.pause()
 
     # -- the loop ----------------------------------------------------------------------------------
     def run(self) -> int:
@@ -319,11 +263,10 @@ class ViewerGuide:
         except GuideError as exc:
             self.line(f"error: {exc}")
             return 1
-        self.gripper_open = s.gripper > 0.5
-        self.recording = s.mode == "teach"
+        self.demo.sync(s)
         mirror = ArmMirror.build()
         mirror.set_state(s)
-        if not self.recording:
+        if not self.demo.recording:
             try:
                 c.mode("zero_gravity")
             except GuideError as exc:
@@ -349,7 +292,7 @@ class ViewerGuide:
             self.line(LEGEND)
             self.line(
                 "teaching mode: the arm floats"
-                + (" (a demonstration is recording)" if self.recording else "")
+                + (" (a demonstration is recording)" if self.demo.recording else "")
                 + "; the viewer is open"
             )
             self._loop(handle, mirror)
@@ -359,7 +302,7 @@ class ViewerGuide:
             handle.close()
             for t in ui_threads:  # the window is torn down before the interpreter's exit runs
                 t.join(5.0)
-            self._finish()
+            self.demo.finish("on closing")
         return 0
 
     def _loop(self, handle: Any, mirror: ArmMirror) -> None:
@@ -396,24 +339,3 @@ class ViewerGuide:
                         self.line(f"push refused: {exc}")
             next_t = max(next_t + self.period, time.monotonic())
             time.sleep(max(0.0, next_t - time.monotonic()))
-
-    def _finish(self) -> None:
-        if self._busy is not None:
-            try:
-                self._busy.result(timeout=15.0)
-            except Exception:  # noqa: BLE001 - reported by the verb itself
-                pass
-        self._verbs.shutdown(wait=False)
-        c = self.client
-        try:
-            if self.recording:
-                c.teach("stop")
-                self.line("demonstration saved")
-            last = c.latest
-            if last is not None and last.mode == "estop":  # "hold" would release the e-stop
-                self.line("the e-stop is on (release it with: skillweave robot mode hold); bye")
-            else:
-                c.mode("hold")
-                self.line("the arm holds where it is; bye")
-        except GuideError as exc:
-            self.line(f"on closing: {exc}")
