@@ -177,9 +177,11 @@ services:
   # the data folders are mounted read-only.
   web:
     <<: *skillweave
-    command: ["web", "--host", "0.0.0.0", "--port", "8080"]
+    command: ["web"]   # as `skillweave up` runs it; the bind address and port come from the environment
     environment:
       <<: *env
+      SKILLWEAVE_WEB_HOST: 0.0.0.0     # inside the container; published on the host's loopback below
+      SKILLWEAVE_WEB_HTTP_PORT: "8080"
       SKILLWEAVE_WEB_TOKEN: ${SKILLWEAVE_WEB_TOKEN:-}
     volumes:
       - ./config/zenoh/clients/web.json5:/etc/skillweave/zenoh.json5:ro

@@ -68,6 +68,8 @@ _VARS = (
     Variable("SKILLWEAVE_GRPC_PORT", "9876", "the viewer's rerun gRPC port"),
     Variable("SKILLWEAVE_PUBLIC_HOST", "127.0.0.1", "the host name the viewer's links use"),
     Variable("SKILLWEAVE_WEB_TOKEN", None, "the token `skillweave web` requires on every request"),
+    Variable("SKILLWEAVE_WEB_HOST", "127.0.0.1", "the address `skillweave web` binds (not loopback: token)"),
+    Variable("SKILLWEAVE_WEB_HTTP_PORT", "8080", "the HTTP port of `skillweave web` (the page)"),
     Variable("XDG_DATA_HOME", None, "the base of the default data folder"),
 )
 
@@ -374,8 +376,13 @@ class WebConfig(BusConfig):
     and printed at start). The token is never a flag: a flag shows in every process listing."""
 
     service: ClassVar[str] = "web"
-    host: str = setting("127.0.0.1", help="address to listen on (not loopback: a token is required)")
-    port: int = setting(8080, help="HTTP port")
+    host: str = setting(
+        "127.0.0.1",
+        env="SKILLWEAVE_WEB_HOST",
+        help="address to listen on (not loopback: a token is required)",
+    )
+    #: the page's port; $SKILLWEAVE_WEB_PORT is the rerun viewer's (older name, kept)
+    port: int = setting(8080, env="SKILLWEAVE_WEB_HTTP_PORT", help="HTTP port")
     token: str | None = setting(None, env="SKILLWEAVE_WEB_TOKEN")
 
 

@@ -58,6 +58,7 @@ from shared.messages import (
 from shared.skill_schema import SchemaError, validate_schema
 
 from .executor import ACCEPTED, EXECUTED, PortError
+from .plans import PlanStore, keep_dry_run, run_plan
 
 log = logging.getLogger(__name__)
 
@@ -200,7 +201,19 @@ class BusPort:
         )
         if reply.trajectory is None:
             raise PortError(f"the skill engine returned no trajectory for {skill}")
-        return {"n_points": int(len(reply.trajectory.t)), "trajectory": reply.trajectory}
+        prediction = {"n_points": int(len(reply.trajectory.t)), "trajectory": reply.trajectory}
+        made = getattr(self._local, "predictions", None)
+        if made is not None:  # a dry run keeps what it predicted (services/agent/plans.py)
+            made.append((skill, list(objects), prediction))
+        return prediction
+
+    def collect_predictions(self) -> list[tuple[str, list[RoleObject], dict[str, Any]]]:
+        """Start keeping this thread's predictions (in order) until :meth:`stop_collecting`."""
+        self._local.predictions = []
+        return self._local.predictions  # type: ignore[no-any-return]
+
+    def stop_collecting(self) -> None:
+        self._local.predictions = None
 
     def execute(self, skill: str, prediction: dict[str, Any], wait: bool = True) -> dict[str, Any]:
         """Send the trajectory and, with ``wait``, report what really happened to it.
@@ -453,13 +466,23 @@ def run_service(conf: AgentConfig) -> int:
             return agent
 
         library = conf.library
+        plans = PlanStore()  # a dry run's predictions, which a Run with its plan id executes
 
         def converse(agent: Any, req: SayRequest) -> Any:
-            _refresh(agent, port, library)
             bus.publish(
                 bus.keys.agent_messages, AgentMessage(role="user", text=req.text, session=req.session)
             )
-            result = agent.say(req.text, dry_run=req.dry_run, wait=req.wait)
+            if req.plan is not None:
+                result = run_plan(plans, port, req.plan, req.session, wait=req.wait)
+            else:
+                _refresh(agent, port, library)
+                made = port.collect_predictions()
+                try:
+                    result = agent.say(req.text, dry_run=req.dry_run, wait=req.wait)
+                finally:
+                    port.stop_collecting()
+                if req.dry_run:
+                    keep_dry_run(plans, req.session, result, made)
             for msg in result.messages:
                 bus.publish(
                     bus.keys.agent_messages, AgentMessage(role="robot", text=msg, session=req.session)

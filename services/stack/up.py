@@ -34,7 +34,19 @@ SERVICE_COMMANDS: dict[str, list[list[str]]] = {
     "perception": [["perception", "serve"], ["perception", "run"], ["perception"]],
     "skills": [["skills", "serve"], ["skills", "run"]],
     "agent": [["agent", "serve"], ["agent", "run"], ["agent"]],
+    # the page: its address and port from $SKILLWEAVE_WEB_HOST / $SKILLWEAVE_WEB_HTTP_PORT (compose
+    # sets the host to 0.0.0.0 inside its container), so `up` and compose run the same command
+    "web": [["web"]],
 }
+
+
+def web_url() -> str:
+    """Where ``skillweave web`` started by ``up`` serves the page (its settings from the environment,
+    as the child reads them); bound off loopback it also needs the token, which it prints itself."""
+    from services.web.service import page_address
+    from shared.config import WebConfig
+
+    return page_address(WebConfig.from_env())
 
 
 def command_available(argv: Sequence[str]) -> bool:
@@ -92,7 +104,7 @@ def add_arguments(u: argparse.ArgumentParser) -> None:
     """``skillweave up``'s flags (registered by :mod:`services.stack.cli`)."""
     u.add_argument(
         "--services",
-        help="comma-separated subset (default: all that exist) of recorder,robot,perception,skills,agent",
+        help="comma-separated subset (default: all that exist) of recorder,robot,perception,skills,agent,web",
     )
     u.add_argument("--router", action="store_true", help="also start a router first")
     u.add_argument("--dry-run", action="store_true", help="print what would start and exit")
@@ -154,6 +166,8 @@ def run_up(conf: UpConfig) -> int:
     for name in missing:
         sup.log("up", f"{name}: no command registered yet, skipped")
     sup.log("up", f"restart policy: {describe_policy(policy)}")
+    if "web" in services:
+        sup.log("up", f"the page: {web_url()} (once web is ready; it prints the token when one is needed)")
     stop = threading.Event()
     signal.signal(signal.SIGTERM, lambda *_: stop.set())
     try:

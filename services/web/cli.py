@@ -21,10 +21,16 @@ def register(subparsers: Any) -> None:
     )
     web.add_argument(
         "--host",
-        default=WebConfig.host,
-        help=f"address to listen on (default {WebConfig.host}; another one requires the token)",
+        default=None,
+        help=f"address to listen on (default $SKILLWEAVE_WEB_HOST, else {WebConfig.host}; "
+        "another one requires the token)",
     )
-    web.add_argument("--port", type=int, default=WebConfig.port, help=f"HTTP port (default {WebConfig.port})")
+    web.add_argument(
+        "--port",
+        type=int,
+        default=None,
+        help=f"HTTP port (default $SKILLWEAVE_WEB_HTTP_PORT, else {WebConfig.port})",
+    )
     web.set_defaults(func=cmd_web)
 
 

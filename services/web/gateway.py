@@ -101,12 +101,18 @@ class Gateway:
 
     # -- conversation ---------------------------------------------------------------------
     def say(self, body: Mapping[str, Any]) -> dict[str, Any]:
-        """``agent/say``: ``{"text", "session"?, "dry_run"?}``; the agent's reply as it is (a
-        dry run's records carry the predicted path, ``preview``)."""
+        """``agent/say``: ``{"text", "session"?, "dry_run"?, "plan"?}``; the agent's reply as it is
+        (a dry run's records carry the predicted path, ``preview``, and the ``plan_id`` that
+        ``plan`` names on Run: the agent then executes exactly that plan, or says why it is stale)."""
         text = _text(body.get("text"), "text", 4000)
         session = _text(body.get("session") or "web", "session", 200)
         dry_run = bool(body.get("dry_run", False))
-        req = SayRequest(text=text, dry_run=dry_run, session=session)
+        plan = body.get("plan")
+        if plan is not None:
+            plan = _text(plan, "plan", 64)
+            if dry_run:
+                raise GatewayError("a plan is run, not previewed again: leave out dry_run", 400)
+        req = SayRequest(text=text, dry_run=dry_run, session=session, plan=plan)
         from shared.bus import BusError, NoResponder
 
         try:

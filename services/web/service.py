@@ -18,13 +18,17 @@ from .auth import Access, is_loopback
 log = logging.getLogger(__name__)
 
 
-def page_url(conf: WebConfig, access: Access) -> str:
-    """The address to open (with the token when one is required)."""
+def page_address(conf: WebConfig) -> str:
+    """The page's address without a token (an unspecified bind address is opened on loopback)."""
     host = conf.host if conf.host not in ("0.0.0.0", "::", "") else "127.0.0.1"
     if ":" in host and not host.startswith("["):
         host = f"[{host}]"
-    url = f"http://{host}:{conf.port}/"
-    return url + (f"?token={access.token}" if access.token else "")
+    return f"http://{host}:{conf.port}/"
+
+
+def page_url(conf: WebConfig, access: Access) -> str:
+    """The address to open (with the token when one is required)."""
+    return page_address(conf) + (f"?token={access.token}" if access.token else "")
 
 
 def run_service(conf: WebConfig) -> int:

@@ -414,6 +414,9 @@ class SayRequest(Message):
     dry_run: bool = False
     session: str = "default"
     wait: bool = True  # False: answer once the robot accepted a motion ("accepted, still running")
+    #: run the plan a dry run of this session previewed (its records' ``plan_id``): exactly its
+    #: trajectories, no new prediction; refused when stale (services/agent/plans.py)
+    plan: str | None = Field(default=None, max_length=64)
 
 
 class SayReply(Reply):

@@ -18,7 +18,14 @@ import numpy as np
 import pytest
 
 from shared.judge import judge
-from shared.messages import CaptureRequest, CompatRequest, DataReply, SceneReply, SkillListReply
+from shared.messages import (
+    CaptureRequest,
+    CompatRequest,
+    DataReply,
+    RobotState,
+    SceneReply,
+    SkillListReply,
+)
 from shared.tasks import get_task
 
 from .conftest import WebStack
@@ -94,6 +101,14 @@ def test_a_place_request_is_previewed_then_run_and_judged_by_physics(web: WebSta
     assert np.argmin(d_box) < np.argmin(d_can)
     # a preview moves nothing
     assert obs.event("ExecutionStarted", timeout=0.5, since=t_say) is None
+    # the preview is the skill engine's one prediction, sample for sample, kept under a plan id
+    assert isinstance(record.get("plan_id"), str) and record["plan_ttl_s"] > 0
+    (planned,) = obs.between(t_say, time.time(), ["PlanComputed"])
+    plan = planned.message.trajectory  # type: ignore[attr-defined]
+    at = np.searchsorted(plan.t, np.array(record["preview"]["t"]))
+    assert np.allclose(plan.t[at], record["preview"]["t"], atol=1e-9)
+    preview_vs_plan_mm = float(np.abs(plan.pose[at, :3] - path).max()) * 1000
+    assert preview_vs_plan_mm < 1e-6, preview_vs_plan_mm
     web.shot("chat-preview")
 
     t_run = time.time()
@@ -102,6 +117,9 @@ def test_a_place_request_is_previewed_then_run_and_judged_by_physics(web: WebSta
     if started is None:
         pytest.fail(f"no execution started; the page says:\n{chat(web)}\n{web.stack.log_text(tail=30)}")
     ex_id = started.message.execution_id  # type: ignore[attr-defined]
+    # Run executes that plan: no new prediction, the robot got as many samples over as long
+    assert started.message.n_points == len(plan.t)  # type: ignore[attr-defined]
+    assert abs(started.message.duration - float(plan.t[-1] - plan.t[0])) < 1e-6  # type: ignore[attr-defined]
     verdict = b.wait_js(
         "(() => { const d = document.querySelector('[data-verdict]');"
         " return d && [d.dataset.verdict, d.textContent]; })()",
@@ -115,7 +133,60 @@ def test_a_place_request_is_previewed_then_run_and_judged_by_physics(web: WebSta
     assert ours.detail in verdict[1]
     # taught in the simulator, the skill does it: the box ends on the can, upright
     assert ours.ok, (ours.detail, chat(web))
+    assert obs.between(t_run, time.time(), ["PlanComputed"]) == [], "Run predicted again"
+    run = b.evaluate("window.skillweave.lastRun")
+    assert run["ok"] and [e["plan_id"] for e in run["executed"]] == [record["plan_id"]], run
+    # the arm went along the previewed path: each previewed sample against the nearest state the
+    # robot published during the motion, bounded by the robot's own tracking error report
+    finished = obs.event("ExecutionFinished", timeout=5, since=t_run, execution_id=ex_id)
+    assert finished is not None
+    states = [s.message for s in obs.between(t_run, time.time(), ["RobotState"])]
+    went = np.array([m.ee_pose[:3] for m in states if isinstance(m, RobotState) and m.execution_id == ex_id])
+    off_mm = np.linalg.norm(path[:, None, :] - went[None, :, :], axis=2).min(axis=1) * 1000
+    tracking = finished.message.max_error_mm  # type: ignore[attr-defined]
+    print(
+        f"preview vs plan: {preview_vs_plan_mm:.2g} mm; executed vs preview: max {off_mm.max():.1f} mm "
+        f"(robot's max tracking error {tracking:.1f} mm, {len(went)} states)"
+    )
+    assert off_mm.max() <= tracking + 10.0, (off_mm.max(), tracking)
     web.shot("chat-run")
+    assert b.errors == [], b.errors
+
+
+def test_a_stale_preview_is_refused_and_nothing_moves(web: WebStack) -> None:
+    """A preview, then the scene changes (a new layout: the box is elsewhere), then Run: the agent
+    refuses the plan with the reason on the page, and the robot is never asked to move."""
+    from shared.messages import SimLayoutRequest, SimSceneReply
+
+    b, bus, obs = web.browser, web.stack.bus, web.stack.observer
+    assert bus is not None and obs is not None
+    layout = bus.keys.robot_sim_layout
+    bus.get(layout, SimLayoutRequest(layout="box_cans", seed=5), SimSceneReply, timeout=30.0)
+    time.sleep(1.5)
+    b.evaluate(
+        f"document.getElementById('say-text').value = {json.dumps(PLACE)};"
+        "document.getElementById('say-form').requestSubmit(); true"
+    )
+    b.wait_js("!document.getElementById('preview').hidden", timeout=90)
+    assert b.evaluate("window.skillweave.pending().records[0].plan_id")
+    before = bus.get(bus.keys.perception_capture, CaptureRequest(), SceneReply, timeout=15).scene
+    bus.get(layout, SimLayoutRequest(layout="box_cans", seed=6), SimSceneReply, timeout=30.0)
+    time.sleep(1.5)
+    after = bus.get(bus.keys.perception_capture, CaptureRequest(), SceneReply, timeout=15).scene
+    assert before is not None and after is not None
+    box = {o.name: np.array(o.pose[:3]) for o in before.objects}["cracker_box"]
+    moved = np.linalg.norm({o.name: np.array(o.pose[:3]) for o in after.objects}["cracker_box"] - box)
+    assert moved > 0.02, moved
+    b.evaluate("window.skillweave.lastRun = null; true")
+    t_run = time.time()
+    b.click("#run")
+    run = b.wait_js("window.skillweave.lastRun", 60)
+    assert run["ok"] is False and "scene changed since the preview" in run["error"], run
+    assert "cracker_box moved" in run["error"] and "nothing moved" in run["error"]
+    assert "scene changed since the preview" in chat(web)
+    assert obs.event("ExecutionStarted", timeout=1.0, since=t_run) is None
+    web.shot("chat-stale")
+    bus.get(layout, SimLayoutRequest(layout="box_cans", seed=5), SimSceneReply, timeout=30.0)
     assert b.errors == [], b.errors
 
 

@@ -39,10 +39,12 @@ function answer(reply) {
   if (!(reply.messages || []).length && reply.error) line(reply.error, "error");
 }
 
-async function say(text, dryRun) {
+async function say(text, dryRun, plan) {
   state.busy = true;
   try {
-    return await postJSON("/api/say", { text, session, dry_run: dryRun });
+    const body = { text, session, dry_run: dryRun };
+    if (plan) body.plan = plan;
+    return await postJSON("/api/say", body);
   } finally {
     state.busy = false;
   }
@@ -80,11 +82,15 @@ async function submit(text) {
 
 async function run() {
   if (!state.pending) return;
-  const { text } = state.pending;
+  const { text, records } = state.pending;
+  // the plan shown: the agent executes exactly its trajectories (or says why it went stale)
+  const plan = (records.find((r) => r.plan_id) || {}).plan_id;
   hidePreview();
-  line("Run: " + text, "event");
+  line("Run: " + text + (plan ? "" : " (this preview has no plan id: the agent plans it again)"), "event");
   try {
-    answer(await say(text, false));
+    const reply = await say(text, false, plan);
+    window.skillweave.lastRun = reply;
+    answer(reply);
   } catch (err) {
     line(err.message, "error");
   }
