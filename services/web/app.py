@@ -102,6 +102,55 @@ def _failure(exc: GatewayError) -> JSONResponse:
     return JSONResponse(body, status_code=exc.status)
 
 
+class Jog:
+    """The jog pushes of one socket: ``{"type": "guide", "twist": [6 numbers], "frame"?}`` frames,
+    each sent on as one ``robot/guide`` (:meth:`.gateway.Gateway.guide`) in a worker thread.
+
+    A push that arrives while the previous one is still on its way is dropped, not queued: the
+    page streams every 50 ms and the newest twist is the person's intent (a queue would replay
+    stale pushes after a hiccup). Nothing is sent after :meth:`close` (the socket went), so the
+    robot's lease runs out 0.1 s after the last push and its hand lets go by itself. A refusal
+    goes back to the page as a ``GuideRefused`` frame (the robot's reason), a push taken as a
+    ``GuideTaken`` frame at most every second (the page shows that the lease is held)."""
+
+    def __init__(self, gateway: Any, put: Callable[[str], None]) -> None:
+        self.gateway = gateway
+        self.put = put
+        self.busy = False
+        self.closed = False
+        self.sent = 0
+        self._told = 0.0
+
+    def take(self, text: str) -> None:
+        try:
+            frame = json.loads(text)
+        except ValueError:
+            return
+        if not isinstance(frame, dict) or frame.get("type") != "guide" or self.closed or self.busy:
+            return
+        self.busy = True
+        task = asyncio.ensure_future(run_in_threadpool(self.gateway.guide, frame))
+        task.add_done_callback(self._done)
+
+    def _done(self, task: asyncio.Future[dict[str, Any]]) -> None:
+        import time
+
+        self.busy = False
+        if self.closed:
+            return
+        exc = task.exception()
+        if exc is not None:
+            self.put(json.dumps({"type": "GuideRefused", "error": str(exc)}))
+            return
+        self.sent += 1
+        if time.monotonic() - self._told >= 1.0:
+            self._told = time.monotonic()
+            self.put(json.dumps({"type": "GuideTaken", "pushes": self.sent, **task.result()}))
+
+    def close(self) -> None:
+        self.closed = True
+
+
 def build_app(
     gateway: Any, stream: Any, access: Access, *, on_ready: Callable[[], None] | None = None
 ) -> ASGIApp:
@@ -125,6 +174,12 @@ def build_app(
                 return _failure(exc)
 
         return endpoint
+
+    async def demonstrations(request: Request) -> Response:
+        try:
+            return _answer(await run_in_threadpool(gateway.demonstrations, request.query_params.get("task")))
+        except GatewayError as exc:
+            return _failure(exc)
 
     async def index(_request: Request) -> Response:
         return FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-store"})
@@ -156,6 +211,7 @@ def build_app(
             loop.call_soon_threadsafe(put, frame)
 
         handle = stream.add(sink)
+        jog = Jog(gateway, put)
         receiver: asyncio.Future[str] | None = None
         try:
             await ws.send_text(json.dumps({"type": "Hello", "mode": stream.mode}))
@@ -165,13 +221,15 @@ def build_app(
                 done, _ = await asyncio.wait({getter, receiver}, return_when=asyncio.FIRST_COMPLETED)
                 if receiver in done:
                     getter.cancel()
-                    receiver.result()  # raises WebSocketDisconnect when the page went
+                    text = receiver.result()  # raises WebSocketDisconnect when the page went
                     receiver = asyncio.ensure_future(ws.receive_text())
+                    jog.take(text)
                     continue
                 await ws.send_text(getter.result())
         except (WebSocketDisconnect, RuntimeError):
             pass
         finally:
+            jog.close()  # the socket is gone: no push follows, the robot lets go within its lease
             stream.remove(handle)
             if receiver is not None:
                 receiver.cancel()
@@ -194,6 +252,9 @@ def build_app(
         Route("/api/skills/check-compat", post(gateway.check_compat), methods=["POST"]),
         Route("/api/skills/combine", post(gateway.combine), methods=["POST"]),
         Route("/api/episodes", get(gateway.episodes)),
+        Route("/api/teach", post(gateway.teach), methods=["POST"]),
+        Route("/api/train", post(gateway.train), methods=["POST"]),
+        Route("/api/demonstrations", demonstrations),
         Route("/api/health", get(gateway.health)),
         WebSocketRoute("/ws", events),
         Mount("/static", app=StaticFiles(directory=STATIC), name="static"),

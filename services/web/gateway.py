@@ -11,6 +11,7 @@ HTTP status the page gets (400: bad input, 502: the service refused or failed, 5
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -21,6 +22,8 @@ from shared.messages import (
     DataReply,
     Empty,
     EpisodeListReply,
+    GuideReply,
+    GuideRequest,
     HealthReply,
     ModeRequest,
     Reply,
@@ -30,6 +33,8 @@ from shared.messages import (
     SkillListReply,
     StateReply,
     StopRequest,
+    TeachRequest,
+    TrainRequest,
 )
 
 from .encoding import to_jsonable
@@ -41,6 +46,12 @@ HEALTH_SERVICES = ("robot", "perception", "skills", "agent", "recorder")
 PAGE_MODES = ("hold", "idle", "zero_gravity")
 #: How long a ``say`` may take: a motion is waited for until the robot reports its end.
 SAY_TIMEOUT_S = 900.0
+#: The demonstration verbs the teach panel may send (``run``, the simulated teacher, is the CLI's).
+TEACH_VERBS = ("start", "pause", "resume", "stop", "cancel", "gripper_open", "gripper_close")
+#: The largest jog twist component the page may send (m/s, rad/s); the robot caps at a person's.
+MAX_JOG = 1.5
+#: How long training may take (the skill engine answers when the skill is written).
+TRAIN_TIMEOUT_S = 300.0
 
 
 class GatewayError(Exception):
@@ -139,6 +150,66 @@ class Gateway:
             raise GatewayError(f"mode must be one of {', '.join(PAGE_MODES)}", 400)
         self._get(self.keys.robot_mode, ModeRequest(mode=mode), Reply)
         return {"ok": True, "mode": mode}
+
+    def guide(self, body: Mapping[str, Any]) -> dict[str, Any]:
+        """``robot/guide``: one jog push, ``{"twist": [vx, vy, vz, wx, wy, wz], "frame"?}`` (m/s,
+        rad/s). The page streams these while a jog input is held; the robot lets go by itself
+        0.1 s after the last one (its dead-man lease), so nothing here has to stop it."""
+        twist = body.get("twist")
+        if not (isinstance(twist, Sequence) and not isinstance(twist, str) and len(twist) == 6):
+            raise GatewayError("twist must be 6 numbers [vx, vy, vz, wx, wy, wz]", 400)
+        values = []
+        for i, v in enumerate(twist):
+            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or abs(v) > MAX_JOG:
+                raise GatewayError(f"twist[{i}] must be a finite number within ±{MAX_JOG}", 400)
+            values.append(float(v))
+        frame = body.get("frame", "base")
+        if frame not in ("base", "ee"):
+            raise GatewayError("frame must be base or ee", 400)
+        import numpy as np
+
+        reply = self._get(
+            self.keys.robot_guide, GuideRequest(twist=np.array(values), frame=frame), GuideReply, timeout=1.0
+        )
+        return {"ok": True, "lease_s": float(reply.lease_s), "limited": bool(reply.limited)}
+
+    def teach(self, body: Mapping[str, Any]) -> dict[str, Any]:
+        """``robot/teach``: a demonstration verb (start needs the task; the robot records the
+        scene at the start and refuses what is not possible now, with its reason)."""
+        verb = body.get("verb")
+        if verb not in TEACH_VERBS:
+            raise GatewayError(f"verb must be one of {', '.join(TEACH_VERBS)}", 400)
+        task = body.get("task")
+        task = _text(task, "task", 100) if task not in (None, "") else None
+        if verb == "start" and task is None:
+            raise GatewayError("start needs the task being demonstrated", 400)
+        self._get(self.keys.robot_teach, TeachRequest(verb=verb, task=task), Reply, timeout=10.0)
+        return {"ok": True, "verb": verb, "task": task}
+
+    def demonstrations(self, task: str) -> dict[str, Any]:
+        """The recorded demonstrations of ``task`` (the recorder's episodes), oldest first."""
+        task = _text(task, "task", 100)
+        reply = self._get(self.keys.recorder_episodes, Empty(), EpisodeListReply)
+        demos = [e for e in reply.episodes if e.kind == "demonstration" and e.task == task and e.complete]
+        return {"task": task, "count": len(demos), "episodes": to_jsonable(demos[-200:])}
+
+    def train(self, body: Mapping[str, Any]) -> dict[str, Any]:
+        """``skills/train``: the task's skill from its recorded demonstrations (the skill engine
+        reads them from the recordings and derives the frames from each start scene)."""
+        from shared.tasks import TaskError, get_task
+
+        task = _text(body.get("task"), "task", 100)
+        try:
+            skill = get_task(task).skill
+        except (TaskError, KeyError) as exc:
+            raise GatewayError(f"unknown task {task!r}: {exc}", 400) from None
+        episodes = [e["episode_id"] for e in self.demonstrations(task)["episodes"]]
+        if len(episodes) < 2:
+            raise GatewayError(f"{task} has {len(episodes)} demonstration(s); train needs at least 2", 400)
+        hyper: dict[str, float | int | str] = {"overwrite": 1} if body.get("overwrite") else {}
+        req = TrainRequest(name=skill, episodes=episodes, hyper=hyper)
+        reply = self._get(self.keys.skills_train, req, DataReply, timeout=TRAIN_TIMEOUT_S)
+        return {"ok": True, "skill": skill, "demonstrations": len(episodes), "result": to_jsonable(reply.data)}
 
     def state(self) -> dict[str, Any]:
         reply = self._get(self.keys.robot_state, Empty(), StateReply)

@@ -117,9 +117,10 @@ def test_a_place_request_is_previewed_then_run_and_judged_by_physics(web: WebSta
     if started is None:
         pytest.fail(f"no execution started; the page says:\n{chat(web)}\n{web.stack.log_text(tail=30)}")
     ex_id = started.message.execution_id  # type: ignore[attr-defined]
-    # Run executes that plan: no new prediction, the robot got as many samples over as long
+    # Run executes that plan: no new prediction, the robot got as many samples (its duration adds
+    # the approach from where the arm is to the plan's first sample)
     assert started.message.n_points == len(plan.t)  # type: ignore[attr-defined]
-    assert abs(started.message.duration - float(plan.t[-1] - plan.t[0])) < 1e-6  # type: ignore[attr-defined]
+    assert started.message.duration >= float(plan.t[-1] - plan.t[0])  # type: ignore[attr-defined]
     verdict = b.wait_js(
         "(() => { const d = document.querySelector('[data-verdict]');"
         " return d && [d.dataset.verdict, d.textContent]; })()",
