@@ -102,21 +102,71 @@ def _failure(exc: GatewayError) -> JSONResponse:
     return JSONResponse(body, status_code=exc.status)
 
 
+class EStopLine:
+    """The e-stop's own way to the robot: one thread, started with the app, that does nothing but
+    send ``robot/estop`` for each press it is handed (:meth:`press`, from the socket's loop).
+
+    Why not the HTTP route alone: a press over HTTP waited, now and then, for what other requests
+    left behind — a new connection (the server closes idle ones after 5 s), the browser's six
+    connections per host (a Run holds one for its whole motion), the worker pool the bus calls
+    share (started lazily, shared with every ``say``) — 70-260 ms instead of 5-30 ms, measured
+    on the first press of a page (docs/web.md). The page holds its event socket open anyway; a
+    press on it reaches this thread in one hop, which is always running. ``/api/estop`` stays
+    for a page whose socket is down. Each press is answered on its socket with an
+    ``EStopSent`` frame (``ok``, ``ms``: the robot's answer time as this process saw it)."""
+
+    def __init__(self, gateway: Any) -> None:
+        import queue
+        import threading
+
+        self.gateway = gateway
+        self._presses: queue.SimpleQueue[tuple[str, Callable[[str], None]] | None] = queue.SimpleQueue()
+        self._thread = threading.Thread(target=self._run, name="web-estop", daemon=True)
+        self._thread.start()
+
+    def press(self, reason: str, answer: Callable[[str], None]) -> None:
+        self._presses.put((reason, answer))
+
+    def _run(self) -> None:
+        import time
+
+        while True:
+            item = self._presses.get()
+            if item is None:
+                return
+            reason, answer = item
+            t0 = time.perf_counter()
+            try:
+                self.gateway.estop({"reason": reason})
+                frame = {"type": "EStopSent", "ok": True}
+            except Exception as exc:  # noqa: BLE001 - told to the page, which then tries HTTP
+                frame = {"type": "EStopSent", "ok": False, "error": str(exc)}
+            frame["ms"] = round((time.perf_counter() - t0) * 1000.0, 2)
+            with contextlib.suppress(Exception):
+                answer(json.dumps(frame))
+
+    def close(self) -> None:
+        self._presses.put(None)
+
+
 class Jog:
     """The jog pushes of one socket: ``{"type": "guide", "twist": [6 numbers], "frame"?}`` frames,
     each sent on as one ``robot/guide`` (:meth:`.gateway.Gateway.guide`) in a worker thread.
 
-    A push that arrives while the previous one is still on its way is dropped, not queued: the
-    page streams every 50 ms and the newest twist is the person's intent (a queue would replay
-    stale pushes after a hiccup). Nothing is sent after :meth:`close` (the socket went), so the
-    robot's lease runs out 0.1 s after the last push and its hand lets go by itself. A refusal
-    goes back to the page as a ``GuideRefused`` frame (the robot's reason), a push taken as a
-    ``GuideTaken`` frame at most every second (the page shows that the lease is held)."""
+    A push that arrives while the previous one is still on its way waits in a one-frame slot that
+    the next push replaces: the newest twist is the person's intent (a queue would replay stale
+    pushes after a hiccup), and the release's zero twist — the hand at rest, which stops the arm
+    before the robot lets go — is never dropped (dropped, the floating arm coasted 32 mm on).
+    Nothing is sent after :meth:`close` (the socket went), so the robot's lease runs out 0.1 s
+    after the last push and its hand lets go by itself. A refusal goes back to the page as a
+    ``GuideRefused`` frame (the robot's reason), a push taken as a ``GuideTaken`` frame at most
+    every second (the page shows that the lease is held)."""
 
     def __init__(self, gateway: Any, put: Callable[[str], None]) -> None:
         self.gateway = gateway
         self.put = put
         self.busy = False
+        self.pending: dict[str, Any] | None = None
         self.closed = False
         self.sent = 0
         self._told = 0.0
@@ -126,8 +176,14 @@ class Jog:
             frame = json.loads(text)
         except ValueError:
             return
-        if not isinstance(frame, dict) or frame.get("type") != "guide" or self.closed or self.busy:
+        if not isinstance(frame, dict) or frame.get("type") != "guide" or self.closed:
             return
+        if self.busy:
+            self.pending = frame  # the newest waits (the release's zero twist must get through)
+            return
+        self.push(frame)
+
+    def push(self, frame: dict[str, Any]) -> None:
         self.busy = True
         task = asyncio.ensure_future(run_in_threadpool(self.gateway.guide, frame))
         task.add_done_callback(self._done)
@@ -138,6 +194,9 @@ class Jog:
         self.busy = False
         if self.closed:
             return
+        if self.pending is not None:
+            frame, self.pending = self.pending, None
+            self.push(frame)
         exc = task.exception()
         if exc is not None:
             self.put(json.dumps({"type": "GuideRefused", "error": str(exc)}))
@@ -223,7 +282,10 @@ def build_app(
                     getter.cancel()
                     text = receiver.result()  # raises WebSocketDisconnect when the page went
                     receiver = asyncio.ensure_future(ws.receive_text())
-                    jog.take(text)
+                    if text.startswith('{"type":"estop"'):  # first: nothing is parsed before it
+                        estop_line.press("e-stop button on the web page", sink)
+                    else:
+                        jog.take(text)
                     continue
                 await ws.send_text(getter.result())
         except (WebSocketDisconnect, RuntimeError):
@@ -234,11 +296,14 @@ def build_app(
             if receiver is not None:
                 receiver.cancel()
 
+    estop_line = EStopLine(gateway)
+
     @contextlib.asynccontextmanager
     async def lifespan(_app: Starlette) -> AsyncIterator[None]:
         if on_ready is not None:
             on_ready()
         yield
+        estop_line.close()
 
     routes = [
         Route("/", index),
@@ -255,6 +320,7 @@ def build_app(
         Route("/api/teach", post(gateway.teach), methods=["POST"]),
         Route("/api/train", post(gateway.train), methods=["POST"]),
         Route("/api/demonstrations", demonstrations),
+        Route("/api/tasks", get(gateway.tasks)),
         Route("/api/health", get(gateway.health)),
         WebSocketRoute("/ws", events),
         Mount("/static", app=StaticFiles(directory=STATIC), name="static"),

@@ -160,7 +160,12 @@ class Gateway:
             raise GatewayError("twist must be 6 numbers [vx, vy, vz, wx, wy, wz]", 400)
         values = []
         for i, v in enumerate(twist):
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v) or abs(v) > MAX_JOG:
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, int | float)
+                or not math.isfinite(v)
+                or abs(v) > MAX_JOG
+            ):
                 raise GatewayError(f"twist[{i}] must be a finite number within ±{MAX_JOG}", 400)
             values.append(float(v))
         frame = body.get("frame", "base")
@@ -186,6 +191,16 @@ class Gateway:
         self._get(self.keys.robot_teach, TeachRequest(verb=verb, task=task), Reply, timeout=10.0)
         return {"ok": True, "verb": verb, "task": task}
 
+    def tasks(self) -> dict[str, Any]:
+        """The task registry (tasks/*.yaml): what a demonstration can be of, with its skill."""
+        from shared.tasks import TaskError, registry
+
+        try:
+            reg = registry()
+        except TaskError as exc:
+            raise GatewayError(f"the task registry cannot be read: {exc}", 502) from None
+        return {"tasks": [{"name": n, "skill": reg.get(n).skill} for n in reg.names()]}
+
     def demonstrations(self, task: str) -> dict[str, Any]:
         """The recorded demonstrations of ``task`` (the recorder's episodes), oldest first."""
         task = _text(task, "task", 100)
@@ -209,7 +224,12 @@ class Gateway:
         hyper: dict[str, float | int | str] = {"overwrite": 1} if body.get("overwrite") else {}
         req = TrainRequest(name=skill, episodes=episodes, hyper=hyper)
         reply = self._get(self.keys.skills_train, req, DataReply, timeout=TRAIN_TIMEOUT_S)
-        return {"ok": True, "skill": skill, "demonstrations": len(episodes), "result": to_jsonable(reply.data)}
+        return {
+            "ok": True,
+            "skill": skill,
+            "demonstrations": len(episodes),
+            "result": to_jsonable(reply.data),
+        }
 
     def state(self) -> dict[str, Any]:
         reply = self._get(self.keys.robot_state, Empty(), StateReply)

@@ -57,12 +57,17 @@ def test_acl_names_every_user_and_only_agent_and_cli_command() -> None:
     assert granted_to["execute-trajectories"] == granted_to["stream-targets"] == {"agent"}
     for user in USERS:
         assert granted_to[f"own-{user}"] == {user}
-    # the page's commands: asking the agent, the robot's mode (releasing an e-stop), combining
+    # the page's commands: asking the agent, the robot's mode (releasing an e-stop), combining,
+    # and its teach panel (demonstration verbs, jog pushes, training); never a trajectory
     assert set(rules["web-commands"]["key_exprs"]) == {
         "sw/*/agent/say",
         "sw/*/robot/mode",
+        "sw/*/robot/teach",
+        "sw/*/robot/guide",
         "sw/*/skills/combine",
+        "sw/*/skills/train",
     }
+    assert not trajectories & set(rules["web-commands"]["key_exprs"])
     assert set(rules["web-commands"]["messages"]) == {"query"} and granted_to["web-commands"] == {"web"}
     # nobody else's rule may reach a motion key
     for rid, rule in rules.items():

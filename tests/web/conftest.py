@@ -15,13 +15,14 @@ hand), else to the test's temporary folder.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
 import time
 import urllib.request
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -132,16 +133,20 @@ def _wait_http(url: str, proc: subprocess.Popen[bytes], timeout: float) -> None:
     raise RuntimeError(f"skillweave web did not answer {url} within {timeout} s")
 
 
-@pytest.fixture(scope="module")
-def web(tmp_path_factory: pytest.TempPathFactory) -> Iterator[WebStack]:
+@contextlib.contextmanager
+def web_stack(
+    workdir: Path,
+    services: tuple[str, ...],
+    robot_speed: str,
+    prepare: Callable[[FaultStack], float] | None = None,
+    ready_timeout: float = 420.0,
+) -> Iterator[WebStack]:
+    """``skillweave up`` of ``services``, the robot beside it at ``robot_speed``, ``skillweave web``
+    on a free port and a headless Chromium; ``prepare(stack)`` runs once everything is ready."""
     chromium = find_chromium()
     if chromium is None:
         pytest.skip("no chromium on PATH")
-    workdir = tmp_path_factory.mktemp("web")
-    train_synthetic(workdir / "skills")
     saved_port = os.environ.get(ENV_PORT)
-    # the robot runs beside `up` at full speed (as the demo runs it), so teaching takes seconds
-    services = ("recorder", "perception", "skills", "agent")
     rid = "w" + uuid.uuid4().hex[:8]
     stack = FaultStack(
         workdir=workdir, robot_id=rid, port=free_port(), services=services, observer_name="webtest"
@@ -163,7 +168,7 @@ def web(tmp_path_factory: pytest.TempPathFactory) -> Iterator[WebStack]:
                     "robot",
                     "serve",
                     "--speed",
-                    "0",
+                    robot_speed,
                 ],
                 cwd=workdir,
                 env=stack.env(),
@@ -194,17 +199,15 @@ def web(tmp_path_factory: pytest.TempPathFactory) -> Iterator[WebStack]:
             )
         url = f"http://127.0.0.1:{port}/"
         # 420 s: with no cached calibration perception calibrates first (measured 143 s at load 10)
-        startup = stack.wait_all_ready(timeout=420)
+        startup = stack.wait_all_ready(timeout=ready_timeout)
         startup["robot"] = stack.wait_ready("robot", timeout=60)
         missing = [name for name, t in startup.items() if t is None]
         if missing:
-            pytest.fail(f"not ready in 420 s: {missing}\n{stack.log_text(tail=60)}")
-        stack.keep_calibration()
-        taught = teach_and_train(stack)
-        print(
-            f"stack ready in {max(t or 0 for t in startup.values()):.0f} s; "
-            f"taught and trained in {taught:.0f} s"
-        )
+            pytest.fail(f"not ready in {ready_timeout:.0f} s: {missing}\n{stack.log_text(tail=60)}")
+        if "perception" in services:
+            stack.keep_calibration()
+        took = prepare(stack) if prepare is not None else 0.0
+        print(f"stack ready in {max(t or 0 for t in startup.values()):.0f} s; prepared in {took:.0f} s")
         _wait_http(url, web_proc, 30)
         browser = Chromium(chromium, width=1400, height=900)
         shots = Path(os.environ.get("SKILLWEAVE_WEB_SHOTS") or workdir / "shots")
@@ -231,3 +234,25 @@ def web(tmp_path_factory: pytest.TempPathFactory) -> Iterator[WebStack]:
             os.environ.pop(ENV_PORT, None)
         else:
             os.environ[ENV_PORT] = saved_port
+
+
+@pytest.fixture(scope="module")
+def web(tmp_path_factory: pytest.TempPathFactory) -> Iterator[WebStack]:
+    """The chat's stack: grasp-and-place taught in the simulator, the robot at full speed (as the
+    demo runs it, so teaching takes seconds)."""
+    workdir = tmp_path_factory.mktemp("web")
+    train_synthetic(workdir / "skills")
+    with web_stack(
+        workdir, ("recorder", "perception", "skills", "agent"), "0", prepare=teach_and_train
+    ) as ws:
+        yield ws
+
+
+@pytest.fixture(scope="module")
+def teach_web(tmp_path_factory: pytest.TempPathFactory) -> Iterator[WebStack]:
+    """The teach panel's stack: the robot paced to wall time (the guide verb's 0.1 s lease is wall
+    time; it refuses pushes to a simulation running faster), the recorder and the skill engine.
+    No perception: a demonstration's start scene is the simulator's truth (flagged so)."""
+    workdir = tmp_path_factory.mktemp("teachweb")
+    with web_stack(workdir, ("recorder", "skills"), "1", ready_timeout=180.0) as ws:
+        yield ws

@@ -260,13 +260,18 @@ def _estop_latency(web: WebStack, press: str) -> tuple[float, float, float]:
     return seen.created - clicked, seen.created - t0, page
 
 
+#: e-stop presses measured (each released again); every one must be within the budget
+ESTOP_PRESSES = 10
+
+
 def test_the_estop_button_stops_the_robot_within_100_ms_and_release_is_the_robots_call(web: WebStack) -> None:
-    """Five presses (three clicks, two Escapes), each released again through the robot's mode:
-    the median press must stop the robot within the budget, and none may take 5× as long (a
-    loaded 2-core machine delays a single request now and then; measured 17-98 ms a click)."""
+    """Ten presses (clicks and Escapes in turn), each released again through the robot's mode:
+    every press — the slowest, not the median — must stop the robot within the budget, and goes
+    over the page's event socket (the HTTP route is the fallback for a page without one)."""
     b = web.browser
     figures: list[float] = []
-    for i, press in enumerate(("click", "escape", "click", "escape", "click")):
+    for i in range(ESTOP_PRESSES):
+        press = ("click", "escape")[i % 2]
         robot_s, sent_s, page_s = _estop_latency(web, press)
         figures.append(robot_s)
         print(
@@ -274,12 +279,14 @@ def test_the_estop_button_stops_the_robot_within_100_ms_and_release_is_the_robot
             f"({sent_s * 1000:.1f} ms after the input was sent), on the page {page_s * 1000:.1f} ms"
         )
         assert robot_s > -0.005, robot_s  # the browser's and the robot's clock are this machine's
+        assert b.evaluate("window.skillweave.estopVia") == "socket"
         assert b.evaluate("!document.getElementById('release').hidden") is True
         if i == 0:
             web.shot("estop")
         b.click("#release")
         b.wait_js("document.getElementById('mode').dataset.mode === 'hold'", 10)
         assert b.evaluate("document.getElementById('release').hidden") is True
-    assert float(np.median(figures)) < ESTOP_BUDGET_S, figures
-    assert max(figures) < 5 * ESTOP_BUDGET_S, figures
+    ms = sorted(round(f * 1000, 1) for f in figures)
+    print(f"e-stop, {len(ms)} presses: max {ms[-1]} ms, median {ms[len(ms) // 2]} ms; all {ms}")
+    assert max(figures) < ESTOP_BUDGET_S, ms
     assert b.errors == [], b.errors

@@ -46,6 +46,8 @@ export async function postJSON(path, body) {
 }
 
 // The live events: onFrame(frame) for each; reconnects after a second when the socket closes.
+// Returns { send(obj) -> bool (false: the socket is not open), isOpen(), close() }: the page also
+// sends on it what must not wait for an HTTP request (the e-stop, the jog pushes).
 export function connectEvents(onFrame, onStatus) {
   const proto = window.location.protocol === "https:" ? "wss:" : "ws:";
   const url = `${proto}//${window.location.host}/ws` + (token ? `?token=${encodeURIComponent(token)}` : "");
@@ -69,5 +71,14 @@ export function connectEvents(onFrame, onStatus) {
     ws.onerror = () => {};
   };
   open();
-  return () => ws && ws.close();
+  const isOpen = () => !!ws && ws.readyState === WebSocket.OPEN;
+  return {
+    isOpen,
+    send: (obj) => {
+      if (!isOpen()) return false;
+      ws.send(JSON.stringify(obj));
+      return true;
+    },
+    close: () => ws && ws.close(),
+  };
 }

@@ -3,10 +3,12 @@
 
 import { connectEvents, getJSON, postJSON } from "./api.js";
 import { drawPreview } from "./plot.js";
+import { setupTeach } from "./teach.js";
 
 const $ = (id) => document.getElementById(id);
 const session = "web-" + Math.random().toString(36).slice(2, 10);
 const state = { mode: null, objects: [], skills: [], pending: null, busy: false };
+let events = null; // the event socket (connectEvents)
 // timings the page measured itself (the browser tests read them)
 window.skillweave = {
   estopClickedAt: null,
@@ -108,13 +110,43 @@ function setMode(mode) {
   }
 }
 
-async function estop() {
-  window.skillweave.estopClickedAt = performance.now();
-  window.skillweave.estopShownAt = null;
+// The e-stop goes on the open event socket (one hop to a thread that only sends robot/estop);
+// over HTTP only when the socket is down, or when the socket's answer does not come in 300 ms.
+let estopWaiting = null;
+async function estopHTTP() {
   try {
     await postJSON("/api/estop", { reason: "e-stop button on the web page" });
   } catch (err) {
     line("E-stop request failed: " + err.message + " (use the robot's own stop)", "error");
+  }
+}
+
+function estop() {
+  window.skillweave.estopClickedAt = performance.now();
+  window.skillweave.estopShownAt = null;
+  stopJog();
+  if (events && events.send({ type: "estop" })) {
+    window.skillweave.estopVia = "socket";
+    clearTimeout(estopWaiting);
+    estopWaiting = setTimeout(() => {
+      estopWaiting = null;
+      window.skillweave.estopVia = "http (no answer on the socket)";
+      estopHTTP();
+    }, 300);
+    return;
+  }
+  window.skillweave.estopVia = "http";
+  estopHTTP();
+}
+
+function estopAnswered(f) {
+  if (estopWaiting === null) return;
+  clearTimeout(estopWaiting);
+  estopWaiting = null;
+  window.skillweave.estopServerMs = f.ms;
+  if (!f.ok) {
+    line("E-stop over the socket failed: " + f.error + "; trying HTTP", "error");
+    estopHTTP();
   }
 }
 
@@ -136,6 +168,22 @@ function onFrame(f) {
       break;
     case "RobotState":
       setMode(p.mode);
+      teachState(p);
+      break;
+    case "EStopSent":
+      estopAnswered(f);
+      break;
+    case "GuideRefused":
+      $("jog-status").textContent = "the robot refused the push: " + f.error;
+      $("jog-status").dataset.refused = "1";
+      break;
+    case "GuideTaken":
+      $("jog-status").textContent = `guiding (${f.pushes} pushes${f.limited ? ", cut to a person's limits" : ""})`;
+      $("jog-status").dataset.refused = "";
+      break;
+    case "DemonstrationRecorded":
+    case "EpisodeStopped":
+      loadDemos();
       break;
     case "ToolCallMade": {
       const args = Object.entries(p.call.arguments || {}).map(([k, v]) => `${k}=${JSON.stringify(v)}`);
@@ -349,6 +397,16 @@ async function loadHealth() {
   }
 }
 
+// -- teaching (teach.js: the jog pad, the gamepad, the demonstration verbs) ------------------
+let teach = null;
+function wireTeach() {
+  teach = setupTeach({ send: (obj) => events && events.send(obj), line, getJSON, postJSON, loadSkills });
+}
+const stopJog = () => teach && teach.stopJog();
+const teachState = (p) => teach && teach.robotState(p);
+const loadDemos = () => teach && teach.loadDemos();
+const loadTasks = () => teach && teach.loadTasks();
+
 // -- wiring ---------------------------------------------------------------------------------
 async function start() {
   $("estop").addEventListener("click", estop);
@@ -377,7 +435,11 @@ async function start() {
   $("add-source").addEventListener("click", addSource);
   $("check-compat").addEventListener("click", checkCompat);
   $("combine").addEventListener("click", combine);
-  connectEvents(onFrame, (up) => $("mode").classList.toggle("stale", !up));
+  events = connectEvents(onFrame, (up) => {
+    $("mode").classList.toggle("stale", !up);
+    if (!up) stopJog(); // no socket, no pushes: the robot lets go by itself within its lease
+  });
+  wireTeach();
   try {
     const conf = await getJSON("/api/config");
     $("robot-id").textContent = conf.robot_id;
@@ -385,7 +447,7 @@ async function start() {
   } catch (err) {
     line(err.message, "error");
   }
-  await Promise.all([loadScene(), loadSkills(), loadEpisodes(), loadHealth()]);
+  await Promise.all([loadScene(), loadSkills(), loadEpisodes(), loadHealth(), loadTasks()]);
   setInterval(loadHealth, 5000);
   document.body.dataset.ready = "1";
 }
