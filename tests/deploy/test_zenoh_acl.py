@@ -180,8 +180,9 @@ def test_the_table_covers_every_key_event_and_service() -> None:
     multi = {k for k in CONCRETE if len(TABLE[k]["put"]) > 1}
     assert multi == {"events/ErrorEvent", "events/SchemaGenerated"}, multi
     assert TABLE["robot/estop"]["query"] == frozenset(USERS) == TABLE["robot/stop"]["query"]
-    for k in ("skills/train", "skills/delete"):
-        assert TABLE[k]["query"] == {"cli"}, k
+    assert TABLE["skills/delete"]["query"] == {"cli"}
+    # training: the person's, from the command line or the page's teach panel (docs/web.md)
+    assert TABLE["skills/train"]["query"] == {"cli", "web"}
 
 
 #: Which user runs the code of each services/<dir> on the bus (the agent's code runs only as
@@ -359,8 +360,10 @@ def test_only_commanders_move_only_cli_asks_the_agent_everyone_may_stop(stack: S
                 }
     for user, row in results.items():
         assert row["execute"] == (user == "agent"), (user, row)  # trajectories: the agent's only
-        motion = {k: row[k] for k in ("gripper", "teach", "home")}
+        motion = {k: row[k] for k in ("gripper", "home")}
         assert motion == dict.fromkeys(motion, user in {"agent", "cli"}), (user, row)
+        # demonstrations are also taught from the page's teach panel
+        assert row["teach"] == (user in {"agent", "cli", "web"}), (user, row)
         # the page (`web`) is a person's interface: it asks the agent and may release an e-stop
         assert row["mode"] == (user in {"agent", "cli", "web"}), (user, row)
         assert row["say"] == (user in {"cli", "web"}), (user, row)

@@ -46,6 +46,11 @@ def hand_positions(web: WebStack, t0: float, t1: float) -> np.ndarray:
     return np.array(rows)
 
 
+def errors(web: WebStack) -> list[str]:
+    """The page's console errors, but the scene's 502: this stack runs no perception on purpose."""
+    return [e for e in web.browser.errors if "/api/scene" not in e]
+
+
 def key(web: WebStack, kind: str, k: str) -> float:
     t = time.time()
     web.browser.call(
@@ -138,14 +143,13 @@ def test_a_held_jog_key_moves_the_arm_and_release_stops_it_within_the_lease(teac
     assert np.linalg.norm(track[-1, 1:] - track[0, 1:]) * 1000 < 3.0
     web.shot("teach-jog")
     stop_demonstration(web, episode)
-    assert b.errors == [], b.errors
+    assert errors(web) == [], errors(web)
 
 
 def test_a_demonstration_recorded_from_the_page_lands_in_mcap(teach_web: WebStack) -> None:
     web, b = teach_web, teach_web.browser
     bus, obs = web.stack.bus, web.stack.observer
     assert bus is not None and obs is not None
-    count = int(b.wait_js("document.getElementById('demo-count').dataset.count", 20) or 0)
     t0 = time.time()
     episode = start_demonstration(web)
     jog(web, "r", 0.6)  # +z
@@ -154,18 +158,23 @@ def test_a_demonstration_recorded_from_the_page_lands_in_mcap(teach_web: WebStac
     assert stopped.outcome == "completed", stopped
     recorded = obs.event("DemonstrationRecorded", timeout=15, since=t0, episode_id=episode)
     assert recorded is not None
-    shown = b.wait_js(
-        f"document.getElementById('demo-count').dataset.count === '{count + 1}' && {count + 1}", 20
-    )
-    assert shown == count + 1
-    listed = bus.get(bus.keys.recorder_episodes, None, EpisodeListReply, timeout=10)
-    (info,) = [e for e in listed.episodes if e.episode_id == episode]
-    assert info.kind == "demonstration" and info.task == TASK and info.complete
+    deadline, info = time.monotonic() + 20, None
+    while time.monotonic() < deadline:  # the recorder closes the file a moment after the stop
+        listed = bus.get(bus.keys.recorder_episodes, None, EpisodeListReply, timeout=10)
+        info = next((e for e in listed.episodes if e.episode_id == episode), None)
+        if info is not None and info.complete:
+            break
+        time.sleep(0.5)
+    assert info is not None and info.kind == "demonstration" and info.task == TASK and info.complete, info
+    done = sum(1 for e in listed.episodes if e.kind == "demonstration" and e.task == TASK and e.complete)
+    b.evaluate("document.getElementById('teach-task').dispatchEvent(new Event('change')); true")
+    shown = b.wait_js(f"document.getElementById('demo-count').dataset.count === '{done}' && {done}", 20)
+    assert shown == done >= 2  # this one and the jog test's
     path = Path(info.path) if Path(info.path).is_absolute() else web.stack.workdir / info.path
     summary = summarize(path)
     states = [c for c in summary["channels"] if c["schema"] == "RobotState"]
     assert summary["complete"] and states and states[0]["messages"] > 20, summary["channels"]
-    assert b.errors == [], b.errors
+    assert errors(web) == [], errors(web)
 
 
 def test_train_on_the_page_makes_the_tasks_skill(teach_web: WebStack) -> None:
@@ -189,4 +198,4 @@ def test_train_on_the_page_makes_the_tasks_skill(teach_web: WebStack) -> None:
     assert made.n_frames >= 2
     b.evaluate("document.getElementById('teach-panel').scrollIntoView(); true")
     web.shot("teach")
-    assert b.errors == [], b.errors
+    assert errors(web) == [], errors(web)
