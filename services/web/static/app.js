@@ -111,7 +111,7 @@ function setMode(mode) {
 }
 
 // The e-stop goes on the open event socket (one hop to a thread that only sends robot/estop);
-// over HTTP only when the socket is down, or when the socket's answer does not come in 300 ms.
+// over HTTP only when the socket is down, or when the socket has not answered within 1 s.
 let estopWaiting = null;
 async function estopHTTP() {
   try {
@@ -132,7 +132,7 @@ function estop() {
       estopWaiting = null;
       window.skillweave.estopVia = "http (no answer on the socket)";
       estopHTTP();
-    }, 300);
+    }, 1000);
     return;
   }
   window.skillweave.estopVia = "http";
