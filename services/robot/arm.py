@@ -62,9 +62,12 @@ from services.robot.records import (
 from services.robot.safety import (
     Rejection,
     SafetyLimits,
+    check_trajectory,
 )
 from services.robot.trajectory import (
     QUATERNION_NORM_TOLERANCE,
+    Trajectory,
+    TrajectorySampler,
 )
 from shared.geometry import quat_to_matrix
 
@@ -232,6 +235,78 @@ class Robot(PreparationMixin):
         """
         self._refuse_busy()
         return self.start_prepared(self.prepare(t, poses, gripper, commander, execution_id, retime))
+
+    # -- a new reference while executing (services.robot.replan) ----------------------------
+    @property
+    def execution_time(self) -> float | None:
+        """s into the running execution's reference (``None`` when none runs)."""
+        ex = self._execution
+        return None if ex is None else float(self.driver.state().t - ex.t0)
+
+    @property
+    def reference(self) -> TrajectorySampler | None:
+        """The reference the running execution follows (``None`` when none runs)."""
+        return None if self._execution is None else self._execution.sampler
+
+    def prepare_reference(
+        self,
+        traj: Trajectory,
+        t_switch: float,
+        start: ArmState | None = None,
+        kinematics: Any = None,
+        tolerance: float = 0.002,
+    ) -> TrajectorySampler:
+        """Check a new reference for the running execution from ``t_switch`` on (pure: may run
+        off the control thread) and tabulate it; raises :class:`ExecutionRejected`.
+
+        The new reference must agree with the one followed up to ``t_switch`` (within
+        ``tolerance`` m at the switch: a blend, :func:`services.robot.replan.blend_reference`)
+        and pass the safety checks from there, IK warm-started from the arm's configuration."""
+        ex = self._execution
+        if ex is None:
+            raise ExecutionRejected(Rejection("cancelled", "no execution is running to take a new reference"))
+        old = ex.sampler.target(t_switch)
+        new_sampler = TrajectorySampler(traj, dt=self.driver.dt)
+        new = new_sampler.target(t_switch)
+        jump = float(np.linalg.norm(new.position - old.position))
+        if jump > tolerance:
+            raise ExecutionRejected(
+                Rejection(
+                    "moved",
+                    f"the new reference is {jump * 1000:.1f} mm from the current one at the switch "
+                    f"(t = {t_switch:.2f} s); it must start where the arm is headed",
+                )
+            )
+        s = self.driver.state() if start is None else start
+        kin = self.driver if kinematics is None else kinematics
+        rejection = check_trajectory(traj, kin, s.q, self.limits, from_time=t_switch)
+        if rejection is not None:
+            raise ExecutionRejected(rejection)
+        return new_sampler
+
+    def swap_reference(self, sampler: TrajectorySampler, t_switch: float, execution_id: str | None = None) -> None:
+        """Control thread, instant: the running execution follows ``sampler`` from now on.
+
+        Refused when no execution (or another one) runs, or when the arm is already past
+        ``t_switch`` (the blend would start with a jump)."""
+        ex = self._execution
+        if ex is None or (execution_id is not None and ex.id != execution_id):
+            raise ExecutionRejected(Rejection("cancelled", "the execution the new reference was made for ended"))
+        now = float(self.driver.state().t - ex.t0)
+        if now > t_switch + 0.5 * self.driver.dt:
+            raise ExecutionRejected(
+                Rejection(
+                    "expired",
+                    f"the arm is {now - t_switch:.3f} s past the switch at {t_switch:.2f} s; plan again",
+                )
+            )
+        ex.sampler = sampler
+        self.events.append(
+            RobotEvent(
+                "reference_replaced",
+                {"execution_id": ex.id, "t_switch": float(t_switch), "duration": sampler.duration},
+            )
+        )
 
     def stream_target(
         self, pose: ArrayLike, gripper: float | None = None, commander: str | None = None

@@ -105,8 +105,13 @@ def check_trajectory(
     limits: SafetyLimits | None = None,
     rate: float = 100.0,
     cancelled: Callable[[], bool] | None = None,
+    from_time: float = 0.0,
 ) -> Rejection | None:
     """``None`` when the trajectory is safe to execute from ``q_now``; else the first :class:`Rejection`.
+
+    ``from_time`` (s) checks only the part from then on, ``q_now`` being the configuration there:
+    a new reference swapped in while an execution runs (:mod:`services.robot.replan`) is splined
+    whole, as the controller follows it, and the part already behind the arm is not checked again.
 
     ``driver`` only needs forward kinematics and joint limits (a thread of its own may pass a
     detached copy, :meth:`services.robot.driver.MuJoCoDriver.kinematics`). ``cancelled`` is
@@ -136,6 +141,12 @@ def check_trajectory(
                 f"the reference's {name} is not finite (NaN or infinite) at t = {ts[i]:.2f} s",
                 float(ts[i]),
             )
+    if from_time > 0.0:
+        ahead = ts >= from_time - 1e-9
+        ts, pos, vel, acc = ts[ahead], pos[ahead], vel[ahead], acc[ahead]
+        quats, omega, alpha = quats[ahead], omega[ahead], alpha[ahead]
+        if len(ts) == 0:
+            return None
     lo, hi = np.asarray(lim.workspace_min), np.asarray(lim.workspace_max)
     below = pos[:, 2] < lo[2]
     if np.any(below):
