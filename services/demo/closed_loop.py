@@ -11,8 +11,8 @@ within the limits (:func:`services.robot.replan.blend_reference`), checked by th
 checks from the switch on and swapped in (:meth:`services.robot.arm.Robot.prepare_reference`,
 :meth:`~services.robot.arm.Robot.swap_reference`).
 
-Held objects: when the gripper closes, the skill's object nearest the hand (within
-:data:`GRASP_RADIUS`) is held; its frame is excluded from then on, for the rest of the execution.
+Held objects: when the gripper closes, the skill's objects under the hand (within
+:data:`GRASP_RADIUS` horizontally) are held; its frame is excluded from then on, for the rest of the execution.
 """
 
 from __future__ import annotations
@@ -27,8 +27,9 @@ from numpy.typing import NDArray
 
 FloatArray = NDArray[np.float64]
 
-#: m: an object of the skill whose frame origin is this near the hand when the gripper closes is held
-GRASP_RADIUS = 0.12
+#: m: an object of the skill whose frame origin is this near the hand, horizontally, when the
+#: gripper closes is held (a grasp closes over the object; its frame origin may sit at its base)
+GRASP_RADIUS = 0.06
 
 
 @dataclass
@@ -85,8 +86,8 @@ class ClosedLoop:
         ref = self.robot.reference
         if ref is None or ref.gripper(tt) >= 0.5:
             return
-        ee = self.robot.state.ee_pose[:3]
-        d = np.linalg.norm(self.planned[:, :3] - ee, axis=1)
+        ee = self.robot.state.ee_pose[:2]
+        d = np.linalg.norm(self.planned[:, :2] - ee, axis=1)
         for i in np.flatnonzero(d < GRASP_RADIUS):
             if int(i) not in self.held:
                 self.held.add(int(i))
@@ -137,3 +138,139 @@ class ClosedLoop:
         self.old_poses = replan.prediction.poses.copy()
         self.current = blend.trajectory
         return True
+
+
+# -- the physics test's episode: the can pushed while the box is carried ----------------------
+#: m the support is pushed (uniform in this range, any direction on the table)
+PUSH_RANGE = (0.03, 0.08)
+#: m the carried object must be above where it stood before the push happens (it is carried)
+PUSH_AFTER_LIFT = 0.03
+
+
+@dataclass
+class PushedEpisode:
+    """One grasp-and-place episode with the support pushed during the carry."""
+
+    index: int
+    closed_loop: bool
+    success: bool
+    detail: str
+    push: list[float]  # m: the push's xy displacement ([] when no push was possible)
+    stats: LoopStats
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "index": self.index,
+            "closed_loop": self.closed_loop,
+            "success": bool(self.success),
+            "detail": self.detail,
+            "push_mm": [round(1000 * v, 1) for v in self.push],
+            "replans": self.stats.replans,
+            "latency_ms": [round(v, 2) for v in self.stats.latencies_ms],
+            "refused": self.stats.refused,
+            "held": self.stats.held,
+        }
+
+
+def _push_target(
+    world: Any, support: str, carried: str, rng: np.random.Generator
+) -> FloatArray | None:
+    """Where ``support`` is pushed to: 3–8 cm in a random direction, clear of every other object
+    on the table (footprints + 2 cm) and of the carried object's footprint, on the table's usable
+    part (x 0.35..0.75, |y| ≤ 0.38); ``None`` when no direction of 24 tries is clear."""
+    pose = world.object_pose(support)
+    r = world.footprint_radius(support)
+    others = [n for n in world.object_poses() if n not in (support,)]
+    for _ in range(24):
+        d = rng.uniform(*PUSH_RANGE)
+        a = rng.uniform(0.0, 2 * np.pi)
+        xy = pose[:2] + d * np.array([np.cos(a), np.sin(a)])
+        if not (0.35 <= xy[0] <= 0.75 and abs(xy[1]) <= 0.38):
+            continue
+        clear = all(
+            np.linalg.norm(world.object_pose(n)[:2] - xy) > r + world.footprint_radius(n) + 0.02
+            for n in others
+            if n != carried
+        )
+        clear = clear and np.linalg.norm(world.object_pose(carried)[:2] - xy) > r + world.footprint_radius(carried)
+        if clear:
+            out = pose.copy()
+            out[:2] = xy
+            return out
+    return None
+
+
+def run_pushed_episode(
+    bench: Any, skill: Any, index: int, seed: int, closed_loop: bool, period: float = 0.1
+) -> PushedEpisode:
+    """Grasp-and-place on a novel scene; once the box is carried (gripper closed, lifted
+    :data:`PUSH_AFTER_LIFT`), the simulator moves the coffee can 3–8 cm in a random direction.
+    With ``closed_loop`` the frames are tracked from the simulator's **true poses**
+    (ground-truth tracking: no perception in this test) every ``period`` s and the motion is
+    re-planned; without, the plan made at the start runs unchanged. Judged by the task's
+    ``success.eval`` predicates on the final physics. The same ``(seed, index)`` gives the same
+    scene and push in both modes."""
+    from services.demo.inproc import random_eval_scene
+    from services.robot.arm import ExecutionRejected
+    from services.robot.timing import prepare_execution
+    from services.sim.teacher import judge_run, run_tracker
+    from services.skills.scene_frames import frames_from_poses
+    from shared.tasks import get_task
+
+    spec = get_task("grasp_and_place")
+    carried, support = spec.frames[0], spec.frames[1]
+    rng = np.random.default_rng([seed, 30_000 + index])
+    truth = random_eval_scene(bench, "grasp_and_place", rng)
+    robot = bench.robot
+    robot.set_mode("hold")
+    frames = frames_from_poses(spec.frames, truth, what="the scene")
+    pred = skill.predict(frames)
+    t_exec, p_exec, g_exec = prepare_execution(pred.t, pred.poses, pred.gripper)
+    tracker, feed = run_tracker(bench.world, spec.judge_set("eval"), extra=spec.task_objects[:1])
+    stats = LoopStats()
+    try:
+        robot.execute(t_exec, p_exec, g_exec, commander=None)
+    except ExecutionRejected as exc:
+        return PushedEpisode(index, closed_loop, False, f"rejected: {exc.rejection}", [], stats)
+    world = bench.world
+    loop = (
+        ClosedLoop(
+            robot, skill, spec.frames, frames, pred, len(t_exec), lambda: world.object_poses(), period
+        )
+        if closed_loop
+        else None
+    )
+    if loop is not None:
+        stats = loop.stats
+    push: list[float] = []
+    z0 = float(truth[carried][2])
+    pushed = False
+
+    def cycle(_r: Any) -> None:
+        nonlocal pushed, push
+        feed()
+        ref, tt = robot.reference, robot.execution_time
+        if not pushed and ref is not None and tt is not None and ref.gripper(tt) < 0.5:
+            if world.object_pose(carried)[2] > z0 + PUSH_AFTER_LIFT:
+                pushed = True
+                target = _push_target(world, support, carried, rng)
+                if target is not None:
+                    push = (target[:2] - world.object_pose(support)[:2]).tolist()
+                    world.place({support: target})
+        if loop is not None:
+            loop.tick()
+
+    robot.on_cycle = cycle
+    t_end = bench.driver.time + 90.0
+    try:
+        while robot.mode == "executing" and bench.driver.time < t_end:
+            robot.step()
+        robot.run_for(0.5)
+    finally:
+        robot.on_cycle = None
+    res = robot.last_result
+    reason = "timeout" if res is None else ("completed" if res.ok else f"aborted: {res.reason}")
+    verdict = judge_run(world, spec, truth, tracker, "eval")
+    ok = verdict.ok and reason == "completed" and bool(push)
+    detail = f"{reason}; {verdict.detail}" + ("" if push else "; no clear push direction")
+    return PushedEpisode(index, closed_loop, ok, detail, push, stats)
