@@ -125,7 +125,7 @@ class ClosedLoop:
             blend = blend_reference(
                 self.current, self.phase, tt, self.s, self.old_poses, replan.prediction.poses, self.robot.limits
             )
-            sampler = self.robot.prepare_reference(blend.trajectory, tt)
+            sampler = self.robot.prepare_reference(blend.trajectory, tt, window=blend.window)
             self.robot.swap_reference(sampler, tt)
         except (BlendError, ExecutionRejected) as exc:
             self.stats.refused.append(str(getattr(exc, "rejection", exc)))

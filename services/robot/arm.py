@@ -49,6 +49,7 @@ from services.robot.control import (
 )
 from services.robot.driver import ArmState, RobotDriver
 from services.robot.preparation import PreparationMixin
+from services.robot.replan import Window, tabulate_switch, window_of
 from services.robot.records import (
     DemonstrationRecorder,
     ExecutionRejected,
@@ -255,19 +256,21 @@ class Robot(PreparationMixin):
         start: ArmState | None = None,
         kinematics: Any = None,
         tolerance: float = 0.002,
+        window: Window | None = None,
     ) -> TrajectorySampler:
         """Check a new reference for the running execution from ``t_switch`` on (pure: may run
         off the control thread) and tabulate it; raises :class:`ExecutionRejected`.
 
         The new reference must agree with the one followed up to ``t_switch`` (within
         ``tolerance`` m at the switch: a blend, :func:`services.robot.replan.blend_reference`)
-        and pass the safety checks from there, IK warm-started from the arm's configuration."""
+        and pass the safety checks from there, IK warm-started from the arm's configuration.
+        ``window``: its splines from shortly before the switch (the blend's), else built here."""
         ex = self._execution
         if ex is None:
             raise ExecutionRejected(Rejection("cancelled", "no execution is running to take a new reference"))
-        old = ex.sampler.target(t_switch)
-        new_sampler = TrajectorySampler(traj, dt=self.driver.dt)
-        new = new_sampler.target(t_switch)
+        win = window if window is not None else window_of(traj, t_switch)
+        new_sampler = tabulate_switch(ex.sampler, win, t_switch, self.driver.dt)
+        old, new = ex.sampler.target(t_switch), new_sampler.target(t_switch)
         jump = float(np.linalg.norm(new.position - old.position))
         if jump > tolerance:
             raise ExecutionRejected(
@@ -279,8 +282,12 @@ class Robot(PreparationMixin):
             )
         s = self.driver.state() if start is None else start
         kin = self.driver if kinematics is None else kinematics
-        rejection = check_trajectory(traj, kin, s.q, self.limits, from_time=t_switch)
+        rejection = check_trajectory(
+            win.sampler.traj, kin, s.q, self.limits, from_time=t_switch - win.start, sampler=win.sampler
+        )
         if rejection is not None:
+            if rejection.time is not None:
+                rejection = Rejection(rejection.code, rejection.reason, rejection.time + win.start)
             raise ExecutionRejected(rejection)
         return new_sampler
 

@@ -81,11 +81,72 @@ class Blend:
     trajectory: Trajectory
     t_switch: float  # s into the reference where the blend starts (the two agree before)
     duration: float  # s the ramp lasts
+    window: Window  # its splines from shortly before the switch (checked and tabulated from them)
     peak: dict[str, float]  # peak speed, angular speed, acceleration, angular acceleration after the switch
 
 
-def _peaks(traj: Trajectory, t_from: float) -> dict[str, float]:
-    sampler = TrajectorySampler(traj)
+#: s of the reference before a switch that the new splines are built over: the knots are local
+#: means every 50 ms and a cubic spline's coupling decays ~4x per knot, so the spline's clamped
+#: start 10 knots before the switch changes nothing measurable at the switch (< 1 µm)
+WINDOW_BEFORE = 0.5
+
+
+@dataclass
+class Window:
+    """The splines of a reference from ``start`` (s into it) on: what changes at a switch is
+    splined, checked and tabulated there, not the whole reference again (3x faster for a 25 s
+    reference). ``sampler``'s time 0 is ``start``."""
+
+    start: float
+    sampler: TrajectorySampler
+
+
+def window_of(traj: Trajectory, t_switch: float, before: float = WINDOW_BEFORE) -> Window:
+    """The reference ``traj`` splined from ``before`` s ahead of ``t_switch`` (on a sample) to its end."""
+    j = max(int(np.searchsorted(traj.t, t_switch - before, side="right")) - 1, 0)
+    start = float(traj.t[j])
+    sub = Trajectory(t=traj.t[j:] - start, poses=traj.poses[j:], gripper=traj.gripper[j:])
+    return Window(start, TrajectorySampler(sub))
+
+
+def tabulate_switch(old: TrajectorySampler, window: Window, t_switch: float, dt: float) -> TrajectorySampler:
+    """A control-period table of the whole new reference: the rows of ``old`` before the
+    switch (what the arm followed), those of ``window``'s splines from it on."""
+    table = getattr(old, "_table", None)
+    if table is None or abs(table[0] - dt) > 1e-12:
+        table = TrajectorySampler(old.traj, dt=dt)._table
+    assert table is not None
+    _dt, pos, rot, vel, acc = table
+    full = window.sampler.traj
+    duration = window.start + full.duration
+    n = int(round(duration / dt)) + 1
+    k = min(max(int(np.ceil(t_switch / dt - 1e-9)), 0), len(pos), n)
+    ts = np.clip(np.arange(k, n) * dt - window.start, 0.0, full.duration)
+    sp = window.sampler
+    new_pos = sp._pos(ts)
+    new_rot = sp._rot(ts).as_matrix()
+    new_vel = np.hstack([sp._vel(ts), sp._rot(ts, 1)])
+    new_acc = np.hstack([sp._acc(ts), sp._rot(ts, 2)])
+    if len(ts):
+        new_vel[-1] = new_acc[-1] = 0.0
+    traj = Trajectory(
+        t=np.r_[old.traj.t[old.traj.t < window.start], window.start + full.t],
+        poses=np.vstack([old.traj.poses[old.traj.t < window.start], full.poses]),
+        gripper=np.r_[old.traj.gripper[old.traj.t < window.start], full.gripper],
+    )
+    return TrajectorySampler.from_table(
+        traj,
+        (
+            dt,
+            np.vstack([pos[:k], new_pos]),
+            np.concatenate([rot[:k], new_rot]),
+            np.vstack([vel[:k], new_vel]),
+            np.vstack([acc[:k], new_acc]),
+        ),
+    )
+
+
+def _peaks(sampler: TrajectorySampler, t_from: float) -> dict[str, float]:
     ts, _p, vel, acc = sampler.dense(0.01)
     _q, om, al = sampler.angular(0.01)
     keep = ts >= t_from - 1e-9
@@ -148,9 +209,10 @@ def blend_reference(
         poses[ahead, :3] += w * dp
         poses[ahead, 3:] = (Rotation.from_rotvec(w * dr) * rot_now).as_quat()
         traj = Trajectory(t=current.t.copy(), poses=poses, gripper=current.gripper.copy())
-        peak = _peaks(traj, t_switch)
+        window = window_of(traj, t_switch)
+        peak = _peaks(window.sampler, t_switch - window.start)
         if _within(peak, lim, margin):
-            return Blend(traj, float(t_switch), float(T), peak)
+            return Blend(traj, float(t_switch), float(T), window, peak)
         tried.append(
             f"{T:.1f} s: {peak['speed']:.2f} m/s, {peak['acceleration']:.2f} m/s², "
             f"{peak['angular_speed']:.2f} rad/s, {peak['angular_acceleration']:.2f} rad/s²"

@@ -106,12 +106,14 @@ def check_trajectory(
     rate: float = 100.0,
     cancelled: Callable[[], bool] | None = None,
     from_time: float = 0.0,
+    sampler: TrajectorySampler | None = None,
 ) -> Rejection | None:
     """``None`` when the trajectory is safe to execute from ``q_now``; else the first :class:`Rejection`.
 
     ``from_time`` (s) checks only the part from then on, ``q_now`` being the configuration there:
     a new reference swapped in while an execution runs (:mod:`services.robot.replan`) is splined
     whole, as the controller follows it, and the part already behind the arm is not checked again.
+    ``sampler``: the splines of ``traj`` when the caller built them already.
 
     ``driver`` only needs forward kinematics and joint limits (a thread of its own may pass a
     detached copy, :meth:`services.robot.driver.MuJoCoDriver.kinematics`). ``cancelled`` is
@@ -120,7 +122,8 @@ def check_trajectory(
     lim = limits or SafetyLimits()
     with np.errstate(all="ignore"):  # overflow shows as non-finite values, refused just below
         try:
-            sampler = TrajectorySampler(traj)
+            if sampler is None:
+                sampler = TrajectorySampler(traj)
             ts, pos, vel, acc = sampler.dense(1.0 / rate)
             quats, omega, alpha = sampler.angular(1.0 / rate)
         except ValueError as exc:  # scipy refuses to spline through non-finite values
