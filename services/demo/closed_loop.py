@@ -12,7 +12,8 @@ checks from the switch on and swapped in (:meth:`services.robot.arm.Robot.prepar
 :meth:`~services.robot.arm.Robot.swap_reference`).
 
 Held objects: when the gripper closes, the skill's objects under the hand (within
-:data:`GRASP_RADIUS` horizontally) are held; its frame is excluded from then on, for the rest of the execution.
+:data:`GRASP_RADIUS` horizontally) are held; their frames are excluded from then on, for the rest
+of the execution.
 """
 
 from __future__ import annotations
@@ -75,23 +76,29 @@ class ClosedLoop:
         if ref is None:
             raise RuntimeError("the closed loop follows a running execution; none runs")
         self.current = ref.traj
-        self.phase = phase_along(self.current.poses, self.s, self.old_poses, len(self.current.t) - exec_points)
+        self.phase = phase_along(
+            self.current.poses, self.s, self.old_poses, len(self.current.t) - exec_points
+        )
         self.track = track
         self.period = float(period)
         self.held: set[int] = set()
         self._next = 0.0
+        self._closed = False
         self.stats = LoopStats()
 
     def _update_held(self, tt: float) -> None:
+        """When the gripper command closes, the skill's objects under the hand are held (and stay
+        so): decided at the closing only — the closed hand later passes over the place's object."""
         ref = self.robot.reference
-        if ref is None or ref.gripper(tt) >= 0.5:
-            return
-        ee = self.robot.state.ee_pose[:2]
-        d = np.linalg.norm(self.planned[:, :2] - ee, axis=1)
-        for i in np.flatnonzero(d < GRASP_RADIUS):
-            if int(i) not in self.held:
-                self.held.add(int(i))
-                self.stats.held.append(self.objects[int(i)])
+        closed = ref is not None and ref.gripper(tt) < 0.5
+        if closed and not self._closed:
+            ee = self.robot.state.ee_pose[:2]
+            d = np.linalg.norm(self.planned[:, :2] - ee, axis=1)
+            for i in np.flatnonzero(d < GRASP_RADIUS):
+                if int(i) not in self.held:
+                    self.held.add(int(i))
+                    self.stats.held.append(self.objects[int(i)])
+        self._closed = closed
 
     def tick(self) -> None:
         """Called every control cycle; acts every ``period`` s of the execution's time."""
@@ -123,7 +130,13 @@ class ClosedLoop:
         replan = predict_from_phase(self.skill, float(self.phase[k]), self.planned, observed, self.held)
         try:
             blend = blend_reference(
-                self.current, self.phase, tt, self.s, self.old_poses, replan.prediction.poses, self.robot.limits
+                self.current,
+                self.phase,
+                tt,
+                self.s,
+                self.old_poses,
+                replan.prediction.poses,
+                self.robot.limits,
             )
             sampler = self.robot.prepare_reference(blend.trajectory, tt, window=blend.window)
             self.robot.swap_reference(sampler, tt)
@@ -172,9 +185,7 @@ class PushedEpisode:
         }
 
 
-def _push_target(
-    world: Any, support: str, carried: str, rng: np.random.Generator
-) -> FloatArray | None:
+def _push_target(world: Any, support: str, carried: str, rng: np.random.Generator) -> FloatArray | None:
     """Where ``support`` is pushed to: 3–8 cm in a random direction, clear of every other object
     on the table (footprints + 2 cm) and of the carried object's footprint, on the table's usable
     part (x 0.35..0.75, |y| ≤ 0.38); ``None`` when no direction of 24 tries is clear."""
@@ -192,7 +203,9 @@ def _push_target(
             for n in others
             if n != carried
         )
-        clear = clear and np.linalg.norm(world.object_pose(carried)[:2] - xy) > r + world.footprint_radius(carried)
+        clear = clear and np.linalg.norm(world.object_pose(carried)[:2] - xy) > r + world.footprint_radius(
+            carried
+        )
         if clear:
             out = pose.copy()
             out[:2] = xy
@@ -234,9 +247,7 @@ def run_pushed_episode(
         return PushedEpisode(index, closed_loop, False, f"rejected: {exc.rejection}", [], stats)
     world = bench.world
     loop = (
-        ClosedLoop(
-            robot, skill, spec.frames, frames, pred, len(t_exec), lambda: world.object_poses(), period
-        )
+        ClosedLoop(robot, skill, spec.frames, frames, pred, len(t_exec), lambda: world.object_poses(), period)
         if closed_loop
         else None
     )

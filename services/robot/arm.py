@@ -49,7 +49,6 @@ from services.robot.control import (
 )
 from services.robot.driver import ArmState, RobotDriver
 from services.robot.preparation import PreparationMixin
-from services.robot.replan import Window, tabulate_switch, window_of
 from services.robot.records import (
     DemonstrationRecorder,
     ExecutionRejected,
@@ -60,6 +59,7 @@ from services.robot.records import (
     RobotEvent,
     _Execution,
 )
+from services.robot.replan import Window, tabulate_switch, window_of
 from services.robot.safety import (
     Rejection,
     SafetyLimits,
@@ -291,14 +291,18 @@ class Robot(PreparationMixin):
             raise ExecutionRejected(rejection)
         return new_sampler
 
-    def swap_reference(self, sampler: TrajectorySampler, t_switch: float, execution_id: str | None = None) -> None:
+    def swap_reference(
+        self, sampler: TrajectorySampler, t_switch: float, execution_id: str | None = None
+    ) -> None:
         """Control thread, instant: the running execution follows ``sampler`` from now on.
 
         Refused when no execution (or another one) runs, or when the arm is already past
         ``t_switch`` (the blend would start with a jump)."""
         ex = self._execution
         if ex is None or (execution_id is not None and ex.id != execution_id):
-            raise ExecutionRejected(Rejection("cancelled", "the execution the new reference was made for ended"))
+            raise ExecutionRejected(
+                Rejection("cancelled", "the execution the new reference was made for ended")
+            )
         now = float(self.driver.state().t - ex.t0)
         if now > t_switch + 0.5 * self.driver.dt:
             raise ExecutionRejected(

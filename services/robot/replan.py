@@ -54,9 +54,7 @@ def _path_length(poses: FloatArray) -> FloatArray:
     return np.r_[0.0, np.cumsum(dp + TURN_LENGTH * da)]
 
 
-def phase_along(
-    poses: ArrayLike, pred_s: ArrayLike, pred_poses: ArrayLike, start: int = 0
-) -> FloatArray:
+def phase_along(poses: ArrayLike, pred_s: ArrayLike, pred_poses: ArrayLike, start: int = 0) -> FloatArray:
     """The prediction's phase at each sample of ``poses`` (a reference made from it): the same
     fraction of the path's length. Samples before ``start`` (an approach put in front) are at 0."""
     p = np.asarray(poses, float)
@@ -192,7 +190,9 @@ def blend_reference(
     if old.shape != (len(s), 7) or new.shape != old.shape:
         raise ValueError("old and new predictions must be (N, 7) on the same phase grid")
     if not 0.0 <= t_switch < current.duration:
-        raise BlendError(f"the switch at {t_switch:.2f} s is not within the motion (0..{current.duration:.2f} s)")
+        raise BlendError(
+            f"the switch at {t_switch:.2f} s is not within the motion (0..{current.duration:.2f} s)"
+        )
     d_pos = new[:, :3] - old[:, :3]
     d_rot = (Rotation.from_quat(new[:, 3:]) * Rotation.from_quat(old[:, 3:]).inv()).as_rotvec()
     ahead = current.t > t_switch

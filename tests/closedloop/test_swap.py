@@ -1,4 +1,4 @@
-"""The robot takes a new reference while it executes: checked before, continuous, refused when late or jumpy."""
+"""The robot takes a new reference while it executes: checked first, continuous, refused late or jumpy."""
 
 from __future__ import annotations
 
@@ -67,8 +67,11 @@ def test_a_new_reference_that_jumps_or_comes_late_is_refused(moving) -> None:
     _driver, robot, traj, _end = moving
     tt = robot.execution_time
     assert tt is not None
-    jumpy = Trajectory(t=robot.reference.traj.t.copy(), poses=robot.reference.traj.poses.copy(),  # type: ignore[union-attr]
-                       gripper=robot.reference.traj.gripper.copy())  # type: ignore[union-attr]
+    jumpy = Trajectory(
+        t=robot.reference.traj.t.copy(),
+        poses=robot.reference.traj.poses.copy(),  # type: ignore[union-attr]
+        gripper=robot.reference.traj.gripper.copy(),
+    )  # type: ignore[union-attr]
     jumpy.poses[:, 2] += 0.01
     with pytest.raises(ExecutionRejected, match="moved: the new reference is 10.0 mm"):
         robot.prepare_reference(jumpy, tt)
