@@ -360,6 +360,22 @@ class UprightPoseEstimator:
         return score, fitness, rmse, vis
 
     # -- the search ---------------------------------------------------------------------------
+    @staticmethod
+    def _hypotheses(model: ObjectModel) -> list[tuple[float, float, float]]:
+        """Starts of the coarse search: (dx, dy, dyaw) from the footprint's centre and angle.
+
+        A body whose yaw the search turns gets the model's yaw hypotheses. A round one has no yaw
+        to try, but its centre is not where its few visible points suggest: a thin wall seen from
+        one side fits about as well a wall's width off (the bearing ring, 73 points of an 8 mm
+        wall: 7.8 mm off from the footprint's centre, score 0.93; the true pose, from a start
+        8 mm aside, 1.00). So a round body is also started an eighth of its diameter off in each
+        of four directions, and the best score wins.
+        """
+        if model.yaw_symmetry == "cylindrical" and len(model.yaw_feature) == 0:
+            d = 0.125 * float(min(model.size[0], model.size[1]))
+            return [(0.0, 0.0, 0.0), (d, 0.0, 0.0), (-d, 0.0, 0.0), (0.0, d, 0.0), (0.0, -d, 0.0)]
+        return [(0.0, 0.0, dyaw) for dyaw in model.yaw_hypotheses]
+
     def fit(
         self,
         model: ObjectModel,
@@ -391,13 +407,13 @@ class UprightPoseEstimator:
         # hypotheses: coarse ICP from each, keep the best few, refine those
         # the lookup grid in the search; exact neighbours for a body whose yaw hangs on a small
         # feature (the mug: with the handle hidden, approximate neighbours moved its axis by mm)
-        # and for a round body (one hypothesis, so the grid saves little there; on the bearing
+        # and for a round body (few starts, so the grid saves little there; on the bearing
         # ring's 8 mm wall a voxel's neighbour can lie on the opposite face, normal reversed, and
         # the fit settled 8.5 mm off: the ring layout of seed 1005, the demo's combined turn)
         exact = self.exact_search or len(model.yaw_feature) > 0 or model.yaw_symmetry == "cylindrical"
         cands: list[tuple[float, FloatArray]] = []
-        for dyaw in model.yaw_hypotheses:
-            T = upright_transform(cx, cy, ang + dyaw)
+        for dx, dy, dyaw in self._hypotheses(model):
+            T = upright_transform(cx + dx, cy + dy, ang + dyaw)
             T = self._icp(
                 model,
                 sub,

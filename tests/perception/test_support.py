@@ -147,12 +147,13 @@ def test_ring_on_the_holder_is_found_and_posed_on_its_top(system: PerceptionSyst
 def test_ring_on_the_holder_is_never_posed_on_its_wall(calibration_file: Path) -> None:
     """The ring in the world the demo perceives (every object; the others parked off the table).
 
-    With lookup-grid neighbours in the pose search, a voxel's nearest model point on the ring's
-    8 mm wall could lie on the opposite face (its normal reversed) and the fit settled a wall's
-    width off: 1 layout in 30 to 120 (8.5 mm in the demo's combined turn, seed 1005 with the
-    service's calibration, where the combined skill then seated the ring 7.9 mm short; 7.9 mm at
-    seed 47 with this calibration). Round bodies are fitted with exact neighbours since.
-    Measured: 0.6-0.9 mm over seeds 40-51 (this calibration's own offset), 7.87 mm at 47 before.
+    Seen by 70-90 points, the ring's 8 mm wall fits about as well a wall's width off. Two ways
+    the search settled there: lookup-grid neighbours on the wall (a voxel's nearest model point
+    on the opposite face, its normal reversed; 8.5 mm in the full demo's combined turn at seed 1,
+    which then seated the ring 7.9 mm short), and a single start at the footprint's centre (seed
+    49 here: 7.8 mm, score 0.93 against 1.00 at the true pose). Round bodies are fitted with
+    exact neighbours from five starts since. Measured: 0.6-1.0 mm over seeds 40-51 (this
+    calibration's own offset); before, 7.8 mm at seed 49.
     """
     cam = SimulatedCamera()  # the demo's world: every object, the others parked off the table
     try:
