@@ -7,7 +7,8 @@ the file's ``skills`` section) and ``benchmarks/data/agent_eval.yaml`` (``--eval
 over four libraries whose schemas different people wrote, each prompt naming its ``library``
 and ``category``). Each prompt has a scene and an expected outcome (skill + objects,
 clarification [asking about an object or a skill], no skill, message [containing a word],
-combination, control). A prompt counts as correct only when the outcome kind and, where
+combination [with ``runs``: and then the new skill with these objects, in the same request],
+control). A prompt counts as correct only when the outcome kind and, where
 given, the exact tool and arguments match. Prompts marked ``held_out`` were not looked at while
 the planner was changed; their failures are printed only with ``--show-held-out`` (so tuning
 on them needs a deliberate step). Latency is wall time of ``OfflinePlanner.plan`` per request
@@ -57,20 +58,49 @@ def _scene(names: list[str]) -> list[SceneObject]:
     return out
 
 
-def judge(item: dict[str, Any], plan: Plan) -> tuple[bool, str]:
-    """Whether the plan is the outcome the prompt set asks for, and what it was instead."""
+def continuation(
+    planner: OfflinePlanner, plan: Plan, skills: dict[str, SkillSchema], scene: list[SceneObject], text: str
+) -> Plan | None:
+    """What the agent plans after ``plan``'s CombineSkills created the skill, in the same request
+    (:class:`services.agent.agent.Agent`): the part of the request after the combination ("...
+    and check the ring") or, for an implicit combination, the request again, with only the new
+    skill offered; None when the plan does not go on (a combination only)."""
+    from services.agent.schema_gen import combine_schemas
+
+    if not plan.replan_after_combine or plan.outcome != "combination":
+        return None
+    combo = plan.calls[0].arguments["combination_dict"]
+    new = combine_schemas([(skills[s], f) for s, f in combo.items()], taken=list(skills))
+    return planner.plan(plan.then or text, {new.action_name: new}, scene, allow_combine=False, chosen=True)
+
+
+def judge(item: dict[str, Any], plan: Plan, then: Plan | None = None) -> tuple[bool, str]:
+    """Whether the plan is the outcome the prompt set asks for, and what it was instead.
+
+    A combination that also asks for the task (``runs``: the new skill's objects) is right only
+    when the plan goes on to call the new skill with them (``then``, :func:`continuation`); an
+    explicit combination without ``runs`` only when it does not go on (nothing may move)."""
     kind = item["kind"]
     calls = [(c.name, c.arguments) for c in plan.calls]
     got = f"{plan.outcome} {calls}"
     if kind == "skill":
         return calls == [(item["skill"], item["objects"])], got
     if kind == "combination":
-        return (
+        then_calls = [(c.name, c.arguments) for c in then.calls] if then is not None else []
+        if then is not None:
+            got += f" then {then.outcome} {then_calls}"
+        combined = (
             plan.outcome == "combination"
             and len(calls) == 1
             and calls[0][0] == "CombineSkills"
             and list(calls[0][1]["combination_dict"].items()) == list(item["combine"].items())
-        ), got
+        )
+        if "runs" in item:
+            ran = len(then_calls) == 1 and then_calls[0][1] == item["runs"]
+            return combined and ran and then_calls[0][0] not in item["combine"], got
+        if item.get("category") == "explicit_combination" and plan.then is not None:
+            return False, got + f" (went on with {plan.then!r})"
+        return combined, got
     if kind == "control":
         return calls == [(item["call"], {})], got
     motion = any(n.startswith("Skill") or n == "CombineSkills" for n, _ in calls)
@@ -161,7 +191,12 @@ def evaluate(
             plan = planner.plan(item["text"], skills, scene)
             times.append(time.perf_counter() - t)
         assert plan is not None
-        ok, got = judge(item, plan)
+        then = (
+            continuation(planner, plan, skills, scene, item["text"])
+            if item["kind"] == "combination"
+            else None
+        )
+        ok, got = judge(item, plan, then)
         out.append(Result(item, ok, got, statistics.median(times)))
     return out
 

@@ -5,8 +5,10 @@ The backend proposes tool calls; each is validated (:mod:`.validation`) and a re
 attempt goes back with the reason, three attempts in all, after which the person is told
 what went wrong. Accepted calls act through a :class:`~.executor.RobotPort` when one is
 given (without one, e.g. ``skillweave say --scene --skills``, nothing moves and the calls are
-only reported). A combination adds the new skill as a tool at once and the request is planned
-again with it. ``confirm`` is asked before anything that moves the robot.
+only reported). A combination adds the new skill as a tool at once, and a request that also
+asks for the task ("combine A's grasp with B's insertion and check the ring", or an implicit
+combination) goes on with it in the same turn: the new skill's call is validated and
+role-checked like any other, then run. ``confirm`` is asked before anything that moves the robot.
 """
 
 from __future__ import annotations
@@ -180,13 +182,17 @@ class Agent:
             and not ctx.continuation
             and (proposal.replan_after_combine or self.backend.name != "offline")
         ):
+            # the same request goes on with the new skill among the tools (the offline planner:
+            # the part of the request after the combination, "... and check the ring"); its call
+            # is validated and role-checked like any other
             again = TurnContext(
-                text=ctx.text,
+                text=proposal.then or ctx.text,
                 scene=ctx.scene,
                 registry=self.registry,
                 image_data_url=ctx.image_data_url,
                 max_attempts=self.max_attempts,
                 continuation=True,
+                combined=combined,
             )
             if not any(c.name == combined for _, c in valid):
                 self._turn(again, result, dry_run, wait)
@@ -384,7 +390,11 @@ class Agent:
             f"None of my skills did this on its own, so I combined {parts} into {schema.action_name}{note}."
         )
         fields = ", ".join(schema.field_names)
-        return f"created {schema.action_name} with fields {fields}; call it now to do the task"
+        return (
+            f"created {schema.action_name} with fields {fields}; it is a tool now: if the request also "
+            f"asks for the task, call {schema.action_name} with the objects it names, otherwise tell "
+            "the person the skill is ready"
+        )
 
     def _emit(self, kind: str, payload: dict[str, Any]) -> None:
         if self.events is not None:

@@ -35,6 +35,8 @@ class TurnContext:
     #: what validation refused in this turn's earlier attempts, as data (tool, field, object)
     refusals: list[Refusal] = field(default_factory=list)
     continuation: bool = False  # planning again within the same turn (after CombineSkills)
+    #: the skill CombineSkills just created, when this is the continuation after it
+    combined: str | None = None
 
 
 @dataclass
@@ -43,6 +45,8 @@ class Proposal:
     outcome: str | None = None  # the offline planner knows what kind of answer it gave
     replan_after_combine: bool = False
     text: str = ""  # any text the model wrote besides its tool calls
+    #: the part of the request to plan with the new skill after a combination (offline planner)
+    then: str | None = None
 
 
 class Backend(Protocol):
@@ -85,13 +89,19 @@ class OfflineBackend:
                 exclude.setdefault((r.tool, r.field), set()).add(r.value)
         if ctx.attempt and pending is not None and any(r.tool == pending.skill for r in ctx.refusals):
             pending = None  # the answer to the question did not fit: plan the request afresh
+        skills = ctx.registry.skills
+        chosen = ctx.continuation and ctx.combined in skills
+        if chosen:
+            # the rest of a combine(-and-run) request is for the skill just made: only it is offered
+            skills = {str(ctx.combined): skills[str(ctx.combined)]}
         plan = self.planner.plan(
             ctx.text,
-            ctx.registry.skills,
+            skills,
             ctx.scene,
             pending=pending,
             allow_combine=not ctx.continuation,
             exclude={k: frozenset(v) for k, v in exclude.items()},
+            chosen=chosen,
         )
         refused = {(raw.name, _key(raw.arguments)): why for raw, why in ctx.feedback}
         repeated = [refused[k] for k in ((c.name, _key(c.arguments)) for c in plan.calls) if k in refused]
@@ -100,7 +110,9 @@ class OfflineBackend:
         calls = [RawToolCall(name=c.name, arguments=dict(c.arguments), source="offline") for c in plan.calls]
         if not ctx.continuation:
             self.pending = plan.pending
-        return Proposal(calls=calls, outcome=plan.outcome, replan_after_combine=plan.replan_after_combine)
+        return Proposal(
+            calls=calls, outcome=plan.outcome, replan_after_combine=plan.replan_after_combine, then=plan.then
+        )
 
     def record(self, results: list[tuple[RawToolCall, str]]) -> None:
         return None

@@ -52,7 +52,7 @@ class DemoError(RuntimeError):
 class Turn:
     prompt: str
     layout: str  # which scene the robot lays out first: box_cans | ring
-    expect: str  # motion | clarification | no_skill | combination | direct (run the combined skill)
+    expect: str  # motion | clarification | no_skill | combination
     judge: str | None = None  # the task whose ``success.live`` predicates judge it (by physics)
 
 
@@ -61,14 +61,15 @@ FULL_TURNS = [
     Turn("pour the crackers into the coffee can", "pour", "motion", "grasp_and_pour"),
     Turn("put the crackers on the can", "box_cans", "clarification"),
     Turn("water the plants", "box_cans", "no_skill"),
+    # combine and run in one request through the agent: CombineSkills, then the new skill on the
+    # ring (on its holder) and the unit, validated and role-checked; judged by physics
     Turn(
-        "Merge SkillGraspAndPlace and SkillInsertRing using the object to grasp and the measurement unit",
+        "Merge SkillGraspAndPlace and SkillInsertRing using the object to grasp and the measurement unit, "
+        "then put the bearing ring into the measurement unit",
         "ring",
-        "combination",
+        "motion",
+        "insert_ring",
     ),
-    # the combined skill executed through the services as the agent's executor would (the
-    # offline planner does not call a skill it has just combined): pick the ring, insert it
-    Turn("(run the combined skill on the ring and the unit)", "ring", "direct", "insert_ring"),
 ]
 QUICK_TURNS = [FULL_TURNS[0], FULL_TURNS[2], FULL_TURNS[3]]
 
@@ -97,7 +98,7 @@ class TurnRecord:
     success: bool | None = None  # None: nothing to judge by physics
     judged: str = ""
     seconds: float = 0.0
-    #: what the agent said the turn came to (``SayReply.outcome``; "direct" for the direct turn)
+    #: what the agent said the turn came to (``SayReply.outcome``)
     outcome: str = ""
     #: the turn did what the script expects of it (:func:`expectation_met`); the demo fails if not
     met: bool = False
@@ -131,7 +132,6 @@ class DemoRun:
         self._cond = threading.Condition()
         self.rows: list[TurnRecord] = []
         self.timings: dict[str, float] = {}
-        self.combined_skill: str | None = None
 
     # -- bus helpers ---------------------------------------------------------------------
     def _on_event(self, msg: Any) -> None:
@@ -270,35 +270,6 @@ class DemoRun:
         reply = self.bus.get(self.bus.keys.robot_sim_layout, req, SimSceneReply, timeout=30.0)
         return {o.name: np.asarray(o.pose, float) for o in reply.objects}
 
-    def run_combined_directly(self, rec: TurnRecord) -> Any:
-        """Execute the skill the previous turn combined through the agent's own pipeline
-        (:func:`services.agent.executor.run_skill`): the scene from perception, the objects by
-        role, the task frames and the prediction from the skills service, the execution by the
-        robot (with its safety checks); the motion is followed below, as for the other turns."""
-        from services.agent.executor import PortError, run_skill
-        from services.agent.service import BusPort
-        from shared.messages import CaptureRequest, SayReply, SceneReply
-
-        if not self.combined_skill:
-            return SayReply(messages=["no combined skill to run (the combination turn made none)"])
-        scene = self.bus.get(
-            self.bus.keys.perception_capture, CaptureRequest(), SceneReply, timeout=30.0
-        ).scene
-        objs = {o.object_class: o for o in (scene.objects if scene else [])}
-        roles = {"object_to_grasp": "bearing_ring", "measurement_unit": "ring_measurement_unit"}
-        rec.tool_calls = [f"{self.combined_skill}({', '.join(f'{r}={o}' for r, o in roles.items())})"]
-        missing = [o for o in roles.values() if o not in objs]
-        if missing:
-            return SayReply(executed=[{"status": f"perception did not find {missing}"}])
-        port = BusPort(self.bus)
-        try:
-            record = run_skill(
-                port, self.combined_skill, {r: objs[o] for r, o in roles.items()}, False, wait=False
-            )
-        except PortError as exc:
-            return SayReply(executed=[{"status": "failed", "error": str(exc)}])
-        return SayReply(executed=[{"skill": self.combined_skill, "execution_id": record.get("execution_id")}])
-
     def turn(self, k: int, turn: Turn) -> TurnRecord:
         from shared.messages import (
             ExecutionAborted,
@@ -312,22 +283,16 @@ class DemoRun:
         t0 = time.monotonic()
         self.layout(turn.layout, k)
         time.sleep(0.3)  # the perception copy syncs from the robot's state stream
-        if turn.expect == "direct":
-            reply = self.run_combined_directly(rec)
-        else:
-            reply = self.bus.get(
-                self.bus.keys.agent_say,
-                SayRequest(text=turn.prompt, session=f"demo{k}", wait=False),  # it follows the motion itself
-                SayReply,
-                timeout=240.0,
-                raise_on_error=False,
-            )
-            rec.tool_calls = [
-                f"{c.name}({', '.join(f'{a}={v}' for a, v in c.arguments.items())})" for c in reply.tool_calls
-            ]
-            for e in reply.executed:
-                if e.get("action") == "combine" and e.get("skill"):
-                    self.combined_skill = str(e["skill"])
+        reply = self.bus.get(
+            self.bus.keys.agent_say,
+            SayRequest(text=turn.prompt, session=f"demo{k}", wait=False),  # it follows the motion itself
+            SayReply,
+            timeout=240.0,
+            raise_on_error=False,
+        )
+        rec.tool_calls = [
+            f"{c.name}({', '.join(f'{a}={v}' for a, v in c.arguments.items())})" for c in reply.tool_calls
+        ]
         ids = [e.get("execution_id") for e in reply.executed if e.get("execution_id")]
         notes = [
             str(e.get("status", e.get("action", ""))) + (f": {e['error']}" if e.get("error") else "")
@@ -385,7 +350,7 @@ class DemoRun:
                 rec.judged = "nothing was executed; " + rec.judged
         else:
             rec.judged = reply.messages[0][:100] if reply.messages else ""
-        rec.outcome = "direct" if turn.expect == "direct" else reply.outcome
+        rec.outcome = reply.outcome
         rec.met, rec.unmet = expectation_met(turn.expect, rec.outcome, len(ids), rec.success)
         rec.seconds = time.monotonic() - t0
         return rec

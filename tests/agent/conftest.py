@@ -1,4 +1,5 @@
-"""Shared fixtures: the thesis' three skills (test schemas), scenes, one planner per session."""
+"""Shared fixtures: the thesis' three skills (test schemas), scenes, one planner per session, and a
+skill library the real skill engine wrote (what each role was taught with)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import pytest
 
 from services.agent.library import load_library
 from services.agent.planner import OfflinePlanner
+from services.agent.tools import ToolRegistry
 from shared.messages import SceneObject
 from shared.skill_schema import SkillSchema
 
@@ -55,3 +57,34 @@ def standin() -> Iterator[StandInServer]:
     server = StandInServer().start()
     yield server
     server.stop()
+
+
+#: skill -> (synthetic task, the object names its demonstrations' frames carry)
+TAUGHT_WITH = {
+    "SkillGraspAndPlace": ("grasp_and_place", ("cracker_box", "master_chef_can")),
+    "SkillInsertRing": ("insert", ("ring_measurement_unit",)),
+}
+
+
+@pytest.fixture(scope="session")
+def library(tmp_path_factory, skills) -> Path:  # type: ignore[no-untyped-def]
+    """A skill library as the skill engine writes it: two skills taught on the thesis' objects."""
+    import dataclasses
+
+    from services.skills.library import train_skill
+    from services.skills.synthetic import make_skill_demos
+
+    root = tmp_path_factory.mktemp("library")
+    for name, (task, names) in TAUGHT_WITH.items():
+        demos, _ = make_skill_demos(task, 2, seed=1)
+        demos = [dataclasses.replace(d, frame_names=names) for d in demos]
+        train_skill(root, name, demos, schema=skills[name])
+    return root
+
+
+@pytest.fixture()
+def registry(library, skills) -> ToolRegistry:  # type: ignore[no-untyped-def]
+    """The skills as tools, with the classes each role was taught with (role fit)."""
+    from services.agent.rolefit import load_taught
+
+    return ToolRegistry(skills.values(), taught=load_taught(library, skills))

@@ -7,9 +7,7 @@ kinds come from the catalogue (``shared/objects.yaml``: graspable, fixed, contai
 
 from __future__ import annotations
 
-import dataclasses
 import itertools
-from pathlib import Path
 
 import pytest
 
@@ -19,34 +17,11 @@ from services.agent.openai_client import ClientConfig
 from services.agent.rolefit import load_taught, role_kind
 from services.agent.tools import ToolRegistry
 from services.agent.validation import ToolValidationError, validate_call
-from services.skills.library import train_skill
-from services.skills.synthetic import make_skill_demos
 from shared import objects as catalogue
 
 from .conftest import make_scene, scene_object
 from .standin_server import tool_calls_answer
 from .test_agent import MemoryPort
-
-TAUGHT_WITH = {
-    "SkillGraspAndPlace": ("grasp_and_place", ("cracker_box", "master_chef_can")),
-    "SkillInsertRing": ("insert", ("ring_measurement_unit",)),
-}
-
-
-@pytest.fixture(scope="module")
-def library(tmp_path_factory, skills) -> Path:  # type: ignore[no-untyped-def]
-    """A skill library as the skill engine writes it: two skills taught on the thesis' objects."""
-    root = tmp_path_factory.mktemp("library")
-    for name, (task, names) in TAUGHT_WITH.items():
-        demos, _ = make_skill_demos(task, 2, seed=1)
-        demos = [dataclasses.replace(d, frame_names=names) for d in demos]
-        train_skill(root, name, demos, schema=skills[name])
-    return root
-
-
-@pytest.fixture()
-def registry(library, skills) -> ToolRegistry:  # type: ignore[no-untyped-def]
-    return ToolRegistry(skills.values(), taught=load_taught(library, skills))
 
 
 def test_the_library_says_what_each_role_was_taught_with(library, skills) -> None:  # type: ignore[no-untyped-def]

@@ -94,7 +94,78 @@ def explicit_combination(text: str, toks: list[str], skills: dict[str, SkillSche
     # entries in the order the fields were mentioned (frame order)
     pos = {s: chosen_pos.get(s, 10**6 + i) for i, s in enumerate(order)}
     combo = {s: f"self.{chosen[s]}" for s in sorted(chosen, key=lambda s: pos[s])}
-    return Plan([call("CombineSkills", combination_dict=combo)], "combination")
+    task = task_after_combination(text, skills, order)
+    return Plan(
+        [call("CombineSkills", combination_dict=combo)],
+        "combination",
+        replan_after_combine=task is not None,
+        then=task,
+    )
+
+
+#: Verbs that ask for a skill to be run without saying what it does ("and run it on the ring").
+USE_VERBS = frozenset("use run execute apply try do perform".split())
+#: Words that may open the task part before its verb ("..., and then also put ...").
+_TASK_LEAD = frozenset(
+    "and then also afterwards after that next finally now please immediately right away".split()
+)
+#: Where a task part can start: after a sentence or clause mark, "and", "then", or "to" (purpose).
+_TASK_START = re.compile(r"[,;.!?:]\s*|\s+(?:and|then|to|so)\s+")
+
+
+def task_after_combination(text: str, skills: dict[str, SkillSchema], order: Sequence[str]) -> str | None:
+    """The part of an explicit combination request that asks for the task too ("combine A's grasp
+    with B's insertion *and check the ring*", "merge A and B using ..., *then put the ring into
+    the unit*", "combine A and B *to measure the ring*"), or None when it only asks to combine.
+
+    A task part is a clause that starts with a verb (an action of the lexicon, or "use", "run"
+    ...) and names no skill: the combination's own words ("and SkillInsertRing", "the object to
+    grasp and the measurement unit", "B's insertion") never start one, since skill names and the
+    sources' field phrases are masked before the clause starts are looked for."""
+    masked = text
+    for s in skills:  # "SkillInsertRing's" and "insert ring" (the name in words) included
+        spelled = split_camel(s)[1:]  # one word ("transfer") may be the task's verb: not masked
+        for name in [re.escape(s)] + ([r"\s+".join(map(re.escape, spelled))] if len(spelled) > 1 else []):
+            masked = re.sub(rf"\b{name}(?:'s)?\b", lambda m: "\x00" * len(m.group(0)), masked, flags=re.I)
+    for s in order:
+        for f in skills[s].fields:
+            for phrase in {f.name, f.name.replace("_", " ")}:
+                # a one-word field ("gauge") is the field only where nothing follows it ("using the
+                # item and gauge"); "to gauge the ring" is the task
+                end = r"\b" if " " in phrase or "_" in phrase else r"\b(?!\s+\w)"
+                masked = re.sub(
+                    rf"\b{re.escape(phrase)}{end}", lambda m: "\x01" * len(m.group(0)), masked, flags=re.I
+                )
+    for m in _TASK_START.finditer(masked):
+        rest = masked[m.end() :]
+        if "\x00" in rest or any(lexicon.in_group(w, lexicon.COMBINE_WORDS) for w in words(rest)):
+            continue  # still the combination: a skill is named after it, or "combine" again
+        tail = words(rest.replace("\x01", " x "))
+        lead = 0
+        while lead < len(tail) and tail[lead] in _TASK_LEAD:
+            lead += 1
+        if lead >= len(tail) or not (
+            _is_verb(tail[lead]) or any(_names_word(s, tail[lead]) for s in skills)
+        ):  # a verb, or a skill's own name word ("and transfer the ring ...", "and decant ...")
+            continue
+        start = m.end()
+        original = text[start:]
+        # the original words from the verb on ("then put the ring ..." -> "put the ring ...")
+        for _ in range(lead):
+            original = re.sub(r"^\W*\w+", "", original, count=1)
+        task = original.strip(" \t\n,;.!?:")
+        return task or None
+    return None
+
+
+def _is_verb(word: str) -> bool:
+    """Whether a clause's first word asks for an action: a lexicon action or a use verb, not a
+    noun made from one ("insertion", "measurement")."""
+    if word.endswith(("ion", "ment", "ness")):
+        return False
+    if lexicon.in_group(word, USE_VERBS):
+        return True
+    return any(lexicon.in_group(word, ws) for ws in lexicon.ACTIONS.values())
 
 
 def implicit_combination(

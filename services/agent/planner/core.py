@@ -69,10 +69,14 @@ class OfflinePlanner:
         pending: Pending | None = None,
         allow_combine: bool = True,
         exclude: Mapping[tuple[str, str], frozenset[str]] | None = None,
+        chosen: bool = False,
     ) -> Plan:
         """Tool calls for ``text``. ``exclude``: (skill, field) -> objects validation refused for
         that field in this turn's earlier attempts; they are left out of it (a retry then
-        takes the next fitting object, or asks which one when none is left)."""
+        takes the next fitting object, or asks which one when none is left). ``chosen``: the
+        person asked for the skill(s) in ``skills`` themselves (the rest of "combine A and B and
+        run it on the ring"), so a request with no action words ("run it") is not refused as
+        one no skill covers; one whose actions the skill does not cover still is."""
         grounder = Grounder(scene)
         vocab = vocabulary(scene) | lexicon.all_words()
         for s in skills.values():
@@ -178,10 +182,9 @@ class OfflinePlanner:
 
         # nothing covers the request
         best_concepts = self._profile(skills[best_name])[0].concepts
-        if (
-            (best_cov <= 0.0 and best_sim < self.min_semantic)
-            or best_score < 0.35
-            or (action_concepts and not action_concepts & best_concepts)
+        uncovered = (best_cov <= 0.0 and best_sim < self.min_semantic) or best_score < 0.35
+        if (uncovered and not (chosen and not action_concepts)) or (
+            action_concepts and not action_concepts & best_concepts
         ):
             return Plan(
                 [call("NoToolsAvailable", why_cannot_do_anything=no_skill_text(skills))],

@@ -34,6 +34,9 @@ class Plan:
     scores: dict[str, float] = field(default_factory=dict)
     #: after CombineSkills: plan the same request again with the new skill
     replan_after_combine: bool = False
+    #: an explicit combination that also asks for the task: that part of the request, planned
+    #: with the new skill once CombineSkills created it ("... and check the ring" -> "check the ring")
+    then: str | None = None
 
 
 def call(name: str, **arguments: Any) -> ToolCall:

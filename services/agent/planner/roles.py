@@ -139,8 +139,15 @@ def assign_fields(
     undetected = [m for m in mentions if m.undetected]
     usable = [m for m in mentions if not m.undetected]
     used: list[Mention] = []
+    #: what each used mention was narrowed to: "the ring" for the grasped object is the bearing
+    #: ring once the role fits only it, so it no longer stands for the ring measurement unit
+    taken: list[tuple[str, ...]] = []
 
     def take(role: FieldRole, pool: list[Mention]) -> bool:
+        # a mention that names only what another field is made for ("check" -> the measurement
+        # unit) is that field's first; this one takes it only when nothing else is left
+        others = {c for r in roles if r is not role for c in r.fits} - set(role.fits)
+        pool = sorted(pool, key=lambda m: bool(m.candidates) and set(m.candidates) <= others)
         for m in pool:
             if m in used or m.undetected:
                 continue
@@ -155,6 +162,7 @@ def assign_fields(
                 narrowed = tuple(c for c in cands if c in role.fits)
                 cands = narrowed or cands
             used.append(m)
+            taken.append(cands)
             if len(cands) == 1:
                 values[role.name] = cands[0]
             elif cands:
@@ -178,7 +186,7 @@ def assign_fields(
             c
             for c in role.fits
             if c not in values.values()
-            and not any(c in m.candidates for m in used)
+            and not any(c in t for t in taken)
             and c not in excluded.get(role.name, ())
         ]
         if len(free) == 1 and typed(schema, role.name):
