@@ -359,3 +359,23 @@ def test_junk_and_foreign_input_never_moves_the_robot(planner, skills, text):
     plan = planner.plan(text, skills, BOX_TWO_CANS)
     assert plan.calls and not any(c.name.startswith("Skill") or c.name == "CombineSkills" for c in plan.calls)
     assert plan.outcome in ("clarification", "no_skill", "message")
+
+
+def test_a_held_ring_is_inserted_not_grasped_first(planner, skills):
+    # "held" says the robot holds it already, as "holding" does: no grasp is combined in
+    plan = planner.plan("drop the held ring into the measurement unit", skills, RING)
+    assert calls(plan) == [("SkillInsertRing", {"measurement_unit": "ring_measurement_unit"})]
+
+
+def test_an_unknown_object_for_a_skills_own_verb_is_said_not_refused_as_no_skill(planner):
+    from pathlib import Path
+
+    from services.agent.library import load_library
+
+    renamed = load_library(
+        Path(__file__).parents[2] / "benchmarks" / "data" / "libraries" / "renamed", strict=True
+    )
+    plan = planner.plan("nudge the banana aside", renamed, KITCHEN)
+    assert plan.outcome == "message" and "cannot see any banana" in plan.calls[0].arguments["message"]
+    # an object it cannot see for an action no skill does stays "no skill"
+    assert planner.plan("water the plants", renamed, KITCHEN).outcome == "no_skill"

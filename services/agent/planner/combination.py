@@ -39,7 +39,7 @@ def explicit_combination(text: str, toks: list[str], skills: dict[str, SkillSche
                 named.append((m.start(), s))
     # "the pour skill", "the place skill": a word of one skill's name (any form) before "skill"
     for m in re.finditer(r"\b([a-z]+)\s+skill\b", lowered):
-        owners = [s for s in skills if _names_word(s, m.group(1))]
+        owners = [s for s in skills if names_word(s, m.group(1))]
         if len(owners) == 1 and not any(n == owners[0] for _, n in named):
             named.append((m.start(), owners[0]))
     named.sort()
@@ -145,7 +145,7 @@ def task_after_combination(text: str, skills: dict[str, SkillSchema], order: Seq
         while lead < len(tail) and tail[lead] in _TASK_LEAD:
             lead += 1
         if lead >= len(tail) or not (
-            _is_verb(tail[lead]) or any(_names_word(s, tail[lead]) for s in skills)
+            _is_verb(tail[lead]) or any(names_word(s, tail[lead]) for s in skills)
         ):  # a verb, or a skill's own name word ("and transfer the ring ...", "and decant ...")
             continue
         start = m.end()
@@ -183,7 +183,7 @@ def implicit_combination(
     # (a) the best skill assumes the robot holds an object the person names but no field takes
     toks = [t.text for t in tokens]
     already_held = (
-        any(w in toks for w in ("holding", "already", "gripper", "hand", "hands", "have"))
+        any(w in toks for w in ("holding", "held", "already", "gripper", "hand", "hands", "have"))
         or " ".join(toks).find("you have") >= 0
     )
     if best_prof.requires_held and best_assign.unused and not best_assign.missing and not already_held:
@@ -265,7 +265,7 @@ def _clauses(tokens: Sequence[Token]) -> list[list[Token]]:
     return [c for c in out if c]
 
 
-def _names_word(skill: str, word: str) -> bool:
+def names_word(skill: str, word: str) -> bool:
     """Whether ``word`` is (a form of) one of the words of a skill's name ("pour" in
     SkillGraspAndPour, "placing" in SkillGraspAndPlace); "and" and "skill" never are."""
     name_words = [w for w in split_camel(skill) if w not in ("skill", "and")]

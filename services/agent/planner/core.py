@@ -13,8 +13,8 @@ from .. import lexicon
 from ..embedding import Embedder, shared_embedder
 from ..grounding import Grounder, vocabulary
 from ..text import FILLERS, STOPWORDS, SpellingRepair, split_camel, tokenize, words
-from .combination import explicit_combination, implicit_combination
-from .dialog import finish, resolve_pending
+from .combination import explicit_combination, implicit_combination, names_word
+from .dialog import finish, resolve_pending, unknown_object_words
 from .intent import ENGLISH_ONLY, capabilities, control, conversation, no_skill_text, other_language
 from .plans import Pending, Plan, call, describe, say
 from .ranking import SkillProfile, score, skill_profile
@@ -186,6 +186,15 @@ class OfflinePlanner:
         if (uncovered and not (chosen and not action_concepts)) or (
             action_concepts and not action_concepts & best_concepts
         ):
+            # a skill's own verb ("nudge" of SkillNudgeAside) or a covered action, with an object
+            # the camera does not know at all ("the banana"): that is what is wrong, not the skill
+            unknown = unknown_object_words(text, grounder)
+            if unknown and (covered or any(names_word(best_name, t) for t in toks)):
+                seen = ", ".join(grounder.names) or "no objects at all"
+                return say(
+                    f"I cannot see any {unknown} on the table, so I will not move. I can see: {seen}.",
+                    "message",
+                )
             return Plan(
                 [call("NoToolsAvailable", why_cannot_do_anything=no_skill_text(skills))],
                 "no_skill",
