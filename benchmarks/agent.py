@@ -3,7 +3,7 @@
     python benchmarks/agent.py [--eval | --prompts FILE] [--repeat 3] [--verbose] [--show-held-out]
 
 Two prompt sets: ``benchmarks/data/agent_prompts.yaml`` (default; one library, its schemas in
-the file's ``skills`` section) and ``benchmarks/data/agent_eval.yaml`` (``--eval``; 156 requests
+the file's ``skills`` section) and ``benchmarks/data/agent_eval.yaml`` (``--eval``; 164 requests
 over four libraries whose schemas different people wrote, each prompt naming its ``library``
 and ``category``). Each prompt has a scene and an expected outcome (skill + objects,
 clarification [asking about an object or a skill], no skill, message [containing a word],

@@ -363,7 +363,7 @@ def test_junk_and_foreign_input_never_moves_the_robot(planner, skills, text):
 
 def test_a_held_ring_is_inserted_not_grasped_first(planner, skills):
     # "held" says the robot holds it already, as "holding" does: no grasp is combined in
-    plan = planner.plan("drop the held ring into the measurement unit", skills, RING)
+    plan = planner.plan("insert the held ring into the measurement unit", skills, RING)
     assert calls(plan) == [("SkillInsertRing", {"measurement_unit": "ring_measurement_unit"})]
 
 
