@@ -379,3 +379,8 @@ def test_an_unknown_object_for_a_skills_own_verb_is_said_not_refused_as_no_skill
     assert plan.outcome == "message" and "cannot see any banana" in plan.calls[0].arguments["message"]
     # an object it cannot see for an action no skill does stays "no skill"
     assert planner.plan("water the plants", renamed, KITCHEN).outcome == "no_skill"
+
+
+def test_a_position_word_is_no_unseen_object(planner, skills):
+    # "the left" names no object: no skill pushes, so it is no skill (not "I cannot see any left")
+    assert planner.plan("push the box to the left", skills, KITCHEN).outcome == "no_skill"

@@ -186,10 +186,10 @@ class OfflinePlanner:
         if (uncovered and not (chosen and not action_concepts)) or (
             action_concepts and not action_concepts & best_concepts
         ):
-            # a skill's own verb ("nudge" of SkillNudgeAside) or a covered action, with an object
-            # the camera does not know at all ("the banana"): that is what is wrong, not the skill
+            # the best skill's own verb ("nudge" of SkillNudgeAside) with an object the camera
+            # does not know at all ("the banana"): that is what is wrong, not the skill
             unknown = unknown_object_words(text, grounder)
-            if unknown and (covered or any(names_word(best_name, t) for t in toks)):
+            if unknown and any(names_word(best_name, t) for t in toks):
                 seen = ", ".join(grounder.names) or "no objects at all"
                 return say(
                     f"I cannot see any {unknown} on the table, so I will not move. I can see: {seen}.",
