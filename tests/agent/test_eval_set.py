@@ -1,16 +1,17 @@
 """The planner on the held-out part of the multi-library evaluation set (benchmarks/data/agent_eval.yaml).
 
-The set has 156 requests over four skill libraries written by different people (the shipped
+The set has 164 requests over four skill libraries written by different people (the shipped
 schemas, terse ones, wordy ones, and one with other skill and field names plus a fourth skill);
-31 % of it (chosen by the text's hash) was never looked at while the planner was changed. This
+32 % of it (chosen by the text's hash) was never looked at while the planner was changed. This
 test runs that part and checks accuracy overall and per category.
 
-The issue's targets are 0.95 overall and no category below 0.85. Measured when this test was
-written (docs/agent.md): the whole set 148/156 = 0.949, lowest category 0.85 (place, insert);
-the held-out part 46/49 = 0.939, its lowest category place 3/5 = 0.60 (held-out categories have
-one to seven prompts). The targets are not reached on the held-out part, so this test asserts
-the measured floor instead (0.93 overall, 0.60 in every category), not the targets; raise it
-when the planner improves.
+The issue's targets are 0.95 overall and no category below 0.85. Measured (docs/agent.md), after
+combine-and-run (8 requests added to explicit combination, 3 of them held out): the whole set
+158/164 = 0.963, lowest category 0.85 (place); the held-out part 49/52 = 0.942, its lowest
+category place 3/5 = 0.60 (held-out categories have one to seven prompts). Before: 148/156,
+held out 46/49 = 0.939. The targets are not reached on the held-out part, so this test asserts
+the measured floor (0.94 overall, 0.60 in every category), not the targets; raise it when the
+planner improves.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from services.agent.planner.intent import other_language
 from services.agent.text import SpellingRepair
 
 ROOT = Path(__file__).resolve().parents[2]
-OVERALL_FLOOR = 0.93
+OVERALL_FLOOR = 0.94
 CATEGORY_FLOOR = 0.6
 
 
