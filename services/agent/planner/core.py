@@ -13,8 +13,8 @@ from .. import lexicon
 from ..embedding import Embedder, shared_embedder
 from ..grounding import Grounder, vocabulary
 from ..text import FILLERS, STOPWORDS, SpellingRepair, split_camel, tokenize, words
-from .combination import explicit_combination, implicit_combination
-from .dialog import finish, resolve_pending
+from .combination import explicit_combination, implicit_combination, names_word
+from .dialog import finish, resolve_pending, unknown_object_words
 from .intent import ENGLISH_ONLY, capabilities, control, conversation, no_skill_text, other_language
 from .plans import Pending, Plan, call, describe, say
 from .ranking import SkillProfile, score, skill_profile
@@ -69,10 +69,14 @@ class OfflinePlanner:
         pending: Pending | None = None,
         allow_combine: bool = True,
         exclude: Mapping[tuple[str, str], frozenset[str]] | None = None,
+        chosen: bool = False,
     ) -> Plan:
         """Tool calls for ``text``. ``exclude``: (skill, field) -> objects validation refused for
         that field in this turn's earlier attempts; they are left out of it (a retry then
-        takes the next fitting object, or asks which one when none is left)."""
+        takes the next fitting object, or asks which one when none is left). ``chosen``: the
+        person asked for the skill(s) in ``skills`` themselves (the rest of "combine A and B and
+        run it on the ring"), so a request with no action words ("run it") is not refused as
+        one no skill covers; one whose actions the skill does not cover still is."""
         grounder = Grounder(scene)
         vocab = vocabulary(scene) | lexicon.all_words()
         for s in skills.values():
@@ -178,11 +182,19 @@ class OfflinePlanner:
 
         # nothing covers the request
         best_concepts = self._profile(skills[best_name])[0].concepts
-        if (
-            (best_cov <= 0.0 and best_sim < self.min_semantic)
-            or best_score < 0.35
-            or (action_concepts and not action_concepts & best_concepts)
+        uncovered = (best_cov <= 0.0 and best_sim < self.min_semantic) or best_score < 0.35
+        if (uncovered and not (chosen and not action_concepts)) or (
+            action_concepts and not action_concepts & best_concepts
         ):
+            # the best skill's own verb ("nudge" of SkillNudgeAside) with an object the camera
+            # does not know at all ("the banana"): that is what is wrong, not the skill
+            unknown = unknown_object_words(text, grounder)
+            if unknown and any(names_word(best_name, t) for t in toks):
+                seen = ", ".join(grounder.names) or "no objects at all"
+                return say(
+                    f"I cannot see any {unknown} on the table, so I will not move. I can see: {seen}.",
+                    "message",
+                )
             return Plan(
                 [call("NoToolsAvailable", why_cannot_do_anything=no_skill_text(skills))],
                 "no_skill",
