@@ -440,6 +440,23 @@ class _Session:
     lock: threading.Lock = dataclasses.field(default_factory=threading.Lock)
 
 
+def _warm_planner() -> None:
+    """Load the offline planner's sentence model now, not on the first request.
+
+    Why: loading it takes seconds (7 s idle; the full demo's first request took 42 s at load 12),
+    and the first request is a person waiting; a request that comes meanwhile waits on the
+    model's lock as it would have anyway."""
+    from .embedding import EmbeddingModelError, shared_embedder
+
+    t0 = time.monotonic()
+    try:
+        shared_embedder().encode(["warm up"])
+    except EmbeddingModelError as exc:  # said again, to the person, on the first request
+        log.warning("the offline planner's model did not load: %s", exc)
+        return
+    log.info("offline planner's model loaded in %.1f s", time.monotonic() - t0)
+
+
 def run_service(conf: AgentConfig) -> int:
     """``skillweave agent``: answer ``say`` queries until SIGINT/SIGTERM (``conf``: where the
     bus is, the library, the model and the motion margin; the command line builds it from flags).
@@ -505,6 +522,8 @@ def run_service(conf: AgentConfig) -> int:
         bus.queryable(bus.keys.agent_say, SayRequest, say, workers=4)
         bus.mark_ready()  # health says ready once ``say`` is served
         log.info("agent ready on %s (backend %s)", bus.keys.agent_say, conf.backend)
+        if conf.backend == "offline":
+            threading.Thread(target=_warm_planner, name="warm-planner", daemon=True).start()
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         wait_until_stopped(stop)
     return 0
