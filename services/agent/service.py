@@ -73,6 +73,16 @@ def _png(rgb: Any) -> bytes | None:
         return None
 
 
+#: Refusal codes of the robot's speed and acceleration limits (``services.robot.safety``): a
+#: motion refused only for these runs on the same path slowed down where it was too fast.
+DYNAMIC_LIMITS = frozenset({"speed", "angular_speed", "acceleration", "angular_acceleration"})
+
+
+def too_fast_only(reasons: list[str]) -> bool:
+    """Whether every refusal reason (``"code: text"``) is a speed or acceleration limit."""
+    return bool(reasons) and all(r.split(":", 1)[0].strip() in DYNAMIC_LIMITS for r in reasons)
+
+
 class ExecutionWatch:
     """What became of one execution: its outcome event, its progress, the robot's liveliness.
 
@@ -235,21 +245,35 @@ class BusPort:
         from shared.bus import BusError, RemoteError
 
         traj = prediction["trajectory"]
-        req = ExecuteRequest(trajectory=traj, skill=skill, commander=self.bus.service)
-        ex_id = req.execution_id
-        details: dict[str, Any] = {"execution_id": ex_id}
-        watch = ExecutionWatch(self.bus, ex_id)  # listening before the request: no event is missed
-        try:
+        slowed: list[str] = []  # why the robot was asked to slow the motion down, if it was
+        for retime in (False, True):
+            # the prediction's own timing first; refused only for being too fast somewhere (a
+            # skill's frames handing over quicker than the arm may move), the same path once
+            # more with the robot slowing it down where needed (``ExecuteRequest.retime``)
+            req = ExecuteRequest(trajectory=traj, skill=skill, commander=self.bus.service, retime=retime)
+            ex_id = req.execution_id
+            details: dict[str, Any] = {"execution_id": ex_id}
+            watch = ExecutionWatch(self.bus, ex_id)  # listening before the request: no event is missed
             try:
                 self.bus.get(self.keys.robot_execute, req, ExecuteReply)
+                break
             except RemoteError as exc:
+                watch.close()
                 reasons = list(getattr(exc.reply, "reasons", None) or []) or [
                     (exc.reply.error if exc.reply is not None else None) or str(exc)
                 ]
+                if not retime and too_fast_only(reasons):
+                    log.info("the robot refused %s as too fast (%s): asking it to slow down", skill, reasons)
+                    slowed = reasons
+                    continue
+                why = "; ".join(reasons)
+                if slowed:
+                    why += f" (slowed down because first refused as too fast: {'; '.join(slowed)})"
                 raise PortError(
-                    f"the robot refused {skill}: {'; '.join(reasons)}", {**details, "outcome": "rejected"}
+                    f"the robot refused {skill}: {why}", {**details, "outcome": "rejected"}
                 ) from None
             except BusError as exc:
+                watch.close()
                 # it may still start (a late acceptance): ask it to stop rather than leave it unwatched
                 stopped = self._stop_quietly()
                 raise PortError(
@@ -257,8 +281,10 @@ class BusPort:
                     + ("I asked it to stop" if stopped else "and it does not answer a stop either"),
                     {**details, "outcome": "no answer"},
                 ) from None
+        note = {"slowed_down": "; ".join(slowed)} if slowed else {}
+        try:
             if not wait:
-                return {"status": ACCEPTED, "execution_id": ex_id}
+                return {"status": ACCEPTED, "execution_id": ex_id, **note}
             planned = float(traj.t[-1] - traj.t[0]) if len(traj.t) else 0.0
             outcome = watch.wait(planned, self.time_scale, self.wait_margin_s)
         finally:
@@ -268,6 +294,7 @@ class BusPort:
             return {
                 "status": EXECUTED,
                 "execution_id": ex_id,
+                **note,
                 "duration": outcome.get("duration"),
                 "rms_error_mm": outcome.get("rms_error_mm"),
                 "max_error_mm": outcome.get("max_error_mm"),

@@ -44,7 +44,8 @@ class StandInServices:
     ``outcome`` says how the stand-in robot ends the next motion it accepts, as the real one
     would: ``finish`` (``ExecutionFinished`` after ``finish_after`` s), ``abort``
     (``ExecutionAborted``), ``reject`` (refused at once: ``ok=False`` with reasons and an
-    ``ExecutionRejected`` event), ``silent`` (accepted, then never a word) or ``die`` (its
+    ``ExecutionRejected`` event), ``too_fast`` (refused for its acceleration unless the request
+    asks the robot to retime it), ``silent`` (accepted, then never a word) or ``die`` (its
     liveliness token, held by ``robot_bus``, disappears mid-motion). ``slow_progress``: publish
     advancing ``robot/progress`` for that many seconds before finishing (a robot slower than
     wall time). ``duration``: the predicted trajectory's; ``robot_duration``: what the robot
@@ -62,6 +63,7 @@ class StandInServices:
         self.slow_progress = 0.0
         self.duration = 5.0
         self.robot_duration: float | None = None
+        self.retimed: list[bool] = []  # ExecuteRequest.retime of each motion asked for
         k = bus.keys
         bus.queryable(k.perception_capture, CaptureRequest, self.capture)
         bus.queryable(k.skills_predict, PredictRequest, self.predict)
@@ -94,9 +96,14 @@ class StandInServices:
 
     def execute(self, req: ExecuteRequest) -> ExecuteReply:
         self.log.append(("execute", (req.skill, len(req.trajectory.t), req.commander)))
+        self.retimed.append(req.retime)
         ex = req.execution_id
-        if self.outcome == "reject":
-            why = "workspace: pose 3 is 0.21 m outside the workspace box"
+        if self.outcome == "reject" or (self.outcome == "too_fast" and not req.retime):
+            why = (
+                "acceleration: peak acceleration 3.26 m/s² exceeds the limit 3.0 m/s² (at t = 10.81 s)"
+                if self.outcome == "too_fast"
+                else "workspace: pose 3 is 0.21 m outside the workspace box"
+            )
             self.bus.emit(ExecutionRejected(execution_id=ex, reasons=[why]))
             return ExecuteReply(ok=False, error=why, execution_id=ex, reasons=[why])
         duration = self.robot_duration if self.robot_duration is not None else self.duration

@@ -106,6 +106,14 @@ def test_agent_service_answers_say_and_drives_the_other_services(bus_env):
             bus.keys.agent_say, SayRequest(text="put the box on the spam"), SayReply, raise_on_error=False
         )
         assert not rejected.ok and "refused SkillGraspAndPlace: workspace" in (rejected.error or "")
+        assert services.retimed[-1] is False  # a workspace refusal is not tried again slowed down
+        # refused only for being too fast: the same path once more, slowed down by the robot
+        services.outcome = "too_fast"
+        n = len(services.retimed)
+        fast = bus.get(bus.keys.agent_say, SayRequest(text="put the box on the spam"), SayReply)
+        assert fast.ok and fast.executed[0]["status"] == "executed", fast
+        assert services.retimed[n:] == [False, True]
+        assert "acceleration" in fast.executed[0]["slowed_down"]
         # while a say waits for a long motion, a "stop" of the same session is answered at once
         services.outcome, services.finish_after = "finish", 8.0
         services.log.clear()
