@@ -138,6 +138,23 @@ class DemonstrationControls:
         self.gripper_open = state.gripper > 0.5
         self.recording = state.mode == "teach"
 
+    def open(self) -> RobotState | None:
+        """A device's first step: the robot's state taken over, and the arm floating (teaching
+        mode) unless a demonstration already records; ``None`` after saying why it cannot."""
+        try:
+            state = self.client.state()
+        except GuideError as exc:
+            self.line(f"error: {exc}")
+            return None
+        self.sync(state)
+        if not self.recording:
+            try:
+                self.client.mode("zero_gravity")
+            except GuideError as exc:
+                self.line(f"error: cannot enter teaching mode: {exc}")
+                return None
+        return state
+
     def verb(self, what: str, fn: Callable[[], Any], then: Callable[[], None] | None = None) -> None:
         """Run ``fn`` (a robot verb) off the caller's thread, then ``then``; a refusal is said."""
         if self._busy is not None and not self._busy.done():

@@ -156,18 +156,8 @@ class KeyboardGuide:
     # -- the loop ----------------------------------------------------------------------------------
     def run(self) -> int:
         c = self.client
-        try:
-            s = c.state()
-        except GuideError as exc:
-            self.line(f"error: {exc}")
+        if self.demo.open() is None:
             return 1
-        self.demo.sync(s)
-        if not self.demo.recording:
-            try:
-                c.mode("zero_gravity")
-            except GuideError as exc:
-                self.line(f"error: cannot enter teaching mode: {exc}")
-                return 1
         self.out.write(LEGEND + "\n")
         self.line(
             "teaching mode: the arm floats"

@@ -257,21 +257,11 @@ class ViewerGuide:
 
     # -- the loop ----------------------------------------------------------------------------------
     def run(self) -> int:
-        c = self.client
-        try:
-            s = c.state()
-        except GuideError as exc:
-            self.line(f"error: {exc}")
+        s = self.demo.open()
+        if s is None:
             return 1
-        self.demo.sync(s)
         mirror = ArmMirror.build()
         mirror.set_state(s)
-        if not self.demo.recording:
-            try:
-                c.mode("zero_gravity")
-            except GuideError as exc:
-                self.line(f"error: cannot enter teaching mode: {exc}")
-                return 1
         import mujoco.viewer
 
         before = set(threading.enumerate())
