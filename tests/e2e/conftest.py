@@ -65,5 +65,5 @@ def quick_demo(tmp_path_factory: pytest.TempPathFactory) -> Iterator[DemoResult]
 
 @pytest.fixture(scope="session")
 def full_demo(tmp_path_factory: pytest.TempPathFactory) -> Iterator[DemoResult]:
-    """The whole main job (three skills taught, six turns), as the README's first command runs it."""
+    """The whole main job (three skills taught, five turns), as the README's first command runs it."""
     yield _run_demo(tmp_path_factory.mktemp("demo_full"), "--seed", "1")
