@@ -116,22 +116,24 @@ class PreparationMixin:
         start: ArmState | None = None,
         kinematics: Any = None,
         cancelled: Callable[[], bool] | None = None,
+        retime: bool = False,
     ) -> tuple[Trajectory, Rejection | None]:
         """The trajectory as it would run (with an approach from ``start``, default: the arm now)
         and its safety verdict. ``kinematics`` (default: the driver) is what IK runs on; a thread
         other than the control loop passes a detached copy (:meth:`RobotDriver.kinematics`).
         Refused for a joint limit, a trajectory that grasps is checked once more with the hand
-        half a turn round for its grasp (:func:`half_turned`), and runs so when that passes."""
+        half a turn round for its grasp (:func:`half_turned`), and runs so when that passes.
+        ``retime``: slowed down where too fast (:func:`services.robot.trajectory.retime`)."""
         s = self.driver.state() if start is None else start
         kin = self.driver if kinematics is None else kinematics
-        full, rejection = self._checked(traj, s, kin, cancelled)
+        full, rejection = self._checked(traj, s, kin, cancelled, retime)
         if rejection is None or rejection.code != "joint_limits":
             return full, rejection
         # the other of the two equal grasps of a parallel gripper (module docstring), the one
         # that turns the wrist less first
         turned = [alt for alt in (half_turned(traj, sign) for sign in (1.0, -1.0)) if alt is not None]
         for alt in sorted(turned, key=_turning):
-            full_alt, rejection_alt = self._checked(alt, s, kin, cancelled)
+            full_alt, rejection_alt = self._checked(alt, s, kin, cancelled, retime)
             if rejection_alt is None:
                 log.info("%s; the hand takes its grasp half a turn round instead", rejection)
                 return full_alt, None
@@ -144,9 +146,20 @@ class PreparationMixin:
         return full, rejection
 
     def _checked(
-        self, traj: Trajectory, s: ArmState, kin: Any, cancelled: Callable[[], bool] | None
+        self,
+        traj: Trajectory,
+        s: ArmState,
+        kin: Any,
+        cancelled: Callable[[], bool] | None,
+        retime: bool = False,
     ) -> tuple[Trajectory, Rejection | None]:
-        """``traj`` with its approach from ``s`` and its safety verdict."""
+        """``traj`` with its approach from ``s`` (slowed down where too fast with ``retime``) and
+        its safety verdict.
+
+        Retimed whole, approach included: the check splines the trajectory as it will run, and
+        a spline's knots fall elsewhere once the approach is prepended. Retimed alone, a lift
+        the prediction's own spline put at 1.4 m/s² came out at 3.19 m/s² in the checked one
+        and the retimed request was refused as the first had been (the quick demo, seed 3)."""
         start_pose = traj.poses[0]
         dist = float(np.linalg.norm(start_pose[:3] - s.ee_pose[:3]))
         ang = float(quat_angle(start_pose[3:], s.ee_pose[3:]))
@@ -155,6 +168,16 @@ class PreparationMixin:
             dur = max(1.0, 1.875 * dist / APPROACH_SPEED, 1.875 * ang / 0.5)
             approach = point_to_point(s.ee_pose, start_pose, dur, gripper=float(traj.gripper[0]))
             full = traj.prepend(approach)
+        if retime:
+            lim = self.limits
+            full = retime_trajectory(
+                full,
+                lim.max_speed,
+                lim.max_angular_speed,
+                lim.max_acceleration,
+                lim.max_angular_acceleration,
+                cancelled=cancelled,
+            )
         if full.duration > MAX_PREPARED_DURATION_S:
             return full, Rejection(
                 "too_large",
@@ -190,18 +213,10 @@ class PreparationMixin:
             traj = Trajectory.from_arrays(t, poses, gripper)
         except TrajectoryError as exc:
             raise ExecutionRejected(Rejection("malformed", str(exc))) from None
-        if retime:
-            lim = self.limits
-            traj = retime_trajectory(
-                traj,
-                lim.max_speed,
-                lim.max_angular_speed,
-                lim.max_acceleration,
-                lim.max_angular_acceleration,
-                cancelled=cancelled,
-            )
         s = self.driver.state() if start is None else start
-        full, rejection = self.validate(traj, start=s, kinematics=kinematics, cancelled=cancelled)
+        full, rejection = self.validate(
+            traj, start=s, kinematics=kinematics, cancelled=cancelled, retime=retime
+        )
         if rejection is not None:
             raise ExecutionRejected(rejection)
         return PreparedExecution(
