@@ -275,6 +275,16 @@ def test_the_estop_button_stops_the_robot_within_100_ms_and_release_is_the_robot
     for i in range(ESTOP_PRESSES):
         press = ("click", "escape")[i % 2]
         robot_s, sent_s, page_s = _estop_latency(web, press)
+        for _ in range(2):
+            # an estop the robot reported before this press's own handler ran belongs to the
+            # press before (its release still on the way): measure this press again
+            if robot_s > -0.005:
+                break
+            print(f"e-stop {press}: {robot_s * 1000:.1f} ms, before its handler: measured again")
+            b.click("#release")
+            b.wait_js("document.getElementById('mode').dataset.mode === 'hold'", 10)
+            time.sleep(0.5)
+            robot_s, sent_s, page_s = _estop_latency(web, press)
         figures.append(robot_s)
         print(
             f"e-stop {press}: robot in estop {robot_s * 1000:.1f} ms after the handler "
